@@ -1,0 +1,42 @@
+import os
+
+from setuptools import find_packages, setup
+
+package_name = 'rlgp_bringup_scripts'
+
+
+def tree_data_files(*folders: str) -> list[tuple[str, list[str]]]:
+    """Install each folder below share/<package>/ with its sub-folders, which setuptools does not do by itself."""
+    entries = []
+    for folder in folders:
+        for directory, _, file_names in sorted(os.walk(folder)):
+            if file_names:
+                entries.append((os.path.join('share', package_name, directory),
+                                [os.path.join(directory, name) for name in sorted(file_names)]))
+    return entries
+
+
+setup(
+    name=package_name,
+    version='0.1.0',
+    packages=find_packages(exclude=['test']),
+    data_files=[
+        ('share/ament_index/resource_index/packages', ['resource/' + package_name]),
+        ('share/' + package_name, ['package.xml']),
+        *tree_data_files('config', 'urdf'),
+    ],
+    install_requires=['setuptools'],
+    zip_safe=True,
+    maintainer='R-LGP developers',
+    maintainer_email='rlgp-dev@example.com',
+    description='R-LGP bring-up: pybullet stand-in HSR node, configs, URDFs, demo and benchmark entry points.',
+    license='Apache-2.0',
+    entry_points={
+        'console_scripts': [
+            'sim_hsr = rlgp_bringup_scripts.sim_hsr_node:main',
+            'bringup = rlgp_bringup_scripts.bringup:main',
+            'demo = rlgp_bringup_scripts.demo:main',
+            'scene_summary = rlgp_bringup_scripts.scene_summary:main',
+        ],
+    },
+)

@@ -1,0 +1,13 @@
+"""Exception tree of R-LGP: every message says what was wrong and what would be valid."""
+
+
+class RlgpError(Exception):
+    """Base class of all errors raised by R-LGP code."""
+
+
+class ConfigError(RlgpError):
+    """A robot, world, task or parameter file (or value) is malformed or inconsistent."""
+
+
+class QueryError(RlgpError):
+    """A request cannot be answered: bad numbers, a point outside the workspace, in an obstacle, or unreachable."""

@@ -1,0 +1,161 @@
+"""Whole-body position IK for node validation (paper Eq. 2).
+
+    min_q  M * max(0, g_prec(x0)) + |f_kin(q) - x0|^2    s.t.  g_prec(x0) <= 0,  joint limits,  collision-free
+
+The precondition g_prec (target inside an obstacle) rejects a point before any optimisation. The solver is a
+projected Levenberg-Marquardt iteration on pinocchio's FK and Jacobian, restarted from several base placements
+around the target; a restart whose converged configuration collides (exact coal check) is discarded. Any returned
+configuration has |f_kin(q) - x0| below the tolerance, within limits and collision-free, so it attains the minimum
+of Eq. 2 up to that tolerance: the same problem IPOPT would solve, found faster (see the reachability benchmark).
+
+The node cost c adds a small posture term (distance of the arm from its home posture) so that Eq. 3's w_c term
+prefers comfortable configurations over stretched ones.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Callable
+
+import numpy as np
+
+from .errors import ConfigError
+from .robot_model import CollisionChecker, RobotModel
+
+
+@dataclass(frozen=True)
+class IkParams:
+    position_tolerance: float = 2e-3      # metres
+    max_iterations: int = 40
+    damping: float = 1e-4
+    restarts: int = 8                     # base placements tried around the target
+    posture_weight: float = 0.05          # weight of |q_arm - q_home|^2 in the node cost
+    step_limit: float = 0.4               # largest joint step per iteration (rad or m)
+    base_weight: float = 10.0              # motion of base joints costs this much more than arm motion
+
+    def validate(self) -> None:
+        for name in ("position_tolerance", "damping", "step_limit", "base_weight"):
+            if not getattr(self, name) > 0:
+                raise ConfigError(f"IK parameter '{name}' must be > 0, got {getattr(self, name)}")
+        for name in ("max_iterations", "restarts"):
+            if not getattr(self, name) >= 1:
+                raise ConfigError(f"IK parameter '{name}' must be >= 1, got {getattr(self, name)}")
+        if self.posture_weight < 0:
+            raise ConfigError(f"IK parameter 'posture_weight' must be >= 0, got {self.posture_weight}")
+
+
+@dataclass(frozen=True)
+class IkResult:
+    q: np.ndarray | None
+    cost: float
+    x: np.ndarray | None
+    reason: str            # "" on success, else why the point was rejected
+
+    @property
+    def ok(self) -> bool:
+        return self.q is not None
+
+
+class WholeBodyIk:
+    def __init__(self, robot: RobotModel, checker: CollisionChecker,
+                 point_in_obstacle: Callable[[np.ndarray], str | None], params: IkParams = IkParams()):
+        params.validate()
+        self.robot, self.checker, self.params = robot, checker, params
+        self.point_in_obstacle = point_in_obstacle
+        self._arm = slice(3, robot.nq)
+        # EE offset in the base frame at the reaching posture: where to put the base so the hand lands near the target
+        self._seed_postures = [(posture, robot.ee_position(posture)) for posture in robot.ik_seeds]
+        # base joints cost more to move than the arm: the arm reaches, the base adjusts
+        self._inverse_weights = np.ones(robot.nq)
+        self._inverse_weights[:3] = 1.0 / params.base_weight
+        self._finite_lower = np.where(np.isfinite(robot.lower), robot.lower, -np.pi)
+        self._finite_upper = np.where(np.isfinite(robot.upper), robot.upper, np.pi)
+
+    def node_cost(self, q: np.ndarray, x0: np.ndarray) -> float:
+        residual = self.robot.ee_position(q) - x0
+        posture = q[self._arm] - self.robot.home[self._arm]
+        return float(residual @ residual + self.params.posture_weight * posture @ posture)
+
+    def seeds(self, x0: np.ndarray, rng: np.random.Generator, q_hint: np.ndarray | None) -> list[np.ndarray]:
+        """Base placements around x0 with the arm in its reaching posture (the hint first)."""
+        count = self.params.restarts
+        first = (math.atan2(x0[1] - q_hint[1], x0[0] - q_hint[0]) if q_hint is not None
+                 else rng.uniform(-math.pi, math.pi))
+        seeds = [self.robot.clip(np.asarray(q_hint, float).copy())] if q_hint is not None else []
+        for k in range(count):
+            posture, reach = self._seed_postures[k % len(self._seed_postures)]
+            reach_xy = reach[:2]
+            heading = first + 2 * math.pi * k / count + rng.normal(0.0, 0.1)
+            # yaw such that base + R(yaw) @ reach_xy lies on the ray from the target back along the heading
+            yaw = heading - math.atan2(reach_xy[1], reach_xy[0])
+            c, s = math.cos(yaw), math.sin(yaw)
+            offset = np.array([c * reach_xy[0] - s * reach_xy[1], s * reach_xy[0] + c * reach_xy[1]])
+            direction = offset / max(float(np.linalg.norm(offset)), 1e-9)
+            for pull_back in (0.0, 0.15, 0.3, 0.45):
+                # the base footprint (arm folded) must be free, else the solution would drag the base into furniture
+                folded = self.robot.home.copy()
+                folded[:2] = x0[:2] - offset - pull_back * direction
+                folded[2] = yaw
+                if not self.checker.in_collision(folded):
+                    q = posture.copy()
+                    q[:3] = folded[:3]
+                    q[self._arm] += rng.normal(0.0, 0.03, self.robot.nq - 3)
+                    seeds.append(self.robot.clip(q))
+                    break
+        return seeds
+
+    def descend(self, q: np.ndarray, x0: np.ndarray) -> tuple[np.ndarray, float]:
+        """Projected damped least squares on |f_kin(q) - x0|^2; returns (q, |error|).
+
+        A nullspace term holds the arm near the seed's posture, so a restart keeps the character (palm down, palm
+        forward) it was seeded with instead of drifting into the base or the furniture.
+        """
+        preferred = q[self._arm].copy()
+        params, robot = self.params, self.robot
+        error = math.inf
+        for _ in range(params.max_iterations):
+            x, jacobian = robot.ee_position_and_jacobian(q)
+            residual = x0 - x
+            error = float(np.linalg.norm(residual))
+            if error < params.position_tolerance * 0.25:
+                break
+            weighted_jt = self._inverse_weights[:, None] * jacobian.T
+            jjt = jacobian @ weighted_jt + params.damping * np.eye(3)
+            step = weighted_jt @ np.linalg.solve(jjt, residual)
+            posture = np.zeros(robot.nq)
+            posture[self._arm] = preferred - q[self._arm]
+            nullspace = np.eye(robot.nq) - weighted_jt @ np.linalg.solve(jjt, jacobian)
+            step += 0.5 * nullspace @ posture
+            largest = np.max(np.abs(step))
+            if largest > params.step_limit:
+                step *= params.step_limit / largest
+            q = robot.clip(q + step)
+        else:
+            error = float(np.linalg.norm(x0 - robot.ee_position(q)))
+        return q, error
+
+    def solve(self, x0: np.ndarray, rng: np.random.Generator, q_hint: np.ndarray | None = None) -> IkResult:
+        x0 = np.asarray(x0, float)
+        if x0.shape != (3,) or not np.all(np.isfinite(x0)):
+            return IkResult(None, math.inf, None, f"target {x0.tolist()} is not a finite 3-D point")
+        obstacle = self.point_in_obstacle(x0)
+        if obstacle is not None:       # g_prec(x0) > 0: Eq. 2's precondition, no optimisation
+            return IkResult(None, math.inf, None, f"target {np.round(x0, 3).tolist()} is inside obstacle '{obstacle}'")
+        colliding = converged_any = False
+        for seed in self.seeds(x0, rng, q_hint):
+            q, error = self.descend(seed, x0)
+            if error > self.params.position_tolerance:
+                continue
+            converged_any = True
+            if self.checker.in_collision(q):
+                colliding = True
+                continue
+            q[self.robot.continuous] = (q[self.robot.continuous] + np.pi) % (2 * np.pi) - np.pi
+            return IkResult(q, self.node_cost(q, x0), self.robot.ee_position(q), "")
+        if colliding:
+            reason = f"target {np.round(x0, 3).tolist()}: every IK solution collides"
+        elif not converged_any:
+            reason = f"target {np.round(x0, 3).tolist()} is out of reach (IK did not converge)"
+        else:
+            reason = f"target {np.round(x0, 3).tolist()}: no valid IK solution"
+        return IkResult(None, math.inf, None, reason)
