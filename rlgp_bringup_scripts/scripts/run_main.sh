@@ -5,5 +5,6 @@ set -euo pipefail
 scripts_dir=$(cd "$(dirname "${BASH_SOURCE[0]}")" && pwd)
 
 bash "$scripts_dir/setup_env.sh"
+# shellcheck source=env.sh
 source "$scripts_dir/env.sh"
 exec python -m rlgp_bringup_scripts.demo "$@"

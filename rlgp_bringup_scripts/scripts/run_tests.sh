@@ -6,6 +6,7 @@ scripts_dir=$(cd "$(dirname "${BASH_SOURCE[0]}")" && pwd)
 repo=$(cd "$scripts_dir/../.." && pwd)
 
 bash "$scripts_dir/setup_env.sh"
+# shellcheck source=env.sh
 source "$scripts_dir/env.sh"
 
 # Parallel runs on one machine must not discover each other's nodes.
@@ -15,7 +16,9 @@ export ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST
 cd "$repo"
 test_dirs=()
 for candidate in tests rlgp_*/test; do
-    [[ -d $candidate ]] && test_dirs+=("$candidate")
+    if [[ -d $candidate ]]; then
+        test_dirs+=("$candidate")
+    fi
 done
 echo "[run_tests] ROS_DOMAIN_ID=$ROS_DOMAIN_ID, testing ${test_dirs[*]}"
 exec python -m pytest -q --timeout=600 "${test_dirs[@]}" "$@"

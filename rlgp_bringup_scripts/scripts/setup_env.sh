@@ -45,8 +45,9 @@ _rlgp_install_system_packages() {
     command -v make >/dev/null || missing+=(make)
     command -v g++ >/dev/null || missing+=(g++)
     ((${#missing[@]} == 0)) && return 0
-    [[ $(id -u) == 0 ]] && command -v apt-get >/dev/null \
-        || _rlgp_die "missing system packages: ${missing[*]}; install them (as root: apt-get install ${missing[*]})"
+    if [[ $(id -u) != 0 ]] || ! command -v apt-get >/dev/null; then
+        _rlgp_die "missing system packages: ${missing[*]}; install them (as root: apt-get install ${missing[*]})"
+    fi
     _rlgp_log "installing system packages: ${missing[*]}"
     DEBIAN_FRONTEND=noninteractive apt-get update -q
     DEBIAN_FRONTEND=noninteractive apt-get install -y -q --no-install-recommends "${missing[@]}"
@@ -114,8 +115,11 @@ _rlgp_build_workspace() {
     _rlgp_log "colcon build in $repo/ros_ws"
     # The venv is the ROS prefix: it holds share/ament_index and the CMake configs of the wheels.
     (
+        # shellcheck disable=SC2030  # meant for the build only
         export AMENT_PREFIX_PATH=$venv CMAKE_PREFIX_PATH=$venv
         export PATH=$venv/bin:$PATH
+        # Byte-compile the installed copies; with this set, setuptools warns on stderr for every package.
+        unset PYTHONDONTWRITEBYTECODE
         cd "$repo/ros_ws"
         colcon build --event-handlers status- desktop_notification- terminal_title-
     ) || _rlgp_die "colcon build failed (logs in ros_ws/log/latest_build); if build/ was made with --symlink-install, remove ros_ws/build and ros_ws/install"
@@ -123,8 +127,10 @@ _rlgp_build_workspace() {
 }
 
 if [[ ${BASH_SOURCE[0]} != "$0" ]]; then
-    # Sourced: set up in a subshell so the caller's shell options survive, then load the environment.
-    (_rlgp_setup_main) && source "$(dirname "${BASH_SOURCE[0]}")/env.sh"
+    # Sourced: set up in a child bash, where `set -e` holds and the caller's shell options are not
+    # touched, then load the environment into the caller.
+    # shellcheck source=env.sh
+    bash "${BASH_SOURCE[0]}" && source "$(dirname "${BASH_SOURCE[0]}")/env.sh"
 else
     _rlgp_setup_main "$@"
 fi

@@ -1,0 +1,172 @@
+"""The reachability service without ROS: loads a robot and a world, builds or loads the graph, answers queries.
+
+service_node.py wraps this class in rclpy services; the planner uses it in-process through the same methods.
+Every public method either returns an answer or raises an RlgpError whose message says what was wrong; a failed
+call leaves the graph and the library as they were.
+"""
+from __future__ import annotations
+
+import hashlib
+import json
+import math
+import threading
+import time
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Callable, Sequence
+
+import numpy as np
+
+from .errors import ConfigError, QueryError, RlgpError
+from .graph_store import load_or_build
+from .ik import IkParams
+from .reachability_graph import GraphParams, ReachabilityGraph
+from .robot_geometry import RobotGraphGeometry
+from .robot_model import RobotConfig, RobotModel
+from .solution_library import PathResult
+from .world import World, load_world
+
+GRAPH_FORMAT_TAG = "rlgp-graph-v1"
+
+
+@dataclass(frozen=True)
+class LoadReport:
+    world: str
+    num_nodes: int
+    build_time: float
+    from_cache: bool
+    cache_file: str
+    message: str
+
+
+@dataclass(frozen=True)
+class PairAnswer:
+    cost: float                 # math.inf when the pair failed
+    from_library: bool
+    error: str                  # "" when fine
+
+    @property
+    def ok(self) -> bool:
+        return not self.error
+
+
+@dataclass
+class ServiceSettings:
+    robot_config: Path
+    world_file: Path | None = None
+    cache_dir: Path | None = None          # None: no persistence
+    graph: GraphParams = field(default_factory=GraphParams)
+    ik: IkParams = field(default_factory=IkParams)
+    padding: float = 0.0
+
+
+class ReachabilityService:
+    def __init__(self, settings: ServiceSettings, log: Callable[[str], None] = print):
+        settings.graph.validate()
+        settings.ik.validate()
+        self.settings = settings
+        self.log = log
+        self.robot = RobotModel(RobotConfig.from_yaml(settings.robot_config))
+        self._lock = threading.RLock()
+        self.world: World | None = None
+        self.graph: ReachabilityGraph | None = None
+        self.geometry: RobotGraphGeometry | None = None
+        self.cache_file: Path | None = None
+        self.last_path: PathResult | None = None
+        if settings.world_file is not None:
+            self.load_world(settings.world_file)
+
+    # ----- world and graph ---------------------------------------------------------------------------------
+    def fingerprint(self, world: World) -> str:
+        """Identity of (robot, world, parameters): a cached graph is only reused when all three match."""
+        content = {
+            "format": GRAPH_FORMAT_TAG,
+            "robot_urdf": hashlib.sha256(self.robot.urdf_text.encode()).hexdigest(),
+            "robot_joints": list(self.robot.joint_names),
+            "world": world.fingerprint(),
+            "graph": asdict(self.settings.graph),
+            "ik": asdict(self.settings.ik),
+            "padding": self.settings.padding,
+        }
+        return hashlib.sha256(json.dumps(content, sort_keys=True).encode()).hexdigest()
+
+    def load_world(self, world_file: str | Path, rebuild: bool = False) -> LoadReport:
+        """Loads a world and builds its graph (or loads it from the cache). On error the old world stays."""
+        world = load_world(world_file)
+        geometry = RobotGraphGeometry(self.robot, world, self.settings.ik, self.settings.padding)
+        fingerprint = self.fingerprint(world)
+        cache_file = None
+        started = time.perf_counter()
+        if self.settings.cache_dir is not None:
+            cache_dir = Path(self.settings.cache_dir)
+            cache_dir.mkdir(parents=True, exist_ok=True)
+            cache_file = cache_dir / f"{self.robot.config.name}-{world.name}-{fingerprint[:16]}.npz"
+            if rebuild and cache_file.exists():
+                cache_file.unlink()
+            graph, from_cache, message = load_or_build(cache_file, geometry, self.settings.graph, fingerprint, self.log)
+        else:
+            graph = ReachabilityGraph(geometry, self.settings.graph)
+            graph.build()
+            from_cache, message = False, "built (no cache directory set)"
+        elapsed = time.perf_counter() - started
+        with self._lock:
+            self.world, self.geometry, self.graph, self.cache_file = world, geometry, graph, cache_file
+            self.last_path = None
+        stats = graph.stats()
+        report = LoadReport(world.name, stats.nodes, stats.build.build_time_s if not from_cache else elapsed, from_cache,
+                            str(cache_file or ""), message)
+        self.log(f"world '{world.name}': {stats.nodes} nodes, {stats.edges} edges, "
+                 f"{'loaded from cache' if from_cache else 'built'} in {report.build_time:.2f} s ({message})")
+        return report
+
+    def _require_graph(self) -> ReachabilityGraph:
+        if self.graph is None:
+            raise QueryError("no world is loaded: call load_world (service ~/load_world) first")
+        return self.graph
+
+    def save(self) -> None:
+        """Persists the graph with everything the queries added (enhanced nodes, removed edges, library)."""
+        from .graph_store import save
+
+        with self._lock:
+            if self.graph is not None and self.cache_file is not None and self.world is not None:
+                save(self.cache_file, self.graph, self.fingerprint(self.world))
+
+    # ----- queries -----------------------------------------------------------------------------------------
+    def path(self, start: Sequence[float], goal: Sequence[float]) -> PathResult:
+        graph = self._require_graph()
+        result = graph.query(np.asarray(start, float), np.asarray(goal, float))
+        self.last_path = result
+        return result
+
+    def heuristic_cost(self, start: Sequence[float], goal: Sequence[float]) -> PairAnswer:
+        try:
+            result = self.path(start, goal)
+        except QueryError as error:
+            return PairAnswer(math.inf, False, str(error))
+        return PairAnswer(result.cost, result.from_library, "")
+
+    def heuristic_costs(self, pairs: Sequence[tuple[Sequence[float], Sequence[float]]]) -> list[PairAnswer]:
+        return [self.heuristic_cost(start, goal) for start, goal in pairs]
+
+    def stats(self) -> dict:
+        graph = self._require_graph()
+        stats = asdict(graph.stats())
+        stats.update(robot=self.robot.config.name, world=self.world.name if self.world else "",
+                     cache_file=str(self.cache_file or ""))
+        return stats
+
+
+def settings_from_parameters(robot_config: str, world_file: str, cache_dir: str, graph: dict, ik: dict | None = None,
+                             padding: float = 0.0) -> ServiceSettings:
+    """Settings from plain values (ROS parameters, CLI flags); unknown or bad graph parameters raise ConfigError."""
+    try:
+        graph_params = GraphParams(**graph)
+        ik_params = IkParams(**(ik or {}))
+    except TypeError as exc:
+        raise ConfigError(f"reachability parameters: {exc}") from exc
+    return ServiceSettings(Path(robot_config), Path(world_file) if world_file else None,
+                           Path(cache_dir) if cache_dir else None, graph_params, ik_params, padding)
+
+
+__all__ = ["ReachabilityService", "ServiceSettings", "LoadReport", "PairAnswer", "settings_from_parameters", "RlgpError"]

@@ -1,0 +1,203 @@
+"""ROS 2 node serving the reachability graph: heuristic costs, waypoints, statistics, world loading.
+
+Services (under the node's name, default /reachability_service/...):
+  heuristic_cost (rlgp_interfaces/HeuristicCost), heuristic_cost_batch (HeuristicCostBatch),
+  get_waypoints (GetWaypoints), graph_stats (GraphStats), load_world (LoadWorld).
+Topic: ~/graph_markers (visualization_msgs/MarkerArray, transient local): nodes, edges, the last path.
+Callbacks run in a reentrant group on a multi-threaded executor, so many clients are served at once; the graph's
+own lock keeps it consistent. Every failure becomes success=false with a message, never a crash.
+"""
+from __future__ import annotations
+
+import math
+import sys
+import threading
+
+import numpy as np
+import rclpy
+from builtin_interfaces.msg import Duration
+from geometry_msgs.msg import Point
+from rclpy.callback_groups import ReentrantCallbackGroup
+from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
+from rclpy.node import Node
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+from std_msgs.msg import ColorRGBA
+from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
+from visualization_msgs.msg import Marker, MarkerArray
+
+from rlgp_interfaces.srv import GetWaypoints, GraphStats, HeuristicCost, HeuristicCostBatch, LoadWorld
+
+from .errors import RlgpError
+from .reachability_graph import GraphParams
+from .reachability_service import ReachabilityService, settings_from_parameters
+
+GRAPH_PARAMETERS = {name: field.default for name, field in GraphParams.__dataclass_fields__.items()}
+
+
+def point_to_array(point: Point) -> np.ndarray:
+    return np.array([point.x, point.y, point.z], float)
+
+
+def array_to_point(x: np.ndarray) -> Point:
+    return Point(x=float(x[0]), y=float(x[1]), z=float(x[2]))
+
+
+def seconds_to_duration(seconds: float) -> Duration:
+    whole = int(math.floor(seconds))
+    return Duration(sec=whole, nanosec=int(round((seconds - whole) * 1e9)) % 1_000_000_000)
+
+
+class ReachabilityServiceNode(Node):
+    def __init__(self):
+        super().__init__("reachability_service")
+        self.declare_parameter("robot_config", "")
+        self.declare_parameter("world_file", "")
+        self.declare_parameter("cache_dir", "")
+        self.declare_parameter("frame_id", "odom")
+        self.declare_parameter("waypoint_period", 0.5)     # seconds between waypoints in the returned trajectory
+        for name, default in GRAPH_PARAMETERS.items():
+            self.declare_parameter(name, default)
+        get = lambda name: self.get_parameter(name).value  # noqa: E731
+        settings = settings_from_parameters(get("robot_config"), get("world_file"), get("cache_dir"),
+                                            {name: get(name) for name in GRAPH_PARAMETERS})
+        self.service = ReachabilityService(settings, log=self.get_logger().info)
+        self.frame_id = get("frame_id")
+        self.waypoint_period = float(get("waypoint_period"))
+        group = ReentrantCallbackGroup()
+        self.create_service(HeuristicCost, "~/heuristic_cost", self.on_heuristic_cost, callback_group=group)
+        self.create_service(HeuristicCostBatch, "~/heuristic_cost_batch", self.on_heuristic_cost_batch, callback_group=group)
+        self.create_service(GetWaypoints, "~/get_waypoints", self.on_get_waypoints, callback_group=group)
+        self.create_service(GraphStats, "~/graph_stats", self.on_graph_stats, callback_group=group)
+        self.create_service(LoadWorld, "~/load_world", self.on_load_world, callback_group=group)
+        latched = QoSProfile(depth=1, durability=DurabilityPolicy.TRANSIENT_LOCAL, reliability=ReliabilityPolicy.RELIABLE)
+        self.marker_publisher = self.create_publisher(MarkerArray, "~/graph_markers", latched)
+        self._marker_lock = threading.Lock()
+        if self.service.graph is not None:
+            self.publish_markers()
+        self.get_logger().info("reachability service ready")
+
+    # ----- callbacks ---------------------------------------------------------------------------------------
+    def on_heuristic_cost(self, request, response):
+        answer = self.service.heuristic_cost(point_to_array(request.start), point_to_array(request.goal))
+        response.success, response.message = answer.ok, answer.error
+        response.cost, response.from_library = answer.cost, answer.from_library
+        return response
+
+    def on_heuristic_cost_batch(self, request, response):
+        if len(request.starts) != len(request.goals):
+            response.success = False
+            response.message = f"starts and goals differ in length ({len(request.starts)} vs {len(request.goals)})"
+            return response
+        answers = self.service.heuristic_costs(
+            [(point_to_array(a), point_to_array(b)) for a, b in zip(request.starts, request.goals)])
+        response.costs = [a.cost for a in answers]
+        response.reachable = [a.ok for a in answers]
+        response.messages = [a.error for a in answers]
+        failed = sum(not a.ok for a in answers)
+        response.success = failed == 0
+        response.message = "" if failed == 0 else f"{failed} of {len(answers)} pairs failed; see messages"
+        return response
+
+    def on_get_waypoints(self, request, response):
+        try:
+            result = self.service.path(point_to_array(request.start), point_to_array(request.goal))
+        except RlgpError as error:
+            response.success, response.message = False, str(error)
+            return response
+        trajectory = JointTrajectory()
+        trajectory.header.frame_id = self.frame_id
+        trajectory.joint_names = list(self.service.robot.joint_names)
+        for index, q in enumerate(result.configurations):
+            trajectory.points.append(JointTrajectoryPoint(
+                positions=[float(v) for v in q], time_from_start=seconds_to_duration(index * self.waypoint_period)))
+        response.success, response.message = True, "from library" if result.from_library else ""
+        response.cost, response.waypoints = result.cost, trajectory
+        self.publish_markers()
+        return response
+
+    def on_graph_stats(self, request, response):
+        try:
+            stats = self.service.stats()
+        except RlgpError as error:
+            response.success, response.message = False, str(error)
+            return response
+        response.success = True
+        response.robot, response.world = stats["robot"], stats["world"]
+        response.num_nodes, response.num_edges = stats["nodes"], stats["edges"]
+        response.num_checked_edges = stats["checked_edges"]
+        response.num_removed_edges = stats["removed_edges"]
+        response.num_enhanced_nodes = stats["enhanced_nodes"]
+        response.library_size = stats["library_size"]
+        response.build_time = float(stats["build"]["build_time_s"])
+        response.cache_file = stats["cache_file"]
+        return response
+
+    def on_load_world(self, request, response):
+        try:
+            report = self.service.load_world(request.world_file, rebuild=request.rebuild)
+        except (RlgpError, OSError) as error:
+            response.success, response.message = False, f"world not loaded, the previous one stays: {error}"
+            return response
+        response.success, response.message = True, report.message
+        response.num_nodes, response.build_time, response.from_cache = report.num_nodes, report.build_time, report.from_cache
+        self.publish_markers()
+        return response
+
+    # ----- RViz --------------------------------------------------------------------------------------------
+    def publish_markers(self) -> None:
+        graph = self.service.graph
+        if graph is None:
+            return
+        with self._marker_lock:
+            state = graph.export_state()
+            points = state.points
+            built = self.service.settings.graph.n_nodes     # ids past the build's nodes were added by queries
+            alive = [k for k in range(len(points)) if state.alive[k]]
+            stamp = self.get_clock().now().to_msg()
+
+            def marker(identifier: int, kind: int, scale: float, rgba: tuple[float, float, float, float]) -> Marker:
+                m = Marker(id=identifier, type=kind, action=Marker.ADD, ns="reachability_graph")
+                m.header.frame_id, m.header.stamp = self.frame_id, stamp
+                m.pose.orientation.w = 1.0
+                m.scale.x = m.scale.y = m.scale.z = scale
+                m.color = ColorRGBA(r=rgba[0], g=rgba[1], b=rgba[2], a=rgba[3])
+                return m
+
+            nodes = marker(0, Marker.SPHERE_LIST, 0.03, (0.2, 0.4, 1.0, 0.9))
+            nodes.points = [array_to_point(points[k]) for k in alive if k < built]
+            added = marker(1, Marker.SPHERE_LIST, 0.03, (0.1, 0.8, 0.2, 0.9))
+            added.points = [array_to_point(points[k]) for k in alive if k >= built]
+            lines = marker(2, Marker.LINE_LIST, 0.004, (0.6, 0.6, 0.6, 0.5))
+            for i, j in state.edge_pairs:
+                lines.points.extend([array_to_point(points[i]), array_to_point(points[j])])
+            path = marker(3, Marker.LINE_STRIP, 0.015, (1.0, 0.1, 0.1, 1.0))
+            if self.service.last_path is not None:
+                path.points = [array_to_point(x) for x in self.service.last_path.points]
+            self.marker_publisher.publish(MarkerArray(markers=[nodes, added, lines, path]))
+
+
+def main(args: list[str] | None = None) -> int:
+    rclpy.init(args=args if args is not None else sys.argv)
+    node = None
+    try:
+        node = ReachabilityServiceNode()
+        executor = MultiThreadedExecutor(num_threads=4)
+        executor.add_node(node)
+        executor.spin()
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    except RlgpError as error:
+        # a bad start-up parameter (robot config, world file): say what, exit non-zero
+        print(f"reachability_service: {error}", file=sys.stderr)
+        return 2
+    finally:
+        if node is not None:
+            node.service.save()
+            node.destroy_node()
+        if rclpy.ok():
+            rclpy.shutdown()
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

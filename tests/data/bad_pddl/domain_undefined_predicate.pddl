@@ -1,0 +1,9 @@
+; Fault: pick's precondition uses the predicate 'clear', which is not declared.
+(define (domain rlgp-mobile-manipulation)
+  (:requirements :strips :typing)
+  (:types surface movable)
+  (:predicates (handempty) (holding ?o - movable) (on ?o - movable ?s - surface))
+  (:action pick
+    :parameters (?o - movable ?s - surface)
+    :precondition (and (handempty) (clear ?o) (on ?o ?s))
+    :effect (and (holding ?o) (not (handempty)) (not (on ?o ?s)))))

@@ -1,0 +1,9 @@
+; Fault: the domain asks for :conditional-effects, which the planner does not support.
+(define (domain rlgp-mobile-manipulation)
+  (:requirements :strips :typing :conditional-effects)
+  (:types surface movable)
+  (:predicates (handempty) (holding ?o - movable) (on ?o - movable ?s - surface))
+  (:action pick
+    :parameters (?o - movable ?s - surface)
+    :precondition (and (handempty) (on ?o ?s))
+    :effect (and (holding ?o) (not (handempty)) (not (on ?o ?s)))))

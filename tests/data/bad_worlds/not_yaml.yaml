@@ -1,0 +1,2 @@
+# malformed on purpose: not YAML
+name: [unclosed

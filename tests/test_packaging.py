@@ -1,0 +1,181 @@
+"""The repository is a colcon workspace of four ROS packages that builds and installs where ROS tools
+look, declares dependencies this environment really provides, and sets itself up idempotently."""
+import ast
+import configparser
+import filecmp
+import importlib.metadata
+import importlib.util
+import os
+import re
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+from ament_index_python.packages import PackageNotFoundError, get_package_prefix
+from catkin_pkg.package import parse_package
+
+REPO = Path(__file__).resolve().parents[1]
+WORKSPACE = REPO / "ros_ws"
+INSTALL = WORKSPACE / "install"
+SCRIPTS = REPO / "rlgp_bringup_scripts" / "scripts"
+PYTHON_PACKAGES = ("rlgp_reachability_srv", "rlgp_planner", "rlgp_bringup_scripts")
+PACKAGE_DIRS = {**{name: REPO / name for name in PYTHON_PACKAGES},
+                "rlgp_interfaces": WORKSPACE / "src" / "rlgp_interfaces"}
+SETUP_HINT = "run `bash rlgp_bringup_scripts/scripts/setup_env.sh` (or the tests through run_tests.sh)"
+
+# rosdep keys that are not ROS packages in this venv's ament index, and the module each one provides.
+# (On the robot pinocchio is a ROS package; here it comes from the `pin` wheel.)
+NON_AMENT_KEY_MODULES = {
+    "python3-numpy": "numpy",
+    "python3-scipy": "scipy",
+    "python3-yaml": "yaml",
+    "python3-matplotlib": "matplotlib",
+    "python3-pytest": "pytest",
+    "python3-pybullet-pip": "pybullet",
+    "casadi-pip": "casadi",
+    "pinocchio": "pinocchio",
+}
+
+
+def console_scripts(package: str) -> dict[str, str]:
+    """name -> 'module:function' of setup.py's console_scripts, read from its source, not from a build."""
+    tree = ast.parse((REPO / package / "setup.py").read_text())
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Dict):
+            for key, value in zip(node.keys, node.values):
+                if isinstance(key, ast.Constant) and key.value == "console_scripts":
+                    entries = [ast.literal_eval(element) for element in value.elts]
+                    return dict(tuple(part.strip() for part in entry.split("=")) for entry in entries)
+    raise AssertionError(f"{package}/setup.py declares no console_scripts")
+
+
+def installed(*parts: str) -> Path:
+    if not INSTALL.is_dir():
+        pytest.fail(f"{INSTALL} does not exist; {SETUP_HINT}")
+    return INSTALL.joinpath(*parts)
+
+
+@pytest.mark.parametrize("package", PYTHON_PACKAGES)
+def test_python_package_has_ament_python_layout(package: str) -> None:
+    root = REPO / package
+    manifest = parse_package(str(root / "package.xml"))  # catkin_pkg validates names and maintainer emails
+    assert manifest.package_format == 3
+    assert manifest.name == package
+    assert manifest.get_build_type() == "ament_python"
+    assert manifest.licenses == ["Apache-2.0"]
+    assert (root / "setup.py").is_file()
+    assert (root / "resource" / package).is_file()
+    assert (root / package / "__init__.py").is_file()
+    setup_cfg = configparser.ConfigParser()
+    setup_cfg.read(root / "setup.cfg")
+    assert setup_cfg["develop"]["script_dir"] == f"$base/lib/{package}"
+    assert setup_cfg["install"]["install_scripts"] == f"$base/lib/{package}"
+
+
+def test_interface_package_is_an_ament_cmake_interface_package() -> None:
+    manifest = parse_package(str(PACKAGE_DIRS["rlgp_interfaces"] / "package.xml"))
+    assert manifest.package_format == 3
+    assert manifest.get_build_type() == "ament_cmake"
+    assert [group.name for group in manifest.member_of_groups] == ["rosidl_interface_packages"]
+
+
+def test_repository_root_is_not_a_package() -> None:
+    # colcon stops crawling at a package, so a root package would hide the real ones.
+    assert not (REPO / "setup.py").exists()
+    assert not (REPO / "package.xml").exists()
+
+
+def test_colcon_finds_exactly_the_four_packages_from_ros_ws() -> None:
+    colcon = Path(sys.executable).with_name("colcon")
+    listing = subprocess.run([str(colcon), "list"], cwd=WORKSPACE, capture_output=True, text=True, timeout=120,
+                             check=True).stdout
+    found = {}
+    for line in listing.splitlines():
+        name, path, _ = line.split("\t")
+        found[name] = (WORKSPACE / path).resolve()
+    assert found == {name: path.resolve() for name, path in PACKAGE_DIRS.items()}
+
+
+@pytest.mark.parametrize("package", sorted(PACKAGE_DIRS))
+def test_every_declared_dependency_is_provided_here(package: str) -> None:
+    manifest = parse_package(str(PACKAGE_DIRS[package] / "package.xml"))
+    keys = {dependency.name for dependency in
+            manifest.build_depends + manifest.buildtool_depends + manifest.exec_depends + manifest.test_depends}
+    missing = []
+    for key in sorted(keys):
+        if key in NON_AMENT_KEY_MODULES:
+            if importlib.util.find_spec(NON_AMENT_KEY_MODULES[key]) is None:
+                missing.append(f"{key} (module {NON_AMENT_KEY_MODULES[key]})")
+            continue
+        try:
+            get_package_prefix(key)
+        except PackageNotFoundError:
+            missing.append(key)
+    assert not missing, (f"{package}/package.xml declares {missing}, which is neither a ROS package on "
+                         f"AMENT_PREFIX_PATH nor a known pip/system key; {SETUP_HINT}")
+
+
+@pytest.mark.parametrize("package", PYTHON_PACKAGES)
+def test_console_scripts_are_installed_where_ros2_run_looks(package: str) -> None:
+    scripts = console_scripts(package)
+    assert scripts, f"{package} declares no executables"
+    for executable in scripts:
+        path = installed(package, "lib", package, executable)
+        assert path.is_file(), f"{path} missing; {SETUP_HINT}"
+        assert os.access(path, os.X_OK)
+        interpreter = path.read_text().splitlines()[0].removeprefix("#!")
+        assert Path(interpreter).is_file(), f"{path} runs {interpreter}, which does not exist; {SETUP_HINT}"
+
+
+@pytest.mark.parametrize("package", PYTHON_PACKAGES)
+def test_manifest_and_index_marker_are_installed(package: str) -> None:
+    assert filecmp.cmp(installed(package, "share", package, "package.xml"), REPO / package / "package.xml",
+                       shallow=False), f"installed package.xml differs from the source; {SETUP_HINT}"
+    assert installed(package, "share", "ament_index", "resource_index", "packages", package).is_file()
+
+
+def test_bringup_installs_configs_and_urdfs_with_their_sub_folders() -> None:
+    source_root = REPO / "rlgp_bringup_scripts"
+    sources = [path for folder in ("config", "urdf") for path in (source_root / folder).rglob("*") if path.is_file()]
+    assert sources, "rlgp_bringup_scripts has no config or urdf files"
+    share = installed("rlgp_bringup_scripts", "share", "rlgp_bringup_scripts")
+    for source in sources:
+        target = share / source.relative_to(source_root)
+        assert target.is_file() and filecmp.cmp(source, target, shallow=False), f"{target} missing or stale; {SETUP_HINT}"
+
+
+def test_requirements_are_exact_pins_that_this_venv_satisfies() -> None:
+    requirements = (REPO / "rlgp_bringup_scripts" / "requirements.txt").read_text().splitlines()
+    pins = [line.strip() for line in requirements if line.strip() and not line.lstrip().startswith("#")]
+    assert pins
+    mismatched = []
+    for pin in pins:
+        match = re.fullmatch(r"([A-Za-z0-9_.-]+)(\[[a-z0-9_,-]+\])?==([A-Za-z0-9_.+-]+)", pin)
+        assert match, f"requirements.txt line {pin!r} is not an exact pin name==version"
+        name, version = match.group(1), match.group(3)
+        try:
+            found = importlib.metadata.version(name)
+        except importlib.metadata.PackageNotFoundError:
+            found = "not installed"
+        if found != version:
+            mismatched.append(f"{name}: pinned {version}, found {found}")
+    assert not mismatched, f"venv differs from requirements.txt: {mismatched}; {SETUP_HINT}"
+
+
+def test_second_setup_run_skips_pip_and_colcon_and_takes_seconds() -> None:
+    environment = {**os.environ, "RLGP_VENV": sys.prefix}
+    command = ["bash", str(SCRIPTS / "setup_env.sh")]
+    subprocess.run(command, env=environment, capture_output=True, text=True, timeout=600, check=True)
+    # In a work tree others edit, a file may change between two runs and rightly cause a rebuild; a
+    # few tries tell that apart from a stamp that never matches.
+    for _ in range(3):
+        started = time.monotonic()
+        run = subprocess.run(command, env=environment, capture_output=True, text=True, timeout=600, check=True)
+        elapsed = time.monotonic() - started
+        if "ros_ws build up to date" in run.stdout:
+            break
+    assert "python packages up to date" in run.stdout
+    assert "ros_ws build up to date" in run.stdout, f"every run rebuilt ros_ws:\n{run.stdout}"
+    assert elapsed < 20.0, f"a set-up run with nothing to do took {elapsed:.1f} s"
