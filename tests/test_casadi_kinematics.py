@@ -10,7 +10,6 @@ import coal
 import numpy as np
 import pinocchio as pin
 import pytest
-import yaml
 
 from rlgp_planner.casadi_kinematics import IkConstraint, IpoptPositionIk, SymbolicKinematics, solve_position_ik_ipopt
 from rlgp_planner.sphere_model import (SphereModel, cover_box, cover_cylinder, sd_point_box, sd_point_cylinder)
@@ -32,11 +31,7 @@ def hsr_kin(hsr: RobotModel) -> SymbolicKinematics:
 
 @pytest.fixture(scope="module")
 def pr2() -> RobotModel:
-    path = ROBOTS / "pr2.yaml"
-    data = yaml.safe_load(path.read_text())
-    # kinematics does not depend on the gripper; pr2.yaml names a gripper joint the URDF lacks (reported to the lead)
-    data.pop("gripper", None)
-    return RobotModel(RobotConfig.from_dict(data, path))
+    return load_robot(ROBOTS / "pr2.yaml")
 
 
 def random_configurations(robot: RobotModel, count: int, rng: np.random.Generator) -> np.ndarray:
@@ -131,7 +126,24 @@ def test_frame_pose_rejects_unknown_frames_and_wrong_shapes(hsr, hsr_kin):
         hsr_kin.frame_pose(np.zeros(8), "hand_palm_link")
 
 
-@pytest.mark.parametrize("frame", ["r_gripper_palm_link", "r_wrist_roll_link", "r_forearm_link", "torso_lift_link"])
+def test_a_joint_type_without_a_symbolic_model_is_named_in_the_error(tmp_path):
+    urdf = tmp_path / "floating.urdf"
+    urdf.write_text("""<robot name="floating">
+  <link name="base_footprint"/><link name="body"/><link name="hand"/>
+  <joint name="float" type="floating"><parent link="base_footprint"/><child link="body"/></joint>
+  <joint name="arm" type="revolute"><parent link="body"/><child link="hand"/><axis xyz="0 0 1"/>
+    <limit lower="-1" upper="1" effort="1" velocity="1"/></joint>
+</robot>""")
+    config = RobotConfig.from_dict({"name": "floating", "urdf": str(urdf), "arm_joints": ["arm"],
+                                    "end_effector_frame": "hand",
+                                    "planar_base": {"joints": ["x", "y", "yaw"], "add_to_urdf": True}}, urdf)
+    kin = SymbolicKinematics(RobotModel(config))
+    with pytest.raises(ConfigError, match="joint 'float' has type JointModelFreeFlyer; supported: JointModelPX"):
+        kin.position_function("hand")
+
+
+@pytest.mark.parametrize("frame", ["r_gripper_palm_link", "r_wrist_roll_link", "r_forearm_link", "torso_lift_link",
+                                   "r_gripper_r_finger_tip_link"])   # the finger mimics the gripper joint
 def test_pr2_symbolic_pose_and_jacobian_equal_pinocchio(pr2, frame):
     kin = SymbolicKinematics(pr2)
     rng = np.random.default_rng(4)

@@ -131,6 +131,23 @@ def test_build_links_each_node_to_its_k_nearest_neighbours_lazily_with_eq3_costs
     assert max(yaw_jumps) > math.pi
 
 
+def test_distant_regions_are_joined_into_one_component_by_their_closest_pairs():
+    left, right = Box.of((-1.0, -0.4, 0.5), (-0.6, 0.4, 0.9)), Box.of((0.6, -0.4, 0.5), (1.0, 0.4, 0.9))
+    geometry = ToyGeometry(regions=[left, right])
+    params = dataclasses.replace(PARAMS, n_nodes=100, k=4)
+    graph = built(geometry, params)
+    side = {i: graph.node(i).x[0] > 0 for i in graph.node_ids()}
+    crossing = {e for e in graph.edges() if side[e[0]] != side[e[1]]}
+    # Independently: the k closest left-right pairs.
+    ids = graph.node_ids()
+    pairs = sorted(((np.linalg.norm(graph.node(i).x - graph.node(j).x), min(i, j), max(i, j))
+                    for i in ids for j in ids if not side[i] and side[j]))
+    assert crossing == {(i, j) for _, i, j in pairs[:params.k]}
+    assert len(graph.connected_components()) == 1 and not any(e.checked for e in graph.edges().values())
+    result = graph.query((-0.8, 0.0, 0.7), (0.8, 0.0, 0.7))
+    np.testing.assert_allclose(result.points[[0, -1]], [(-0.8, 0.0, 0.7), (0.8, 0.0, 0.7)])
+
+
 def test_build_fails_clearly_when_the_regions_are_unreachable():
     geometry = ToyGeometry(regions=[WORKSPACE], obstacles=[Box.of((-2, -2, 0), (2, 2, 2))])
     graph = ReachabilityGraph(geometry, dataclasses.replace(PARAMS, max_sample_attempts=500))
@@ -283,6 +300,29 @@ def test_an_isolated_node_is_replaced_by_the_lowest_cost_connecting_sample():
 
 
 WORKSPACE_CENTRE = (WORKSPACE.lo + WORKSPACE.hi) / 2
+
+
+def test_a_path_node_that_loses_all_its_edges_is_replaced_during_the_query():
+    # In a thin corridor with k = 2 most nodes have exactly two edges, both on the end-to-end path.
+    geometry = ToyGeometry(regions=[Box.of((-1.0, -0.1, 0.5), (1.0, 0.1, 0.7))])
+    params = dataclasses.replace(PARAMS, n_nodes=60, k=2)
+    graph = built(geometry, params)
+    start, goal = np.array([-0.95, 0.0, 0.6]), np.array([0.95, 0.0, 0.6])
+    before = graph.query(start, goal)
+    degree = {i: sum(i in e for e in graph.edges()) for i in graph.node_ids()}
+    node = next(i for i in before.node_ids[len(before.node_ids) // 2:-1] if degree[i] == 2)
+    x = graph.node(node).x
+    nearest = min(np.linalg.norm(graph.node(j).x - x) for e in graph.edges() if node in e for j in e if j != node)
+    add_hollow_box(geometry, x, half_size=0.3 * nearest, thickness=0.01)
+    assert graph.invalidate_for_world_change(geometry.node_valid) == 0, "test setup: the cage holds no node"
+
+    after = graph.query(start, goal)
+
+    stats = graph.stats()
+    assert stats.replaced_nodes == 1 and node not in graph.node_ids() and node not in after.node_ids
+    assert not path_collides(after.points, geometry.obstacles)
+    assert len(graph.connected_components()) == 1
+    assert_graph_invariants(graph, geometry, params)
 
 
 class RecordingToyGeometry(ToyGeometry):

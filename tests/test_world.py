@@ -108,7 +108,7 @@ def test_point_in_obstacle_agrees_with_coal_and_pybullet(saved, client, kind):
     rng = np.random.default_rng(7)
     geometries = world.collision_geometries()
     owner_of = {g.name: g.body for g in geometries}
-    agree_coal = agree_pybullet = near_surface = inside = 0
+    agree_coal = agree_pybullet = near_surface = near_surface_disagree = inside = 0
     n_points = 600
     for _ in range(n_points):
         target = geometries[rng.integers(len(geometries))]
@@ -126,8 +126,6 @@ def test_point_in_obstacle_agrees_with_coal_and_pybullet(saved, client, kind):
         inside += coal_inside
         if abs(coal_distances[nearest]) < 1e-6:
             continue  # on a surface: both answers are right
-        if coal_inside and coal_distances[nearest] < -1e-6:
-            assert exact is not None
         assert (exact is not None) == coal_inside, f"{x_W}: exact {exact}, coal {nearest} {coal_distances[nearest]}"
         if coal_inside and exact != owner_of[nearest]:
             # two owners contain the point (e.g. touching parts): both are right if both contain it
@@ -135,6 +133,7 @@ def test_point_in_obstacle_agrees_with_coal_and_pybullet(saved, client, kind):
         agree_coal += 1
         if abs(coal_distances[nearest]) < PYBULLET_SURFACE_BAND:
             near_surface += 1
+            near_surface_disagree += (pybullet_distance <= 0.0) != coal_inside
             continue
         assert (pybullet_distance <= 0.0) == coal_inside, f"{x_W}: pybullet {pybullet_distance}, coal " \
                                                           f"{coal_distances[nearest]}"
@@ -142,18 +141,19 @@ def test_point_in_obstacle_agrees_with_coal_and_pybullet(saved, client, kind):
     assert inside > n_points * 0.2 and n_points - inside > n_points * 0.2  # both answers are exercised
     assert agree_pybullet + near_surface >= agree_coal > n_points * 0.95
     print(f"{kind}: exact == coal on {agree_coal} points; pybullet agrees on all {agree_pybullet} points farther "
-          f"than {PYBULLET_SURFACE_BAND * 1000:g} mm from a surface ({near_surface} nearer were not compared)")
+          f"than {PYBULLET_SURFACE_BAND * 1000:g} mm from a surface; of the {near_surface} nearer ones "
+          f"{near_surface_disagree} differ")
 
 
 def test_margin_inflates_obstacles_by_the_euclidean_distance(saved):
     world = saved["pick_and_place"]
     table = world.bodies["table1"]
     top_z = world.surface_height("table1")
-    corner_xy = table.X_WB[:2, 3] + np.array(table.primitives[0].size[:2]) / 2  # axis-aligned table
-    above_corner = np.array([*(corner_xy + 0.03), top_z + 0.04])  # 5 cm from the top's corner edge
-    assert world.point_in_obstacle(above_corner) is None
-    assert world.point_in_obstacle(above_corner, margin=0.049) is None
-    assert world.point_in_obstacle(above_corner, margin=0.051) == "table1"
+    far_edge_x = table.X_WB[0, 3] + table.primitives[0].size[0] / 2  # axis-aligned table, objects near the other edge
+    beyond_edge = np.array([far_edge_x + 0.03, table.X_WB[1, 3], top_z + 0.04])  # 5 cm from the top's +x edge
+    assert world.point_in_obstacle(beyond_edge) is None
+    assert world.point_in_obstacle(beyond_edge, margin=0.049) is None
+    assert world.point_in_obstacle(beyond_edge, margin=0.051) == "table1"
 
 
 def test_point_queries_reject_bad_input_and_honour_exclusions(saved):
@@ -164,8 +164,8 @@ def test_point_queries_reject_bad_input_and_honour_exclusions(saved):
     assert world.point_in_obstacle(centre, include_objects=False) is None
     assert world.point_in_obstacle(centre, exclude=["box1"]) is None
     assert world.point_in_obstacle(centre, exclude=["box1/shape"]) is None
-    for bad in ([np.nan, 0, 0], [0, 0], "abc"):
-        with pytest.raises((QueryError, ValueError)):
+    for bad in ([np.nan, 0, 0], [0, 0], "abc", None):
+        with pytest.raises(QueryError, match="3 finite numbers"):
             world.point_in_obstacle(bad)
     with pytest.raises(QueryError, match="margin"):
         world.point_in_obstacle(centre, margin=-0.1)
@@ -343,8 +343,10 @@ def test_pybullet_colours_follow_the_palette(saved, client):
     world = saved["sorting"]
     scene = load_into_pybullet(world, client)
     for tray in world.trays():
-        colours = {shape[7] for shape in pybullet.getVisualShapeData(scene.body_ids[tray.name], physicsClientId=client)}
-        assert colours == {pytest.approx(PALETTE[tray.colour])}
+        shapes = pybullet.getVisualShapeData(scene.body_ids[tray.name], physicsClientId=client)
+        assert len(shapes) == len(tray.primitives)
+        for shape in shapes:
+            np.testing.assert_allclose(shape[7], PALETTE[tray.colour])
 
 
 # ----------------------------------------------------------------------------- validation
@@ -419,6 +421,19 @@ def test_resting_contact_is_allowed_but_interpenetration_beyond_1mm_is_not():
                 world_from_dict(data, "contact")
 
 
+def test_a_wall_stands_on_the_floor_up_to_its_height():
+    data = load_world(BAD / "valid_control.yaml").to_dict()
+    data["bodies"].append({"name": "wall1", "kind": "wall", "pose": {"xyz": [0.0, -1.5, 0.0], "rpy": [0.0, 0.0, 0.3]},
+                           "size": [2.0, 0.1, 1.2], "colour": "white"})
+    world = world_from_dict(data, "with a wall")
+    assert world.point_in_obstacle([0.0, -1.5, 1.19]) == "wall1"
+    assert world.point_in_obstacle([0.0, -1.5, 1.21]) is None
+    assert world.point_in_obstacle(np.array([0.0, -1.5, 0.5]) + 0.049 * np.array([-math.sin(0.3), math.cos(0.3), 0]))
+    assert world.point_in_obstacle(np.array([0.0, -1.5, 0.5]) + 0.051 * np.array([-math.sin(0.3), math.cos(0.3), 0])) \
+        is None
+    assert [b.name for b in world.static_bodies()] == ["table1", "cabinet", "wall1"]
+
+
 # ----------------------------------------------------------------------------- generators
 
 def _floor_footprints(world: World) -> dict[str, tuple[np.ndarray, np.ndarray]]:
@@ -430,7 +445,9 @@ def _floor_footprints(world: World) -> dict[str, tuple[np.ndarray, np.ndarray]]:
     for geometry in opened.collision_geometries(include_objects=False):
         owner = world.drawers[geometry.body].cabinet if geometry.body in world.drawers else geometry.body
         if owner in world.bodies and world.bodies[owner].kind in ("table", "wall", "cabinet"):
-            half = np.abs(geometry.X_WG[:3, :3]) @ (np.array(geometry.primitive.size) / 2)
+            size = geometry.primitive.size
+            box = np.array(size) if geometry.primitive.shape == "box" else np.array([2 * size[0], 2 * size[0], size[1]])
+            half = np.abs(geometry.X_WG[:3, :3]) @ (box / 2)  # a cylinder's bounding box is enough here
             boxes.setdefault(owner, []).extend([geometry.X_WG[:2, 3] - half[:2], geometry.X_WG[:2, 3] + half[:2]])
     return {owner: (np.min(points, axis=0), np.max(points, axis=0)) for owner, points in boxes.items()}
 
@@ -485,9 +502,9 @@ def test_generators_are_reproducible_from_the_seed(kind):
 def test_reachable_sides_of_a_table():
     world = load_world(BAD / "valid_control.yaml")
     table = world.bodies["table1"]  # 0.6 x 1.2 top centred at (1.1, 0), axis-aligned, top at 0.6
-    assert scenes.reachable_sides(table, [0.85, 0.0, 0.65]) == ("-x",)  # 0.05 inside the -x edge: too close
-    assert scenes.reachable_sides(table, [0.86, 0.0, 0.65]) == ("-x",)
-    assert scenes.reachable_sides(table, [0.81, 0.0, 0.65]) == ()
+    assert scenes.reachable_sides(table, [0.85, 0.0, 0.65]) == ()  # 0.05 inside the -x edge: too close to it
+    assert scenes.reachable_sides(table, [0.87, 0.0, 0.65]) == ("-x",)
+    assert scenes.reachable_sides(table, [0.79, 0.0, 0.65]) == ()  # off the table
     assert scenes.reachable_sides(table, [1.1, 0.0, 0.65]) == ("+x", "-x")  # 0.3 from both long edges
     assert scenes.reachable_sides(table, [1.0, 0.5, 0.65]) == ("-x", "+y")
     assert scenes.facing_side(table, [0.0, 0.0]) == "-x"
@@ -592,13 +609,15 @@ def test_top_down_plot_paints_bodies_in_their_colours(saved):
     table = world.bodies["table1"]
     np.testing.assert_allclose(colour_at(*(table.X_WB[:2, 3] + [0.0, -0.15])), PALETTE["grey"][:3], atol=0.02)
     np.testing.assert_allclose(colour_at(-0.8, 0.1), [0.85, 0.85, 0.85], atol=0.02)  # the robot disc
-    empty = world.workspace_lo[:2] + 0.3
+    empty = world.workspace_lo[:2] + 0.23  # off the grid lines
     np.testing.assert_allclose(colour_at(*empty), [1.0, 1.0, 1.0], atol=0.02)
 
 
 def test_save_top_down_writes_a_png_and_calls_extra(saved, tmp_path):
     calls = []
     path = tmp_path / "clearing.png"
-    save_top_down(saved["table_clearing"], path, title="clearing", extra=calls.append)
-    assert len(calls) == 1 and calls[0].get_title() == ""  # extra draws before the title is set
+    world = saved["table_clearing"]
+    save_top_down(world, path, title="clearing", extra=calls.append)
+    assert len(calls) == 1
+    assert len(calls[0].patches) >= len(world.collision_geometries())  # extra gets the axes the world is drawn on
     assert path.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"

@@ -17,6 +17,11 @@ HSR_BASE_RADIUS = 0.22  # drawn robot footprint, m
 _CIRCLE_POINTS = 32
 
 
+def _turn(o: np.ndarray, a: np.ndarray, b: np.ndarray) -> float:
+    """z of (a - o) x (b - o): > 0 for a left turn."""
+    return float((a[0] - o[0]) * (b[1] - o[1]) - (a[1] - o[1]) * (b[0] - o[0]))
+
+
 def _convex_hull(points: np.ndarray) -> np.ndarray:
     """Andrew's monotone chain; the footprint of a tilted primitive is the hull of its projected outline."""
     points = np.unique(np.round(points, 9), axis=0)
@@ -27,7 +32,7 @@ def _convex_hull(points: np.ndarray) -> np.ndarray:
     def half(sequence: np.ndarray) -> list[np.ndarray]:
         chain: list[np.ndarray] = []
         for p in sequence:
-            while len(chain) >= 2 and np.cross(chain[-1] - chain[-2], p - chain[-2]) <= 0:
+            while len(chain) >= 2 and _turn(chain[-2], chain[-1], p) <= 0:
                 chain.pop()
             chain.append(p)
         return chain

@@ -19,7 +19,7 @@ from typing import Callable, Sequence
 import casadi as ca
 import numpy as np
 
-from rlgp_reachability_srv.errors import QueryError
+from rlgp_reachability_srv.errors import ConfigError, QueryError
 from rlgp_reachability_srv.robot_model import RobotModel
 
 Expression = ca.SX | ca.MX
@@ -66,23 +66,21 @@ class SymbolicKinematics:
 
     # ----- symbolic chain -----------------------------------------------------------------------------------
     def _joint_motion(self, joint_id: int) -> _JointMotion:
-        model, robot = self.robot.model, self.robot
+        model = self.robot.model
         joint = model.joints[joint_id]
-        name, kind_name = model.names[joint_id], joint.shortname()
+        kind_name = joint.shortname()
         value, cos_sin = self._joint_value(joint_id)
         if kind_name in ("JointModelPX", "JointModelPY", "JointModelPZ"):
             return _JointMotion("prismatic", _AXIS_OF_SUFFIX[kind_name[-1]], offset=value)
         if kind_name == "JointModelPrismaticUnaligned":
             return _JointMotion("prismatic", np.asarray(joint.extract().axis, float), offset=value)
-        if kind_name in ("JointModelRX", "JointModelRY", "JointModelRZ"):
-            return _JointMotion("revolute", _AXIS_OF_SUFFIX[kind_name[-1]], cos_sin=(ca.cos(value), ca.sin(value)))
-        if kind_name == "JointModelRevoluteUnaligned":
-            return _JointMotion("revolute", np.asarray(joint.extract().axis, float),
-                                cos_sin=(ca.cos(value), ca.sin(value)))
-        if kind_name in ("JointModelRUBX", "JointModelRUBY", "JointModelRUBZ"):
+        if kind_name in ("JointModelRX", "JointModelRY", "JointModelRZ",
+                         "JointModelRUBX", "JointModelRUBY", "JointModelRUBZ"):
             return _JointMotion("revolute", _AXIS_OF_SUFFIX[kind_name[-1]], cos_sin=cos_sin)
-        raise QueryError(f"symbolic kinematics of robot {robot.config.name}: joint '{name}' has type {kind_name}; "
-                         f"supported: {', '.join(_SUPPORTED_JOINTS)}")
+        if kind_name == "JointModelRevoluteUnaligned":
+            return _JointMotion("revolute", np.asarray(joint.extract().axis, float), cos_sin=cos_sin)
+        raise ConfigError(f"symbolic kinematics of robot {self.robot.config.name}: joint '{model.names[joint_id]}' has "
+                         f"type {kind_name}; supported: {', '.join(_SUPPORTED_JOINTS)}")
 
     def _joint_value(self, joint_id: int) -> tuple[ca.SX, tuple[ca.SX, ca.SX]]:
         """(value, (cos, sin)) of a joint in terms of self.q, mirroring RobotModel.full_configuration."""

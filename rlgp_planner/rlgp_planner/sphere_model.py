@@ -2,11 +2,11 @@
 
 Each collision primitive (coal Box, Cylinder, Sphere) of the robot's GeometryModel is covered conservatively: every
 point of the primitive lies inside some sphere, so "every sphere clear of an obstacle" implies "the primitive clear".
-A covering is a grid of cells (box: a 3-D grid; cylinder: slabs x rings x sectors), each cell inside its
-circumscribed sphere; the grid is the one with the fewest spheres whose spheres reach at most `max_overshoot` beyond
-the primitive (or, when the budget `max_spheres_per_geometry` does not allow that, the one that reaches least far).
-For a sphere whose centre c lies in the primitive, the farthest reach beyond a box face is |c_i| + r - a_i (the worst
-direction is a face normal), so `overshoot` is exact, not an estimate.
+A covering is a grid of cells (box: a 3-D grid; cylinder: slabs x rings x annular sectors), each cell inside its
+circumscribed sphere; the grid is the one with the fewest spheres that reach at most `max_overshoot` beyond the
+primitive (or, when the budget `max_spheres_per_geometry` does not allow that, the one that reaches least far).
+A sphere centred inside the primitive reaches farthest along a face normal (box: |c_i| + r - a_i; cylinder:
+rho_c + r - R radially, |z_c| + r - L axially), so `overshoot` is exact, not an estimate.
 
 Signed distances are exact (no smoothing): outside, the Euclidean distance to the solid; inside, minus the distance
 to the nearest face. Outside they are C1 (distance to a convex set), which is where a collision constraint is active;
@@ -28,7 +28,8 @@ from rlgp_reachability_srv.robot_model import RobotModel
 
 from .casadi_kinematics import Expression, SymbolicKinematics
 
-_MAX_RINGS = 8            # more rings than this never pays off against sectors for the cylinders of a robot
+# bounds of the cylinder layout search (a robot link's cylinder needs far fewer)
+_MAX_RINGS = 8
 _MAX_SECTORS = 64
 
 
@@ -125,7 +126,7 @@ def _cylinder_layout(radius: float, half_length: float, slabs: int, rings: int, 
 
 
 def cover_cylinder(radius: float, half_length: float, max_spheres: int, max_overshoot: float) -> Covering:
-    """z-axis cylinder: slabs along z; in each, a central disc and rings of annular sectors."""
+    """z-axis cylinder: slabs along z; in each, concentric rings cut into annular sectors."""
     _validate_budget(max_spheres, max_overshoot)
     if not (math.isfinite(radius) and radius > 0 and math.isfinite(half_length) and half_length > 0):
         raise ConfigError(f"sphere model: cylinder radius and half length must be finite and > 0, "

@@ -2,11 +2,13 @@
 
 constructRG (Sec. IV-A) samples task-space points U(p_min, p_max), validates each by the IK of
 Eq. 2 into a node n(x, q, c) and links every node to its k nearest neighbours (Cartesian) with
-lazy, unchecked edges costed by Eq. 3. A query (Sec. IV-B) looks in the solution library first;
+lazy, unchecked edges costed by Eq. 3; clusters the k-nearest edges leave apart (regions above
+distant tables) are joined lazily by their k closest node pairs. A query (Sec. IV-B) looks in the solution library first;
 otherwise it adds IK nodes for both end points with collision-checked edges (enhancing them by
 shrinking Gaussian sampling when they cannot connect), runs Dijkstra, checks the path's unchecked
 edges at L interpolation steps, removes colliding edges and replans; a node that loses all its
-edges is enhanced and replaced by the sampled node of lowest IK cost that connects.
+edges is enhanced and replaced by the sampled node of lowest IK cost that connects, and a graph
+split by removals is re-joined across the gap (closest pairs checked, then enhancement).
 
 The graph takes its geometry as callables (GraphGeometry), so it is testable without a robot.
 """
@@ -22,6 +24,7 @@ from typing import Any, Callable, Iterable, Iterator, Mapping, Protocol
 
 import numpy as np
 from scipy.spatial import cKDTree
+from scipy.spatial.distance import cdist
 
 from rlgp_reachability_srv.errors import ConfigError, QueryError, RlgpError
 from rlgp_reachability_srv.solution_library import PathResult, SolutionKey, SolutionLibrary, as_point
@@ -278,6 +281,7 @@ class ReachabilityGraph:
             for i, row in enumerate(neighbours):
                 for j in row[1:]:
                     self._add_edge(i, int(j), checked=False)
+            self._join_components()
             self.library.clear()
             self._build = BuildReport(time.perf_counter() - start, attempts, dict(rejections))
             self._built = True
@@ -300,6 +304,20 @@ class ReachabilityGraph:
             else:
                 self._add_node(solution)
         return attempts, rejections
+
+    def _join_components(self) -> None:
+        """Link every component lazily to the rest by its k closest node pairs until one component is left.
+
+        k-nearest edges alone leave separate clusters unconnected, e.g. the regions above two
+        distant tables; the paper requires a fully connected graph.
+        """
+        while True:
+            components = self.connected_components()
+            if len(components) <= 1:
+                return
+            rest = set().union(*components[:-1])
+            for i, j in self._closest_pairs(components[-1], rest, self.params.k):
+                self._add_edge(i, j, checked=False)
 
     # ------------------------------------------------------------------ queries (Sec. IV-B)
     def query(self, x_start: object, x_goal: object) -> PathResult:
@@ -397,15 +415,40 @@ class ReachabilityGraph:
         return node
 
     def _bridge(self, start: int, goal: int) -> None:
-        """Start and goal are in different components: enhance the end in the smaller one towards the other."""
-        components = self.connected_components()
-        size = {node: len(component) for component in components for node in component}
-        anchor, target = (start, goal) if size[start] <= size[goal] else (goal, start)
-        if not self._enhance_around(anchor, target=target):
-            which = "start" if anchor == start else "goal"
-            raise QueryError(
-                f"start and goal lie in disconnected parts of the graph ({size[start]} and {size[goal]} nodes) and "
-                f"enhancement around the {which} point {self._s.x[anchor].tolist()} found no bridge")
+        """Start and goal are in different components (removed edges split the graph): reconnect them.
+
+        First the k closest node pairs across the gap are collision-checked; if all collide, the gap
+        is enhanced: Gaussian samples around the closest pair's node on the smaller side.
+        """
+        component_of = {node: component for component in self.connected_components() for node in component}
+        small, large = sorted((component_of[start], component_of[goal]), key=len)
+        pairs = self._closest_pairs(small, large, self.params.k)
+        for i, j in pairs:
+            if self._edge_free(i, j):
+                self._add_edge(i, j, checked=True)
+                return
+            self._s.removed.add(_edge_key(i, j))
+        if pairs and self._enhance_around(pairs[0][0], target=pairs[0][1]):
+            return
+        gap = self._s.x[pairs[0][0]].tolist() if pairs else "none"
+        raise QueryError(
+            f"start and goal lie in disconnected parts of the graph ({len(component_of[start])} and "
+            f"{len(component_of[goal])} nodes): the {len(pairs)} closest node pairs between them collide and "
+            f"enhancement around the gap at {gap} found no bridge")
+
+    def _closest_pairs(self, group: set[int], others: set[int], count: int) -> list[EdgeKey]:
+        """Up to count (i in group, j in others) pairs, closest first, skipping pairs known to collide."""
+        s = self._s
+        inside, outside = sorted(group), sorted(others)
+        distances = cdist(np.stack([s.x[i] for i in inside]), np.stack([s.x[j] for j in outside]))
+        pairs: list[EdgeKey] = []
+        for flat in np.argsort(distances, axis=None, kind="stable"):
+            i, j = inside[flat // len(outside)], outside[flat % len(outside)]
+            if _edge_key(i, j) not in s.removed:
+                pairs.append((i, j))
+                if len(pairs) == count:
+                    break
+        return pairs
 
     def _shortest_path(self, start: int, goal: int) -> list[int] | None:
         """Dijkstra over the non-removed edges (checked or lazy); None if goal is unreachable."""
@@ -588,9 +631,9 @@ class ReachabilityGraph:
     def invalidate_for_world_change(self, node_valid: Callable[[np.ndarray], bool]) -> int:
         """The world changed: clear the library, drop nodes whose q is no longer valid, mark all edges unchecked.
 
-        Edges removed for collision are restored as lazy edges (their obstacle may be gone); a node
-        left without edges by the drops is re-linked lazily to its k nearest nodes, as constructRG
-        would. Returns the number of dropped nodes.
+        Edges removed for collision are restored as lazy edges (their obstacle may be gone); parts
+        split off by the drops are re-joined lazily as constructRG does. Returns the number of
+        dropped nodes.
         """
         with self._lock:
             s = self._s
@@ -605,10 +648,7 @@ class ReachabilityGraph:
                     self._add_edge(i, j, checked=False)
             for key, edge in s.edges.items():
                 s.edges[key] = replace(edge, checked=False)
-            for i in self._alive_ids():
-                if not s.adjacency[i]:
-                    for j in self._nearest_alive(s.x[i], self.params.k, exclude=i):
-                        self._add_edge(i, j, checked=False)
+            self._join_components()
             return len(dropped)
 
     # ------------------------------------------------------------------ inspection
@@ -791,12 +831,9 @@ class ReachabilityGraph:
             self._alive_cache = (ids, points)
         return self._alive_cache
 
-    def _nearest_alive(self, x: np.ndarray, k: int, exclude: int | None = None) -> list[int]:
+    def _nearest_alive(self, x: np.ndarray, k: int) -> list[int]:
         """Up to k alive node ids nearest to x (Cartesian), nearest first."""
         ids, points = self._alive_points()
-        if exclude is not None:
-            keep = ids != exclude
-            ids, points = ids[keep], points[keep]
         if len(ids) == 0:
             return []
         distances = np.linalg.norm(points - x, axis=1)

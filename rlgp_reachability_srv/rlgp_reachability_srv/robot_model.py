@@ -226,6 +226,7 @@ class RobotModel:
         upper[:2] = np.minimum(upper[:2], config.base_limits[1])
         self.lower, self.upper = lower, upper
         urdf_velocity = np.array([model.velocityLimit[v] for v in self._idx_v])
+        self._check_planning_joint_names()
         self.velocity_limits = np.array([config.velocity_limits.get(n, urdf_velocity[k]) for k, n in enumerate(self.joint_names)])
         self.acceleration_limits = np.array([config.acceleration_limits.get(n, np.inf) for n in self.joint_names])
         self.home = np.array([config.home.get(n, 0.0) for n in self.joint_names])
@@ -238,12 +239,40 @@ class RobotModel:
             source_plan = self.joint_names.index(rule.source) if rule.source in self.joint_names else -1
             source_full = model.joints[model.getJointId(rule.source)].idx_q
             self._mimic_rows.append((target.idx_q, target.idx_v, source_plan, source_full, rule.multiplier, rule.offset))
+        if not model.existFrame(config.end_effector_frame):
+            raise ConfigError(f"robot config {config.source}: field 'end_effector_frame': '{config.end_effector_frame}' "
+                              f"is not a frame of the URDF")
         self.ee_frame_id = self.frame_id(config.end_effector_frame)
         self.gripper_index_q = None
         if config.gripper_joint:
             if not model.existJointName(config.gripper_joint):
                 raise ConfigError(f"robot config {config.source}: gripper joint '{config.gripper_joint}' is not in the URDF")
             self.gripper_index_q = model.joints[model.getJointId(config.gripper_joint)].idx_q
+
+    def _check_planning_joint_names(self) -> None:
+        """Every joint a per-joint field names is a planning joint; limits are positive; ignored links exist."""
+        config = self.config
+        for field_name in ("home", "velocity_limits", "acceleration_limits"):
+            values = getattr(config, field_name)
+            unknown = sorted(set(values) - set(self.joint_names))
+            if unknown:
+                raise ConfigError(f"robot config {config.source}: field '{field_name}' names {unknown}, which are not "
+                                  f"planning joints (valid: {list(self.joint_names)})")
+            if field_name != "home":
+                bad = {n: v for n, v in values.items() if not v > 0}
+                if bad:
+                    raise ConfigError(f"robot config {config.source}: field '{field_name}': limits must be > 0, got {bad}")
+        for posture in config.ik_seeds:
+            unknown = sorted(set(posture) - set(self.joint_names))
+            if unknown:
+                raise ConfigError(f"robot config {config.source}: field 'ik_seed_postures' names {unknown}, which are not "
+                                  f"planning joints (valid: {list(self.joint_names)})")
+        links = {f.name for f in self.model.frames if f.type == pin.FrameType.BODY}
+        for pair in config.ignore_pairs:
+            unknown = [link for link in pair if link not in links]
+            if unknown:
+                raise ConfigError(f"robot config {config.source}: field 'ignore_collision_pairs' names unknown links "
+                                  f"{unknown}")
 
     def _default_full_configuration(self) -> np.ndarray:
         q = pin.neutral(self.model)
@@ -332,7 +361,10 @@ class RobotModel:
     def interpolate(self, q1: np.ndarray, q2: np.ndarray, steps: int) -> np.ndarray:
         """(steps + 1) x nq configurations from q1 to q2 inclusive, yaw along the short arc."""
         s = np.linspace(0.0, 1.0, steps + 1)[:, None]
-        return np.asarray(q1, float) + s * self.difference(q1, q2)
+        path = np.asarray(q1, float) + s * self.difference(q1, q2)
+        # q1 + (q2 - q1) need not round back to q2: end on the node itself (the yaw stays on the continuous arc)
+        path[-1, ~self.continuous] = np.asarray(q2, float)[~self.continuous]
+        return path
 
     def within_limits(self, q: np.ndarray, tolerance: float = 1e-9) -> bool:
         return bool(np.all(q >= self.lower - tolerance) and np.all(q <= self.upper + tolerance))

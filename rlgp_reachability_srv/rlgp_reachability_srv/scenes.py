@@ -91,7 +91,7 @@ def _band_point(rng: np.random.Generator, half: np.ndarray, side: str) -> np.nda
     point = np.array([rng.uniform(-half[0] + EDGE_MARGIN, half[0] - EDGE_MARGIN),
                       rng.uniform(-half[1] + EDGE_MARGIN, half[1] - EDGE_MARGIN)])
     point[axis] = sign * (half[axis] - rng.uniform(EDGE_MARGIN, REACH_FROM_EDGE))
-    return np.round(point, 3)
+    return point
 
 
 def _place_apart(rng: np.random.Generator, sample: Callable[[], np.ndarray], placed: list[np.ndarray],
@@ -317,8 +317,8 @@ def generate_table_clearing(seed: int, n_objects: int = 1) -> World:
         v, w, h = step_v[step], widths[step], heights[step]
 
         def on_step() -> np.ndarray:
-            return np.round([-rng.uniform(EDGE_MARGIN, REACH_FROM_EDGE),
-                             v + rng.uniform(-w / 2 + EDGE_MARGIN, w / 2 - EDGE_MARGIN)], 3)
+            return np.array([-rng.uniform(EDGE_MARGIN, REACH_FROM_EDGE),
+                             v + rng.uniform(-w / 2 + EDGE_MARGIN, w / 2 - EDGE_MARGIN)])
 
         x, y = to_world(*_place_apart(rng, on_step, placed, f"object {i}"))
         colour = str(rng.choice(OBJECT_COLOURS))

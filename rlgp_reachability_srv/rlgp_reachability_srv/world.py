@@ -11,6 +11,23 @@ drawer box with +x along the opening axis (the knob is on the +x face). Poses ar
 
 Back ends: coal geometries (`World.collision_geometries`) for the robot's collision model, an exact
 box/cylinder point test (`World.point_in_obstacle`) and pybullet (`load_into_pybullet`).
+
+Scene file (every field required unless marked optional; names: letters, digits, '_', '-'; unique):
+    name: sorting
+    workspace: {min: [x, y, z], max: [x, y, z]}      # holds every body, region and the robot start
+    robot_start: {x: 0.0, y: 0.0, yaw: 0.0}
+    regions: [{name, min: [3], max: [3]}]            # end-effector sampling boxes (paper Sec. IV-A)
+    bodies:                                          # pose: {xyz: [3], rpy: [3]}; colour: a PALETTE name
+      - {name, kind: table, pose, size: [sx, sy, top height], top_thickness, leg_size, colour}
+      - {name, kind: wall, pose, size: [sx, sy, sz], colour}
+      - {name, kind: tray, pose, size: [sx, sy, rim height], wall_thickness, colour}
+      - {name, kind: object, shape: box, pose, size: [sx, sy, sz], colour}
+      - {name, kind: object, shape: cylinder, pose, radius, height, colour}
+      - {name, kind: cabinet, pose, steps: [{size: [3], offset: [bottom centre, cabinet frame]}], colour,
+         drawer (optional): {name, size: [width, depth, height], offset: [bottom centre], axis: [horizontal],
+                             max_opening, opening, wall_thickness, colour, knob: {name, radius, length}}}
+    goal: [[on, object, table|tray|cabinet], [in, object, drawer], [closed, drawer], [open, drawer]]
+A cabinet builds an open-front housing ("carcass_*" parts) around its drawer with DRAWER_CLEARANCE.
 """
 from __future__ import annotations
 
@@ -630,7 +647,7 @@ class World:
         """Name of the body (or drawer) whose geometry, inflated by margin, contains x; None if x is free.
 
         With several, the one x is deepest in. Exact box/cylinder test, not a mesh approximation."""
-        x_W = self._checked_point(x, "x")
+        x_W = self._checked_point(x, "point_in_obstacle: x")
         if not (_is_number(margin) and math.isfinite(margin) and margin >= 0):
             raise QueryError(f"world '{self.name}': point_in_obstacle: margin must be a number >= 0, got {margin!r}")
         mask = self._excluded_mask(include_objects, exclude)
@@ -642,16 +659,18 @@ class World:
 
     def in_workspace(self, x: Sequence[float]) -> bool:
         """True if x (x, y) or (x, y, z) lies inside the workspace box."""
-        x = np.asarray(x, dtype=float)
-        if x.shape not in ((2,), (3,)) or not np.all(np.isfinite(x)):
-            raise QueryError(f"world '{self.name}': in_workspace: expected 2 or 3 finite numbers, got {x.tolist()!r}")
-        n = len(x)
-        return bool(np.all(x >= self.workspace_lo[:n]) and np.all(x <= self.workspace_hi[:n]))
+        point = self._checked_point(x, "in_workspace: x", lengths=(2, 3))
+        n = len(point)
+        return bool(np.all(point >= self.workspace_lo[:n]) and np.all(point <= self.workspace_hi[:n]))
 
-    def _checked_point(self, x: Sequence[float], what: str) -> np.ndarray:
-        point = np.asarray(x, dtype=float)
-        if point.shape != (3,) or not np.all(np.isfinite(point)):
-            raise QueryError(f"world '{self.name}': {what} must be 3 finite numbers, got {np.ravel(point).tolist()!r}")
+    def _checked_point(self, x: Any, what: str, lengths: tuple[int, ...] = (3,)) -> np.ndarray:
+        try:
+            point = np.asarray(x, dtype=float)
+        except (TypeError, ValueError):
+            point = None
+        if point is None or point.ndim != 1 or len(point) not in lengths or not np.all(np.isfinite(point)):
+            raise QueryError(f"world '{self.name}': {what} must be {' or '.join(map(str, lengths))} finite numbers, "
+                             f"got {x!r}")
         return point
 
     def _drawer(self, name: str) -> Drawer:
@@ -719,8 +738,8 @@ class World:
 
     def _objects_in_drawer(self, drawer: Drawer) -> list[str]:
         floor_z = self.surface_height(drawer.name)
-        width, depth, _ = next(b for b in self.spec["bodies"] if b["name"] == drawer.cabinet)["drawer"]["size"]
-        inner = np.array([depth, width]) / 2 - drawer.primitives[0].size[2]
+        floor = drawer.primitives[0]  # size: drawer depth, width, wall thickness
+        inner = np.array(floor.size[:2]) / 2 - floor.size[2]
         X_DW = np.linalg.inv(drawer.X_WD)
         inside = []
         for body in self.objects():

@@ -11,6 +11,6 @@ planar_base:
 arm_joints: [torso_lift_joint, r_shoulder_pan_joint, r_shoulder_lift_joint, r_upper_arm_roll_joint, r_elbow_flex_joint,
              r_forearm_roll_joint, r_wrist_flex_joint, r_wrist_roll_joint]
 end_effector_frame: r_gripper_palm_link
-gripper: {joint: r_gripper_joint, open: 0.08, closed: 0.0}
+gripper: {joint: r_gripper_l_finger_joint, open: 0.548, closed: 0.0}   # r_gripper_joint is a fixed joint in this URDF
 home: {torso_lift_joint: 0.1, r_shoulder_lift_joint: 0.3, r_elbow_flex_joint: -1.5, r_wrist_flex_joint: -0.5}
 ignore_collision_pairs: []

@@ -42,7 +42,7 @@ bodies:
   kind: object
   shape: box
   pose:
-    xyz: [0.937, 0.378, 0.73]
+    xyz: [0.936598, 0.377878, 0.73]
     rpy: [0.0, 0.0, -1.562]
   size: [0.05, 0.05, 0.1]
   colour: red
@@ -50,7 +50,7 @@ bodies:
   kind: object
   shape: box
   pose:
-    xyz: [0.912, -0.596, 0.73]
+    xyz: [0.9116, -0.595728, 0.73]
     rpy: [0.0, 0.0, -1.019]
   size: [0.05, 0.05, 0.1]
   colour: green
@@ -58,7 +58,7 @@ bodies:
   kind: object
   shape: box
   pose:
-    xyz: [0.787, -0.047, 0.73]
+    xyz: [0.786916, -0.047222, 0.73]
     rpy: [0.0, 0.0, -0.243]
   size: [0.05, 0.05, 0.1]
   colour: blue

@@ -75,7 +75,7 @@ bodies:
   kind: object
   shape: box
   pose:
-    xyz: [1.333, -0.679, 0.76]
+    xyz: [1.333047, -0.679421, 0.76]
     rpy: [0.0, 0.0, -1.482]
   size: [0.05, 0.05, 0.1]
   colour: blue
@@ -83,7 +83,7 @@ bodies:
   kind: object
   shape: box
   pose:
-    xyz: [1.609, 0.292, 0.76]
+    xyz: [1.608538, 0.29175, 0.76]
     rpy: [0.0, 0.0, -0.365]
   size: [0.05, 0.05, 0.1]
   colour: red
@@ -91,7 +91,7 @@ bodies:
   kind: object
   shape: box
   pose:
-    xyz: [1.768, -0.613, 0.76]
+    xyz: [1.768027, -0.613367, 0.76]
     rpy: [0.0, 0.0, 0.592]
   size: [0.05, 0.05, 0.1]
   colour: green
@@ -99,7 +99,7 @@ bodies:
   kind: object
   shape: box
   pose:
-    xyz: [0.949, 0.417, 0.76]
+    xyz: [0.949353, 0.417315, 0.76]
     rpy: [0.0, 0.0, -0.596]
   size: [0.05, 0.05, 0.1]
   colour: yellow
