@@ -8,7 +8,6 @@ import coal
 import numpy as np
 import pybullet
 import pytest
-import yaml
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
@@ -409,7 +408,7 @@ def test_unreadable_files_are_config_errors(tmp_path):
 
 
 def test_resting_contact_is_allowed_but_interpenetration_beyond_1mm_is_not():
-    data = yaml.safe_load((BAD / "valid_control.yaml").read_text().replace("[on,", "['on',"))
+    data = load_world(BAD / "valid_control.yaml").to_dict()
     box = next(b for b in data["bodies"] if b["name"] == "box1")
     resting_z = box["pose"]["xyz"][2]  # table top 0.6 + half the 0.1 m box
     for sink, accepted in ((0.0, True), (0.0009, True), (0.002, False)):
@@ -428,9 +427,9 @@ def test_a_wall_stands_on_the_floor_up_to_its_height():
     world = world_from_dict(data, "with a wall")
     assert world.point_in_obstacle([0.0, -1.5, 1.19]) == "wall1"
     assert world.point_in_obstacle([0.0, -1.5, 1.21]) is None
-    assert world.point_in_obstacle(np.array([0.0, -1.5, 0.5]) + 0.049 * np.array([-math.sin(0.3), math.cos(0.3), 0]))
-    assert world.point_in_obstacle(np.array([0.0, -1.5, 0.5]) + 0.051 * np.array([-math.sin(0.3), math.cos(0.3), 0])) \
-        is None
+    wall_normal = np.array([-math.sin(0.3), math.cos(0.3), 0.0])  # the yawed wall is 0.1 m thick
+    assert world.point_in_obstacle(np.array([0.0, -1.5, 0.5]) + 0.049 * wall_normal) == "wall1"
+    assert world.point_in_obstacle(np.array([0.0, -1.5, 0.5]) + 0.051 * wall_normal) is None
     assert [b.name for b in world.static_bodies()] == ["table1", "cabinet", "wall1"]
 
 

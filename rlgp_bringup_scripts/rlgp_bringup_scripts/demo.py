@@ -35,7 +35,7 @@ def grasp_point(world, name: str) -> np.ndarray:
     body = world.bodies[name]
     centre = body.X_WB[:3, 3].copy()
     if body.kind == "tray":
-        centre[2] = world.surface_height(name) + 0.08
+        centre[2] = world.surface_height(name) + 0.15
     return centre
 
 

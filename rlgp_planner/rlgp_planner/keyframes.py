@@ -17,6 +17,7 @@ program) are shared with level 3 (path_optimisation).
 """
 from __future__ import annotations
 
+import dataclasses
 import math
 import time
 from dataclasses import dataclass, field
@@ -498,7 +499,6 @@ class SwitchOptimiser:
         without one, WholeBodyIk provides it. `held` is what the hand carries before the first switch.
         """
         start = time.perf_counter()
-        robot = self.robot
         q_start = self._checked_q(q_start, "q_start")
         seeds = list(seeds) if seeds is not None else [None] * len(switches)
         if len(seeds) != len(switches):
@@ -508,16 +508,16 @@ class SwitchOptimiser:
         for index, switch in enumerate(switches):
             seed = None if seeds[index] is None else self._checked_q(seeds[index], f"seeds[{index}]")
             label = f"switch {index} ({switch.kind} {switch.object}" + (f" -> {switch.target})" if switch.target else ")")
-            problems = self._problems(world, switch, held, label, seed if seed is not None else q_previous)
-            outcome = self._solve_best(problems, seed, q_previous, rng)
+            try:
+                problems = self._problems(world, switch, held, label, seed if seed is not None else q_previous)
+                outcome = self._solve_best(switch, problems, seed, q_previous, rng)
+            except _Infeasible as failure:
+                outcome = str(failure)
             if isinstance(outcome, str):
                 return SwitchResult(False, tuple(keyframes), index, f"{label} is infeasible: {outcome}",
                                     time.perf_counter() - start)
-            keyframe = outcome
-            keyframe = Keyframe(switch, *keyframe[1:])
-            keyframes.append(keyframe)
-            world, held, q_previous = keyframe.world_after, keyframe.held, keyframe.q
-        del robot
+            keyframes.append(outcome)
+            world, held, q_previous = outcome.world_after, outcome.held, outcome.q
         return SwitchResult(True, tuple(keyframes), None, "", time.perf_counter() - start)
 
     # ----- input checks -----------------------------------------------------------------------------------
@@ -557,7 +557,7 @@ class SwitchOptimiser:
                 raise QueryError(f"{label}: a {kind} needs a target (a {'drawer' if kind == 'drop' else 'tray or table'})")
             if kind == "drop":
                 self._drawer(world, switch.target, label)
-            return [self._release_problem(world, held, switch.target, kind, label)]
+            return [self._release_problem(world, held, switch.target, kind, label, q_near)]
         if kind == "grasp_knob":
             drawer = self._drawer(world, switch.object, label)
             return [self._knob_problem(world, drawer, label)]
@@ -570,91 +570,85 @@ class SwitchOptimiser:
 
     # ----- grasp ------------------------------------------------------------------------------------------
     def _grasp_problem(self, world: World, body: Body, approach: str, label: str, q_near: np.ndarray) -> _SwitchProblem:
+        """Palm z along the approach (top: down; side: horizontal, away from the robot), the object centre `depth`
+        along it (between the fingers), the fingers closing across a face that fits the open gripper."""
         params, robot = self.params, self.robot
         item = next(g for g in world.collision_geometries() if g.body == body.name)
-        R_WO, c_WO = body.X_WB[:3, :3], body.X_WB[:3, 3]
-        geometry = item.geometry
+        geometry, R_WO, c_WO = item.geometry, body.X_WB[:3, :3], body.X_WB[:3, 3]
         up_index = int(np.argmax(np.abs(R_WO[2])))  # the object axis nearest to vertical
         up_axis_O = np.eye(3)[up_index] * np.sign(R_WO[2, up_index])
+        room = self._gap_open - 2 * params.finger_clearance
         if isinstance(geometry, coal.Box):
-            horizontal = [k for k in range(3) if k != up_index]
-            widths = {k: 2 * float(geometry.halfSide[k]) for k in horizontal}
-            fitting = [R_WO[:, k] for k in horizontal if widths[k] + 2 * params.finger_clearance <= self._gap_open]
-            width_of = lambda axes: min(widths[k] for k in horizontal
-                                        if widths[k] + 2 * params.finger_clearance <= self._gap_open)
-            footprint = np.array([[sx, sy] for sx in (-1, 1) for sy in (-1, 1)], float)
-            a, b = horizontal
-            footprint_O = (footprint[:, :1] * np.eye(3)[a] * geometry.halfSide[a]
-                           + footprint[:, 1:] * np.eye(3)[b] * geometry.halfSide[b])
+            a, b = (k for k in range(3) if k != up_index)
+            half = np.asarray(geometry.halfSide, float)
+            fits = {a: 2 * half[a] <= room, b: 2 * half[b] <= room}
+            # top: the fingers (palm y) close along a fitting axis; side: the palm z meets the face whose
+            # perpendicular horizontal axis fits
+            aligned_axes = [R_WO[:, k] for k, other in ((a, b), (b, a)) if fits[k if approach == "top" else other]]
+            footprint_O = np.array([sa * half[a] * np.eye(3)[a] + sb * half[b] * np.eye(3)[b]
+                                    for sa in (-1, 1) for sb in (-1, 1)])
             footprint_radius = 0.0
+            feasible = bool(aligned_axes)
         else:
-            width = 2 * float(geometry.radius)
-            fitting = [None] if width + 2 * params.finger_clearance <= self._gap_open else []
-            width_of = lambda axes: width
-            footprint_O, footprint_radius = np.zeros((0, 3)), float(geometry.radius)
+            aligned_axes, footprint_O, footprint_radius = [], np.zeros((0, 3)), float(geometry.radius)
+            feasible = 2 * float(geometry.radius) <= room
+        if not feasible:
+            raise _Infeasible(f"'{body.name}' is wider than the open gripper ({self._gap_open:.3f} m, "
+                              f"{params.finger_clearance} m clearance per side)")
         half_height = _half_extent(geometry, R_WO, E_Z)
-        base_to_object = c_WO[:2] - q_near[:2]
-        u = np.append(base_to_object / max(np.linalg.norm(base_to_object), 1e-9), 0.0)
-        direction = -E_Z if approach == "top" else u
-        extent = half_height if approach == "top" else max(_half_extent(geometry, R_WO, u),
-                                                            *(_half_extent(geometry, R_WO, R_WO[:, k])
-                                                              for k in range(3) if k != up_index))
+        towards = c_WO[:2] - q_near[:2]
+        u = np.append(towards / max(float(np.linalg.norm(towards)), 1e-9), 0.0)
+        if approach == "top":
+            direction, extent = -E_Z, half_height
+        else:
+            horizontal_axes = [R_WO[:, k] for k in range(3) if k != up_index]
+            direction, extent = u, max(_half_extent(geometry, R_WO, axis) for axis in horizontal_axes)
         depth = max(params.grasp_depth, extent + params.palm_clearance)
-        cos_tol = math.cos(params.approach_tolerance)
-        sin_tol = math.sin(params.approach_tolerance)
+        cos_tol, sin_tol = math.cos(params.approach_tolerance), math.sin(params.approach_tolerance)
 
         def pose_constraints(q, R_WE, p_WE):
             rows = [(p_WE + depth * R_WE[:, 2] - ca.DM(c_WO), 0.0, 0.0)]
             if approach == "top":
                 rows.append((ca.dot(R_WE[:, 2], ca.DM(-E_Z)), cos_tol, 1.0))
-                closing = R_WE[:, 1]
+                aligned = R_WE[:, 1]
             else:
-                rows.append((R_WE[2, 2], -sin_tol, sin_tol))             # palm z horizontal
-                rows.append((R_WE[2, 1], -sin_tol, sin_tol))             # fingers close horizontally
-                rows.append((ca.dot(R_WE[:, 2], ca.DM(u)), math.cos(params.side_cone), 1.0))
-                closing = R_WE[:, 2]  # the approach meets a face; the fingers then close across the other axis
-            if fitting and fitting[0] is not None:
-                if approach == "side" and isinstance(geometry, coal.Box):
-                    axes = [R_WO[:, k] for k in range(3) if k != up_index]
-                    faces = [axes[1 - i] for i, axis in enumerate(axes) if any(axis is f for f in fitting)]
-                    rows.append(_alignment(closing, faces, params.approach_tolerance))
-                else:
-                    rows.append(_alignment(closing, fitting, params.approach_tolerance))
+                rows += [(R_WE[2, 2], -sin_tol, sin_tol),  # palm z horizontal
+                         (R_WE[2, 1], -sin_tol, sin_tol),  # the fingers close horizontally
+                         (ca.dot(R_WE[:, 2], ca.DM(u)), math.cos(params.side_cone), 1.0)]
+                aligned = R_WE[:, 2]
+            if aligned_axes:
+                rows.append(_alignment(aligned, aligned_axes, params.approach_tolerance))
             return rows
 
         def finish(q):
             X_WE = robot.frame_pose(q)
-            X_EO = np.linalg.inv(X_WE) @ body.X_WB
-            closing_W = X_WE[:3, 1]
-            width = width_of(closing_W) if not isinstance(geometry, coal.Box) else \
-                2 * _half_extent(geometry, R_WO, closing_W)
-            held = Held(body.name, "object", approach, X_EO, gripper_for_gap(robot, width),
-                        ((body.name, geometry, np.linalg.inv(X_WE) @ item.X_WG),), (body.name,),
-                        up_axis_O, half_height, footprint_O, footprint_radius)
-            return held, world, approach, X_EO, X_WE[:3, 2].copy(), E_Z.copy()
+            X_EW = np.linalg.inv(X_WE)
+            width = 2 * _half_extent(geometry, R_WO, X_WE[:3, 1])  # across the fingers
+            held = Held(body.name, "object", approach, X_EW @ body.X_WB, gripper_for_gap(robot, width),
+                        ((body.name, geometry, X_EW @ item.X_WG),), (body.name,), up_axis_O, half_height,
+                        footprint_O, footprint_radius)
+            return held, world, approach, held.X_EO, X_WE[:3, 2].copy(), E_Z.copy()
 
         def check(q):
-            held, *_ = finish(q)
+            held = finish(q)[0]
             checker = PhaseScene(world, held).checker(robot)
-            return (checker.colliding_pairs(q, robot.config.gripper_open) + checker.colliding_pairs(q, held.gripper))
+            return checker.colliding_pairs(q, robot.config.gripper_open) + checker.colliding_pairs(q, held.gripper)
 
-        if not fitting:
-            def infeasible_constraints(q, R_WE, p_WE):
-                raise _Infeasible(f"'{body.name}' is wider than the open gripper ({self._gap_open:.3f} m with "
-                                  f"{params.finger_clearance} m clearance per side)")
-            pose_constraints = infeasible_constraints  # noqa: F811 - the grasp cannot exist
         return _SwitchProblem(f"{label}, {approach} grasp", world, (), PairRules(all_spheres=frozenset({body.name})),
                               robot.config.gripper_open, None, pose_constraints, c_WO - depth * direction, check,
                               finish)
 
     # ----- place / drop -----------------------------------------------------------------------------------
-    def _release_problem(self, world: World, held: Held, target: str, kind: str, label: str) -> _SwitchProblem:
+    def _release_problem(self, world: World, held: Held, target: str, kind: str, label: str,
+                         q_near: np.ndarray) -> _SwitchProblem:
+        """The held object (X_WO = X_WE(q) X_EO) upright on the target surface (place) or over the drawer floor
+        (drop), its footprint inside the region; the target itself is not an obstacle of the held object."""
         params, robot = self.params, self.robot
         X_WS, half = support_region(world, target)
         half_inner = half - params.support_margin - held.footprint_radius
         if np.any(half_inner <= 0):
-            raise _infeasible_problem(label, f"'{held.name}' does not fit on '{target}' (region half extents "
-                                             f"{np.round(half, 3).tolist()})")
+            raise _Infeasible(f"'{held.name}' does not fit on '{target}' (region half extents "
+                              f"{np.round(half, 3).tolist()})")
         surface = float(X_WS[2, 3])
         X_EO = held.X_EO
         tilt = params.upright_tolerance if kind == "place" else params.drop_tilt_tolerance
@@ -688,13 +682,14 @@ class SwitchOptimiser:
             released = PhaseScene(finish(q)[1], None).checker(robot).colliding_pairs(q, robot.config.gripper_open)
             return holding + released
 
-        target_point = X_WS[:3, 3] + E_Z * (0.5 * sum(bottom_range) - surface + held.half_height)
-        offset_W = _offset_in_world(held, self.robot)
-        return _SwitchProblem(f"{label}", world, held.bodies, PairRules(held=frozenset({target})), held.gripper, held,
-                              pose_constraints, target_point - offset_W, check, finish)
+        centre_target = X_WS[:3, 3] + E_Z * (0.5 * sum(bottom_range) - surface + held.half_height)
+        return _SwitchProblem(label, world, held.bodies, PairRules(held=frozenset({target})), held.gripper, held,
+                              pose_constraints, centre_target - _palm_to_object(held, centre_target, q_near), check,
+                              finish)
 
     # ----- drawers ----------------------------------------------------------------------------------------
     def _knob_problem(self, world: World, drawer, label: str) -> _SwitchProblem:
+        """Palm z against the drawer axis, the knob centre between the fingers, fingertips short of the front."""
         params, robot = self.params, self.robot
         knob = drawer.primitives[-1]
         radius, length = knob.size
@@ -704,7 +699,7 @@ class SwitchOptimiser:
                     params.fingertip_length + params.palm_clearance - length / 2)
         cos_tol = math.cos(params.approach_tolerance)
         if 2 * radius + 2 * params.finger_clearance > self._gap_open:
-            raise _infeasible_problem(label, f"the knob of '{drawer.name}' is wider than the open gripper")
+            raise _Infeasible(f"the knob of '{drawer.name}' is wider than the open gripper")
 
         def pose_constraints(q, R_WE, p_WE):
             return [(p_WE + depth * R_WE[:, 2] - ca.DM(knob_W), 0.0, 0.0),
@@ -735,6 +730,7 @@ class SwitchOptimiser:
         return Held(name, "drawer", "knob", X_EW @ drawer.X_WD, gripper, parts, (name,) + tuple(sorted(riders)))
 
     def _drawer_problem(self, world: World, held: Held, drawer, opening: float, label: str) -> _SwitchProblem:
+        """The hand where the knob is at the new opening, in the same orientation (the drawer moved with it)."""
         robot = self.robot
         world_after = world.with_drawer_opening(drawer.name, opening)
         X_WE_target = world_after.drawers[drawer.name].X_WD @ np.linalg.inv(held.X_EO)
@@ -759,27 +755,27 @@ class SwitchOptimiser:
                               pose_constraints, X_WE_target[:3, 3], check, finish)
 
     # ----- solving ----------------------------------------------------------------------------------------
-    def _solve_best(self, problems: list[_SwitchProblem], seed: np.ndarray | None, q_previous: np.ndarray,
-                    rng: np.random.Generator):
+    def _solve_best(self, switch: Switch, problems: list[_SwitchProblem], seed: np.ndarray | None,
+                    q_previous: np.ndarray, rng: np.random.Generator) -> Keyframe | str:
         """The cheapest feasible keyframe over the problem variants (e.g. top and side grasp), or why none is."""
-        best, reasons = None, []
+        best: Keyframe | None = None
+        reasons = []
+        start = time.perf_counter()
         for problem in problems:
-            start = time.perf_counter()
             try:
                 outcome = self._solve_problem(problem, seed, q_previous, rng)
             except _Infeasible as failure:
                 outcome = str(failure)
-            seconds = time.perf_counter() - start
             if isinstance(outcome, str):
                 reasons.append(f"{problem.label}: {outcome}")
                 continue
             q, cost = outcome
-            if best is None or cost < best[2]:
+            if best is None or cost < best.cost:
                 held, world_after, grasp, X_EO, approach_W, retreat_W = problem.finish(q)
-                best = (None, q, cost, held, world_after, grasp, X_EO, approach_W, retreat_W, seconds)
+                best = Keyframe(switch, q, cost, held, world_after, grasp, X_EO, approach_W, retreat_W, 0.0)
         if best is None:
             return "; ".join(reasons)
-        return best
+        return dataclasses.replace(best, seconds=time.perf_counter() - start)
 
     def _guesses(self, problem: _SwitchProblem, seed: np.ndarray | None, q_previous: np.ndarray,
                  rng: np.random.Generator) -> tuple[np.ndarray | None, list[np.ndarray], str]:
@@ -846,17 +842,7 @@ class SwitchOptimiser:
 
 
 class _Infeasible(Exception):
-    """A switch that cannot exist (caught and reported as infeasible, not raised to the caller)."""
-
-
-def _infeasible_problem(label: str, reason: str):
-    return _InfeasibleProblem(label, reason)
-
-
-class _InfeasibleProblem(_Infeasible):
-    def __init__(self, label: str, reason: str):
-        super().__init__(reason)
-        self.label = label
+    """A switch that cannot exist geometrically: reported in the SwitchResult, not raised to the caller."""
 
 
 def _alignment(v: ca.SX, axes: Sequence[np.ndarray], tolerance: float) -> tuple[ca.SX, float, float]:
@@ -886,12 +872,14 @@ def _settled_pose(X_WO: np.ndarray, held: Held, surface: float) -> np.ndarray:
     return settled
 
 
-def _offset_in_world(held: Held, robot: RobotModel) -> np.ndarray:
-    """Object centre minus palm position in the world at the grasp, for an upright carry (a top grasp's palm is
-    above the object, a side grasp's beside it): the IK target of a release keeps this offset."""
+def _palm_to_object(held: Held, centre_W: np.ndarray, q_near: np.ndarray) -> np.ndarray:
+    """Object centre minus palm position for an upright carry, to seed the IK of a release: a top grasp holds the
+    object below the palm, a side grasp beside it, on the far side from the robot."""
+    depth = float(np.linalg.norm(held.X_EO[:3, 3]))
     if held.grasp == "top":
-        return -E_Z * float(np.linalg.norm(held.X_EO[:3, 3]))
-    return np.zeros(3)
+        return -E_Z * depth
+    towards = centre_W[:2] - q_near[:2]
+    return np.append(towards / max(float(np.linalg.norm(towards)), 1e-9), 0.0) * depth
 
 
 def _unwrapped_near(robot: RobotModel, q: np.ndarray, reference: np.ndarray) -> np.ndarray:

@@ -422,7 +422,7 @@ class ReachabilityGraph:
         """
         component_of = {node: component for component in self.connected_components() for node in component}
         small, large = sorted((component_of[start], component_of[goal]), key=len)
-        pairs = self._closest_pairs(small, large, self.params.k)
+        pairs = self._closest_pairs(small, large, self.params.k ** 2)
         for i, j in pairs:
             if self._edge_free(i, j):
                 self._add_edge(i, j, checked=True)

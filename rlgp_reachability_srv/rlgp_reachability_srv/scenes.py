@@ -41,6 +41,10 @@ KNOB_LENGTH = 0.04
 TABLE_TOP = 0.05
 TABLE_LEG = 0.05
 REGION_CLEARANCE = (0.02, 0.35)  # m: sampled end-effector heights above a support surface
+# A thin layer at carrying height over the whole floor: graph nodes where the robot drives between furniture,
+# without which k-nearest edges between two sides of a table would all pass through it.
+TRANSIT_HEIGHT = (0.9, 0.95)
+TRANSIT_MARGIN = 0.3  # m kept from the workspace border
 SORTING_COLOURS = ("red", "green", "blue", "yellow")
 OBJECT_COLOURS = ("red", "green", "blue", "yellow", "orange", "purple")
 SIDES = ("+x", "-x", "+y", "-y")  # table edges, named by their outward normal in the table frame
@@ -150,6 +154,9 @@ def _finish(name: str, bodies: list[dict], regions: list[dict], goal: list[list[
     """Workspace = furniture bounds and the robot start grown by WORKSPACE_MARGIN, rounded out to 0.1 m."""
     lo = np.minimum(furniture_lo, -BASE_FOOTPRINT_RADIUS) - WORKSPACE_MARGIN
     hi = np.maximum(furniture_hi, BASE_FOOTPRINT_RADIUS) + WORKSPACE_MARGIN
+    regions = regions + [{"name": "transit",
+                          "min": [lo[0] + TRANSIT_MARGIN, lo[1] + TRANSIT_MARGIN, TRANSIT_HEIGHT[0]],
+                          "max": [hi[0] - TRANSIT_MARGIN, hi[1] - TRANSIT_MARGIN, TRANSIT_HEIGHT[1]]}]
     data = {
         "name": name,
         "workspace": {"min": [math.floor(lo[0] * 10) / 10, math.floor(lo[1] * 10) / 10, 0.0],

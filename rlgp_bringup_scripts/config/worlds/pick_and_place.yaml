@@ -11,6 +11,9 @@ regions:
 - name: above_tray
   min: [0.215, 1.707, 0.74]
   max: [0.485, 1.977, 1.07]
+- name: transit
+  min: [-1.035, -1.392, 0.9]
+  max: [1.94, 2.942, 0.95]
 bodies:
 - name: table1
   kind: table

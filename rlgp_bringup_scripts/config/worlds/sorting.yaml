@@ -20,6 +20,9 @@ regions:
 - name: above_tray_blue
   min: [1.8935, -2.147, 0.69]
   max: [2.1635, -1.877, 1.02]
+- name: transit
+  min: [-1.0, -3.112, 0.9]
+  max: [2.916, 1.648, 0.95]
 bodies:
 - name: table1
   kind: table

@@ -17,6 +17,9 @@ regions:
 - name: knob_path
   min: [0.759, -0.425, 0.305]
   max: [1.139, -0.325, 0.405]
+- name: transit
+  min: [-1.0, -1.26, 0.9]
+  max: [2.259, 1.26, 0.95]
 bodies:
 - name: cabinet
   kind: cabinet
