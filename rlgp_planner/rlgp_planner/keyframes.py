@@ -55,6 +55,8 @@ class KeyframeParams:
     support_margin: float = 0.01       # m, object footprint inside the support's inner region
     drop_height: tuple[float, float] = (0.02, 0.15)  # m, object bottom above the drawer floor
     collision_margin: float = 0.005    # m, sphere surface to obstacle
+    contact_tolerance: float = 1e-3    # m, interpenetration coal accepts as touching (as the world's layout check)
+    pre_distance: float = 0.1          # m, IK seeds also try the palm this far back along the approach
     reach_radius: float = 1.5          # m, obstacles farther than this from the seed's base are left out
     activation_distance: float = 0.3   # m, sphere-obstacle pairs nearer than this at a guess enter the NLP
     base_weight: float = 1.0           # per m^2 of base translation away from the seed
@@ -74,6 +76,7 @@ class KeyframeParams:
             if not (math.isfinite(value) and value > 0):
                 raise QueryError(f"KeyframeParams.{name} must be a finite number > 0, got {value!r}")
         for name in ("palm_clearance", "finger_clearance", "place_lift", "support_margin", "collision_margin",
+                     "contact_tolerance", "pre_distance",
                      "base_weight", "yaw_weight", "arm_weight", "posture_weight"):
             value = getattr(self, name)
             if not (math.isfinite(value) and value >= 0):
@@ -158,10 +161,13 @@ class PhaseScene:
     world: World
     held: Held | None
 
-    def checker(self, robot: RobotModel):
+    def checker(self, robot: RobotModel, contact_tolerance: float):
+        """coal checker of this scene; touching contact up to `contact_tolerance` (m) is no collision: a grasped
+        object still stands on its support."""
         exclude = self.held.bodies if self.held is not None else ()
         attached = self.held.parts if self.held is not None else ()
-        return robot.collision_checker(self.world.collision_geometries(exclude=exclude), attached=attached)
+        return robot.collision_checker(self.world.collision_geometries(exclude=exclude), attached=attached,
+                                       padding=-contact_tolerance)
 
     def gripper(self, robot: RobotModel) -> float:
         return self.held.gripper if self.held is not None else robot.config.gripper_open
@@ -472,6 +478,7 @@ class _SwitchProblem:
     held: Held | None             # held-object spheres
     pose_constraints: Callable[[ca.SX, ca.SX, ca.SX], list[tuple[ca.SX, object, object]]]
     palm_target: np.ndarray
+    approach_W: np.ndarray        # the palm comes in along this: IK seeds also try palm_target - pre_distance * it
     check: Callable[[np.ndarray], list[tuple[str, str]]]
     finish: Callable[[np.ndarray], tuple[Held | None, World, str | None, np.ndarray | None, np.ndarray, np.ndarray]]
 
@@ -573,6 +580,7 @@ class SwitchOptimiser:
         """Palm z along the approach (top: down; side: horizontal, away from the robot), the object centre `depth`
         along it (between the fingers), the fingers closing across a face that fits the open gripper."""
         params, robot = self.params, self.robot
+        tolerance = params.contact_tolerance
         item = next(g for g in world.collision_geometries() if g.body == body.name)
         geometry, R_WO, c_WO = item.geometry, body.X_WB[:3, :3], body.X_WB[:3, 3]
         up_index = int(np.argmax(np.abs(R_WO[2])))  # the object axis nearest to vertical
@@ -631,12 +639,12 @@ class SwitchOptimiser:
 
         def check(q):
             held = finish(q)[0]
-            checker = PhaseScene(world, held).checker(robot)
-            return checker.colliding_pairs(q, robot.config.gripper_open) + checker.colliding_pairs(q, held.gripper)
+            free = PhaseScene(world, None).checker(robot, tolerance).colliding_pairs(q, robot.config.gripper_open)
+            return free + PhaseScene(world, held).checker(robot, tolerance).colliding_pairs(q, held.gripper)
 
         return _SwitchProblem(f"{label}, {approach} grasp", world, (), PairRules(all_spheres=frozenset({body.name})),
-                              robot.config.gripper_open, None, pose_constraints, c_WO - depth * direction, check,
-                              finish)
+                              robot.config.gripper_open, None, pose_constraints, c_WO - depth * direction, direction,
+                              check, finish)
 
     # ----- place / drop -----------------------------------------------------------------------------------
     def _release_problem(self, world: World, held: Held, target: str, kind: str, label: str,
@@ -644,6 +652,7 @@ class SwitchOptimiser:
         """The held object (X_WO = X_WE(q) X_EO) upright on the target surface (place) or over the drawer floor
         (drop), its footprint inside the region; the target itself is not an obstacle of the held object."""
         params, robot = self.params, self.robot
+        tolerance = params.contact_tolerance
         X_WS, half = support_region(world, target)
         half_inner = half - params.support_margin - held.footprint_radius
         if np.any(half_inner <= 0):
@@ -678,19 +687,21 @@ class SwitchOptimiser:
             return None, world_after, None, None, -E_Z.copy(), -X_WE[:3, 2]
 
         def check(q):
-            holding = PhaseScene(world, held).checker(robot).colliding_pairs(q, held.gripper)
-            released = PhaseScene(finish(q)[1], None).checker(robot).colliding_pairs(q, robot.config.gripper_open)
+            holding = PhaseScene(world, held).checker(robot, tolerance).colliding_pairs(q, held.gripper)
+            released = PhaseScene(finish(q)[1], None).checker(robot, tolerance).colliding_pairs(
+                q, robot.config.gripper_open)
             return holding + released
 
         centre_target = X_WS[:3, 3] + E_Z * (0.5 * sum(bottom_range) - surface + held.half_height)
         return _SwitchProblem(label, world, held.bodies, PairRules(held=frozenset({target})), held.gripper, held,
-                              pose_constraints, centre_target - _palm_to_object(held, centre_target, q_near), check,
-                              finish)
+                              pose_constraints, centre_target - _palm_to_object(held, centre_target, q_near), -E_Z,
+                              check, finish)
 
     # ----- drawers ----------------------------------------------------------------------------------------
     def _knob_problem(self, world: World, drawer, label: str) -> _SwitchProblem:
         """Palm z against the drawer axis, the knob centre between the fingers, fingertips short of the front."""
         params, robot = self.params, self.robot
+        tolerance = params.contact_tolerance
         knob = drawer.primitives[-1]
         radius, length = knob.size
         knob_W = world.knob_position(drawer.name)
@@ -711,12 +722,12 @@ class SwitchOptimiser:
             return held, world, "knob", held.X_EO, X_WE[:3, 2].copy(), axis.copy()
 
         def check(q):
-            free = PhaseScene(world, None).checker(robot).colliding_pairs(q, robot.config.gripper_open)
-            held, *_ = finish(q)
-            return free + PhaseScene(world, held).checker(robot).colliding_pairs(q, held.gripper)
+            free = PhaseScene(world, None).checker(robot, tolerance).colliding_pairs(q, robot.config.gripper_open)
+            held = finish(q)[0]
+            return free + PhaseScene(world, held).checker(robot, tolerance).colliding_pairs(q, held.gripper)
 
         return _SwitchProblem(label, world, (), PairRules(hand=frozenset({drawer.name})), robot.config.gripper_open,
-                              None, pose_constraints, knob_W + depth * axis, check, finish)
+                              None, pose_constraints, knob_W + depth * axis, -axis, check, finish)
 
     def _held_drawer(self, world: World, name: str, X_WE: np.ndarray, gripper: float) -> Held:
         """The drawer and the objects resting in it, as parts riding on the hand."""
@@ -731,7 +742,7 @@ class SwitchOptimiser:
 
     def _drawer_problem(self, world: World, held: Held, drawer, opening: float, label: str) -> _SwitchProblem:
         """The hand where the knob is at the new opening, in the same orientation (the drawer moved with it)."""
-        robot = self.robot
+        robot, tolerance = self.robot, self.params.contact_tolerance
         world_after = world.with_drawer_opening(drawer.name, opening)
         X_WE_target = world_after.drawers[drawer.name].X_WD @ np.linalg.inv(held.X_EO)
 
@@ -748,11 +759,13 @@ class SwitchOptimiser:
         def check(q):
             X_WE = robot.frame_pose(q)
             moved = self._held_drawer(world_after, drawer.name, X_WE, held.gripper)
-            holding = PhaseScene(world_after, moved).checker(robot).colliding_pairs(q, held.gripper)
-            return holding + PhaseScene(world_after, None).checker(robot).colliding_pairs(q, robot.config.gripper_open)
+            holding = PhaseScene(world_after, moved).checker(robot, tolerance).colliding_pairs(q, held.gripper)
+            released = PhaseScene(world_after, None).checker(robot, tolerance).colliding_pairs(
+                q, robot.config.gripper_open)
+            return holding + released
 
         return _SwitchProblem(label, world_after, (), PairRules(hand=frozenset({drawer.name})), held.gripper, None,
-                              pose_constraints, X_WE_target[:3, 3], check, finish)
+                              pose_constraints, X_WE_target[:3, 3], -np.asarray(drawer.axis_W, float), check, finish)
 
     # ----- solving ----------------------------------------------------------------------------------------
     def _solve_best(self, switch: Switch, problems: list[_SwitchProblem], seed: np.ndarray | None,
@@ -787,7 +800,12 @@ class SwitchOptimiser:
             return problem.world.point_in_obstacle(x, exclude=problem.exclude)
 
         ik = WholeBodyIk(robot, checker, static_obstacle, self.ik_params)
-        result = ik.solve(problem.palm_target, rng, q_hint=seed if seed is not None else q_previous)
+        hint = seed if seed is not None else q_previous
+        # the palm at the switch often touches what it grasps; backed off along the approach it is free
+        for target in (problem.palm_target, problem.palm_target - self.params.pre_distance * problem.approach_W):
+            result = ik.solve(target, rng, q_hint=hint)
+            if result.ok:
+                break
         guesses = [g for g in (seed, result.q) if g is not None]
         reference = seed if seed is not None else result.q
         return reference, guesses, result.reason

@@ -47,6 +47,7 @@ class GraphParams:
     enhance_sigma: float = 0.15
     enhance_shrink: float = 0.6  # sigma of round r is enhance_sigma * enhance_shrink ** r
     max_replans: int = 200
+    bridge_pairs: int = 100  # closest node pairs checked across a gap before enhancing it
     max_sample_attempts: int = 20000
     seed: int = 0
     library_resolution: float = 1e-3
@@ -81,6 +82,7 @@ class GraphParams:
         real("enhance_sigma", 0.0, math.inf, low_open=True, high_open=True)
         real("enhance_shrink", 0.0, 1.0, low_open=True)
         integer("max_replans", 1)
+        integer("bridge_pairs", 1)
         integer("max_sample_attempts", 1)
         if self.max_sample_attempts < self.n_nodes:
             raise ConfigError(f"graph parameter max_sample_attempts ({self.max_sample_attempts}) must be >= "
@@ -417,12 +419,12 @@ class ReachabilityGraph:
     def _bridge(self, start: int, goal: int) -> None:
         """Start and goal are in different components (removed edges split the graph): reconnect them.
 
-        First the k closest node pairs across the gap are collision-checked; if all collide, the gap
-        is enhanced: Gaussian samples around the closest pair's node on the smaller side.
+        First the bridge_pairs closest node pairs across the gap are collision-checked; if all collide,
+        the gap is enhanced: Gaussian samples around the closest pair's node on the smaller side.
         """
         component_of = {node: component for component in self.connected_components() for node in component}
         small, large = sorted((component_of[start], component_of[goal]), key=len)
-        pairs = self._closest_pairs(small, large, self.params.k ** 2)
+        pairs = self._closest_pairs(small, large, self.params.bridge_pairs)
         for i, j in pairs:
             if self._edge_free(i, j):
                 self._add_edge(i, j, checked=True)

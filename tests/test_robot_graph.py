@@ -1,0 +1,99 @@
+"""The reachability graph on the real HSR model in a generated world, checked independently in pybullet."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from rlgp_reachability_srv.errors import QueryError
+from rlgp_reachability_srv.reachability_graph import GraphParams, ReachabilityGraph
+from rlgp_reachability_srv.robot_geometry import RobotGraphGeometry
+from rlgp_reachability_srv.robot_model import load_robot
+from rlgp_reachability_srv.world import load_into_pybullet, load_world
+
+from robot_helpers import CONTACT_TOLERANCE, HSRB_CONFIG, REPO, load_in_pybullet
+
+WORLD = REPO / "rlgp_bringup_scripts/config/worlds/sorting.yaml"
+
+
+@pytest.fixture(scope="module")
+def robot_world_graph():
+    robot, world = load_robot(HSRB_CONFIG), load_world(WORLD)
+    graph = ReachabilityGraph(RobotGraphGeometry(robot, world), GraphParams(n_nodes=120, seed=3))
+    graph.build()
+    return robot, world, graph
+
+
+def _static_pybullet_scene(robot, world, tmp_path):
+    simulated = load_in_pybullet(robot, tmp_path)
+    scene = load_into_pybullet(world, simulated.client)
+    static_ids = [body_id for name, body_id in scene.body_ids.items() if not world.bodies[name].movable]
+    return simulated, static_ids
+
+
+def test_every_node_is_within_ik_tolerance_and_collision_free(robot_world_graph):
+    robot, world, graph = robot_world_graph
+    geometry = graph.geometry
+    for node_id in graph.node_ids():
+        node = graph.node(node_id)
+        assert np.linalg.norm(robot.ee_position(node.q) - node.x) <= geometry.ik.params.position_tolerance
+        assert robot.within_limits(node.q)
+        assert not geometry.checker.in_collision(node.q)
+        assert world.point_in_obstacle(node.x, include_objects=False) is None
+
+
+def test_edge_costs_follow_eq3(robot_world_graph):
+    robot, _, graph = robot_world_graph
+    p = graph.params
+    for (i, j), edge in list(graph.edges().items())[:200]:
+        a, b = graph.node(i), graph.node(j)
+        expected = p.w_x * np.linalg.norm(a.x - b.x) + p.w_q * robot.distance(a.q, b.q) + p.w_c * (a.cost + b.cost)
+        assert edge.cost == pytest.approx(expected, rel=1e-9)
+
+
+def test_paths_between_the_tables_are_collision_free_in_pybullet(robot_world_graph, tmp_path):
+    robot, world, graph = robot_world_graph
+    objects = [body.X_WB[:3, 3] for body in world.objects()]
+    tray = world.trays()[0]
+    above_tray = tray.X_WB[:3, 3].copy()
+    above_tray[2] = world.surface_height(tray.name) + 0.15
+    simulated, static_ids = _static_pybullet_scene(robot, world, tmp_path)
+    try:
+        for goal in objects[:2]:
+            result = graph.query(above_tray, goal)
+            assert np.linalg.norm(robot.ee_position(result.configurations[-1]) - goal) < 3e-3
+            assert np.linalg.norm(robot.ee_position(result.configurations[0]) - above_tray) < 3e-3
+            checked = 0
+            for q1, q2 in zip(result.configurations[:-1], result.configurations[1:]):
+                # fine resolution: no joint moves more than 1 cm / 0.02 rad between two checks
+                steps = max(1, int(np.ceil(np.max(np.abs(robot.difference(q1, q2))) / 0.01)))
+                for q in robot.interpolate(q1, q2, steps):
+                    simulated.set_joints(robot.full_joint_values(q))
+                    assert simulated.world_distance(static_ids, 0.05) > -CONTACT_TOLERANCE, q
+                    checked += 1
+            assert checked > 10
+    finally:
+        simulated.close()
+
+
+def test_reversed_query_hits_the_library_and_returns_the_reversed_path(robot_world_graph):
+    _, world, graph = robot_world_graph
+    a, b = (body.X_WB[:3, 3] for body in world.objects()[:2])
+    forward = graph.query(a, b)
+    backward = graph.query(b, a)
+    assert backward.from_library
+    np.testing.assert_allclose(backward.configurations, forward.configurations[::-1])
+    assert backward.cost == forward.cost
+
+
+def test_bad_query_points_are_rejected_and_leave_the_graph_unchanged(robot_world_graph):
+    _, world, graph = robot_world_graph
+    before = graph.stats()
+    good = world.objects()[0].X_WB[:3, 3]
+    table = world.tables()[0]
+    inside_table = table.X_WB[:3, 3].copy()
+    inside_table[2] = world.surface_height(table.name) - 0.02
+    for bad, words in (([np.nan, 0.0, 0.8], "finite"), ([40.0, 0.0, 0.8], "workspace"), (inside_table, "inside")):
+        with pytest.raises(QueryError, match=words):
+            graph.query(bad, good)
+    after = graph.stats()
+    assert (after.nodes, after.edges, after.library_size) == (before.nodes, before.edges, before.library_size)
