@@ -33,10 +33,8 @@ setup(
     license='Apache-2.0',
     entry_points={
         'console_scripts': [
-            'sim_hsr = rlgp_bringup_scripts.sim_hsr_node:main',
-            'bringup = rlgp_bringup_scripts.bringup:main',
             'demo = rlgp_bringup_scripts.demo:main',
-            'scene_summary = rlgp_bringup_scripts.scene_summary:main',
+            'bench_reachability = rlgp_bringup_scripts.bench_reachability:main',
         ],
     },
 )

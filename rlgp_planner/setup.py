@@ -17,9 +17,7 @@ setup(
     description='R-LGP Logic-Geometric Programming planner and the planner and executor nodes.',
     license='Apache-2.0',
     entry_points={
-        'console_scripts': [
-            'planner_node = rlgp_planner.planner_node:main',
-            'executor_node = rlgp_planner.executor_node:main',
-        ],
+        # planner_node and executor_node join here when those nodes exist (issue: nodes + simulator)
+        'console_scripts': [],
     },
 )

@@ -117,11 +117,18 @@ def test_every_declared_dependency_is_provided_here(package: str) -> None:
                          f"AMENT_PREFIX_PATH nor a known pip/system key; {SETUP_HINT}")
 
 
-@pytest.mark.parametrize("package", PYTHON_PACKAGES)
+# rlgp_planner's planner and executor nodes are not written yet; it declares no executables until then
+EXECUTABLE_PACKAGES = ("rlgp_reachability_srv", "rlgp_bringup_scripts")
+
+
+@pytest.mark.parametrize("package", EXECUTABLE_PACKAGES)
 def test_console_scripts_are_installed_where_ros2_run_looks(package: str) -> None:
     scripts = console_scripts(package)
     assert scripts, f"{package} declares no executables"
-    for executable in scripts:
+    for executable, target in scripts.items():
+        module = target.split(":")[0]
+        assert (REPO / package / (module.replace(".", "/") + ".py")).is_file(), \
+            f"{package}: executable {executable} names module {module}, which does not exist"
         path = installed(package, "lib", package, executable)
         assert path.is_file(), f"{path} missing; {SETUP_HINT}"
         assert os.access(path, os.X_OK)

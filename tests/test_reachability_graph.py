@@ -19,7 +19,23 @@ PARAMS = GraphParams(n_nodes=150, k=8, interpolation_steps=50, seed=3)
 START = np.array([-0.8, -0.6, 0.5])
 GOAL_BEHIND_WALL = np.array([0.8, -0.6, 0.5])
 
+WORKSPACE_CENTRE = (WORKSPACE.lo + WORKSPACE.hi) / 2
+
 pytestmark = pytest.mark.timeout(60)
+
+
+class RecordingToyGeometry(ToyGeometry):
+    """Toy geometry that remembers every IK solution it hands out."""
+
+    def __init__(self, regions: list[Box]) -> None:
+        super().__init__(regions=regions)
+        self.solutions = []
+
+    def solve_ik(self, x, rng, q_hint=None):
+        solution = super().solve_ik(x, rng, q_hint)
+        if solution is not None:
+            self.solutions.append(solution)
+        return solution
 
 
 def built(geometry: ToyGeometry, params: GraphParams = PARAMS) -> ReachabilityGraph:
@@ -57,7 +73,7 @@ def graph_meaning(graph: ReachabilityGraph) -> tuple:
     """What a failed query must not change: nodes, edges with their flags, removed edges, library."""
     stats = graph.stats()
     return (graph.node_ids(), graph.edges(), graph.removed_edges(), stats.enhanced_nodes, stats.replaced_nodes,
-            stats.dropped_nodes, graph.library.entries().__len__(), [k for k, _ in graph.library.entries()])
+            stats.dropped_nodes, [key for key, _ in graph.library.entries()])
 
 
 def scipy_shortest_cost(graph: ReachabilityGraph, start: int, goal: int, checked_only: bool) -> float:
@@ -74,9 +90,10 @@ def scipy_shortest_cost(graph: ReachabilityGraph, start: int, goal: int, checked
 
 # ---------------------------------------------------------------------------------------- parameters
 @pytest.mark.parametrize("field, value", [
-    ("n_nodes", 1), ("k", 0), ("k", True), ("w_x", -1.0), ("w_q", float("nan")), ("w_c", float("inf")),
-    ("interpolation_steps", 0), ("enhance_rounds", 0), ("enhance_samples", 0), ("enhance_sigma", 0.0),
-    ("enhance_shrink", 1.5), ("enhance_shrink", 0.0), ("max_replans", 0), ("max_sample_attempts", 10),
+    ("n_nodes", 1), ("k", 0), ("k", True), ("attach_edges", 0), ("w_x", -1.0), ("w_q", float("nan")),
+    ("w_c", float("inf")), ("interpolation_steps", 0), ("bridge_pairs", 0), ("enhance_rounds", 0),
+    ("enhance_samples", 0), ("enhance_sigma", 0.0), ("enhance_shrink", 1.5), ("enhance_shrink", 0.0),
+    ("max_replans", 0), ("max_sample_attempts", 10),
     ("seed", -1), ("seed", 1.5), ("library_resolution", 0.0), ("library_resolution", -1e-3)])
 def test_params_out_of_range_raise_config_error_naming_the_field(field, value):
     with pytest.raises(ConfigError, match=field):
@@ -146,6 +163,32 @@ def test_distant_regions_are_joined_into_one_component_by_their_closest_pairs():
     assert len(graph.connected_components()) == 1 and not any(e.checked for e in graph.edges().values())
     result = graph.query((-0.8, 0.0, 0.7), (0.8, 0.0, 0.7))
     np.testing.assert_allclose(result.points[[0, -1]], [(-0.8, 0.0, 0.7), (0.8, 0.0, 0.7)])
+
+
+def two_rooms_with_a_window() -> ToyGeometry:
+    """Two regions split by a wall at x = 0 with a 12 cm square window at (y, z) = (0, 0.8)."""
+    geometry = ToyGeometry(regions=[Box.of((-0.6, -0.3, 0.5), (-0.05, 0.3, 1.1)),
+                                    Box.of((0.05, -0.3, 0.5), (0.6, 0.3, 1.1))])
+    w = 0.06
+    for lo, hi in [((-0.03, -1, 0.3), (0.03, -w, 1.2)), ((-0.03, w, 0.3), (0.03, 1, 1.2)),
+                   ((-0.03, -w, 0.3), (0.03, w, 0.8 - w)), ((-0.03, -w, 0.8 + w), (0.03, w, 1.2))]:
+        geometry.add_obstacle(lo, hi)
+    return geometry
+
+
+@pytest.mark.parametrize("bridge_pairs, seed, enhanced", [(100, 7, False), (6, 1, True)])
+def test_a_graph_split_by_removed_edges_is_rejoined_through_the_window(bridge_pairs, seed, enhanced):
+    geometry = two_rooms_with_a_window()
+    params = dataclasses.replace(PARAMS, n_nodes=120, k=6, seed=seed, enhance_samples=20, bridge_pairs=bridge_pairs)
+    graph = built(geometry, params)
+    joins = {e for e in graph.edges() if (graph.node(e[0]).x[0] > 0) != (graph.node(e[1]).x[0] > 0)}
+
+    result = graph.query((-0.5, 0.1, 0.6), (0.5, -0.1, 1.0))
+
+    assert joins <= graph.removed_edges(), "test setup: every lazy join edge hits the wall"
+    assert not path_collides(result.points, geometry.obstacles)
+    assert (graph.stats().enhanced_nodes > 0) == enhanced  # closest pairs suffice, or the gap is enhanced
+    assert len(graph.connected_components()) == 1
 
 
 def test_build_fails_clearly_when_the_regions_are_unreachable():
@@ -218,6 +261,20 @@ def test_same_point_query_is_one_configuration_at_zero_cost():
     assert at_node.cost == 0.0 and at_node.node_ids == (node,)
 
 
+def test_a_query_node_is_linked_to_its_nearest_free_neighbours_up_to_attach_edges():
+    geometry = table_world()
+    params = dataclasses.replace(PARAMS, attach_edges=3)
+    graph = built(geometry, params)
+    before = graph.node_ids()
+    result = graph.query(START, GOAL_BEHIND_WALL)
+    for end, point in ((result.node_ids[0], START), (result.node_ids[-1], GOAL_BEHIND_WALL)):
+        by_distance = sorted(before, key=lambda i: np.linalg.norm(graph.node(i).x - point))[:params.k]
+        free = [i for i in by_distance if not path_collides(np.stack([point, graph.node(i).x]), geometry.obstacles)]
+        linked = {j for e in graph.edges() if end in e for j in e if j != end}
+        assert linked == set(free[:params.attach_edges])
+        assert all(graph.edges()[(min(end, j), max(end, j))].checked for j in linked)
+
+
 def test_a_repeated_end_point_reuses_its_query_node():
     graph = built(table_world())
     first = graph.query(START, GOAL_BEHIND_WALL)
@@ -258,10 +315,13 @@ def test_a_goal_in_a_pocket_with_a_narrow_opening_is_connected_by_enhancement():
     graph = built(geometry, params)
     inside = [i for i in graph.node_ids() if np.all(np.abs(graph.node(i).x - pocket_centre) < 0.1)]
     assert not inside, "test setup: no graph node inside the pocket"
+    built_nodes = set(graph.node_ids())
 
     result = graph.query(START, pocket_centre)
 
-    assert graph.stats().enhanced_nodes > 0
+    added = set(graph.node_ids()) - built_nodes - {result.node_ids[0], result.node_ids[-1]}
+    assert graph.stats().enhanced_nodes == len(added) > 0
+    assert all(edge.checked for e, edge in graph.edges().items() if set(e) & added), "enhancement checks its edges"
     np.testing.assert_allclose(result.points[-1], pocket_centre)
     assert not path_collides(result.points, geometry.obstacles)
     assert_graph_invariants(graph, geometry, params)
@@ -299,9 +359,6 @@ def test_an_isolated_node_is_replaced_by_the_lowest_cost_connecting_sample():
     assert_graph_invariants(graph, geometry, params)
 
 
-WORKSPACE_CENTRE = (WORKSPACE.lo + WORKSPACE.hi) / 2
-
-
 def test_a_path_node_that_loses_all_its_edges_is_replaced_during_the_query():
     # In a thin corridor with k = 2 most nodes have exactly two edges, both on the end-to-end path.
     geometry = ToyGeometry(regions=[Box.of((-1.0, -0.1, 0.5), (1.0, 0.1, 0.7))])
@@ -323,20 +380,6 @@ def test_a_path_node_that_loses_all_its_edges_is_replaced_during_the_query():
     assert not path_collides(after.points, geometry.obstacles)
     assert len(graph.connected_components()) == 1
     assert_graph_invariants(graph, geometry, params)
-
-
-class RecordingToyGeometry(ToyGeometry):
-    """Toy geometry that remembers every IK solution it hands out."""
-
-    def __init__(self, regions: list[Box]) -> None:
-        super().__init__(regions=regions)
-        self.solutions = []
-
-    def solve_ik(self, x, rng, q_hint=None):
-        solution = super().solve_ik(x, rng, q_hint)
-        if solution is not None:
-            self.solutions.append(solution)
-        return solution
 
 
 def test_concurrent_queries_give_the_serial_answers_and_keep_the_graph_consistent():

@@ -4,6 +4,7 @@ from __future__ import annotations
 import json
 import math
 import os
+import signal
 import subprocess
 import sys
 import textwrap
@@ -71,13 +72,13 @@ def service_process(tmp_path_factory):
          "-p", "n_nodes:=80"],
         env=_env(), stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     yield process
-    process.terminate()
+    process.send_signal(signal.SIGINT)      # Ctrl-C: the node saves its graph and exits cleanly
     try:
-        output, _ = process.communicate(timeout=30)
+        output, _ = process.communicate(timeout=60)
     except subprocess.TimeoutExpired:
         process.kill()
         output, _ = process.communicate()
-    assert process.returncode in (0, -15), f"service exited with {process.returncode}:\n{output}"
+    assert process.returncode == 0, f"service exited with {process.returncode}:\n{output}"
     assert "Traceback" not in output, output
 
 

@@ -19,6 +19,7 @@ ROOT = Path(__file__).resolve().parents[1]
 DOMAIN_FILE = ROOT / "rlgp_bringup_scripts" / "config" / "tasks" / "domain.pddl"
 BAD_PDDL = Path(__file__).resolve().parent / "data" / "bad_pddl"
 EE_START = np.array([0.0, 0.0, 0.8])
+pytestmark = pytest.mark.timeout(60)  # a search that loses its finiteness must fail, not hang
 KNOB_PULL = np.array([-0.3, 0.0, 0.0])
 
 
@@ -235,6 +236,10 @@ def test_apply_follows_strips_semantics_and_refuses_an_inapplicable_action(domai
     assert pick.apply(problem.init) == {("holding", "can1"), ("closed", "drawer")}
     with pytest.raises(QueryError, match=r"drop\(can1, drawer\) is not applicable.*missing.*'open', 'drawer'"):
         by_name["drop(can1, drawer)"].apply(pick.apply(problem.init))
+    # An atom both deleted and added stays true (deletes first).
+    regrasp = GroundAction("pick", ("can1", "table1"), frozenset(), frozenset(), frozenset({("holding", "can1")}),
+                           frozenset({("holding", "can1"), ("handempty",)}), pick.switch)
+    assert regrasp.apply(problem.init) == {("holding", "can1"), ("on", "can1", "table1"), ("closed", "drawer")}
 
 
 def test_negative_preconditions_are_parsed_and_respected():

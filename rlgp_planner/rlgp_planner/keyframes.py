@@ -58,7 +58,7 @@ class KeyframeParams:
     contact_tolerance: float = 1e-3    # m, interpenetration coal accepts as touching (as the world's layout check)
     pre_distance: float = 0.1          # m, IK seeds also try the palm this far back along the approach
     reach_radius: float = 1.5          # m, obstacles farther than this from the seed's base are left out
-    activation_distance: float = 0.3   # m, sphere-obstacle pairs nearer than this at a guess enter the NLP
+    activation_distance: float = 0.15  # m, sphere-obstacle pairs nearer than this at a guess enter the NLP
     base_weight: float = 1.0           # per m^2 of base translation away from the seed
     yaw_weight: float = 0.3            # per rad^2
     arm_weight: float = 0.1            # per rad^2 (m^2): the arm adjusts before the base does
@@ -292,14 +292,17 @@ class SphereSet:
 @dataclass(frozen=True)
 class PairRules:
     """Sphere-obstacle pairs an NLP leaves out: contact the switch makes on purpose (fingers around the object,
-    the held object on its support), which the pose constraints or an approach line handle instead."""
-    all_spheres: frozenset[str] = frozenset()   # bodies no sphere is kept off
-    hand: frozenset[str] = frozenset()          # bodies the hand spheres may touch
-    held: frozenset[str] = frozenset()          # bodies the held object may touch
+    the held object on its support), which the pose constraints or an approach line handle instead.
+    Entries are body names or geometry names ('table/top')."""
+    all_spheres: frozenset[str] = frozenset()   # obstacles no sphere is kept off
+    hand: frozenset[str] = frozenset()          # obstacles the hand spheres may touch
+    held: frozenset[str] = frozenset()          # obstacles the held object may touch
 
-    def allowed(self, kind: str, body: str) -> bool:
-        return not (body in self.all_spheres or (kind == "hand" and body in self.hand)
-                    or (kind == "held" and body in self.held))
+    def allowed(self, kind: str, obstacle: Obstacle) -> bool:
+        def listed(names: frozenset[str]) -> bool:
+            return obstacle.body in names or obstacle.name in names
+        return not (listed(self.all_spheres) or (kind == "hand" and listed(self.hand))
+                    or (kind == "held" and listed(self.held)))
 
 
 def clearances(spheres: SphereSet, obstacles: Sequence[Obstacle], q: np.ndarray) -> np.ndarray:
@@ -315,8 +318,11 @@ def active_pairs(spheres: SphereSet, obstacles: Sequence[Obstacle], guesses: Seq
                  activation: float, rules: PairRules) -> set[tuple[int, int]]:
     """(obstacle, sphere) pairs that come nearer than `activation` at any guess and are not left out by the rules."""
     kinds = spheres.kinds
-    allowed = np.array([[rules.allowed(kind, o.body) for kind in kinds] for o in obstacles], dtype=bool).reshape(
-        len(obstacles), len(kinds))
+    allowed = np.ones((len(obstacles), len(kinds)), dtype=bool)
+    for j, obstacle in enumerate(obstacles):
+        for kind in ("hand", "body", "held"):
+            if not rules.allowed(kind, obstacle):
+                allowed[j, kinds == kind] = False
     near = np.zeros_like(allowed)
     for q in guesses:
         near |= clearances(spheres, obstacles, q) < activation
@@ -332,7 +338,7 @@ def collision_rows(spheres: SphereSet, obstacles: Sequence[Obstacle], centres: c
         indices = sorted(i for (k, i) in pairs if k == j)
         if indices:
             rows.append(ca.vec(obstacle.sd(centres[:, indices])) - ca.DM(radii[indices]))
-    return ca.vertcat(*rows) if rows else ca.SX(0, 1)
+    return ca.vertcat(*rows) if rows else type(centres)(0, 1)
 
 
 # ----------------------------------------------------------------------------------------------- the IPOPT program
@@ -350,14 +356,15 @@ class NlpSolution:
 class NlpProgram:
     """min f(x) s.t. lower <= g(x) <= upper, bounds on x: rows are collected, then built once and solved."""
 
-    def __init__(self, x: ca.SX):
+    def __init__(self, x: ca.SX | ca.MX):
         self.x = x
-        self._rows: list[ca.SX] = []
+        self._symbol = type(x)
+        self._rows: list[ca.SX | ca.MX] = []
         self._lower: list[np.ndarray] = []
         self._upper: list[np.ndarray] = []
 
     def constrain(self, expression, lower, upper) -> None:
-        expression = ca.vec(ca.SX(expression))
+        expression = ca.vec(self._symbol(expression))
         count = expression.numel()
         if count == 0:
             return
@@ -371,7 +378,7 @@ class NlpProgram:
 
     def solve(self, objective: ca.SX, x0: np.ndarray, lbx: np.ndarray, ubx: np.ndarray, *, max_cpu_time: float,
               hessian: str, tolerance: float, max_iter: int = 500) -> NlpSolution:
-        g = ca.vertcat(*self._rows) if self._rows else ca.SX(0, 1)
+        g = ca.vertcat(*self._rows) if self._rows else self._symbol(0, 1)
         lbg = np.concatenate(self._lower) if self._lower else np.zeros(0)
         ubg = np.concatenate(self._upper) if self._upper else np.zeros(0)
         options = {"print_time": False,
@@ -693,7 +700,10 @@ class SwitchOptimiser:
             return holding + released
 
         centre_target = X_WS[:3, 3] + E_Z * (0.5 * sum(bottom_range) - surface + held.half_height)
-        return _SwitchProblem(label, world, held.bodies, PairRules(held=frozenset({target})), held.gripper, held,
+        # the object stays above the surface, so nothing below it (the table under a tray) can touch it
+        below = frozenset(g.name for g in world.collision_geometries(exclude=held.bodies)
+                          if g.X_WG[2, 3] + _half_extent(g.geometry, g.X_WG[:3, :3], E_Z) <= surface + 1e-6)
+        return _SwitchProblem(label, world, held.bodies, PairRules(held=below | {target}), held.gripper, held,
                               pose_constraints, centre_target - _palm_to_object(held, centre_target, q_near), -E_Z,
                               check, finish)
 

@@ -19,10 +19,10 @@ from typing import Any, Callable
 
 import numpy as np
 
-from rlgp_reachability_srv.errors import RlgpError
-from rlgp_reachability_srv.reachability_graph import (BuildReport, GraphGeometry, GraphParams, GraphState,
+from .errors import RlgpError
+from .reachability_graph import (BuildReport, GraphGeometry, GraphParams, GraphState,
                                                       ReachabilityGraph, params_as_dict)
-from rlgp_reachability_srv.solution_library import PathResult, SolutionKey
+from .solution_library import PathResult, SolutionKey
 
 FORMAT_VERSION = 1
 _METADATA = "metadata"
@@ -150,7 +150,8 @@ def load(path: str | os.PathLike[str], geometry: GraphGeometry, params: GraphPar
         raise GraphStoreError(f"{path}: graph was built for another robot, world or parameters (fingerprint "
                               f"{metadata.get('fingerprint')!r}, expected {expected_fingerprint!r})")
     stored_params, wanted_params = metadata.get("params", {}), params_as_dict(params)
-    differing = sorted(k for k in set(stored_params) | set(wanted_params) if stored_params.get(k) != wanted_params.get(k))
+    differing = sorted(k for k in set(stored_params) | set(wanted_params)
+                       if stored_params.get(k) != wanted_params.get(k))
     if differing:
         raise GraphStoreError(f"{path}: graph was built with other parameters: " + ", ".join(
             f"{k} stored {stored_params.get(k)!r}, requested {wanted_params.get(k)!r}" for k in differing))

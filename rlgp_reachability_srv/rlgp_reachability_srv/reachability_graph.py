@@ -3,12 +3,14 @@
 constructRG (Sec. IV-A) samples task-space points U(p_min, p_max), validates each by the IK of
 Eq. 2 into a node n(x, q, c) and links every node to its k nearest neighbours (Cartesian) with
 lazy, unchecked edges costed by Eq. 3; clusters the k-nearest edges leave apart (regions above
-distant tables) are joined lazily by their k closest node pairs. A query (Sec. IV-B) looks in the solution library first;
-otherwise it adds IK nodes for both end points with collision-checked edges (enhancing them by
-shrinking Gaussian sampling when they cannot connect), runs Dijkstra, checks the path's unchecked
-edges at L interpolation steps, removes colliding edges and replans; a node that loses all its
-edges is enhanced and replaced by the sampled node of lowest IK cost that connects, and a graph
-split by removals is re-joined across the gap (closest pairs checked, then enhancement).
+distant tables) are joined lazily by their k closest node pairs.
+
+A query (Sec. IV-B) looks in the solution library first; otherwise it adds IK nodes for both end
+points with collision-checked edges (enhancing them by shrinking Gaussian sampling when they
+cannot connect), runs Dijkstra, checks the path's unchecked edges at L interpolation steps,
+removes colliding edges and replans. A node that loses all its edges is enhanced and replaced by
+the sampled node of lowest IK cost that connects; a graph split by removals is re-joined across
+the gap (closest node pairs checked, then enhancement there).
 
 The graph takes its geometry as callables (GraphGeometry), so it is testable without a robot.
 """
@@ -26,8 +28,8 @@ import numpy as np
 from scipy.spatial import cKDTree
 from scipy.spatial.distance import cdist
 
-from rlgp_reachability_srv.errors import ConfigError, QueryError, RlgpError
-from rlgp_reachability_srv.solution_library import PathResult, SolutionKey, SolutionLibrary, as_point
+from .errors import ConfigError, QueryError, RlgpError
+from .solution_library import PathResult, SolutionKey, SolutionLibrary, as_point
 
 EdgeKey = tuple[int, int]
 
@@ -38,6 +40,7 @@ class GraphParams:
 
     n_nodes: int = 200
     k: int = 10
+    attach_edges: int = 10  # a query node stops checking its k nearest once this many edges are free
     w_x: float = 1.0
     w_q: float = 0.3
     w_c: float = 1.0
@@ -72,6 +75,7 @@ class GraphParams:
 
         integer("n_nodes", 2)
         integer("k", 1)
+        integer("attach_edges", 1)
         for weight in ("w_x", "w_q", "w_c"):
             real(weight, 0.0, math.inf, low_open=False, high_open=True)
         if self.w_x + self.w_q + self.w_c <= 0.0:
@@ -212,7 +216,7 @@ class _Structure:
     q: list[np.ndarray] = field(default_factory=list)
     c: list[float] = field(default_factory=list)
     alive: list[bool] = field(default_factory=list)
-    adjacency: list[set[int]] = field(default_factory=list)
+    adjacency: list[dict[int, float]] = field(default_factory=list)  # neighbour -> edge cost, for the search
     edges: dict[EdgeKey, GraphEdge] = field(default_factory=dict)
     removed: set[EdgeKey] = field(default_factory=set)
     enhanced_nodes: int = 0
@@ -222,7 +226,7 @@ class _Structure:
     def copy(self) -> _Structure:
         # Node arrays and edges are immutable, so shallow copies of the containers suffice.
         return replace(self, x=list(self.x), q=list(self.q), c=list(self.c), alive=list(self.alive),
-                       adjacency=[set(s) for s in self.adjacency], edges=dict(self.edges),
+                       adjacency=[dict(a) for a in self.adjacency], edges=dict(self.edges),
                        removed=set(self.removed))
 
 
@@ -391,7 +395,11 @@ class ReachabilityGraph:
                          f"after max_replans={p.max_replans} replans")
 
     def _solve_endpoint(self, point: np.ndarray, name: str) -> IkSolution:
-        solution = self.geometry.solve_ik(point, self._rng, q_hint=self._nearest_configuration(point))
+        hint = self._nearest_configuration(point)
+        solution = self.geometry.solve_ik(point, self._rng, q_hint=hint)
+        if solution is None and hint is not None:
+            # A local IK can fail from the neighbour's configuration yet succeed from its own starts.
+            solution = self.geometry.solve_ik(point, self._rng, q_hint=None)
         if solution is None:
             raise QueryError(f"{name} point {point.tolist()}: unreachable (IK of Eq. 2 found no collision-free "
                              "configuration reaching it)")
@@ -405,9 +413,11 @@ class ReachabilityGraph:
         solution = self._solve_endpoint(point, name)
         neighbours = self._nearest_alive(solution.x, self.params.k)
         node = self._add_node(solution)
-        for other in neighbours:
+        for other in neighbours:  # nearest first
             if self._edge_free(node, other):
                 self._add_edge(node, other, checked=True)
+                if len(self._s.adjacency[node]) == self.params.attach_edges:
+                    break
         if not self._s.adjacency[node] and not self._enhance_around(node, target=None):
             p = self.params
             raise QueryError(
@@ -453,25 +463,37 @@ class ReachabilityGraph:
         return pairs
 
     def _shortest_path(self, start: int, goal: int) -> list[int] | None:
-        """Dijkstra over the non-removed edges (checked or lazy); None if goal is unreachable."""
-        s = self._s
+        """Shortest path over the non-removed edges (checked or lazy); None if goal is unreachable.
+
+        Dijkstra's answer, found faster by A* with h(n) = w_x |x_n - x_goal| + w_c (c_n + c_goal):
+        every edge costs at least w_x |x1 - x2| + w_c (c1 + c2), so h is consistent and the search
+        returns a shortest path, exploring only nodes that could lie on one.
+        """
+        s, p = self._s, self.params
+        ids, points = self._alive_points()
+        remaining = np.zeros(len(s.x))
+        remaining[ids] = p.w_x * np.linalg.norm(points - s.x[goal], axis=1) \
+            + p.w_c * (np.asarray(s.c)[ids] + s.c[goal])
+        remaining[goal] = 0.0
+        h = remaining.tolist()
         distance = {start: 0.0}
         previous: dict[int, int] = {}
         done: set[int] = set()
-        heap = [(0.0, start)]
+        heap = [(h[start], start)]
         while heap:
-            d, u = heapq.heappop(heap)
-            if u in done:
-                continue
+            _, u = heapq.heappop(heap)
             if u == goal:
                 break
+            if u in done:
+                continue
             done.add(u)
-            for v in s.adjacency[u]:
-                candidate = d + s.edges[_edge_key(u, v)].cost
+            d = distance[u]
+            for v, cost in s.adjacency[u].items():
+                candidate = d + cost
                 if candidate < distance.get(v, math.inf):
                     distance[v] = candidate
                     previous[v] = u
-                    heapq.heappush(heap, (candidate, v))
+                    heapq.heappush(heap, (candidate + h[v], v))
         if goal not in distance:
             return None
         path = [goal]
@@ -633,9 +655,9 @@ class ReachabilityGraph:
     def invalidate_for_world_change(self, node_valid: Callable[[np.ndarray], bool]) -> int:
         """The world changed: clear the library, drop nodes whose q is no longer valid, mark all edges unchecked.
 
-        Edges removed for collision are restored as lazy edges (their obstacle may be gone); parts
-        split off by the drops are re-joined lazily as constructRG does. Returns the number of
-        dropped nodes.
+        Pairs known to collide (removed edges, failed bridge pairs) become lazy edges again, as
+        their obstacle may be gone; parts split off by the drops are re-joined lazily as
+        constructRG does. Returns the number of dropped nodes.
         """
         with self._lock:
             s = self._s
@@ -743,13 +765,12 @@ class ReachabilityGraph:
             s.q.append(_frozen(q))
             s.c.append(float(c))
             s.alive.append(bool(alive))
-            s.adjacency.append(set())
+            s.adjacency.append({})
         for (i, j), cost, checked in zip(state.edge_pairs.tolist(), state.edge_costs, state.edge_checked):
             if not (s.alive[i] and s.alive[j]) or i == j:
                 raise ValueError(f"edge ({i}, {j}) joins a dropped node or a node to itself")
             s.edges[_edge_key(i, j)] = GraphEdge(float(cost), bool(checked))
-            s.adjacency[i].add(j)
-            s.adjacency[j].add(i)
+            s.adjacency[i][j] = s.adjacency[j][i] = float(cost)
         s.removed = {_edge_key(i, j) for i, j in state.removed_pairs.tolist()}
         s.enhanced_nodes, s.replaced_nodes, s.dropped_nodes = \
             state.enhanced_nodes, state.replaced_nodes, state.dropped_nodes
@@ -779,7 +800,7 @@ class ReachabilityGraph:
         s.q.append(_frozen(solution.q))
         s.c.append(float(solution.cost))
         s.alive.append(True)
-        s.adjacency.append(set())
+        s.adjacency.append({})
         self._alive_cache = None
         return len(s.x) - 1
 
@@ -803,17 +824,17 @@ class ReachabilityGraph:
             return
         existing = s.edges.get(key)
         if existing is None:
-            s.edges[key] = GraphEdge(self._edge_cost(i, j), checked)
-            s.adjacency[i].add(j)
-            s.adjacency[j].add(i)
+            cost = self._edge_cost(i, j)
+            s.edges[key] = GraphEdge(cost, checked)
+            s.adjacency[i][j] = s.adjacency[j][i] = cost
         elif checked and not existing.checked:
             s.edges[key] = replace(existing, checked=True)
 
     def _remove_edge(self, i: int, j: int) -> None:
         s = self._s
         del s.edges[_edge_key(i, j)]
-        s.adjacency[i].discard(j)
-        s.adjacency[j].discard(i)
+        del s.adjacency[i][j]
+        del s.adjacency[j][i]
 
     def _edge_free_q(self, q1: np.ndarray, q2: np.ndarray) -> bool:
         self._edge_checks += 1

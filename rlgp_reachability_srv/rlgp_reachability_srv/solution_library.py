@@ -14,7 +14,7 @@ from typing import Callable
 
 import numpy as np
 
-from rlgp_reachability_srv.errors import ConfigError, QueryError
+from .errors import ConfigError, QueryError
 
 PointKey = tuple[int, int, int]
 SolutionKey = tuple[PointKey, PointKey]
@@ -51,7 +51,8 @@ class PathResult:
                 f"PathResult needs configurations (n, nq) and points (n, 3); got {configurations.shape} "
                 f"and {points.shape}")
         if len(self.node_ids) != configurations.shape[0]:
-            raise ValueError(f"PathResult has {len(self.node_ids)} node ids for {configurations.shape[0]} configurations")
+            raise ValueError(
+                f"PathResult has {len(self.node_ids)} node ids for {configurations.shape[0]} configurations")
         object.__setattr__(self, "configurations", configurations)
         object.__setattr__(self, "points", points)
         object.__setattr__(self, "node_ids", tuple(int(i) for i in self.node_ids))
