@@ -376,11 +376,16 @@ class NlpProgram:
     def num_constraints(self) -> int:
         return int(sum(len(lower) for lower in self._lower))
 
-    def solve(self, objective: ca.SX, x0: np.ndarray, lbx: np.ndarray, ubx: np.ndarray, *, max_cpu_time: float,
-              hessian: str, tolerance: float, max_iter: int = 500) -> NlpSolution:
+    def stacked(self) -> tuple[ca.SX | ca.MX, np.ndarray, np.ndarray]:
+        """(g, lower, upper) of all rows so far."""
         g = ca.vertcat(*self._rows) if self._rows else self._symbol(0, 1)
         lbg = np.concatenate(self._lower) if self._lower else np.zeros(0)
         ubg = np.concatenate(self._upper) if self._upper else np.zeros(0)
+        return g, lbg, ubg
+
+    def solve(self, objective, x0: np.ndarray, lbx: np.ndarray, ubx: np.ndarray, *, max_cpu_time: float,
+              hessian: str, tolerance: float, max_iter: int = 500) -> NlpSolution:
+        g, lbg, ubg = self.stacked()
         options = {"print_time": False,
                    "ipopt": {"print_level": 0, "sb": "yes", "max_cpu_time": max_cpu_time, "max_iter": max_iter,
                              "hessian_approximation": hessian, "tol": 1e-6, "constr_viol_tol": tolerance / 10}}

@@ -35,8 +35,6 @@ from .keyframes import (CollisionModel, Keyframe, NlpProgram, PairRules, PhaseSc
 from .trajectory import Trajectory
 
 INITIALISATIONS = ("waypoints", "linear")
-import os
-SYMBOL = os.environ.get("SYM", "SX")
 
 
 @dataclass(frozen=True)
@@ -352,7 +350,7 @@ class PathOptimiser:
             for t in line.steps:
                 step_pairs[t] -= line.excluded
 
-        X = getattr(ca, SYMBOL).sym("q", robot.nq, T - 1)
+        X = ca.MX.sym("q", robot.nq, T - 1)
         Q = ca.horzcat(ca.DM(q_from), X, ca.DM(q_to))
         objective = self._smoothness(Q, dt)
         lower = np.tile(robot.lower, T - 1)
@@ -395,15 +393,17 @@ class PathOptimiser:
                                   f"{params.max_rounds} active-set rounds ({verification.pairs[:3]} at "
                                   f"t = {verification.time:.2f} s)")
 
-    def _smoothness(self, Q: ca.SX, dt: float) -> ca.SX:
+    def _smoothness(self, Q: ca.MX, dt: float) -> ca.MX:
         weights = ca.DM(self._weights)
         velocity = Q[:, 1:] - Q[:, :-1]
         acceleration = Q[:, 2:] - 2 * Q[:, 1:-1] + Q[:, :-2]
         return (ca.sum2(ca.sum1(weights * velocity ** 2)) / dt
                 + self.params.acceleration_weight * ca.sum2(ca.sum1(weights * acceleration ** 2)) / dt ** 3)
 
-    def _program(self, X: ca.SX, Q: ca.SX, dt: float, spheres: SphereSet, obstacles, step_pairs,
+    def _program(self, X: ca.MX, Q: ca.MX, dt: float, spheres: SphereSet, obstacles, step_pairs,
                  lines: list[_Line], drawer: _DrawerMotion | None) -> NlpProgram:
+        """Velocity limits on the MX path; each step's collision and line rows as one small SX function of q_t, so
+        CasADi differentiates 8-variable functions instead of one expression graph over the whole path."""
         robot, params = self.robot, self.params
         T = params.steps
         program = NlpProgram(ca.vec(X))
@@ -411,34 +411,38 @@ class PathOptimiser:
         for t in range(T):
             program.constrain(Q[:, t + 1] - Q[:, t], -step_limit, step_limit)
         for t in range(1, T):
-            q_t = Q[:, t]
-            program.constrain(collision_rows(spheres, obstacles, spheres.centres(q_t), step_pairs[t]),
-                              params.collision_margin, np.inf)
-        for line in lines:
-            if not line.distance:
-                continue
-            basis = _perpendicular_basis(line.direction)
-            for t in line.steps:
-                R_WE, p_WE = self.model.ee_pose(Q[:, t])
-                offset = p_WE - ca.DM(line.origin)
-                program.constrain(ca.mtimes(ca.DM(basis), offset), -line.tolerance, line.tolerance)
-                along = ca.dot(offset, ca.DM(line.direction))
-                program.constrain(along, line.distance if t == line.far_step else 0.0, np.inf)
-                program.constrain(ca.dot(R_WE[:, 2], ca.DM(line.palm_z)), math.cos(line.angle), 1.0)
-        if drawer is not None:
-            axis = drawer.end - drawer.start
-            length = float(np.linalg.norm(axis))
-            direction = axis / length if length > 1e-9 else np.array([1.0, 0.0, 0.0])
-            basis = _perpendicular_basis(direction)
-            for t in range(1, T):
-                R_WE, p_WE = self.model.ee_pose(Q[:, t])
-                offset = p_WE - ca.DM(drawer.start)
-                program.constrain(ca.mtimes(ca.DM(basis), offset), -drawer.tolerance, drawer.tolerance)
-                program.constrain(ca.dot(offset, ca.DM(direction)), 0.0, length)
-                error = ca.mtimes(ca.DM(drawer.R_WE.T), R_WE)
-                skew = 0.5 * ca.vertcat(error[2, 1] - error[1, 2], error[0, 2] - error[2, 0], error[1, 0] - error[0, 1])
-                program.constrain(skew, -drawer.angle, drawer.angle)
+            q = ca.SX.sym("q", robot.nq)
+            rows = NlpProgram(q)
+            rows.constrain(collision_rows(spheres, obstacles, spheres.centres(q), step_pairs[t]),
+                           params.collision_margin, np.inf)
+            for line in lines:
+                if line.distance and t in line.steps:
+                    self._line_rows(rows, q, line, t)
+            if drawer is not None:
+                self._drawer_rows(rows, q, drawer)
+            expression, lower, upper = rows.stacked()
+            if lower.size:
+                program.constrain(ca.Function(f"step{t}", [q], [expression])(Q[:, t]), lower, upper)
         return program
+
+    def _line_rows(self, rows: NlpProgram, q: ca.SX, line: _Line, t: int) -> None:
+        R_WE, p_WE = self.model.ee_pose(q)
+        offset = p_WE - ca.DM(line.origin)
+        rows.constrain(ca.mtimes(ca.DM(_perpendicular_basis(line.direction)), offset), -line.tolerance, line.tolerance)
+        rows.constrain(ca.dot(offset, ca.DM(line.direction)), line.distance if t == line.far_step else 0.0, np.inf)
+        rows.constrain(ca.dot(R_WE[:, 2], ca.DM(line.palm_z)), math.cos(line.angle), 1.0)
+
+    def _drawer_rows(self, rows: NlpProgram, q: ca.SX, drawer: _DrawerMotion) -> None:
+        axis = drawer.end - drawer.start
+        length = float(np.linalg.norm(axis))
+        direction = axis / length if length > 1e-9 else np.array([1.0, 0.0, 0.0])
+        R_WE, p_WE = self.model.ee_pose(q)
+        offset = p_WE - ca.DM(drawer.start)
+        rows.constrain(ca.mtimes(ca.DM(_perpendicular_basis(direction)), offset), -drawer.tolerance, drawer.tolerance)
+        rows.constrain(ca.dot(offset, ca.DM(direction)), 0.0, length)
+        error = ca.mtimes(ca.DM(drawer.R_WE.T), R_WE)
+        skew = 0.5 * ca.vertcat(error[2, 1] - error[1, 2], error[0, 2] - error[2, 0], error[1, 0] - error[0, 1])
+        rows.constrain(skew, -drawer.angle, drawer.angle)
 
     # ----- the trajectory ---------------------------------------------------------------------------------
     def _assemble(self, blocks: list[tuple[np.ndarray, float]], scenes: Sequence[PhaseScene]) -> Trajectory:
