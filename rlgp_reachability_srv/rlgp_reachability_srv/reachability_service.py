@@ -160,11 +160,11 @@ class ReachabilityService:
 def settings_from_parameters(robot_config: str, world_file: str, cache_dir: str, graph: dict, ik: dict | None = None,
                              padding: float = 0.0) -> ServiceSettings:
     """Settings from plain values (ROS parameters, CLI flags); unknown or bad graph parameters raise ConfigError."""
+    graph_params = GraphParams.from_mapping(graph, "reachability parameters")
     try:
-        graph_params = GraphParams(**graph)
         ik_params = IkParams(**(ik or {}))
     except TypeError as exc:
-        raise ConfigError(f"reachability parameters: {exc}") from exc
+        raise ConfigError(f"IK parameters: {exc}") from exc
     return ServiceSettings(Path(robot_config), Path(world_file) if world_file else None,
                            Path(cache_dir) if cache_dir else None, graph_params, ik_params, padding)
 
