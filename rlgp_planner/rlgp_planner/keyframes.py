@@ -26,11 +26,12 @@ from typing import Callable, Sequence
 import casadi as ca
 import coal
 import numpy as np
+import pinocchio as pin
 
 from rlgp_reachability_srv.errors import QueryError
 from rlgp_reachability_srv.ik import IkParams, WholeBodyIk
-from rlgp_reachability_srv.robot_model import RobotModel
-from rlgp_reachability_srv.world import Body, World, WorldGeometry
+from rlgp_reachability_srv.robot_model import MimicRule, RobotModel
+from rlgp_reachability_srv.world import Body, Drawer, World, WorldGeometry
 
 from .casadi_kinematics import SymbolicKinematics
 from .pddl_model import Switch
@@ -43,6 +44,7 @@ HELD_OBJECT_OVERSHOOT = 0.02     # m
 
 @dataclass(frozen=True)
 class KeyframeParams:
+    grasp_approaches: tuple[str, ...] = ("top", "side")  # tried in turn; the cheaper feasible grasp is kept
     grasp_depth: float = 0.08          # m, palm -> object centre along the approach (centre between the fingers)
     palm_clearance: float = 0.01       # m, palm face to the object (tall objects are grasped nearer the top)
     fingertip_length: float = 0.094    # m, fingertips along palm +z
@@ -83,9 +85,13 @@ class KeyframeParams:
                 raise QueryError(f"KeyframeParams.{name} must be a finite number >= 0, got {value!r}")
         low, high = self.drop_height
         if not (0 <= low < high):
-            raise QueryError(f"KeyframeParams.drop_height must be (low, high) with 0 <= low < high, got {self.drop_height}")
+            raise QueryError(f"KeyframeParams.drop_height must be (low, high) with 0 <= low < high, got "
+                             f"{self.drop_height}")
         if self.max_rounds < 1:
             raise QueryError(f"KeyframeParams.max_rounds must be >= 1, got {self.max_rounds}")
+        if not self.grasp_approaches or not set(self.grasp_approaches) <= {"top", "side"}:
+            raise QueryError(f"KeyframeParams.grasp_approaches must be a non-empty selection of 'top' and 'side', "
+                             f"got {self.grasp_approaches!r}")
         if self.hessian not in ("exact", "limited-memory"):
             raise QueryError(f"KeyframeParams.hessian must be 'exact' or 'limited-memory', got {self.hessian!r}")
 
@@ -98,7 +104,6 @@ class Obstacle:
     name: str
     body: str
     X_WG: np.ndarray
-    bounding_radius: float
     sd: ca.Function
 
     @classmethod
@@ -106,29 +111,31 @@ class Obstacle:
         p = ca.SX.sym("p", 3)
         geometry = item.geometry
         if isinstance(geometry, coal.Box):
-            half = np.asarray(geometry.halfSide, float)
-            expression, radius = sd_point_box(p, item.X_WG, half), float(np.linalg.norm(half))
-        elif isinstance(geometry, coal.Cylinder):
-            expression = sd_point_cylinder(p, item.X_WG, float(geometry.radius), float(geometry.halfLength))
-            radius = math.hypot(float(geometry.radius), float(geometry.halfLength))
+            expression = sd_point_box(p, item.X_WG, np.asarray(geometry.halfSide, float))
         else:
-            raise QueryError(f"obstacle '{item.name}': only coal Box and Cylinder world geometries are supported, got "
-                             f"{type(geometry).__name__}")
-        return cls(item.name, item.body, np.asarray(item.X_WG, float), radius, ca.Function("sd", [p], [expression]))
+            expression = sd_point_cylinder(p, item.X_WG, float(geometry.radius), float(geometry.halfLength))
+        return cls(item.name, item.body, np.asarray(item.X_WG, float), ca.Function("sd", [p], [expression]))
 
-    def distance_to_xy(self, xy: np.ndarray) -> float:
-        """Lower bound of the horizontal distance from a floor point to this obstacle."""
-        return float(np.linalg.norm(self.X_WG[:2, 3] - xy)) - self.bounding_radius
+
+def _bounding_radius(item: WorldGeometry) -> float:
+    geometry = item.geometry
+    if isinstance(geometry, coal.Box):
+        return float(np.linalg.norm(geometry.halfSide))
+    if isinstance(geometry, coal.Cylinder):
+        return math.hypot(float(geometry.radius), float(geometry.halfLength))
+    raise QueryError(f"obstacle '{item.name}': only coal Box and Cylinder world geometries are supported, got "
+                     f"{type(geometry).__name__}")
 
 
 def obstacles_near(world: World, base_xy: np.ndarray, reach: float, exclude: Sequence[str] = ()) -> list[Obstacle]:
-    """World geometries within `reach` of any of the base positions (rows of base_xy), minus excluded bodies."""
+    """World geometries within `reach` (horizontally) of any of the base positions (rows of base_xy), minus the
+    excluded bodies."""
     base_xy = np.atleast_2d(base_xy)
     result = []
     for item in world.collision_geometries(exclude=exclude):
-        obstacle = Obstacle.from_geometry(item)
-        if min(obstacle.distance_to_xy(xy) for xy in base_xy) <= reach:
-            result.append(obstacle)
+        gap = np.min(np.linalg.norm(base_xy - item.X_WG[:2, 3], axis=1)) - _bounding_radius(item)
+        if gap <= reach:
+            result.append(Obstacle.from_geometry(item))
     return result
 
 
@@ -175,11 +182,16 @@ class PhaseScene:
 
 # ----------------------------------------------------------------------------------------------- gripper geometry
 
-def _finger_rules(robot: RobotModel):
+def is_prismatic(robot: RobotModel, joint: str) -> bool:
     model = robot.model
+    kind = model.joints[model.getJointId(joint)].shortname()
+    return kind in ("JointModelPX", "JointModelPY", "JointModelPZ", "JointModelPrismaticUnaligned")
+
+
+def _finger_rules(robot: RobotModel) -> list[MimicRule]:
     return [rule for rule in robot.structure.mimics
-            if rule.source == robot.config.gripper_joint and model.existJointName(rule.joint)
-            and model.joints[model.getJointId(rule.joint)].shortname().startswith(("JointModelP", "JointModelPrismatic"))]
+            if rule.source == robot.config.gripper_joint and robot.model.existJointName(rule.joint)
+            and is_prismatic(robot, rule.joint)]
 
 
 def finger_gap(robot: RobotModel, gripper: float) -> float:
@@ -226,11 +238,11 @@ class CollisionModel:
 
     def __init__(self, robot: RobotModel, spheres: SphereModel | None = None):
         self.robot = robot
-        self.spheres = spheres if spheres is not None else SphereModel.from_robot(robot)
+        # 5 cm overshoot halves the sphere count of the default covering (most of it on the base and torso)
+        self.spheres = spheres if spheres is not None else SphereModel.from_robot(robot, 32, 0.05)
         self.radii = self.spheres.radii
         hand = hand_links(robot)
         self.is_hand = np.array([s.link in hand for s in self.spheres.spheres])
-        self.labels = tuple(s.link for s in self.spheres.spheres)
         self._kinematics: dict[float, tuple[SymbolicKinematics, ca.Function]] = {}
         self.ee_pose = self._cached(robot.config.gripper_open)[0].pose_function(robot.config.end_effector_frame)
 
@@ -274,10 +286,6 @@ class SphereSet:
     def kinds(self) -> np.ndarray:
         robot_kinds = np.where(self.model.is_hand, "hand", "body")
         return np.concatenate([robot_kinds, np.full(len(self.held_radii), "held")])
-
-    def label(self, index: int) -> str:
-        count = len(self.model.radii)
-        return self.model.labels[index] if index < count else f"held/{self.held_name}"
 
     def centres(self, q):
         """3 x n centres for q (numeric or symbolic)."""
@@ -470,11 +478,11 @@ class SwitchResult:
     reason: str
     seconds: float
 
-    def phase_scenes(self, world: World) -> list[PhaseScene]:
-        """Scene of each phase: phase k ends at keyframe k; the last scene follows the last switch."""
-        scenes = [PhaseScene(world, None)]
-        scenes += [PhaseScene(k.world_after, k.held) for k in self.keyframes]
-        return scenes
+
+def phase_scenes(world: World, keyframes: Sequence[Keyframe], held: Held | None = None) -> list[PhaseScene]:
+    """Scene of each phase: phase k ends at keyframe k (phase 0 starts in `world` holding `held`); one more scene
+    follows the last switch."""
+    return [PhaseScene(world, held)] + [PhaseScene(k.world_after, k.held) for k in keyframes]
 
 
 # ----------------------------------------------------------------------------------------------- switch problems
@@ -488,11 +496,13 @@ class _SwitchProblem:
     rules: PairRules
     gripper: float                # gripper value of the robot spheres
     held: Held | None             # held-object spheres
-    pose_constraints: Callable[[ca.SX, ca.SX, ca.SX], list[tuple[ca.SX, object, object]]]
+    pose_constraints: Callable[[ca.SX, ca.SX], list[tuple[ca.SX, object, object]]]  # (R_WE, p_WE) -> rows
     palm_target: np.ndarray
     approach_W: np.ndarray        # the palm comes in along this: IK seeds also try palm_target - pre_distance * it
     check: Callable[[np.ndarray], list[tuple[str, str]]]
     finish: Callable[[np.ndarray], tuple[Held | None, World, str | None, np.ndarray | None, np.ndarray, np.ndarray]]
+    # a guess made from the previous keyframe (a drawer moves the hand a few cm from where it grasped the knob)
+    from_previous: Callable[[np.ndarray], np.ndarray] | None = None
 
 
 class SwitchOptimiser:
@@ -526,7 +536,8 @@ class SwitchOptimiser:
         q_previous = q_start
         for index, switch in enumerate(switches):
             seed = None if seeds[index] is None else self._checked_q(seeds[index], f"seeds[{index}]")
-            label = f"switch {index} ({switch.kind} {switch.object}" + (f" -> {switch.target})" if switch.target else ")")
+            target = f" -> {switch.target}" if switch.target else ""
+            label = f"switch {index} ({switch.kind} {switch.object}{target})"
             try:
                 problems = self._problems(world, switch, held, label, seed if seed is not None else q_previous)
                 outcome = self._solve_best(switch, problems, seed, q_previous, rng)
@@ -553,15 +564,17 @@ class SwitchOptimiser:
                              f"{[b.name for b in world.objects()]}")
         return world.bodies[name]
 
-    def _drawer(self, world: World, name: str, label: str):
+    def _drawer(self, world: World, name: str, label: str) -> Drawer:
         if name not in world.drawers:
-            raise QueryError(f"{label}: '{name}' is not a drawer of world '{world.name}'; drawers: {list(world.drawers)}")
+            raise QueryError(f"{label}: '{name}' is not a drawer of world '{world.name}'; drawers: "
+                             f"{list(world.drawers)}")
         return world.drawers[name]
 
     # ----- dispatch ---------------------------------------------------------------------------------------
     def _problems(self, world: World, switch: Switch, held: Held | None, label: str,
                   q_near: np.ndarray) -> list[_SwitchProblem]:
         kind = switch.kind
+        approaches = self.params.grasp_approaches
         if kind in ("grasp", "grasp_knob") and held is not None:
             raise QueryError(f"{label}: the hand already holds '{held.name}'; a grasp needs an empty hand")
         if kind in ("place", "drop", "open_drawer", "close_drawer"):
@@ -570,10 +583,11 @@ class SwitchOptimiser:
                 raise QueryError(f"{label}: needs '{switch.object}' in the hand, but the hand holds {holding}")
         if kind == "grasp":
             body = self._object(world, switch.object, label)
-            return [self._grasp_problem(world, body, approach, label, q_near) for approach in ("top", "side")]
+            return [self._grasp_problem(world, body, approach, label, q_near) for approach in approaches]
         if kind in ("place", "drop"):
             if switch.target is None:
-                raise QueryError(f"{label}: a {kind} needs a target (a {'drawer' if kind == 'drop' else 'tray or table'})")
+                wanted = "a drawer" if kind == "drop" else "a tray or table"
+                raise QueryError(f"{label}: a {kind} needs a target ({wanted})")
             if kind == "drop":
                 self._drawer(world, switch.target, label)
             return [self._release_problem(world, held, switch.target, kind, label, q_near)]
@@ -626,7 +640,7 @@ class SwitchOptimiser:
         depth = max(params.grasp_depth, extent + params.palm_clearance)
         cos_tol, sin_tol = math.cos(params.approach_tolerance), math.sin(params.approach_tolerance)
 
-        def pose_constraints(q, R_WE, p_WE):
+        def pose_constraints(R_WE, p_WE):
             rows = [(p_WE + depth * R_WE[:, 2] - ca.DM(c_WO), 0.0, 0.0)]
             if approach == "top":
                 rows.append((ca.dot(R_WE[:, 2], ca.DM(-E_Z)), cos_tol, 1.0))
@@ -679,7 +693,7 @@ class SwitchOptimiser:
             bottom_range = (surface + params.drop_height[0], surface + params.drop_height[1])
         R_SW = X_WS[:3, :3].T
 
-        def pose_constraints(q, R_WE, p_WE):
+        def pose_constraints(R_WE, p_WE):
             R_WO = ca.mtimes(R_WE, ca.DM(X_EO[:3, :3]))
             p_WO = p_WE + ca.mtimes(R_WE, ca.DM(X_EO[:3, 3]))
             rows = [(ca.dot(ca.mtimes(R_WO, ca.DM(held.up_axis_O)), ca.DM(E_Z)), math.cos(tilt), 1.0),
@@ -713,7 +727,7 @@ class SwitchOptimiser:
                               check, finish)
 
     # ----- drawers ----------------------------------------------------------------------------------------
-    def _knob_problem(self, world: World, drawer, label: str) -> _SwitchProblem:
+    def _knob_problem(self, world: World, drawer: Drawer, label: str) -> _SwitchProblem:
         """Palm z against the drawer axis, the knob centre between the fingers, fingertips short of the front."""
         params, robot = self.params, self.robot
         tolerance = params.contact_tolerance
@@ -727,7 +741,7 @@ class SwitchOptimiser:
         if 2 * radius + 2 * params.finger_clearance > self._gap_open:
             raise _Infeasible(f"the knob of '{drawer.name}' is wider than the open gripper")
 
-        def pose_constraints(q, R_WE, p_WE):
+        def pose_constraints(R_WE, p_WE):
             return [(p_WE + depth * R_WE[:, 2] - ca.DM(knob_W), 0.0, 0.0),
                     (ca.dot(R_WE[:, 2], ca.DM(-axis)), cos_tol, 1.0)]
 
@@ -755,13 +769,13 @@ class SwitchOptimiser:
                       if g.body == name or g.body in riders)
         return Held(name, "drawer", "knob", X_EW @ drawer.X_WD, gripper, parts, (name,) + tuple(sorted(riders)))
 
-    def _drawer_problem(self, world: World, held: Held, drawer, opening: float, label: str) -> _SwitchProblem:
+    def _drawer_problem(self, world: World, held: Held, drawer: Drawer, opening: float, label: str) -> _SwitchProblem:
         """The hand where the knob is at the new opening, in the same orientation (the drawer moved with it)."""
         robot, tolerance = self.robot, self.params.contact_tolerance
         world_after = world.with_drawer_opening(drawer.name, opening)
         X_WE_target = world_after.drawers[drawer.name].X_WD @ np.linalg.inv(held.X_EO)
 
-        def pose_constraints(q, R_WE, p_WE):
+        def pose_constraints(R_WE, p_WE):
             error = ca.mtimes(ca.DM(X_WE_target[:3, :3].T), R_WE)
             skew = ca.vertcat(error[2, 1] - error[1, 2], error[0, 2] - error[2, 0], error[1, 0] - error[0, 1])
             return [(p_WE - ca.DM(X_WE_target[:3, 3]), 0.0, 0.0), (skew, 0.0, 0.0),
@@ -780,7 +794,9 @@ class SwitchOptimiser:
             return holding + released
 
         return _SwitchProblem(label, world_after, (), PairRules(hand=frozenset({drawer.name})), held.gripper, None,
-                              pose_constraints, X_WE_target[:3, 3], -np.asarray(drawer.axis_W, float), check, finish)
+                              pose_constraints, X_WE_target[:3, 3], -np.asarray(drawer.axis_W, float), check, finish,
+                              from_previous=lambda q: displaced_configuration(
+                                  robot, q, X_WE_target[:3, 3] - robot.frame_pose(q)[:3, 3]))
 
     # ----- solving ----------------------------------------------------------------------------------------
     def _solve_best(self, switch: Switch, problems: list[_SwitchProblem], seed: np.ndarray | None,
@@ -816,14 +832,18 @@ class SwitchOptimiser:
 
         ik = WholeBodyIk(robot, checker, static_obstacle, self.ik_params)
         hint = seed if seed is not None else q_previous
-        # the palm at the switch often touches what it grasps; backed off along the approach it is free
+        # IPOPT's answer depends on its start: IK at the palm target and backed off along the approach (where the
+        # palm is free of what it grasps) give two different starts
+        solutions, reasons = [], []
         for target in (problem.palm_target, problem.palm_target - self.params.pre_distance * problem.approach_W):
             result = ik.solve(target, rng, q_hint=hint)
             if result.ok:
-                break
-        guesses = [g for g in (seed, result.q) if g is not None]
-        reference = seed if seed is not None else result.q
-        return reference, guesses, result.reason
+                solutions.append(result.q)
+            reasons.append(result.reason)
+        moved = problem.from_previous(q_previous) if problem.from_previous is not None else None
+        guesses = [g for g in (seed, moved) if g is not None] + solutions
+        reference = guesses[0] if guesses else None
+        return reference, guesses, "; ".join(r for r in reasons if r)
 
     def _solve_problem(self, problem: _SwitchProblem, seed: np.ndarray | None, q_previous: np.ndarray,
                        rng: np.random.Generator):
@@ -836,17 +856,17 @@ class SwitchOptimiser:
                                    problem.exclude)
         q = ca.SX.sym("q", robot.nq)
         R_WE, p_WE = self.model.ee_pose(q)
-        pose_rows = problem.pose_constraints(q, R_WE, p_WE)
+        pose_rows = problem.pose_constraints(R_WE, p_WE)
         centres = spheres.centres(q)
         weights = ca.DM(self._weights)
         home_arm = ca.DM(robot.home[self._arm])
+        objective = ca.sum1(weights * (q - ca.DM(reference)) ** 2) \
+            + params.posture_weight * ca.sumsqr(q[self._arm] - home_arm)
         lbx, ubx = robot.lower.copy(), robot.upper.copy()
         failures = []
         for guess in guesses:
             guess = _unwrapped_near(robot, guess, reference)
             pairs = active_pairs(spheres, obstacles, [guess], params.activation_distance, problem.rules)
-            objective = ca.sum1(weights * (q - ca.DM(reference)) ** 2) \
-                + params.posture_weight * ca.sumsqr(q[self._arm] - home_arm)
             x0 = guess
             for _ in range(params.max_rounds):
                 program = NlpProgram(q)
@@ -858,10 +878,10 @@ class SwitchOptimiser:
                 if not solution.success:
                     failures.append(f"IPOPT {solution.status} (constraint violation {solution.violation:.2g})")
                     break
-                q_found = solution.x
+                q_found = solution.x.copy()
+                q_found[robot.continuous] = (q_found[robot.continuous] + np.pi) % (2 * np.pi) - np.pi
                 colliding = problem.check(q_found)
                 if not colliding:
-                    q_found = q_found.copy()
                     return q_found, solution.cost
                 more = active_pairs(spheres, obstacles, [q_found], params.activation_distance, problem.rules)
                 if more <= pairs:
@@ -913,6 +933,27 @@ def _palm_to_object(held: Held, centre_W: np.ndarray, q_near: np.ndarray) -> np.
         return -E_Z * depth
     towards = centre_W[:2] - q_near[:2]
     return np.append(towards / max(float(np.linalg.norm(towards)), 1e-9), 0.0) * depth
+
+
+def displaced_configuration(robot: RobotModel, q: np.ndarray, delta_W: np.ndarray, iterations: int = 30,
+                            base_weight: float = 10.0) -> np.ndarray:
+    """A configuration whose end effector is translated by delta_W with the same orientation (damped least squares
+    on pinocchio's Jacobian; the base moves only when the arm cannot): a pre-pose, or where a drawer pull ends."""
+    target = robot.frame_pose(q)
+    target[:3, 3] += delta_W
+    inverse_weights = np.ones(robot.nq)
+    inverse_weights[:3] = 1.0 / base_weight
+    q = np.asarray(q, float).copy()
+    for _ in range(iterations):
+        current = robot.frame_pose(q)
+        error = np.concatenate([target[:3, 3] - current[:3, 3], pin.log3(target[:3, :3] @ current[:3, :3].T)])
+        if np.linalg.norm(error) < 1e-5:
+            break
+        jacobian = robot.frame_jacobian(q)
+        weighted = inverse_weights[:, None] * jacobian.T
+        step = weighted @ np.linalg.solve(jacobian @ weighted + 1e-4 * np.eye(6), error)
+        q = robot.clip(q + step)
+    return q
 
 
 def _unwrapped_near(robot: RobotModel, q: np.ndarray, reference: np.ndarray) -> np.ndarray:

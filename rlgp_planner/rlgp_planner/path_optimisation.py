@@ -12,7 +12,8 @@ constraints hold there). Each phase is one CasADi/IPOPT NLP over q_1 .. q_{T-1} 
 The active set holds the pairs nearer than `activation_distance` somewhere along the initial guess; when the exact
 coal check of the solution finds a collision, pairs near the solution are added and the phase is solved again.
 The initial guess is either the reachability graph's joint-space path ('waypoints', the paper's getWaypoints)
-resampled by arc length, or the straight line between the keyframes ('linear', the RHH-LGP-style baseline).
+resampled evenly in the time it takes at the velocity limits, or the straight line between the keyframes
+('linear', the RHH-LGP-style baseline).
 dt follows from the guess and the velocity limits, so |dq| <= v_max dt is satisfiable by the guess itself.
 """
 from __future__ import annotations
@@ -24,14 +25,14 @@ from typing import NamedTuple, Sequence
 
 import casadi as ca
 import numpy as np
-import pinocchio as pin
 
 from rlgp_reachability_srv.errors import QueryError
 from rlgp_reachability_srv.robot_model import RobotModel
 from rlgp_reachability_srv.world import World
 
-from .keyframes import (CollisionModel, Keyframe, NlpProgram, PairRules, PhaseScene, SphereSet, active_pairs,
-                        clearances, collision_rows, obstacles_near)
+from .keyframes import (CollisionModel, Held, Keyframe, NlpProgram, Obstacle, PairRules, PhaseScene, SphereSet,
+                        active_pairs, clearances, collision_rows, displaced_configuration, is_prismatic, obstacles_near,
+                        phase_scenes)
 from .trajectory import Trajectory
 
 INITIALISATIONS = ("waypoints", "linear")
@@ -46,7 +47,7 @@ class PathParams:
     drawer_line_tolerance: float = 0.002  # m, palm distance from the drawer axis (the drawer has 5 mm play)
     orientation_tolerance: float = 0.1    # rad, palm z on an approach line; 0.1 x this for a held drawer
     collision_margin: float = 0.01     # m, sphere surface to obstacle
-    activation_distance: float = 0.3   # m
+    activation_distance: float = 0.2   # m (the trust region keeps a round within 0.15 m of where pairs were taken)
     trust_translation: float = 0.15    # m a prismatic joint may move away from the guess (or the last round's answer)
     trust_rotation: float = 0.3        # rad, the same for revolute joints: the solution stays where the active set
                                        # was taken, instead of cutting corners through obstacles it does not see
@@ -68,11 +69,12 @@ class PathParams:
     def __post_init__(self) -> None:
         if not (isinstance(self.steps, int) and self.steps >= 4):
             raise QueryError(f"PathParams.steps must be an integer >= 4, got {self.steps!r}")
-        if not (isinstance(self.window_steps, int) and 1 <= self.window_steps and 2 * self.window_steps + 2 <= self.steps):
+        if not (isinstance(self.window_steps, int) and 1 <= self.window_steps <= (self.steps - 2) // 2):
             raise QueryError(f"PathParams.window_steps must be an integer in 1 .. (steps - 2) / 2 = "
                              f"{(self.steps - 2) // 2}, got {self.window_steps!r}")
         for name in ("approach_distance", "line_tolerance", "drawer_line_tolerance", "orientation_tolerance",
-                     "activation_distance", "trust_translation", "trust_rotation", "reach_radius", "time_slack", "min_step_time", "max_cpu_time",
+                     "activation_distance", "trust_translation", "trust_rotation", "reach_radius", "time_slack",
+                     "min_step_time", "max_cpu_time",
                      "constraint_tolerance", "position_resolution", "angle_resolution"):
             value = getattr(self, name)
             if not (math.isfinite(value) and value > 0):
@@ -122,9 +124,7 @@ class PathResult:
 
 def prismatic_mask(robot: RobotModel) -> np.ndarray:
     """Which planning joints are prismatic (their resolution is in metres, the others' in radians)."""
-    model = robot.model
-    return np.array([model.joints[model.getJointId(name)].shortname().startswith(("JointModelP", "JointModelPrismatic"))
-                     for name in robot.joint_names])
+    return np.array([is_prismatic(robot, name) for name in robot.joint_names])
 
 
 def verify_trajectory(robot: RobotModel, scenes: Sequence[PhaseScene], trajectory: Trajectory,
@@ -189,27 +189,6 @@ def unwrap_path(robot: RobotModel, path: Sequence[np.ndarray]) -> np.ndarray:
     return np.array(rows)
 
 
-def displaced_configuration(robot: RobotModel, q: np.ndarray, delta_W: np.ndarray, iterations: int = 30,
-                            base_weight: float = 10.0) -> np.ndarray:
-    """A configuration whose end effector is translated by delta_W with the same orientation (damped least squares
-    on pinocchio's Jacobian; the base moves only when the arm cannot): the pre-pose of an approach line."""
-    target = robot.frame_pose(q)
-    target[:3, 3] += delta_W
-    inverse_weights = np.ones(robot.nq)
-    inverse_weights[:3] = 1.0 / base_weight
-    q = np.asarray(q, float).copy()
-    for _ in range(iterations):
-        current = robot.frame_pose(q)
-        error = np.concatenate([target[:3, 3] - current[:3, 3], pin.log3(target[:3, :3] @ current[:3, :3].T)])
-        if np.linalg.norm(error) < 1e-5:
-            break
-        jacobian = robot.frame_jacobian(q)
-        weighted = inverse_weights[:, None] * jacobian.T
-        step = weighted @ np.linalg.solve(jacobian @ weighted + 1e-4 * np.eye(6), error)
-        q = robot.clip(q + step)
-    return q
-
-
 # ----------------------------------------------------------------------------------------------- the optimiser
 
 @dataclass(frozen=True)
@@ -250,9 +229,11 @@ class PathOptimiser:
         self._trust = np.where(prismatic_mask(robot), params.trust_translation, params.trust_rotation)
 
     def solve(self, world: World, q_start: np.ndarray, keyframes: Sequence[Keyframe],
-              guidance: Sequence[np.ndarray | None] | None = None, init: str = "waypoints") -> PathResult:
+              guidance: Sequence[np.ndarray | None] | None = None, init: str = "waypoints",
+              held: Held | None = None) -> PathResult:
         """Optimise every phase of a plan; `guidance[k]` holds configurations between the ends of phase k (the
-        reachability graph's path; None: straight line). The result's trajectory is verified with coal."""
+        reachability graph's path; None: straight line); `held` is carried from the start. The result's
+        trajectory is verified with coal in the scenes of keyframes.phase_scenes."""
         start_time = time.perf_counter()
         robot, params = self.robot, self.params
         if init not in INITIALISATIONS:
@@ -265,7 +246,7 @@ class PathOptimiser:
         guidance = list(guidance) if guidance is not None else [None] * len(keyframes)
         if len(guidance) != len(keyframes):
             raise QueryError(f"path optimisation: {len(guidance)} guidance paths for {len(keyframes)} phases")
-        scenes = [PhaseScene(world, None)] + [PhaseScene(k.world_after, k.held) for k in keyframes]
+        scenes = phase_scenes(world, keyframes, held)
         blocks, reports = [], []
         q_from = q_start
         failure = ""
@@ -297,101 +278,117 @@ class PathOptimiser:
     # ----- one phase --------------------------------------------------------------------------------------
     def _solve_phase(self, index: int, scene: PhaseScene, q_from: np.ndarray, previous: Keyframe | None,
                      keyframe: Keyframe, guidance: np.ndarray | None, init: str):
+        """(path (T+1) x nq, dt, report, failure reason or "")."""
         robot, params = self.robot, self.params
-        T, window = params.steps, params.window_steps
+        T = params.steps
         held = scene.held
         drawer_phase = held is not None and held.kind == "drawer"
-        q_to = unwrap_path(robot, [q_from] + ([] if guidance is None else list(guidance)) + [keyframe.q])[-1]
-        spheres = self.model.sphere_set(scene.gripper(robot), held if not drawer_phase else None)
-        exclude = held.bodies if held is not None else ()
-
-        # approach / retreat lines, and the guess that follows them
+        via = [] if guidance is None else list(guidance)
+        q_to = unwrap_path(robot, [q_from] + via + [keyframe.q])[-1]  # the guidance decides which way the yaw turns
+        spheres = self.model.sphere_set(scene.gripper(robot), None if drawer_phase else held)
+        # a held drawer moves on its axis instead: no approach or retreat lines
         retreat = previous.retreat_W if previous is not None and not drawer_phase else None
-        approach = keyframe.approach_W if not drawer_phase else None
-        d = params.approach_distance
-        q_after = displaced_configuration(robot, q_from, d * retreat) if retreat is not None else q_from
-        q_before = displaced_configuration(robot, q_to, -d * approach) if approach is not None else q_to
-        if init == "linear":
-            guess = robot.interpolate(q_from, q_to, T)
-        else:
-            start_steps = window if retreat is not None else 0
-            end_steps = window if approach is not None else 0
-            middle = unwrap_path(robot, [q_after] + ([] if guidance is None else list(guidance)) + [q_before])
-            middle[-1] = q_to + robot.difference(q_to, q_before)  # keep the end's unwrapping consistent
-            middle = resample_by_time(robot, middle, T - start_steps - end_steps)
-            parts = [robot.interpolate(q_from, middle[0], start_steps)[:-1]] if start_steps else []
-            parts.append(middle)
-            if end_steps:
-                parts.append(robot.interpolate(middle[-1], q_to, end_steps)[1:])
-            guess = np.vstack(parts)
-            guess[0], guess[-1] = q_from, q_to
-        step_need = np.max(np.abs(np.diff(guess, axis=0)) / robot.velocity_limits)
-        dt = max(params.time_slack * float(step_need), params.min_step_time)
-
-        obstacles = obstacles_near(scene.world, guess[:, :2], params.reach_radius, exclude)
-        lines, drawer = [], None
+        approach = None if drawer_phase else keyframe.approach_W
+        guess = self._guess(q_from, q_to, retreat, approach, via, init)
+        dt = max(params.time_slack * float(np.max(np.abs(np.diff(guess, axis=0)) / robot.velocity_limits)),
+                 params.min_step_time)
+        obstacles = obstacles_near(scene.world, guess[:, :2], params.reach_radius,
+                                   held.bodies if held is not None else ())
+        lines = self._lines(spheres, obstacles, q_from, q_to, retreat, approach)
+        drawer = None
         if drawer_phase:
             X_from, X_to = robot.frame_pose(q_from), robot.frame_pose(q_to)
             drawer = _DrawerMotion(X_from[:3, 3], X_to[:3, 3], X_from[:3, :3], params.drawer_line_tolerance,
                                    0.1 * params.orientation_tolerance)
-        # pairs in contact at a switch (fingers around the object, the object on its support) are left to the line
-        for steps, far, q_end, direction in ((range(1, window + 1), window, q_from, retreat),
-                                              (range(T - window, T), T - window, q_to,
-                                               None if approach is None else -approach)):
-            excluded = frozenset(zip(*np.nonzero(clearances(spheres, obstacles, q_end) < params.collision_margin)))
-            X_end = robot.frame_pose(q_end)
-            lines.append(_Line(tuple(steps), far, X_end[:3, 3], direction if direction is not None else np.zeros(3),
-                               d if direction is not None else 0.0, X_end[:3, 2], params.line_tolerance,
-                               params.orientation_tolerance, frozenset((int(j), int(i)) for j, i in excluded)))
-        rules = PairRules()
-        step_pairs = [active_pairs(spheres, obstacles, [guess[t]], params.activation_distance, rules)
-                      for t in range(T + 1)]
-        for line in lines:
-            for t in line.steps:
-                step_pairs[t] -= line.excluded
+        step_pairs = [self._near_pairs(spheres, obstacles, guess[t], t, lines) for t in range(T + 1)]
 
         X = ca.MX.sym("q", robot.nq, T - 1)
         Q = ca.horzcat(ca.DM(q_from), X, ca.DM(q_to))
         objective = self._smoothness(Q, dt)
-        lower = np.tile(robot.lower, T - 1)
-        upper = np.tile(robot.upper, T - 1)
-        trust = np.tile(self._trust, T - 1)
+        lower, upper, trust = (np.tile(v, T - 1) for v in (robot.lower, robot.upper, self._trust))
         x0 = guess[1:-1].ravel()
-        seconds, status, program = 0.0, "", None
+        seconds = 0.0
+        where = f"phase {index} (-> {_describe(keyframe)})"
         for round_index in range(params.max_rounds):
             program = self._program(X, Q, dt, spheres, obstacles, step_pairs, lines, drawer)
-            lbx, ubx = np.maximum(lower, x0 - trust), np.minimum(upper, x0 + trust)
-            solution = program.solve(objective, x0, lbx, ubx, max_cpu_time=params.max_cpu_time,
-                                     hessian=params.hessian, tolerance=params.constraint_tolerance)
+            solution = program.solve(objective, x0, np.maximum(lower, x0 - trust), np.minimum(upper, x0 + trust),
+                                     max_cpu_time=params.max_cpu_time, hessian=params.hessian,
+                                     tolerance=params.constraint_tolerance)
             seconds += solution.seconds
-            status = solution.status
             path = np.vstack([q_from, solution.x.reshape(T - 1, robot.nq), q_to])
-            report = PhaseReport(index, dt, seconds, round_index + 1, program.num_constraints, status)
+            report = PhaseReport(index, dt, seconds, round_index + 1, program.num_constraints, solution.status)
             if not solution.success:
-                return path, dt, report, (f"phase {index} (-> {_describe(keyframe)}): IPOPT {status}, constraint "
-                                          f"violation {solution.violation:.2g}")
-            verification = verify_trajectory(robot, [scene], Trajectory(dt * np.arange(T + 1), path, np.zeros(T + 1),
-                                                                        np.zeros(T + 1, int)),
-                                             params.position_resolution, params.angle_resolution,
-                                             params.contact_tolerance)
+                return path, dt, report, (f"{where}: IPOPT {solution.status}, constraint violation "
+                                          f"{solution.violation:.2g}")
+            phase_only = Trajectory(dt * np.arange(T + 1), path, np.zeros(T + 1), np.zeros(T + 1, int))
+            verification = verify_trajectory(robot, [scene], phase_only, params.position_resolution,
+                                             params.angle_resolution, params.contact_tolerance)
             if verification.ok:
                 return path, dt, report, ""
             added = False
             for t in range(1, T):
-                more = active_pairs(spheres, obstacles, [path[t]], params.activation_distance, rules)
-                for line in lines:
-                    if t in line.steps:
-                        more -= line.excluded
+                more = self._near_pairs(spheres, obstacles, path[t], t, lines)
                 if not more <= step_pairs[t]:
                     step_pairs[t] |= more
                     added = True
             if not added:
-                return path, dt, report, (f"phase {index} (-> {_describe(keyframe)}): coal finds {verification.pairs[:3]} "
-                                          f"at t = {verification.time:.2f} s that the sphere model does not see")
+                return path, dt, report, (f"{where}: coal finds {verification.pairs[:3]} at t = "
+                                          f"{verification.time:.2f} s that the sphere model does not see")
             x0 = solution.x
-        return path, dt, report, (f"phase {index} (-> {_describe(keyframe)}): still colliding after "
-                                  f"{params.max_rounds} active-set rounds ({verification.pairs[:3]} at "
-                                  f"t = {verification.time:.2f} s)")
+        return path, dt, report, (f"{where}: still colliding after {params.max_rounds} active-set rounds "
+                                  f"({verification.pairs[:3]} at t = {verification.time:.2f} s)")
+
+    def _guess(self, q_from: np.ndarray, q_to: np.ndarray, retreat: np.ndarray | None, approach: np.ndarray | None,
+               via: list[np.ndarray], init: str) -> np.ndarray:
+        """(T+1) x nq initial path: 'linear' the straight line; 'waypoints' out along the retreat line, through the
+        guidance (resampled by time), in along the approach line."""
+        robot, params = self.robot, self.params
+        T, window, d = params.steps, params.window_steps, params.approach_distance
+        if init == "linear":
+            return robot.interpolate(q_from, q_to, T)
+        q_after = displaced_configuration(robot, q_from, d * retreat) if retreat is not None else q_from
+        q_before = displaced_configuration(robot, q_to, -d * approach) if approach is not None else q_to
+        start_steps = window if retreat is not None else 0
+        end_steps = window if approach is not None else 0
+        middle = unwrap_path(robot, [q_after] + via + [q_before])
+        middle[-1] = q_to + robot.difference(q_to, q_before)  # the same turn as q_to's unwrapping
+        middle = resample_by_time(robot, middle, T - start_steps - end_steps)
+        parts = [robot.interpolate(q_from, middle[0], start_steps)[:-1]] if start_steps else []
+        parts.append(middle)
+        if end_steps:
+            parts.append(robot.interpolate(middle[-1], q_to, end_steps)[1:])
+        guess = np.vstack(parts)
+        guess[0], guess[-1] = q_from, q_to
+        return guess
+
+    def _lines(self, spheres: SphereSet, obstacles: Sequence[Obstacle], q_from: np.ndarray, q_to: np.ndarray,
+               retreat: np.ndarray | None, approach: np.ndarray | None) -> list[_Line]:
+        """The retreat window after the start switch and the approach window before the end switch. Pairs in
+        contact at a switch (fingers around the object, the object on its support) are free in its window: the
+        line keeps that motion straight instead."""
+        params = self.params
+        T, window = params.steps, params.window_steps
+        lines = []
+        # (window steps, the step farthest from the switch, the switch configuration, direction away from it)
+        for steps, far, q_end, direction in ((range(1, window + 1), window, q_from, retreat),
+                                             (range(T - window, T), T - window, q_to,
+                                              None if approach is None else -approach)):
+            in_contact = np.nonzero(clearances(spheres, obstacles, q_end) < params.collision_margin)
+            X_end = self.robot.frame_pose(q_end)
+            lines.append(_Line(tuple(steps), far, X_end[:3, 3],
+                               direction if direction is not None else np.zeros(3),
+                               params.approach_distance if direction is not None else 0.0, X_end[:3, 2],
+                               params.line_tolerance, params.orientation_tolerance,
+                               frozenset((int(j), int(i)) for j, i in zip(*in_contact))))
+        return lines
+
+    def _near_pairs(self, spheres: SphereSet, obstacles: Sequence[Obstacle], q: np.ndarray, step: int,
+                    lines: list[_Line]) -> set[tuple[int, int]]:
+        pairs = active_pairs(spheres, obstacles, [q], self.params.activation_distance, PairRules())
+        for line in lines:
+            if step in line.steps:
+                pairs -= line.excluded
+        return pairs
 
     def _smoothness(self, Q: ca.MX, dt: float) -> ca.MX:
         weights = ca.DM(self._weights)

@@ -1,0 +1,255 @@
+"""LGP level 3: full-path optimisation with CasADi/IPOPT and the coal verification of whole trajectories.
+
+Limits are checked from the time stamps with numpy, collisions with coal checkers built here, palm poses with
+pinocchio: none of it reuses the optimiser's own constraint functions.
+"""
+from __future__ import annotations
+
+import dataclasses
+import math
+import time
+
+import coal
+import numpy as np
+import pytest
+
+from rlgp_planner.keyframes import CollisionModel, KeyframeParams, PhaseScene, SwitchOptimiser, \
+    displaced_configuration, phase_scenes
+from rlgp_planner.path_optimisation import PathOptimiser, PathParams, verify_trajectory
+from rlgp_planner.pddl_model import Switch
+from rlgp_planner.trajectory import Trajectory
+from rlgp_reachability_srv.errors import QueryError
+from rlgp_reachability_srv.robot_model import load_robot
+from rlgp_reachability_srv.world import world_from_dict
+
+from robot_helpers import HSRB_CONFIG
+
+TABLE_HALF = (0.35, 0.8)      # the table in the middle of the room: 0.7 x 1.6 m footprint at the origin
+START_XY = (-1.0, 0.0)
+
+
+def make_world(bodies, name):
+    return world_from_dict({
+        "name": name, "workspace": {"min": [-2.5, -2.5, 0], "max": [2.5, 2.5, 2]},
+        "robot_start": {"x": START_XY[0], "y": START_XY[1], "yaw": 0.0},
+        "regions": [{"name": "above", "min": [-0.3, -0.7, 0.75], "max": [0.3, 0.7, 1.0]}],
+        "bodies": bodies, "goal": []}, name)
+
+
+def table(name, xy, size):
+    return {"name": name, "kind": "table", "pose": {"xyz": [xy[0], xy[1], 0.0], "rpy": [0, 0, 0]}, "size": list(size),
+            "top_thickness": 0.05, "leg_size": 0.05, "colour": "grey"}
+
+
+def box(name, xyz):
+    return {"name": name, "kind": "object", "shape": "box", "pose": {"xyz": list(xyz), "rpy": [0, 0, 0]},
+            "size": [0.05, 0.05, 0.1], "colour": "red"}
+
+
+@pytest.fixture(scope="module")
+def robot():
+    return load_robot(HSRB_CONFIG)
+
+
+@pytest.fixture(scope="module")
+def collision_model(robot):
+    return CollisionModel(robot)
+
+
+@pytest.fixture(scope="module")
+def around_table(robot, collision_model):
+    """Start on the table's -x side; the box stands near the +x edge, reachable only from the far side."""
+    world = make_world([table("table", (0.0, 0.0), (2 * TABLE_HALF[0], 2 * TABLE_HALF[1], 0.7)),
+                        box("box1", (0.22, 0.0, 0.75))], "around_table")
+    q_start = robot.home.copy()
+    q_start[:2] = START_XY
+    seed = robot.ik_seeds[0].copy()
+    seed[:3] = (0.8, 0.0, math.pi)   # the reachability graph's node on the far side
+    keyframes = SwitchOptimiser(robot, KeyframeParams(grasp_approaches=("top",)), collision_model).solve(
+        world, [Switch("grasp", "box1", None)], q_start, np.random.default_rng(0), seeds=[seed])
+    assert keyframes.success, keyframes.reason
+    # hand-made guidance around the table's -y corners, arm folded
+    guidance = []
+    for x, y, yaw in ((-1.0, -1.25, -0.8), (0.0, -1.3, 0.0), (0.9, -1.2, 1.2), (0.9, -0.5, 2.5)):
+        q = robot.home.copy()
+        q[:3] = (x, y, yaw)
+        guidance.append(q)
+    optimiser = PathOptimiser(robot, collision_model=collision_model)
+    results = {}
+    for init in ("waypoints", "linear"):
+        start = time.perf_counter()
+        results[init] = optimiser.solve(world, q_start, keyframes.keyframes, [np.array(guidance)], init=init)
+        print(f"\n{init}: {time.perf_counter() - start:.2f} s, success {results[init].success} "
+              f"({results[init].reason}); phases {results[init].phases}")
+    return world, q_start, keyframes, np.array(guidance), results
+
+
+def test_the_hand_made_guidance_is_collision_free(robot, around_table):
+    world, q_start, _, guidance, _ = around_table
+    checker = robot.collision_checker(world.collision_geometries())
+    path = np.vstack([q_start, guidance])
+    for a, b in zip(path[:-1], path[1:]):
+        assert checker.path_free(a, b, 200)
+
+
+def test_waypoint_initialisation_goes_around_the_table_where_the_straight_line_fails(robot, around_table):
+    world, q_start, keyframes, _, results = around_table
+    scenes = phase_scenes(world, keyframes.keyframes)
+    straight = robot.interpolate(q_start, keyframes.keyframes[0].q, 20)
+    straight_line = Trajectory(np.arange(21.0), straight, np.full(21, 1.2), np.zeros(21, int))
+    assert not verify_trajectory(robot, scenes, straight_line).ok   # the baseline's guess drives through the table
+    assert not results["linear"].success
+    guided = results["waypoints"]
+    assert guided.success, guided.reason
+    # an independent check at half the optimiser's resolution
+    assert verify_trajectory(robot, scenes, guided.trajectory, 0.005, 0.01).ok
+    base = guided.trajectory.q[:, :2]
+    assert np.min(base[:, 1]) < -(TABLE_HALF[1] + 0.2)   # it went round the corner, not under the table
+    print(f"base path {guided.trajectory.base_path_length():.2f} m, duration {guided.trajectory.duration:.1f} s")
+
+
+def test_the_optimised_trajectory_keeps_limits_and_ends_on_the_keyframes(robot, around_table):
+    world, q_start, keyframes, _, results = around_table
+    trajectory = results["waypoints"].trajectory
+    q, times = trajectory.q, trajectory.times
+    finite = np.isfinite(robot.lower)
+    assert np.all(q[:, finite] >= robot.lower[finite] - 1e-6) and np.all(q[:, finite] <= robot.upper[finite] + 1e-6)
+    velocity = np.abs(np.diff(q, axis=0)) / np.diff(times)[:, None]
+    assert np.all(velocity <= robot.velocity_limits * (1 + 1e-6))
+    assert trajectory.max_velocity_ratio(robot) == pytest.approx(np.max(velocity / robot.velocity_limits))
+    np.testing.assert_allclose(q[0], q_start, atol=1e-12)
+    phase_end = int(np.flatnonzero(trajectory.phase_index == 0)[-1])
+    np.testing.assert_allclose(robot.difference(keyframes.keyframes[0].q, q[phase_end]), 0.0, atol=1e-9)
+    # after the grasp the robot stands still while the gripper closes
+    np.testing.assert_allclose(q[-1], q[phase_end])
+    assert trajectory.phase_index[-1] == 1
+    assert trajectory.gripper[phase_end] == robot.config.gripper_open
+    assert trajectory.gripper[-1] == robot.config.gripper_closed
+    # the palm comes down onto the box along its z axis (the approach line) for the last steps
+    params = PathParams()
+    X_grasp = robot.frame_pose(q[phase_end])
+    line = [robot.frame_pose(q[phase_end - k])[:3, 3] - X_grasp[:3, 3] for k in range(params.window_steps + 1)]
+    for offset in line:
+        off_axis = offset - (offset @ X_grasp[:3, 2]) * X_grasp[:3, 2]
+        assert np.linalg.norm(off_axis) < params.line_tolerance * math.sqrt(2) + 1e-4
+    assert -(line[-1] @ X_grasp[:3, 2]) >= params.approach_distance - 1e-4
+
+
+def test_verify_catches_a_base_driving_through_the_table(robot, around_table):
+    world = around_table[0]
+    scenes = [PhaseScene(world, None)]
+    q_a, q_b = robot.home.copy(), robot.home.copy()
+    q_a[:2], q_b[:2] = (-1.0, 0.0), (1.0, 0.0)
+    through = Trajectory(np.array([0.0, 10.0]), np.vstack([q_a, q_b]), np.full(2, 1.2), np.zeros(2, int))
+    result = verify_trajectory(robot, scenes, through)
+    assert not result.ok
+    assert any(name.startswith("world/table/") for pair in result.pairs for name in pair)
+    # the reported time is the first collision at the checking resolution (base step 0.01 m = 0.05 s here)
+    checker = robot.collision_checker(world.collision_geometries())
+    at = q_a + (q_b - q_a) * result.time / 10.0
+    before = q_a + (q_b - q_a) * (result.time - 0.05) / 10.0
+    assert checker.in_collision(at) and not checker.in_collision(before)
+    # the same drive stopping short of the table is fine
+    q_short = q_a.copy()
+    q_short[0] = -0.8
+    short = Trajectory(np.array([0.0, 1.0]), np.vstack([q_a, q_short]), np.full(2, 1.2), np.zeros(2, int))
+    assert verify_trajectory(robot, scenes, short).ok
+
+
+@pytest.fixture(scope="module")
+def pick_and_place(robot, collision_model):
+    world = make_world([table("table", (1.0, 0.0), (0.6, 1.0, 0.7)), box("box1", (0.85, 0.1, 0.75)),
+                        {"name": "tray", "kind": "tray", "pose": {"xyz": [0.95, -0.3, 0.7], "rpy": [0, 0, 0]},
+                         "size": [0.27, 0.27, 0.04], "wall_thickness": 0.01, "colour": "blue"}], "pick_and_place")
+    q_start = robot.home.copy()
+    keyframes = SwitchOptimiser(robot, collision_model=collision_model).solve(
+        world, [Switch("grasp", "box1", None), Switch("place", "box1", "tray")], q_start, np.random.default_rng(0))
+    assert keyframes.success, keyframes.reason
+    start = time.perf_counter()
+    result = PathOptimiser(robot, collision_model=collision_model).solve(world, q_start, keyframes.keyframes)
+    print(f"\npick and place path: {time.perf_counter() - start:.2f} s; phases {result.phases}")
+    return world, q_start, keyframes, result
+
+
+def test_pick_and_place_trajectory_carries_the_box_and_commands_the_gripper(robot, pick_and_place):
+    world, q_start, keyframes, result = pick_and_place
+    assert result.success, result.reason
+    trajectory = result.trajectory
+    scenes = phase_scenes(world, keyframes.keyframes)
+    assert verify_trajectory(robot, scenes, trajectory, 0.005, 0.01).ok
+    phases = trajectory.phase_index
+    assert list(np.unique(phases)) == [0, 1, 2]
+    open_, closed = robot.config.gripper_open, robot.config.gripper_closed
+    assert np.all(trajectory.gripper[phases == 0] == open_)
+    assert np.all(trajectory.gripper[phases == 1] == closed)
+    assert np.all(trajectory.gripper[phases == 2] == open_)
+    for index, keyframe in enumerate(keyframes.keyframes):
+        end = int(np.flatnonzero(phases == index)[-1])
+        np.testing.assert_allclose(robot.difference(keyframe.q, trajectory.q[end]), 0.0, atol=1e-9)
+    # the box is lifted straight up off the table: after the gripper closes (one standing sample), the palm
+    # stays above the grasp point for the first window_steps of phase 1
+    grasp_end = int(np.flatnonzero(phases == 0)[-1])
+    window = PathParams().window_steps
+    palm = np.array([robot.frame_pose(q)[:3, 3] for q in trajectory.q[grasp_end:grasp_end + 2 + window]])
+    assert np.all(np.linalg.norm(palm[:, :2] - palm[0, :2], axis=1) < 0.01)
+    assert palm[-1, 2] - palm[0, 2] >= PathParams().approach_distance - 1e-4
+
+
+def test_verify_uses_the_held_object_and_where_objects_are_in_each_phase(robot, pick_and_place):
+    world, _, keyframes, _ = pick_and_place
+    grasp, place = keyframes.keyframes
+    scenes = phase_scenes(world, keyframes.keyframes)
+
+    def standing(q: np.ndarray, phase: int) -> Trajectory:
+        return Trajectory(np.array([0.0, 1.0]), np.vstack([q, q]), np.zeros(2), np.full(2, phase))
+
+    # holding the box at the grasp is fine; a 0.4 m stick in its place reaches into the table top
+    assert verify_trajectory(robot, scenes, standing(grasp.q, 1)).ok
+    name, _, X_EG = grasp.held.parts[0]
+    stick = dataclasses.replace(grasp.held, parts=((name, coal.Box(0.05, 0.05, 0.4), X_EG),))
+    result = verify_trajectory(robot, [scenes[0], PhaseScene(scenes[1].world, stick)], standing(grasp.q, 1))
+    assert not result.ok and ("attached/box1", "world/table/top") in result.pairs
+    # after the place the box stands on the tray: lowering the open hand onto it collides there, but not while
+    # the box is still held (the hand holds it, it is not an obstacle then)
+    lowered = displaced_configuration(robot, place.q, np.array([0.0, 0.0, -0.06]))
+    down = Trajectory(np.array([0.0, 1.0]), np.vstack([place.q, lowered]), np.zeros(2), np.full(2, 2))
+    result = verify_trajectory(robot, scenes, down)
+    assert not result.ok and any("world/box1/shape" in pair for pair in result.pairs)
+    held_down = Trajectory(down.times, down.q, down.gripper, np.full(2, 1))
+    held_result = verify_trajectory(robot, scenes, held_down)
+    assert not any("world/box1/shape" in pair for pair in held_result.pairs)
+
+
+def test_trajectory_helpers_against_hand_computed_values(robot):
+    q = np.zeros((3, robot.nq))
+    q[1, :2] = (3.0, 4.0)            # 5 m
+    q[2, :2] = (3.0, 0.0)            # 4 m more
+    q[2, 3] = 0.3                    # arm lift 0.3 m in 4 s
+    q[2, 2] = -0.2                   # yaw
+    trajectory = Trajectory(np.array([0.0, 25.0, 29.0]), q, np.array([1.2, 1.2, -0.05]), np.array([0, 0, 1]))
+    assert trajectory.base_path_length() == pytest.approx(9.0)
+    # steps: base 0.2 m/s, then 4 m / 4 s = 1 m/s (5 x the 0.2 m/s limit) beside lift 0.075 m/s and yaw 0.05 rad/s
+    assert trajectory.max_velocity_ratio(robot) == pytest.approx(5.0)
+    resampled = trajectory.resample(1.0)
+    assert resampled.times[0] == 0.0 and resampled.times[-1] == 29.0
+    np.testing.assert_allclose(np.diff(resampled.times), 1.0)
+    np.testing.assert_allclose(resampled.q[10, :2], (1.2, 1.6))       # 10 s of 25 s along the first segment
+    np.testing.assert_allclose(resampled.q[-1], q[-1])
+    assert list(resampled.phase_index[:26]) == [0] * 26 and list(resampled.phase_index[26:]) == [1] * 4
+    with pytest.raises(QueryError, match="times must increase strictly"):
+        Trajectory(np.array([0.0, 0.0]), q[:2], np.zeros(2), np.zeros(2, int))
+    with pytest.raises(QueryError, match="q holds non-finite values"):
+        Trajectory(np.array([0.0, 1.0]), np.full((2, robot.nq), np.nan), np.zeros(2), np.zeros(2, int))
+    with pytest.raises(QueryError, match="dt must be a positive number"):
+        trajectory.resample(-1.0)
+
+
+def test_bad_path_requests_raise_query_errors(robot, collision_model, pick_and_place):
+    world, q_start, keyframes, _ = pick_and_place
+    optimiser = PathOptimiser(robot, collision_model=collision_model)
+    with pytest.raises(QueryError, match="init must be one of"):
+        optimiser.solve(world, q_start, keyframes.keyframes, init="spline")
+    with pytest.raises(QueryError, match="1 guidance paths for 2 phases"):
+        optimiser.solve(world, q_start, keyframes.keyframes, guidance=[None])
+    with pytest.raises(QueryError, match="window_steps must be an integer"):
+        PathParams(steps=6, window_steps=3)
