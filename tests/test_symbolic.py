@@ -19,8 +19,8 @@ ROOT = Path(__file__).resolve().parents[1]
 DOMAIN_FILE = ROOT / "rlgp_bringup_scripts" / "config" / "tasks" / "domain.pddl"
 BAD_PDDL = Path(__file__).resolve().parent / "data" / "bad_pddl"
 EE_START = np.array([0.0, 0.0, 0.8])
-pytestmark = pytest.mark.timeout(60)  # a search that loses its finiteness must fail, not hang
 KNOB_PULL = np.array([-0.3, 0.0, 0.0])
+pytestmark = pytest.mark.timeout(60)  # a search that loses its finiteness must fail, not hang
 
 
 @pytest.fixture(scope="module")
@@ -53,11 +53,11 @@ class Scene:
 
 
 def scene(objects: dict[str, tuple[str, list[float]]], surfaces: dict[str, list[float]], goal: list[list[str]],
-          trays: tuple[str, ...] = (), drawers: dict[str, list[float]] | None = None) -> Scene:
+          trays: tuple[str, ...] = (), cabinets: tuple[str, ...] = (), drawers: dict[str, list[float]] | None = None) -> Scene:
     drawers = drawers or {}
     world = {"name": "test-world",
              "objects": [{"name": n, "support": s} for n, (s, _) in objects.items()],
-             "tables": [n for n in surfaces if n not in trays], "trays": list(trays),
+             "tables": [n for n in surfaces if n not in trays + cabinets], "trays": list(trays), "cabinets": list(cabinets),
              "drawers": [{"name": n, "open": False} for n in drawers], "goal": goal}
     positions = {n: np.array(p, float) for n, (_, p) in objects.items()}
     positions.update({n: np.array(p, float) for n, p in {**surfaces, **drawers}.items()})
@@ -79,8 +79,10 @@ def two_box_scene() -> Scene:
 
 
 def table_clearing() -> Scene:
-    return scene({"can1": ("table1", [1.0, 0.5, 0.75])}, {"table1": [1.0, 0.5, 0.7]},
-                 [["in", "can1", "drawer"], ["closed", "drawer"]], drawers={"drawer": [1.5, -1.0, 0.45]})
+    """The paper's real-robot task: a can on a step of the cabinet goes into the cabinet's drawer."""
+    return scene({"can1": ("cabinet", [1.44, -0.08, 0.35])}, {"cabinet": [1.3, 0.0, 0.3]},
+                 [["in", "can1", "drawer"], ["closed", "drawer"]], cabinets=("cabinet",),
+                 drawers={"drawer": [1.0, 0.37, 0.35]})
 
 
 def problem_of(domain, s: Scene) -> Problem:
@@ -122,12 +124,15 @@ class CountingProvider:
 
 
 def enumerate_plans(problem: Problem, s: Scene, provider, action_cost: float, max_length: int,
-                    cycle_free: bool) -> list[tuple[float, tuple[str, ...]]]:
-    """Brute force: every applicable sequence up to max_length that ends at its first goal state, with its cost."""
+                    allow_undo: bool) -> list[tuple[float, tuple[str, ...]]]:
+    """Brute force: every applicable sequence up to max_length that ends at its first goal state, with its cost.
+
+    Without allow_undo, no action may return to the state before the previous action (the search's rule).
+    """
     actions = ground_actions(problem)
     plans: list[tuple[float, tuple[str, ...]]] = []
 
-    def visit(state, point, cost, sequence, visited):
+    def visit(state, previous, point, cost, sequence):
         if problem.goal_pos <= state and not (problem.goal_neg & state):
             plans.append((cost, tuple(str(a) for a in sequence)))
             return
@@ -137,18 +142,18 @@ def enumerate_plans(problem: Problem, s: Scene, provider, action_cost: float, ma
             if not (action.pre_pos <= state and not (action.pre_neg & state)):
                 continue
             following = frozenset((state - action.delete) | action.add)
-            if cycle_free and following in visited:
+            if not allow_undo and following == previous:
                 continue
             target = s.ee_target(action, state)
             step = provider.costs([(point, target)])[0]
             if step != math.inf:
-                visit(following, target, cost + step + action_cost, sequence + [action], visited | {following})
+                visit(following, state, target, cost + step + action_cost, sequence + [action])
 
-    visit(problem.init, EE_START, 0.0, [], frozenset({problem.init}))
+    visit(problem.init, None, EE_START, 0.0, [])
     return sorted(plans)
 
 
-def all_plans(searcher: SymbolicSearch, limit: int = 10_000) -> list[CandidatePlan]:
+def all_plans(searcher: SymbolicSearch, limit: int) -> list[CandidatePlan]:
     plans = []
     while len(plans) < limit and (plan := searcher.next_plan()) is not None:
         plans.append(plan)
@@ -161,7 +166,7 @@ def all_plans(searcher: SymbolicSearch, limit: int = 10_000) -> list[CandidatePl
 def test_shipped_domain_declares_the_six_actions_and_each_has_a_switch(domain):
     assert [a.name for a in domain.actions] == ["pick", "place", "drop", "take_knob", "open_drawer", "close_drawer"]
     assert set(SWITCH_OF_ACTION) == {a.name for a in domain.actions}
-    assert domain.is_subtype("tray", "surface") and domain.is_subtype("table", "surface")
+    assert all(domain.is_subtype(t, "surface") for t in ("table", "tray", "cabinet"))
     assert not domain.is_subtype("drawer", "surface")
     assert domain.predicates["on"] == ("movable", "surface") and domain.predicates["in"] == ("movable", "drawer")
 
@@ -170,8 +175,8 @@ def test_world_goal_facts_and_supports_become_the_problem(domain):
     s = table_clearing()
     s.world["objects"].append({"name": "box1", "support": "drawer"})
     problem = problem_of(domain, s)
-    assert problem.objects == {"can1": "movable", "box1": "movable", "table1": "table", "drawer": "drawer"}
-    assert problem.init == {("handempty",), ("on", "can1", "table1"), ("in", "box1", "drawer"), ("closed", "drawer")}
+    assert problem.objects == {"can1": "movable", "box1": "movable", "cabinet": "cabinet", "drawer": "drawer"}
+    assert problem.init == {("handempty",), ("on", "can1", "cabinet"), ("in", "box1", "drawer"), ("closed", "drawer")}
     assert problem.goal_pos == {("in", "can1", "drawer"), ("closed", "drawer")} and not problem.goal_neg
     assert not problem.is_goal(problem.init)
     assert problem.unsatisfied_goals(problem.init) == 1  # the drawer is closed already
@@ -216,14 +221,14 @@ def test_user_written_problem_file_equals_the_generated_one(domain, tmp_path):
 def test_grounding_binds_parameters_by_type_and_fills_the_switch(domain):
     problem = problem_of(domain, table_clearing())
     by_name = {str(a): a for a in ground_actions(problem)}
-    # can1 is the only movable; table1 the only surface: type filtering leaves one pick, one place, one drop.
+    # can1 is the only movable, the cabinet the only surface: type filtering leaves one pick, place and drop.
     assert sorted(by_name) == ["close_drawer(drawer)", "drop(can1, drawer)", "open_drawer(drawer)",
-                               "pick(can1, table1)", "place(can1, table1)", "take_knob(drawer)"]
+                               "pick(can1, cabinet)", "place(can1, cabinet)", "take_knob(drawer)"]
     drop = by_name["drop(can1, drawer)"]
     assert drop.pre_pos == {("holding", "can1"), ("open", "drawer")}
     assert drop.add == {("in", "can1", "drawer"), ("handempty",)} and drop.delete == {("holding", "can1")}
     assert (drop.switch.kind, drop.switch.object, drop.switch.target) == ("drop", "can1", "drawer")
-    pick = by_name["pick(can1, table1)"]
+    pick = by_name["pick(can1, cabinet)"]
     assert (pick.switch.kind, pick.switch.object, pick.switch.target) == ("grasp", "can1", None)
     assert by_name["take_knob(drawer)"].switch.kind == "grasp_knob"
 
@@ -231,15 +236,15 @@ def test_grounding_binds_parameters_by_type_and_fills_the_switch(domain):
 def test_apply_follows_strips_semantics_and_refuses_an_inapplicable_action(domain):
     problem = problem_of(domain, table_clearing())
     by_name = {str(a): a for a in ground_actions(problem)}
-    pick = by_name["pick(can1, table1)"]
+    pick = by_name["pick(can1, cabinet)"]
     assert pick.applicable(problem.init)
     assert pick.apply(problem.init) == {("holding", "can1"), ("closed", "drawer")}
     with pytest.raises(QueryError, match=r"drop\(can1, drawer\) is not applicable.*missing.*'open', 'drawer'"):
         by_name["drop(can1, drawer)"].apply(pick.apply(problem.init))
     # An atom both deleted and added stays true (deletes first).
-    regrasp = GroundAction("pick", ("can1", "table1"), frozenset(), frozenset(), frozenset({("holding", "can1")}),
+    regrasp = GroundAction("pick", ("can1", "cabinet"), frozenset(), frozenset(), frozenset({("holding", "can1")}),
                            frozenset({("holding", "can1"), ("handempty",)}), pick.switch)
-    assert regrasp.apply(problem.init) == {("holding", "can1"), ("on", "can1", "table1"), ("closed", "drawer")}
+    assert regrasp.apply(problem.init) == {("holding", "can1"), ("on", "can1", "cabinet"), ("closed", "drawer")}
 
 
 def test_negative_preconditions_are_parsed_and_respected():
@@ -293,6 +298,29 @@ def test_malformed_pddl_is_rejected_naming_file_line_and_what_is_valid(domain, f
         assert fragment in message, message
 
 
+@pytest.mark.parametrize("body, line, fragment", [
+    ("(:objects box1 - movable table1 - table)\n(:init (handempty))\n(:goal (or (holding box1) (handempty)))",
+     5, "goal: 'or' is not supported; only (and ...), atoms and (not atom)"),
+    ("(:objects box1 - movable\n box1 - table)\n(:goal (holding box1))", 4, "object 'box1' is declared twice"),
+    ("(:objects box1 - movable)\n(:constraints (handempty))\n(:goal (holding box1))",
+     4, "unknown or unsupported section (:constraints (handempty)); valid sections: :domain, :objects, :init, :goal"),
+    ("(:objects box1 - movable)\n(:init (handempty))", 1, "problem 'p' has no :goal section"),
+    ("(:objects box1 - crate)\n(:goal (holding box1))", 3, "unknown type 'crate' for box1; declared types: object, table"),
+    ("(:objects box1 - movable)\n(:init (holding ?x))\n(:goal (holding box1))",
+     4, "init: each argument of 'holding' must be a name"),
+])
+def test_problem_errors_name_the_line_and_the_valid_choices(domain, body, line, fragment):
+    text = f"(define (problem p)\n(:domain rlgp-mobile-manipulation)\n{body})"
+    with pytest.raises(ConfigError) as caught:
+        parse_problem(text, domain, "inline.pddl")
+    assert str(caught.value).startswith(f"inline.pddl:{line}: ") and fragment in str(caught.value), str(caught.value)
+
+
+def test_asking_the_domain_about_an_unknown_type_is_a_query_error(domain):
+    with pytest.raises(QueryError, match="domain 'rlgp-mobile-manipulation' has no type 'crate'; its types: object, table"):
+        domain.is_subtype("crate", "surface")
+
+
 def test_an_action_without_a_kinematic_switch_is_rejected_when_grounding():
     domain = load_domain(BAD_PDDL / "domain_action_without_switch.pddl")
     problem = parse_problem("""(define (problem p) (:domain rlgp-mobile-manipulation) (:objects b - movable t u - surface)
@@ -308,19 +336,20 @@ def test_a_missing_file_is_a_config_error_naming_it(domain, tmp_path):
 
 
 @pytest.mark.parametrize("change, fragments", [
-    (lambda w: w["goal"].append(["on", "can9", "table1"]),
-     ["world goal[2]", "unknown object 'can9'", "valid objects: can1, table1, drawer"]),
+    (lambda w: w["goal"].append(["on", "can9", "cabinet"]),
+     ["world goal[2]", "unknown object 'can9'", "valid objects: can1, cabinet, drawer"]),
     (lambda w: w["goal"].append(["on", "can1"]), ["world goal[2]", "'on' takes 2 argument(s)"]),
     (lambda w: w["goal"].append(["inside", "can1", "drawer"]), ["world goal[2]", "undefined predicate 'inside'"]),
     (lambda w: w["goal"].append(["on", "can1", "drawer"]), ["world goal[2]", "'drawer' is a drawer", "must be a surface"]),
     (lambda w: w["objects"][0].update(support="floor"),
-     ["world objects 'can1'", "support 'floor'", "valid supports: table1, drawer"]),
+     ["world objects 'can1'", "support 'floor'", "valid supports: cabinet, drawer"]),
     (lambda w: w["objects"][0].pop("support"), ["world objects 'can1'", "missing field 'support'"]),
     (lambda w: w.pop("goal"), ["world: missing field 'goal'"]),
     (lambda w: w["goal"].clear(), ["world goal", "non-empty list"]),
     (lambda w: w["tables"].append("can1"), ["body name 'can1' is used twice"]),
     (lambda w: w["tables"].append("table 2"), ["'table 2' is not a valid PDDL name"]),
     (lambda w: w["drawers"][0].update(open="yes"), ["world drawers 'drawer'", "'open' must be true or false"]),
+    (lambda w: w.update(trays=lambda: []), ["world trays: expected a list of names or entries", "got function"]),
 ])
 def test_bad_world_input_is_a_config_error_naming_the_field(domain, change, fragments):
     world = table_clearing().world
@@ -381,14 +410,14 @@ def test_pick_and_place_three_objects_takes_six_actions_and_reaches_the_goal(dom
     moves = [math.dist(p, q) for p, q in zip(points, points[1:])]
     assert plan.transition_costs == pytest.approx(moves)
     assert plan.estimated_cost == pytest.approx(sum(moves) + 6 * 0.1)
-    # box4 stays, and the cheapest order starts at the box nearest the start and the tray (box1 vs box4 tie broken).
+    # box4 is not in the goal, so the cheapest plan leaves it alone.
     assert "box4" not in " ".join(names(plan))
 
 
 def test_table_clearing_gives_the_papers_sequence(domain):
     searcher = search(domain, table_clearing(), EuclideanHeuristic())
     plan = searcher.next_plan()
-    assert names(plan) == ["take_knob(drawer)", "open_drawer(drawer)", "pick(can1, table1)", "drop(can1, drawer)",
+    assert names(plan) == ["take_knob(drawer)", "open_drawer(drawer)", "pick(can1, cabinet)", "drop(can1, drawer)",
                            "take_knob(drawer)", "close_drawer(drawer)"]
     assert [sw.kind for sw in plan.switches] == ["grasp_knob", "open_drawer", "grasp", "drop", "grasp_knob", "close_drawer"]
     assert searcher.problem.goal_pos <= replay(searcher.problem, plan.actions)
@@ -398,24 +427,41 @@ def test_table_clearing_gives_the_papers_sequence(domain):
 def test_first_plan_is_the_cheapest_of_a_brute_force_enumeration(domain, provider, action_cost):
     s = two_box_scene()
     problem = problem_of(domain, s)
-    brute = enumerate_plans(problem, s, provider, action_cost, max_length=6, cycle_free=False)
+    brute = enumerate_plans(problem, s, provider, action_cost, max_length=6, allow_undo=True)
     plan = SymbolicSearch(problem, provider, s.ee_target, EE_START, action_cost=action_cost).next_plan()
     assert plan.estimated_cost == pytest.approx(brute[0][0], rel=1e-12)
     assert tuple(names(plan)) in {n for c, n in brute if c <= brute[0][0] + 1e-9}
 
 
-def test_all_plans_come_out_cheapest_first_exactly_as_brute_force_ranks_them(domain):
+def ranked_scene() -> Scene:
     s = two_box_scene()
-    s.world["tables"].append("table3")
-    s.positions["table3"] = np.array([0.0, -2.0, 0.6])
+    s.world["tables"] += ["table3", "table4"]
+    s.positions.update(table3=np.array([0.0, -2.0, 0.6]), table4=np.array([-1.0, 1.0, 0.6]))
+    return s
+
+
+class SmallWeightedL1(WeightedL1):
+    """Moves small against action_cost 1, so that many plans fall below the enumeration bound."""
+
+    def costs(self, pairs):
+        return [0.1 * c for c in super().costs(pairs)]
+
+
+RANKING_LENGTH = 14
+# With action_cost 1, a plan longer than RANKING_LENGTH costs more than this, so below it the enumeration is complete.
+RANKING_BOUND = RANKING_LENGTH + 1.0
+
+
+def test_plans_come_out_cheapest_first_exactly_as_brute_force_ranks_them(domain):
+    s = ranked_scene()
     problem = problem_of(domain, s)
-    # Two boxes over four surfaces give 24 reachable states; a plan that never revisits a state is shorter,
-    # so this enumeration holds every plan the search may return.
-    brute = enumerate_plans(problem, s, WeightedL1(), 0.1, max_length=30, cycle_free=True)
-    searcher = SymbolicSearch(problem, WeightedL1(), s.ee_target, EE_START, action_cost=0.1)
-    found = [(plan.estimated_cost, tuple(names(plan))) for plan in all_plans(searcher)]
-    assert searcher.status is SearchStatus.EXHAUSTED
-    assert len(brute) > 100
+    brute = [(c, n) for c, n in enumerate_plans(problem, s, SmallWeightedL1(), 1.0, RANKING_LENGTH, allow_undo=False)
+             if c < RANKING_BOUND]
+    searcher = SymbolicSearch(problem, SmallWeightedL1(), s.ee_target, EE_START, action_cost=1.0)
+    found = []
+    while (plan := searcher.next_plan()) is not None and plan.estimated_cost < RANKING_BOUND:
+        found.append((plan.estimated_cost, tuple(names(plan))))
+    assert len(brute) > 50
     assert [c for c, _ in found] == pytest.approx([c for c, _ in brute], rel=1e-12)
     assert sorted(n for _, n in found) == sorted(n for _, n in brute)
 
@@ -447,9 +493,12 @@ def test_an_infinite_transition_cost_prunes_the_branch(domain):
         def costs(self, pairs):
             return [math.inf if np.array_equal(b, box_a) else math.dist(a, b) for a, b in pairs]
 
-    plans = all_plans(search(domain, s, BoxAUnreachable()))
-    assert plans and all("pick(box_a, table1)" not in names(p) for p in plans)
-    assert any("pick(box_a, table1)" in names(p) for p in all_plans(search(domain, s, EuclideanHeuristic())))
+    searcher = search(domain, s, BoxAUnreachable())
+    plans = all_plans(searcher, limit=30)
+    # With box_a out of reach only box_b can move, and it cannot be picked right after being placed (an undo).
+    assert [names(p) for p in plans] == [["pick(box_b, table1)", "place(box_b, tray)"]]
+    assert searcher.status is SearchStatus.EXHAUSTED
+    assert any("pick(box_a, table1)" in names(p) for p in all_plans(search(domain, s, EuclideanHeuristic()), limit=30))
 
     class NothingReachable:
         def costs(self, pairs):
@@ -478,23 +527,28 @@ def test_one_batched_provider_call_per_expansion(domain):
 
 
 def test_reject_prunes_every_plan_with_that_prefix(domain):
-    s, provider = two_box_scene(), WeightedL1()
+    s = ranked_scene()
     problem = problem_of(domain, s)
-    searcher = SymbolicSearch(problem, provider, s.ee_target, EE_START, action_cost=0.1)
+    searcher = SymbolicSearch(problem, SmallWeightedL1(), s.ee_target, EE_START, action_cost=1.0)
     first = searcher.next_plan()
     prefix = first.actions[:3]
     searcher.reject(prefix)
-    rest = all_plans(searcher, limit=200)
-    assert rest and all(p.actions[:3] != prefix for p in rest)
-    brute = [(c, n) for c, n in enumerate_plans(problem, s, provider, 0.1, 6, cycle_free=True)
-             if n != tuple(names(first)) and n[:3] != tuple(str(a) for a in prefix)]
-    assert rest[0].estimated_cost == pytest.approx(brute[0][0], rel=1e-12)
+    rest = []
+    while (plan := searcher.next_plan()) is not None and plan.estimated_cost < RANKING_BOUND:
+        rest.append((plan.estimated_cost, tuple(names(plan))))
+    rejected = tuple(str(a) for a in prefix)
+    brute = [(c, n) for c, n in enumerate_plans(problem, s, SmallWeightedL1(), 1.0, RANKING_LENGTH, allow_undo=False)
+             if c < RANKING_BOUND and n != tuple(names(first)) and n[:3] != rejected]
+    assert rest and all(n[:3] != rejected for _, n in rest)
+    assert [c for c, _ in rest] == pytest.approx([c for c, _ in brute], rel=1e-12)
+    assert sorted(n for _, n in rest) == sorted(n for _, n in brute)
 
     # Rejecting before searching: the first action itself is infeasible.
-    searcher = SymbolicSearch(problem, EuclideanHeuristic(), s.ee_target, EE_START)
+    searcher = SymbolicSearch(problem_of(domain, two_box_scene()), EuclideanHeuristic(), s.ee_target, EE_START)
     pick_a = next(a for a in searcher.actions if str(a) == "pick(box_a, table1)")
     searcher.reject((pick_a,))
-    assert all(p.actions[0] != pick_a for p in all_plans(searcher, limit=200))
+    plans = all_plans(searcher, limit=30)
+    assert len(plans) == 30 and all(p.actions[0] != pick_a for p in plans)
 
 
 def test_reject_refuses_an_empty_prefix_and_foreign_actions(domain):
@@ -502,7 +556,7 @@ def test_reject_refuses_an_empty_prefix_and_foreign_actions(domain):
     with pytest.raises(QueryError, match="at least one action"):
         searcher.reject(())
     foreign = ground_actions(problem_of(domain, table_clearing()))[0]
-    with pytest.raises(QueryError, match=r"pick\(can1, table1\) is not a ground action of problem 'test-world'"):
+    with pytest.raises(QueryError, match=r"pick\(can1, cabinet\) is not a ground action of problem 'test-world'"):
         searcher.reject((foreign,))
 
 
@@ -526,7 +580,7 @@ def test_node_budget_and_deadline_stop_the_search(domain):
 
 def test_a_goal_that_already_holds_gives_the_empty_plan(domain):
     s = table_clearing()
-    s.world["goal"] = [["on", "can1", "table1"]]
+    s.world["goal"] = [["on", "can1", "cabinet"]]
     plan = search(domain, s, EuclideanHeuristic()).next_plan()
     assert plan.actions == () and plan.estimated_cost == 0.0 and len(plan.states) == 1
 

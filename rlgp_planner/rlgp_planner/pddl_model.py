@@ -136,11 +136,15 @@ def _error(source: str, expr: _Expr, message: str) -> ConfigError:
     return ConfigError(f"{source}:{expr.line}: {message}")
 
 
-def _name(expr: _Expr, source: str, what: str, pattern: re.Pattern[str] = _NAME) -> str:
+def _symbol(expr: _Expr, source: str, what: str, pattern: re.Pattern[str] = _NAME) -> _Symbol:
     if not isinstance(expr, _Symbol) or not pattern.match(expr.text):
         form = "?name (a variable)" if pattern is _VARIABLE else "a name (letter, then letters, digits, '_' or '-')"
         raise _error(source, expr, f"{what} must be {form}, got {_describe(expr)}")
-    return expr.text
+    return expr
+
+
+def _name(expr: _Expr, source: str, what: str, pattern: re.Pattern[str] = _NAME) -> str:
+    return _symbol(expr, source, what, pattern).text
 
 
 def _define_header(root: _List, kind: str, source: str) -> tuple[str, tuple[_Expr, ...]]:
@@ -156,12 +160,11 @@ def _define_header(root: _List, kind: str, source: str) -> tuple[str, tuple[_Exp
 def _sections(exprs: Iterable[_Expr], source: str, valid: Sequence[str], repeatable: Sequence[str] = ()) -> dict[str, list[_List]]:
     sections: dict[str, list[_List]] = {}
     for expr in exprs:
-        keyword = _keyword(expr.items[0]) if isinstance(expr, _List) and expr.items else None
-        if keyword not in valid:
+        if not (isinstance(expr, _List) and expr.items and _keyword(expr.items[0]) in valid):
             raise _error(source, expr, f"unknown or unsupported section {_describe(expr)[:40]}; valid sections: {', '.join(valid)}")
+        keyword = expr.items[0].text.lower()
         if keyword in sections and keyword not in repeatable:
             raise _error(source, expr, f"section {keyword} appears twice")
-        assert isinstance(expr, _List)
         sections.setdefault(keyword, []).append(expr)
     return sections
 
@@ -184,9 +187,7 @@ def _typed_list(exprs: Sequence[_Expr], source: str, what: str, typing: bool,
             pending = []
             index += 2
             continue
-        _name(expr, source, f"each of the {what}", pattern)
-        assert isinstance(expr, _Symbol)
-        pending.append(expr)
+        pending.append(_symbol(expr, source, f"each of the {what}", pattern))
         index += 1
     return result + [(symbol, ROOT_TYPE) for symbol in pending]
 
@@ -232,14 +233,14 @@ def _atom_expr(expr: _Expr, source: str, what: str, pattern: re.Pattern[str]) ->
 def _literals(expr: _Expr, source: str, what: str, allow_negative: bool, negative_hint: str,
               pattern: re.Pattern[str]) -> list[tuple[bool, Atom, _Expr]]:
     """Flattens a conjunction of literals into (positive, atom, expression) triples."""
-    if isinstance(expr, _List) and not expr.items:
+    if isinstance(expr, _Symbol):
+        raise _error(source, expr, f"{what}: expected an atom, (not atom) or (and ...), got {_describe(expr)}")
+    if not expr.items:
         return []
-    keyword = _keyword(expr.items[0]) if isinstance(expr, _List) and expr.items else None
+    keyword = _keyword(expr.items[0])
     if keyword == "and":
-        assert isinstance(expr, _List)
         return [lit for part in expr.items[1:] for lit in _literals(part, source, what, allow_negative, negative_hint, pattern)]
     if keyword == "not":
-        assert isinstance(expr, _List)
         if not allow_negative:
             raise _error(source, expr, f"{what}: a negated atom {_describe(expr)} {negative_hint}")
         if len(expr.items) != 2:
@@ -276,6 +277,9 @@ class Domain:
     source: str
 
     def is_subtype(self, type_name: str, ancestor: str) -> bool:
+        for name in (type_name, ancestor):
+            if name != ROOT_TYPE and name not in self.type_parents:
+                raise QueryError(f"domain '{self.name}' has no type '{name}'; its types: {', '.join([ROOT_TYPE, *self.type_parents])}")
         return _is_subtype(self.type_parents, type_name, ancestor)
 
     def check_atom(self, atom: Atom, object_types: Mapping[str, str], where: str) -> Atom:
@@ -477,7 +481,8 @@ def load_problem(path: str | Path, domain: Domain) -> Problem:
 
 _MISSING = object()
 # World body categories and the domain type each becomes.
-_WORLD_TYPES = {"objects": "movable", "tables": "table", "trays": "tray", "drawers": "drawer"}
+_WORLD_TYPES = {"objects": "movable", "tables": "table", "trays": "tray", "cabinets": "cabinet", "drawers": "drawer"}
+_SUPPORT_TYPES = ("table", "tray", "cabinet", "drawer")
 
 
 def _field(container: Any, name: str, where: str, default: Any = _MISSING) -> Any:
@@ -492,6 +497,9 @@ def _world_entries(world_like: Any, category: str) -> list[tuple[str, Any]]:
     collection = _field(world_like, category, "world", [] if category != "objects" else _MISSING)
     if isinstance(collection, Mapping):
         pairs = list(collection.items())
+    elif isinstance(collection, str) or not isinstance(collection, Sequence):
+        raise ConfigError(f"world {category}: expected a list of names or entries, or a mapping name -> entry, "
+                          f"got {type(collection).__name__}")
     else:
         pairs = [(entry, entry) if isinstance(entry, str) else (_field(entry, "name", f"world {category}[{i}]"), entry)
                  for i, entry in enumerate(collection)]
@@ -505,8 +513,9 @@ def _world_entries(world_like: Any, category: str) -> list[tuple[str, Any]]:
 def problem_from_world(world_like: Any, domain: Domain) -> str:
     """PDDL problem text from a world description (a mapping or an object with attributes).
 
-    Fields: `objects` (entries with `name` and `support`: a table or tray it stands on, or a drawer it lies in),
-    `tables`, `trays`, `drawers` (names, or entries with `name`; a drawer entry may have `open: bool`, default closed),
+    Fields: `objects` (entries with `name` and `support`: the table, tray or cabinet it stands on, or the drawer it
+    lies in), `tables`, `trays`, `cabinets`, `drawers` (each optional: names, or entries with `name`; a drawer entry
+    may have `open: bool`, default closed),
     `goal` (a list such as [["on", "box1", "tray_red"], ["in", "can1", "drawer"], ["closed", "drawer"]]) and an
     optional `name`. The goal is checked against the domain's predicates here, so errors name the world field.
     """
@@ -526,10 +535,10 @@ def problem_from_world(world_like: Any, domain: Domain) -> str:
         if isinstance(entry, str):
             raise ConfigError(f"world objects '{name}': an object needs an entry with a 'support' field, got a bare name")
         support = _field(entry, "support", f"world objects '{name}'")
-        if not isinstance(support, str) or body_types.get(support) not in ("table", "tray", "drawer"):
-            supports = [n for n, t in body_types.items() if t != "movable"]
-            raise ConfigError(f"world objects '{name}': support {support!r} is not a table, tray or drawer of the "
-                              f"world; valid supports: {', '.join(supports) or '(none)'}")
+        if not isinstance(support, str) or body_types.get(support) not in _SUPPORT_TYPES:
+            supports = [n for n, t in body_types.items() if t in _SUPPORT_TYPES]
+            raise ConfigError(f"world objects '{name}': support {support!r} is not a table, tray, cabinet or drawer "
+                              f"of the world; valid supports: {', '.join(supports) or '(none)'}")
         init.append(("in" if body_types[support] == "drawer" else "on", name, support))
     for name, entry in entries["drawers"]:
         is_open = not isinstance(entry, str) and _field(entry, "open", f"world drawers '{name}'", False)

@@ -1,13 +1,21 @@
 """Best-first symbolic search of R-LGP (paper Alg. 1: SymbolicSearch.argmin(heuristicCost(RG))).
 
-The search runs over LGP's decision tree: a node is an action sequence, not just a symbolic state, because the
-motion cost of the next action depends on where the previous one left the end effector, and because the switch
-optimiser rejects action *prefixes* (reject(prefix) must not hide a different sequence that reaches the same
-state). Two rules keep the tree finite and useful: a sequence never revisits a symbolic state it passed through
-(that would repeat symbolic work), and goal nodes are not expanded (they are candidate plans).
+The motion cost of an action depends on where the previous action left the end effector, so A* runs over
+nodes keyed by (symbolic state, previous state, end-effector point): orderings of the same work that meet in
+the same key merge, which keeps multi-object tasks tractable (a plain decision tree grows with every ordering).
+The previous state is in the key because an action may not undo the one before it (placing an object back
+where it was just picked): the rule that removes the pointless plans, and one that depends on the key only,
+so merging stays exact.
+
+Alg. 1 consumes plans one after another and feeds back infeasible prefixes, so the search keeps a trie of
+*excluded* action sequences: every plan already returned and every rejected prefix. A node also carries its
+position in that trie; once a sequence leaves the trie it can never be excluded, so such nodes merge freely.
+Each next_plan() runs A* from the root against the current exclusions and so returns exactly the cheapest plan
+not returned or rejected yet. Every expansion asks the provider once, for all its successors; restarts ask the
+same pairs again, so wrap a provider that is slow or remote in heuristics.CachedProvider.
 
 Node cost: g = sum of provider transition costs + action_cost * number of actions; h = action_cost * the fewest
-actions that can still satisfy the open goal atoms (admissible and consistent), so plans come out cheapest first.
+actions that can still settle the open goal atoms (admissible and consistent). Goal nodes are not expanded.
 """
 from __future__ import annotations
 
@@ -51,14 +59,48 @@ class SearchStatus(enum.Enum):
     DEADLINE = "deadline"
 
 
+_OFF_TRIE = -1  # the sequence has left every excluded sequence behind
+
+
+class _ExclusionTrie:
+    """Excluded action-index sequences; a sequence is excluded when one of its prefixes is."""
+
+    def __init__(self) -> None:
+        self._children: list[dict[int, int]] = [{}]
+        self._excluded: list[bool] = [False]
+
+    def exclude(self, sequence: Sequence[int]) -> None:
+        position = 0
+        for index in sequence:
+            child = self._children[position].get(index)
+            if child is None:
+                child = len(self._children)
+                self._children[position][index] = child
+                self._children.append({})
+                self._excluded.append(False)
+            position = child
+        self._excluded[position] = True
+
+    def step(self, position: int, index: int) -> int | None:
+        """Trie position after appending `index`; None when the longer sequence is excluded."""
+        if position == _OFF_TRIE:
+            return _OFF_TRIE
+        child = self._children[position].get(index, _OFF_TRIE)
+        return None if child != _OFF_TRIE and self._excluded[child] else child
+
+    def excludes_everything(self) -> bool:
+        return self._excluded[0]
+
+
 @dataclass(eq=False)
 class _Node:
     state: State
     parent: "_Node | None"
-    path: tuple[int, ...]
+    action_index: int
     ee_point: np.ndarray
     transition_cost: float
     g: float
+    trie_position: int
 
     def lineage(self) -> list["_Node"]:
         """Root first."""
@@ -71,7 +113,7 @@ class _Node:
 
 
 class SymbolicSearch:
-    """Yields candidate plans best first; the caller prunes infeasible prefixes with reject().
+    """Yields distinct candidate plans, cheapest first; the caller prunes infeasible prefixes with reject().
 
     `deadline` is a time.monotonic() value; `node_budget` caps expansions over the search's whole life.
     """
@@ -91,78 +133,93 @@ class SymbolicSearch:
         self.actions = ground_actions(problem)
         self.nodes_expanded = 0
         self.status = SearchStatus.RUNNING
+        self._ee_start = self._checked_point(ee_start, "the initial end-effector position")
         self._index_of = {action: index for index, action in enumerate(self.actions)}
-        self._rejected: set[tuple[int, ...]] = set()
+        self._exclusions = _ExclusionTrie()
         # The most goal atoms one action can settle; dividing by it keeps h admissible.
         self._max_goal_progress = max([1, *(len(a.add & problem.goal_pos) + len(a.delete & problem.goal_neg)
                                             for a in self.actions)])
-        self._open: list[tuple[float, float, int, _Node]] = []
-        self._pushes = 0
-        root = _Node(problem.init, None, (), self._checked_point(ee_start, "the initial end-effector position"), 0.0, 0.0)
-        self._push(root)
 
     def next_plan(self) -> CandidatePlan | None:
         """The cheapest goal-reaching sequence not returned or rejected yet; None when exhausted or out of budget."""
-        while self._open:
-            if self.deadline is not None and time.monotonic() >= self.deadline:
-                self.status = SearchStatus.DEADLINE
-                return None
-            node = self._open[0][3]
-            if self._is_rejected(node.path):
-                heapq.heappop(self._open)
-                continue
-            if self.problem.is_goal(node.state):
-                heapq.heappop(self._open)
-                return self._plan(node)
-            if self.node_budget is not None and self.nodes_expanded >= self.node_budget:
-                self.status = SearchStatus.NODE_BUDGET
-                return None
-            heapq.heappop(self._open)
-            self._expand(node)
-        self.status = SearchStatus.EXHAUSTED
-        return None
+        goal = self._search()
+        if goal is None:
+            return None
+        nodes = goal.lineage()
+        self._exclusions.exclude([n.action_index for n in nodes[1:]])
+        return CandidatePlan(actions=tuple(self.actions[n.action_index] for n in nodes[1:]),
+                             states=tuple(n.state for n in nodes),
+                             ee_points=tuple(n.ee_point for n in nodes),
+                             transition_costs=tuple(n.transition_cost for n in nodes[1:]),
+                             estimated_cost=goal.g)
 
     def reject(self, prefix: Sequence[GroundAction]) -> None:
         """No plan starting with `prefix` will be returned (e.g. its switches have no feasible geometry)."""
         if not prefix:
             raise QueryError("reject(): the prefix must hold at least one action (an empty prefix would reject every plan)")
-        indices = []
-        for action in prefix:
-            if action not in self._index_of:
-                raise QueryError(f"reject(): action {action} is not a ground action of problem '{self.problem.name}'")
-            indices.append(self._index_of[action])
-        self._rejected.add(tuple(indices))
+        unknown = [str(action) for action in prefix if action not in self._index_of]
+        if unknown:
+            raise QueryError(f"reject(): action {unknown[0]} is not a ground action of problem '{self.problem.name}'")
+        self._exclusions.exclude([self._index_of[action] for action in prefix])
 
-    def _is_rejected(self, path: tuple[int, ...]) -> bool:
-        return bool(self._rejected) and any(path[:length] in self._rejected for length in range(1, len(path) + 1))
+    def _search(self) -> _Node | None:
+        self.status = SearchStatus.RUNNING
+        if self._exclusions.excludes_everything():
+            self.status = SearchStatus.EXHAUSTED
+            return None
+        open_list: list[tuple[float, float, int, _Node]] = []
+        closed: set[tuple[State, State | None, bytes, int]] = set()
+        pushes = 0
 
-    def _heuristic(self, state: State) -> float:
-        return self.action_cost * math.ceil(self.problem.unsatisfied_goals(state) / self._max_goal_progress)
+        def push(node: _Node) -> None:
+            nonlocal pushes
+            h = self._heuristic(node.state)
+            # Ties: fewer open goals first, then insertion order, so equal inputs give equal plans.
+            heapq.heappush(open_list, (node.g + h, h, pushes, node))
+            pushes += 1
 
-    def _push(self, node: _Node) -> None:
-        h = self._heuristic(node.state)
-        # Ties: fewer open goals first, then insertion order, so equal inputs give equal plans.
-        heapq.heappush(self._open, (node.g + h, h, self._pushes, node))
-        self._pushes += 1
+        push(_Node(self.problem.init, None, -1, self._ee_start, 0.0, 0.0, 0))
+        while open_list:
+            if self.deadline is not None and time.monotonic() >= self.deadline:
+                self.status = SearchStatus.DEADLINE
+                return None
+            node = heapq.heappop(open_list)[3]
+            previous = node.parent.state if node.parent is not None else None
+            key = (node.state, previous, node.ee_point.tobytes(), node.trie_position)
+            if key in closed:
+                continue
+            if self.problem.is_goal(node.state):
+                return node
+            if self.node_budget is not None and self.nodes_expanded >= self.node_budget:
+                self.status = SearchStatus.NODE_BUDGET
+                return None
+            closed.add(key)
+            for child in self._expand(node, previous):
+                push(child)
+        self.status = SearchStatus.EXHAUSTED
+        return None
 
-    def _expand(self, node: _Node) -> None:
+    def _expand(self, node: _Node, previous: State | None) -> list[_Node]:
+        """Successors that are applicable, not excluded, not an undo and reachable, priced in one provider call."""
         self.nodes_expanded += 1
-        visited = {ancestor.state for ancestor in node.lineage()}
-        successors: list[tuple[int, State, np.ndarray]] = []
+        candidates: list[tuple[int, State, int, np.ndarray]] = []
         for index, action in enumerate(self.actions):
             if not action.applicable(node.state):
                 continue
             next_state = action.apply(node.state)
-            if next_state in visited or node.path + (index,) in self._rejected:
+            trie_position = self._exclusions.step(node.trie_position, index)
+            if trie_position is None or next_state == previous:
                 continue
-            successors.append((index, next_state, self._checked_point(self.ee_target(action, node.state), f"ee_target({action})")))
-        if not successors:
-            return
-        costs = self._costs([(node.ee_point, ee_point) for _, _, ee_point in successors])
-        for (index, next_state, ee_point), cost in zip(successors, costs):
-            if cost == math.inf:
-                continue
-            self._push(_Node(next_state, node, node.path + (index,), ee_point, cost, node.g + cost + self.action_cost))
+            ee_point = self._checked_point(self.ee_target(action, node.state), f"ee_target({action})")
+            candidates.append((index, next_state, trie_position, ee_point))
+        if not candidates:
+            return []
+        costs = self._costs([(node.ee_point, ee_point) for *_, ee_point in candidates])
+        return [_Node(next_state, node, index, ee_point, cost, node.g + cost + self.action_cost, trie_position)
+                for (index, next_state, trie_position, ee_point), cost in zip(candidates, costs) if cost != math.inf]
+
+    def _heuristic(self, state: State) -> float:
+        return self.action_cost * math.ceil(self.problem.unsatisfied_goals(state) / self._max_goal_progress)
 
     def _costs(self, pairs: list[tuple[np.ndarray, np.ndarray]]) -> list[float]:
         costs = [float(c) for c in self.provider.costs(pairs)]
@@ -180,11 +237,3 @@ class SymbolicSearch:
         if array.ndim != 1 or array.size == 0 or not np.isfinite(array).all():
             raise QueryError(f"{what} must be a finite 1-D point such as [x, y, z], got {point!r}")
         return array
-
-    def _plan(self, goal: _Node) -> CandidatePlan:
-        nodes = goal.lineage()
-        return CandidatePlan(actions=tuple(self.actions[i] for i in goal.path),
-                             states=tuple(n.state for n in nodes),
-                             ee_points=tuple(n.ee_point for n in nodes),
-                             transition_costs=tuple(n.transition_cost for n in nodes[1:]),
-                             estimated_cost=goal.g)

@@ -84,6 +84,8 @@ class ReachabilityService:
             "robot_urdf": hashlib.sha256(self.robot.urdf_text.encode()).hexdigest(),
             "robot_joints": list(self.robot.joint_names),
             "world": world.fingerprint(),
+            # the file alone does not pin the geometry: how a table or cabinet is built from it may change
+            "world_geometry": _geometry_digest(world),
             "graph": asdict(self.settings.graph),
             "ik": asdict(self.settings.ik),
             "padding": self.settings.padding,
@@ -155,6 +157,15 @@ class ReachabilityService:
         stats.update(robot=self.robot.config.name, world=self.world.name if self.world else "",
                      cache_file=str(self.cache_file or ""))
         return stats
+
+
+def _geometry_digest(world: World) -> str:
+    digest = hashlib.sha256()
+    for item in world.collision_geometries(include_objects=False):
+        digest.update(item.name.encode())
+        digest.update(np.round(np.asarray(item.X_WG, float), 6).tobytes())
+        digest.update(np.round(np.asarray(item.primitive.size, float), 6).tobytes())
+    return digest.hexdigest()
 
 
 def settings_from_parameters(robot_config: str, world_file: str, cache_dir: str, graph: dict, ik: dict | None = None,

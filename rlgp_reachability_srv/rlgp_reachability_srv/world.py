@@ -18,7 +18,7 @@ Scene file (every field required unless marked optional; names: letters, digits,
     robot_start: {x: 0.0, y: 0.0, yaw: 0.0}
     regions: [{name, min: [3], max: [3]}]            # end-effector sampling boxes (paper Sec. IV-A)
     bodies:                                          # pose: {xyz: [3], rpy: [3]}; colour: a PALETTE name
-      - {name, kind: table, pose, size: [sx, sy, top height], top_thickness, leg_size, colour}
+      - {name, kind: table, pose, size: [sx, sy, top height], top_thickness, leg_size (top overhang), colour}
       - {name, kind: wall, pose, size: [sx, sy, sz], colour}
       - {name, kind: tray, pose, size: [sx, sy, rim height], wall_thickness, colour}
       - {name, kind: object, shape: box, pose, size: [sx, sy, sz], colour}
@@ -457,11 +457,14 @@ def _box(name: str, size: Sequence[float], xyz: Sequence[float], rgba, R: np.nda
 
 
 def _table_primitives(spec: dict, rgba) -> tuple[Primitive, ...]:
+    """The top slab on a closed base (the legs joined by an apron down to the floor), inset by leg_size.
+
+    A closed base keeps the robot's wheel disc from sliding between legs under the top: planning stays
+    conservative, and no thin leg can slip between the collision checks of a long edge or trajectory step.
+    """
     (sx, sy, height), top, leg = spec["size"], spec["top_thickness"], spec["leg_size"]
-    legs = tuple(
-        _box(f"leg{i}", (leg, leg, height - top), (ix * (sx - leg) / 2, iy * (sy - leg) / 2, (height - top) / 2), rgba)
-        for i, (ix, iy) in enumerate(((1, 1), (-1, 1), (-1, -1), (1, -1))))
-    return (_box("top", (sx, sy, top), (0.0, 0.0, height - top / 2), rgba),) + legs
+    base = _box("base", (sx - 2 * leg, sy - 2 * leg, height - top), (0.0, 0.0, (height - top) / 2), rgba)
+    return (_box("top", (sx, sy, top), (0.0, 0.0, height - top / 2), rgba), base)
 
 
 def _tray_primitives(spec: dict, rgba) -> tuple[Primitive, ...]:

@@ -8,9 +8,10 @@
 ; open_drawer and close_drawer RELEASE the knob when they finish (the hand is empty again): this gives the
 ; paper's table-clearing sequence take_knob, open_drawer, pick, drop, take_knob, close_drawer, where the knob
 ; is grasped a second time before closing. A drawer is named by itself; its knob is part of its geometry.
+; A cabinet is a surface too: objects stand on its steps (the paper's stair-like cabinet).
 (define (domain rlgp-mobile-manipulation)
   (:requirements :strips :typing)
-  (:types table tray - surface
+  (:types table tray cabinet - surface
           movable drawer)
   (:predicates
     (handempty)

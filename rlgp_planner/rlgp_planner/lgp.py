@@ -1,0 +1,290 @@
+"""Reachability-guided LGP (paper Alg. 1): symbolic search -> switch optimisation -> full-path optimisation.
+
+Level 1 orders candidate action sequences by the motion cost between the end-effector points of consecutive
+actions, asked of a heuristic provider in batches (the reachability graph, straight-line distance, or nothing).
+Level 2 optimises a configuration per kinematic switch; an infeasible switch prunes every sequence with that
+prefix. Level 3 optimises the whole-body trajectory through all phases, initialised from the graph's joint-space
+waypoints (getWaypoints) or, for the baselines, by linear interpolation between keyframes, and checks it with coal
+at fine resolution. A failure at level 3 sends the search on to the next candidate (replanning), within the
+caller's time budget.
+"""
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Callable, Protocol, Sequence
+
+import numpy as np
+
+from rlgp_reachability_srv.errors import ConfigError, QueryError, RlgpError
+from rlgp_reachability_srv.robot_model import RobotModel
+from rlgp_reachability_srv.world import World
+
+from .heuristics import CachedProvider, EuclideanHeuristic, HeuristicProvider, NoHeuristic
+from .keyframes import KeyframeParams, SwitchOptimiser
+from .path_optimisation import PathOptimiser, PathParams
+from .pddl_model import Domain, GroundAction, Problem, State, load_domain, parse_problem, problem_from_world
+from .symbolic_search import SymbolicSearch
+from .trajectory import Trajectory
+
+HEURISTICS = ("reachability", "euclidean", "none")
+KNOB_STANDOFF = 0.1      # m the palm stays in front of the knob along the drawer axis (the knob itself is an obstacle)
+ABOVE_SUPPORT = 0.15     # m above a tray floor / table top / drawer floor where a placing hand is, for the heuristic
+
+
+class ReachabilityQueries(Protocol):
+    """What the planner needs of the reachability graph: in-process ReachabilityService or the ROS client."""
+
+    def heuristic_costs(self, pairs: Sequence[tuple[np.ndarray, np.ndarray]]) -> list: ...   # items with .cost, .ok
+
+    def path(self, start: np.ndarray, goal: np.ndarray): ...          # .configurations (n, nq), .cost
+
+
+class ReachabilityHeuristic:
+    """heuristicCost(RG) of Alg. 1: the graph's path cost h between two end-effector points (inf if unreachable)."""
+
+    def __init__(self, queries: ReachabilityQueries):
+        self.queries = queries
+
+    def costs(self, pairs: Sequence[tuple[np.ndarray, np.ndarray]]) -> list[float]:
+        return [answer.cost if answer.ok else math.inf for answer in self.queries.heuristic_costs(list(pairs))]
+
+
+@dataclass(frozen=True)
+class PlannerParams:
+    heuristic: str = "reachability"
+    init: str | None = None          # level-3 initialisation; None: waypoints with the graph, linear without
+    time_budget: float = 60.0        # s for the whole plan() call
+    node_budget: int = 50000         # symbolic expansions
+    action_cost: float = 2.0         # per action, in heuristic-cost units: a grasp or release is not free
+    max_candidates: int = 100
+    seed: int = 0
+    keyframes: KeyframeParams = field(default_factory=KeyframeParams)
+    path: PathParams = field(default_factory=PathParams)
+
+    def __post_init__(self) -> None:
+        if self.heuristic not in HEURISTICS:
+            raise ConfigError(f"planner: heuristic must be one of {HEURISTICS}, got {self.heuristic!r}")
+        if self.init not in (None, "waypoints", "linear"):
+            raise ConfigError(f"planner: init must be 'waypoints', 'linear' or None, got {self.init!r}")
+        if self.init == "waypoints" and self.heuristic != "reachability":
+            raise ConfigError("planner: init='waypoints' needs the reachability graph (heuristic='reachability')")
+        if not (math.isfinite(self.time_budget) and self.time_budget > 0):
+            raise ConfigError(f"planner: time_budget must be a positive number of seconds, got {self.time_budget}")
+        if self.max_candidates < 1 or self.node_budget < 1:
+            raise ConfigError("planner: max_candidates and node_budget must be at least 1")
+
+    @property
+    def path_init(self) -> str:
+        return self.init or ("waypoints" if self.heuristic == "reachability" else "linear")
+
+
+@dataclass(frozen=True)
+class PlanMetrics:
+    planning_time: float = 0.0
+    symbolic_time: float = 0.0
+    switch_time: float = 0.0
+    path_time: float = 0.0
+    base_path_length: float = 0.0
+    num_steps: int = 0
+    cost: float = math.inf
+    nodes_expanded: int = 0
+    replans: int = 0
+
+
+@dataclass(frozen=True, eq=False)
+class Plan:
+    success: bool
+    message: str
+    task: str
+    actions: tuple[GroundAction, ...] = ()
+    states: tuple[State, ...] = ()
+    trajectory: Trajectory | None = None
+    metrics: PlanMetrics = PlanMetrics()
+
+    @property
+    def action_names(self) -> list[str]:
+        return [str(a) for a in self.actions]
+
+
+ProgressCallback = Callable[[str, int, float, float], None]   # (level, nodes expanded, best cost, elapsed s)
+
+
+def support_of(world: World, name: str) -> str:
+    """The table, tray, cabinet or drawer an object rests on (the body just below its bottom face)."""
+    body = world.bodies[name]
+    half_height = max(abs(p.X_BP[2, 3]) + p.size[2 if p.shape == "box" else 1] / 2 for p in body.primitives)
+    below = body.X_WB[:3, 3] - np.array([0.0, 0.0, half_height + 0.01])
+    support = world.point_in_obstacle(below, include_objects=False)
+    if support is None:
+        raise ConfigError(f"world '{world.name}' ({world.source}): object '{name}' rests on nothing "
+                          f"(no table, tray, cabinet or drawer under {np.round(below, 3).tolist()})")
+    return support
+
+
+def problem_for_world(world: World, domain: Domain) -> Problem:
+    """The PDDL problem of a world file: initial supports from the geometry, the goal from the file."""
+    description = {
+        "name": world.name,
+        "objects": [{"name": o.name, "support": support_of(world, o.name)} for o in world.objects()],
+        "tables": [t.name for t in world.tables()],
+        "cabinets": [b.name for b in world.bodies.values() if b.kind == "cabinet"],
+        "trays": [t.name for t in world.trays()],
+        "drawers": [{"name": d.name, "open": d.opening > 1e-3} for d in world.drawers.values()],
+        "goal": [list(fact) for fact in world.goal],
+    }
+    return parse_problem(problem_from_world(description, domain), domain, f"{world.source} (generated problem)")
+
+
+class EndEffectorTargets:
+    """ee_target(action, state) of the search: where the hand is when the action's switch happens.
+
+    Everything that depends only on the world is computed once here: the search calls this per successor.
+    """
+
+    def __init__(self, world: World):
+        self.world = world
+        self._initial = {o.name: (o.X_WB[:3, 3].copy(), support_of(world, o.name)) for o in world.objects()}
+        self._above = {b.name: self._above_support(world, b.name) for b in world.bodies.values()
+                       if b.kind in ("table", "tray")}
+        self._knob: dict[tuple[str, bool], np.ndarray] = {}
+        for drawer in world.drawers.values():
+            opened = world.with_drawer_opening(drawer.name, drawer.max_opening)
+            self._above[drawer.name] = self._above_support(opened, drawer.name)
+            for is_open, state_world in ((False, world.with_drawer_opening(drawer.name, 0.0)), (True, opened)):
+                self._knob[drawer.name, is_open] = (state_world.knob_position(drawer.name)
+                                                    + KNOB_STANDOFF * np.asarray(drawer.axis_W, float))
+
+    @staticmethod
+    def _above_support(world: World, target: str) -> np.ndarray:
+        centre = world.drawers[target].X_WD[:3, 3] if target in world.drawers else world.bodies[target].X_WB[:3, 3]
+        return np.array([centre[0], centre[1], world.surface_height(target) + ABOVE_SUPPORT])
+
+    def __call__(self, action: GroundAction, state: State) -> np.ndarray:
+        switch = action.switch
+        if switch.kind == "grasp":
+            position, initial_support = self._initial[switch.object]
+            moved_to = [atom[2] for atom in state if atom[0] == "on" and atom[1] == switch.object]
+            if moved_to and moved_to[0] != initial_support and moved_to[0] in self._above:
+                return self._above[moved_to[0]]       # re-picked where an earlier action put it
+            return position
+        if switch.kind in ("place", "drop"):
+            return self._above[switch.target]
+        # knob switches: open_drawer ends at the opened knob, close_drawer at the closed one
+        if switch.kind == "open_drawer":
+            return self._knob[switch.object, True]
+        if switch.kind == "close_drawer":
+            return self._knob[switch.object, False]
+        return self._knob[switch.object, ("open", switch.object) in state]
+
+
+class LgpPlanner:
+    """Algorithm 1. Build once per robot (CasADi models are compiled here), then plan() many tasks."""
+
+    def __init__(self, robot: RobotModel, domain: Domain, params: PlannerParams = PlannerParams(),
+                 reachability: ReachabilityQueries | None = None):
+        if params.heuristic == "reachability" and reachability is None:
+            raise ConfigError("planner: heuristic 'reachability' needs a reachability graph (service or in-process)")
+        self.robot, self.domain, self.params = robot, domain, params
+        self.reachability = reachability
+        self.switches = SwitchOptimiser(robot, params.keyframes)
+        self.paths = PathOptimiser(robot, params.path, self.switches.model)
+
+    def _provider(self) -> HeuristicProvider:
+        if self.params.heuristic == "reachability":
+            return CachedProvider(ReachabilityHeuristic(self.reachability))
+        return CachedProvider(EuclideanHeuristic() if self.params.heuristic == "euclidean" else NoHeuristic())
+
+    def start_configuration(self, world: World) -> np.ndarray:
+        q = self.robot.home.copy()
+        q[:3] = world.robot_start
+        return q
+
+    def plan(self, world: World, problem: Problem | None = None, q_start: np.ndarray | None = None,
+             progress: ProgressCallback | None = None, should_cancel: Callable[[], bool] | None = None,
+             log: Callable[[str], None] | None = None) -> Plan:
+        """A verified plan, or success=False with a message saying what failed; never raises on a bad task."""
+        started = time.perf_counter()
+        params = self.params
+        deadline = time.monotonic() + params.time_budget
+        try:
+            problem = problem or problem_for_world(world, self.domain)
+        except RlgpError as error:
+            return Plan(False, f"task not understood: {error}", world.name)
+        q_start = self.start_configuration(world) if q_start is None else np.asarray(q_start, float)
+        ee_targets = EndEffectorTargets(world)
+        search = SymbolicSearch(problem, self._provider(), ee_targets, self.robot.ee_position(q_start),
+                                action_cost=params.action_cost, node_budget=params.node_budget, deadline=deadline)
+        rng = np.random.default_rng(params.seed)
+        times = {"symbolic": 0.0, "switch": 0.0, "path": 0.0}
+        replans, last_failure = 0, "no candidate action sequence was tried"
+        report = progress or (lambda *args: None)
+        say = log or (lambda text: None)
+
+        def metrics(**extra) -> PlanMetrics:
+            return PlanMetrics(planning_time=time.perf_counter() - started, symbolic_time=times["symbolic"],
+                               switch_time=times["switch"], path_time=times["path"],
+                               nodes_expanded=search.nodes_expanded, replans=replans, **extra)
+
+        for _ in range(params.max_candidates):
+            if should_cancel is not None and should_cancel():
+                return Plan(False, "cancelled", world.name, metrics=metrics())
+            if time.monotonic() > deadline:
+                return Plan(False, f"time budget of {params.time_budget:.1f} s used up after {replans} replans; "
+                            f"last failure: {last_failure}", world.name, metrics=metrics())
+            report("symbolic", search.nodes_expanded, math.inf, time.perf_counter() - started)
+            t0 = time.perf_counter()
+            try:
+                candidate = search.next_plan()
+            except RlgpError as error:
+                return Plan(False, f"symbolic search failed: {error}", world.name, metrics=metrics())
+            times["symbolic"] += time.perf_counter() - t0
+            if candidate is None:
+                return Plan(False, f"no feasible action sequence ({search.status.value}) after {replans} replans; "
+                            f"last failure: {last_failure}", world.name, metrics=metrics())
+            if not math.isfinite(candidate.estimated_cost):
+                return Plan(False, "every action sequence has an unreachable step (infinite heuristic cost)",
+                            world.name, metrics=metrics())
+            report("switch", search.nodes_expanded, candidate.estimated_cost, time.perf_counter() - started)
+            guidance_paths = self._waypoints(candidate.ee_points) if params.path_init == "waypoints" else None
+            t0 = time.perf_counter()
+            # level 2 seeds itself by IK at each grasp/placement pose; the graph's node reaches the bare EE point
+            # (palm at the object centre), a poorer start for the pose-constrained NLP
+            switch_result = self.switches.solve(world, candidate.switches, q_start, rng)
+            times["switch"] += time.perf_counter() - t0
+            if not switch_result.success:
+                search.reject(candidate.actions[:switch_result.failed_index + 1])
+                replans += 1
+                last_failure = switch_result.reason
+                say(f"candidate {[str(a) for a in candidate.actions]} pruned: {last_failure}")
+                continue
+            report("path", search.nodes_expanded, candidate.estimated_cost, time.perf_counter() - started)
+            guidance = [path[1:-1] if path is not None and len(path) > 2 else None
+                        for path in guidance_paths] if guidance_paths else None
+            t0 = time.perf_counter()
+            path_result = self.paths.solve(world, q_start, switch_result.keyframes, guidance=guidance,
+                                           init=params.path_init)
+            times["path"] += time.perf_counter() - t0
+            if not path_result.success:
+                replans += 1
+                last_failure = f"full-path optimisation: {path_result.reason}"
+                say(f"candidate {[str(a) for a in candidate.actions]} replanned: {last_failure}")
+                continue
+            trajectory = path_result.trajectory
+            return Plan(True, "", world.name, candidate.actions, candidate.states, trajectory,
+                        metrics(base_path_length=trajectory.base_path_length(), num_steps=len(candidate.actions),
+                                cost=candidate.estimated_cost))
+        return Plan(False, f"gave up after {params.max_candidates} candidates; last failure: {last_failure}",
+                    world.name, metrics=metrics())
+
+    def _waypoints(self, ee_points: Sequence[np.ndarray]) -> list[np.ndarray | None]:
+        """getWaypoints(RG, n): the graph's joint-space path between consecutive end-effector points."""
+        paths: list[np.ndarray | None] = []
+        for a, b in zip(ee_points[:-1], ee_points[1:]):
+            try:
+                paths.append(np.asarray(self.reachability.path(a, b).configurations))
+            except QueryError:
+                paths.append(None)
+        return paths
