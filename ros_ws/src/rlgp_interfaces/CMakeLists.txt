@@ -11,6 +11,7 @@ find_package(trajectory_msgs REQUIRED)
 rosidl_generate_interfaces(${PROJECT_NAME}
   "msg/PlanMetrics.msg"
   "msg/Plan.msg"
+  "msg/SimState.msg"
   "srv/HeuristicCost.srv"
   "srv/HeuristicCostBatch.srv"
   "srv/GetWaypoints.srv"

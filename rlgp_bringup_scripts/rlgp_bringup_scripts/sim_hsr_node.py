@@ -1,0 +1,232 @@
+"""ROS 2 node `sim_hsr`: the pybullet stand-in HSR behind the real robot's controller and sensor topics.
+
+Subscribes (trajectory_msgs/JointTrajectory, joint_trajectory_controller topic semantics; see sim_hsr.py):
+  base_topic (odom_x, odom_y, odom_t), arm_topic (the 5 arm joints), gripper_topic (hand_motor_joint).
+Publishes: joint_states_topic (sensor_msgs/JointState: arm, gripper and head joints, no odom joints, like the
+robot), wheel_odom_topic and odom_topic (nav_msgs/Odometry odom -> base_footprint, twist in base_footprint from
+finite differences) at publish_rate; sim_state_topic (rlgp_interfaces/SimState: ground truth for tests) at
+state_rate. Service /sim/save_snapshot (std_srvs/Trigger): a TinyRenderer PNG in snapshot_dir, its path in message.
+Physics steps in a thread of its own at real_time_factor x wall-clock time. A malformed trajectory is rejected with
+a warning and changes nothing.
+"""
+from __future__ import annotations
+
+import math
+import sys
+import tempfile
+import threading
+import time
+from pathlib import Path
+
+import rclpy
+from geometry_msgs.msg import Pose
+from nav_msgs.msg import Odometry
+from rcl_interfaces.msg import ParameterDescriptor
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.node import Node
+from rclpy.time import Time
+from sensor_msgs.msg import JointState
+from scipy.spatial.transform import Rotation
+from std_srvs.srv import Trigger
+from trajectory_msgs.msg import JointTrajectory
+
+from rlgp_interfaces.msg import SimState as SimStateMsg
+from rlgp_reachability_srv.errors import ConfigError, RlgpError
+from rlgp_reachability_srv.robot_model import load_robot
+from rlgp_reachability_srv.world import load_world
+
+from .sim_hsr import Camera, SimHsr, SimState
+
+MAX_LAG = 2.0  # s the simulation may fall behind the wall clock (and catch up) before it skips ahead
+
+
+def pose_message(X) -> Pose:
+    pose = Pose()
+    pose.position.x, pose.position.y, pose.position.z = (float(v) for v in X[:3, 3])
+    x, y, z, w = Rotation.from_matrix(X[:3, :3]).as_quat()
+    pose.orientation.x, pose.orientation.y, pose.orientation.z, pose.orientation.w = float(x), float(y), float(z), float(w)
+    return pose
+
+
+class SimHsrNode(Node):
+    def __init__(self):
+        super().__init__("sim_hsr")
+        declare = self.declare_parameter
+        declare("robot_config", "")
+        declare("world_file", "")
+        for name, default in (("physics_rate", 240.0), ("publish_rate", 100.0), ("state_rate", 10.0),
+                              ("real_time_factor", 1.0)):
+            declare(name, default)
+        for name, default in (("base_topic", "/omni_base_controller/joint_trajectory"),
+                              ("arm_topic", "/arm_trajectory_controller/joint_trajectory"),
+                              ("gripper_topic", "/gripper_controller/joint_trajectory"),
+                              ("joint_states_topic", "/joint_states"),
+                              ("wheel_odom_topic", "/omni_base_controller/wheel_odom"),
+                              ("odom_topic", "/odom"),
+                              ("sim_state_topic", "/sim/state"),
+                              ("odom_frame", "odom"), ("base_frame", "base_footprint"),
+                              ("snapshot_dir", str(Path(tempfile.gettempdir()) / "sim_hsr_snapshots"))):
+            declare(name, default)
+        get = lambda name: self.get_parameter(name).value  # noqa: E731
+        for name in ("robot_config", "world_file"):
+            if not get(name):
+                raise ConfigError(f"sim_hsr: parameter '{name}' is required (a path to a YAML file)")
+        rates = {name: float(get(name)) for name in ("publish_rate", "state_rate", "real_time_factor")}
+        bad = {name: value for name, value in rates.items() if not (math.isfinite(value) and value > 0)}
+        if bad:
+            raise ConfigError(f"sim_hsr: parameters {bad} must be finite and > 0")
+        robot, world = load_robot(get("robot_config")), load_world(get("world_file"))
+        overview = Camera.overlooking(world)
+        # dynamic typing: [1, 2, 3] (integers) is as good a position as [1.0, 2.0, 3.0]
+        any_numbers = ParameterDescriptor(dynamic_typing=True)
+        declare("camera_eye", list(overview.eye), any_numbers)
+        declare("camera_target", list(overview.target), any_numbers)
+        camera = Camera(eye=tuple(get("camera_eye")), target=tuple(get("camera_target")))
+        self.sim = SimHsr(robot, world, physics_rate=float(get("physics_rate")), camera=camera)
+        self.real_time_factor = rates["real_time_factor"]
+        self.snapshot_dir = Path(get("snapshot_dir"))
+        self.odom_frame, self.base_frame = get("odom_frame"), get("base_frame")
+        self.base_joints = set(self.sim.groups["base"])
+        self._lock = threading.Lock()      # pybullet's client is not thread-safe
+        self._snapshots = 0
+        self._last_base: tuple[float, float, float, float] | None = None  # sim time, x, y, yaw of the last odometry
+        self._twist = (0.0, 0.0, 0.0)  # base-frame vx, vy, yaw rate of the last odometry
+
+        for group in ("base", "arm", "gripper"):
+            self.create_subscription(JointTrajectory, get(f"{group}_topic"),
+                                     lambda message, group=group: self.on_trajectory(group, message), 10)
+        self.joint_state_publisher = self.create_publisher(JointState, get("joint_states_topic"), 10)
+        self.odom_publishers = [self.create_publisher(Odometry, get(name), 10)
+                                for name in ("wheel_odom_topic", "odom_topic")]
+        self.state_publisher = self.create_publisher(SimStateMsg, get("sim_state_topic"), 10)
+        self.create_service(Trigger, "/sim/save_snapshot", self.on_save_snapshot)
+        self.create_timer(1.0 / rates["publish_rate"], self.publish_sensors)
+        self.create_timer(1.0 / rates["state_rate"], self.publish_sim_state)
+
+        self._stop = threading.Event()
+        self._stepper = threading.Thread(target=self._step_in_real_time, name="sim_hsr_physics", daemon=True)
+        self._stepper.start()
+        self.get_logger().info(f"sim_hsr ready: robot {robot.config.name}, world {world.name}, "
+                               f"physics {1.0 / self.sim.dt:g} Hz")
+
+    # ----- physics thread ----------------------------------------------------------------------------------
+    def _step_in_real_time(self) -> None:
+        wall_start, sim_start = time.monotonic(), self.sim.time
+        while not self._stop.is_set():
+            behind = sim_start + (time.monotonic() - wall_start) * self.real_time_factor - self.sim.time
+            if behind > MAX_LAG:
+                self.get_logger().warning(f"physics fell {behind:.2f} s behind the wall clock; skipping ahead",
+                                          throttle_duration_sec=5.0)
+                wall_start, sim_start = time.monotonic(), self.sim.time
+            elif behind >= self.sim.dt:
+                with self._lock:
+                    self.sim.step()
+            else:
+                self._stop.wait((self.sim.dt - behind) / self.real_time_factor)
+
+    def stop(self) -> None:
+        self._stop.set()
+        self._stepper.join(timeout=5.0)
+
+    def _sim_time_of(self, stamp) -> float | None:
+        """Sim time of a header stamp (None for a zero stamp: start now)."""
+        if stamp.sec == 0 and stamp.nanosec == 0:
+            return None
+        ahead = (Time.from_msg(stamp) - self.get_clock().now()).nanoseconds * 1e-9
+        return self.sim.time + ahead * self.real_time_factor
+
+    # ----- callbacks ---------------------------------------------------------------------------------------
+    def on_trajectory(self, group: str, message: JointTrajectory) -> None:
+        times = [point.time_from_start.sec + point.time_from_start.nanosec * 1e-9 for point in message.points]
+        positions = [list(point.positions) for point in message.points]
+        try:
+            with self._lock:
+                self.sim.command(group, list(message.joint_names), times, positions, self._sim_time_of(message.header.stamp))
+        except RlgpError as error:
+            self.get_logger().warning(f"rejected {group} trajectory: {error}")
+
+    def publish_sensors(self) -> None:
+        with self._lock:
+            state = self.sim.state()
+        stamp = self.get_clock().now().to_msg()
+        joints = JointState()
+        joints.header.stamp = stamp
+        joints.name = [name for name in state.joint_positions if name not in self.base_joints]
+        joints.position = [float(state.joint_positions[name]) for name in joints.name]
+        joints.velocity = [float(state.joint_velocities[name]) for name in joints.name]
+        self.joint_state_publisher.publish(joints)
+        odometry = self.odometry(state)
+        odometry.header.stamp = stamp
+        for publisher in self.odom_publishers:
+            publisher.publish(odometry)
+
+    def odometry(self, state: SimState) -> Odometry:
+        x, y, yaw = (state.joint_positions[name] for name in self.sim.groups["base"])
+        message = Odometry()
+        message.header.frame_id, message.child_frame_id = self.odom_frame, self.base_frame
+        message.pose.pose = pose_message(state.X_WB)
+        if self._last_base is not None and state.time > self._last_base[0]:
+            last_time, last_x, last_y, last_yaw = self._last_base
+            dt = state.time - last_time
+            vx_W, vy_W = (x - last_x) / dt, (y - last_y) / dt
+            # the twist is expressed in the child (base) frame; the yaw is unwrapped, so its difference is the turn
+            self._twist = (math.cos(yaw) * vx_W + math.sin(yaw) * vy_W, -math.sin(yaw) * vx_W + math.cos(yaw) * vy_W,
+                           (yaw - last_yaw) / dt)
+        if self._last_base is None or state.time > self._last_base[0]:
+            self._last_base = (state.time, x, y, yaw)
+        # no physics step since the last message: the base moves as it did
+        twist = message.twist.twist
+        twist.linear.x, twist.linear.y, twist.angular.z = self._twist
+        return message
+
+    def publish_sim_state(self) -> None:
+        with self._lock:
+            state = self.sim.state()
+        message = SimStateMsg()
+        message.stamp = self.get_clock().now().to_msg()
+        message.object_names = list(state.object_poses)
+        message.object_poses = [pose_message(X) for X in state.object_poses.values()]
+        message.held_object = state.held_object or ""
+        message.robot_contacts = list(state.robot_contacts)
+        message.contact_events = state.contact_events
+        message.drawer_names = list(state.drawer_openings)
+        message.drawer_openings = [float(v) for v in state.drawer_openings.values()]
+        self.state_publisher.publish(message)
+
+    def on_save_snapshot(self, request, response):
+        self._snapshots += 1
+        try:
+            with self._lock:
+                path = self.sim.save_snapshot(self.snapshot_dir / f"snapshot_{self._snapshots:03d}.png")
+        except (OSError, RlgpError) as error:
+            response.success, response.message = False, f"snapshot failed: {error}"
+            return response
+        response.success, response.message = True, str(path)
+        return response
+
+
+def main(args: list[str] | None = None) -> int:
+    rclpy.init(args=args if args is not None else sys.argv)
+    node = None
+    try:
+        node = SimHsrNode()
+        executor = SingleThreadedExecutor()
+        executor.add_node(node)
+        executor.spin()
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    except RlgpError as error:
+        # a bad start-up parameter (robot config, world file, camera): say what, exit non-zero
+        print(f"sim_hsr: {error}", file=sys.stderr)
+        return 2
+    finally:
+        if node is not None:
+            node.stop()
+            node.sim.close()
+            node.destroy_node()
+        rclpy.try_shutdown()
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
