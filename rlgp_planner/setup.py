@@ -17,7 +17,9 @@ setup(
     description='R-LGP Logic-Geometric Programming planner and the planner and executor nodes.',
     license='Apache-2.0',
     entry_points={
-        # planner_node and executor_node join here when those nodes exist (issue: nodes + simulator)
-        'console_scripts': [],
+        'console_scripts': [
+            'executor_node = rlgp_planner.executor_node:main',
+            'planner_node = rlgp_planner.planner_node:main',
+        ],
     },
 )

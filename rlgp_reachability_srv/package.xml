@@ -9,6 +9,7 @@
 
   <exec_depend>rclpy</exec_depend>
   <exec_depend>rlgp_interfaces</exec_depend>
+  <exec_depend>builtin_interfaces</exec_depend>
   <exec_depend>geometry_msgs</exec_depend>
   <exec_depend>sensor_msgs</exec_depend>
   <exec_depend>trajectory_msgs</exec_depend>
@@ -23,6 +24,8 @@
   <!-- pinocchio brings coal (its collision library); casadi-pip installs CasADi with IPOPT. -->
   <exec_depend>pinocchio</exec_depend>
   <exec_depend>casadi-pip</exec_depend>
+  <!-- the world model's pybullet back end (world.py) -->
+  <exec_depend>python3-pybullet-pip</exec_depend>
 
   <test_depend>python3-pytest</test_depend>
 

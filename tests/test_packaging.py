@@ -117,8 +117,7 @@ def test_every_declared_dependency_is_provided_here(package: str) -> None:
                          f"AMENT_PREFIX_PATH nor a known pip/system key; {SETUP_HINT}")
 
 
-# rlgp_planner's planner and executor nodes are not written yet; it declares no executables until then
-EXECUTABLE_PACKAGES = ("rlgp_reachability_srv", "rlgp_bringup_scripts")
+EXECUTABLE_PACKAGES = ("rlgp_reachability_srv", "rlgp_planner", "rlgp_bringup_scripts")
 
 
 @pytest.mark.parametrize("package", EXECUTABLE_PACKAGES)

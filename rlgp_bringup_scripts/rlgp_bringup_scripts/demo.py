@@ -1,12 +1,14 @@
-"""Main job of the README: the HSR in the sorting world with its reachability graph.
+"""The README's main job: a task planned and executed end to end on the pybullet stand-in HSR.
 
-Loads the robot and the world, prints a summary, builds (or loads from the cache) the reachability graph, asks it
-for the heuristic cost and joint-space path from the robot's hand to every object and from every object to the tray
-of its colour, and saves a top-down picture of the scene with the graph and the paths (as the paper's Fig. 6).
+Starts the four nodes (reachability service, planner, executor, simulator) as separate processes, asks the planner
+for a plan through the blocking commander, executes it, checks the simulator's ground truth against the task's
+goal, and saves a top-down picture of the scene with the base path and the reachability graph (as the paper's
+Fig. 5 and 6) plus rendered frames of the execution. Node logs go to <out>/nodes.log.
 """
 from __future__ import annotations
 
 import argparse
+import math
 import sys
 import time
 from pathlib import Path
@@ -14,103 +16,224 @@ from pathlib import Path
 import numpy as np
 
 from rlgp_reachability_srv.errors import RlgpError
-from rlgp_reachability_srv.reachability_graph import GraphParams
-from rlgp_reachability_srv.reachability_service import ReachabilityService, ServiceSettings
+from rlgp_reachability_srv.world import load_world
 
+from .bringup import Bringup
 from .paths import config_dir, default_output_dir
+
+SPINNER = "|/-\\"
 
 
 def parse_args(argv: list[str] | None) -> argparse.Namespace:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--world", default=str(config_dir() / "worlds" / "sorting.yaml"))
-    parser.add_argument("--robot", default=str(config_dir() / "robots" / "hsrb.yaml"))
-    parser.add_argument("--nodes", type=int, default=200, help="N_node of the reachability graph")
-    parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument("--out", default=str(default_output_dir()), help="folder for the picture and the graph cache")
+    parser.add_argument("--heuristic", default="reachability", choices=["reachability", "euclidean", "none"])
+    parser.add_argument("--budget", type=float, default=120.0, help="planning time budget (s)")
+    parser.add_argument("--frames", type=int, default=6, help="rendered frames of the execution")
+    parser.add_argument("--out", default=str(default_output_dir()))
     return parser.parse_args(argv)
 
 
-def grasp_point(world, name: str) -> np.ndarray:
-    """Where the hand goes for an object or a tray: its centre, a little above the top for trays."""
-    body = world.bodies[name]
-    centre = body.X_WB[:3, 3].copy()
-    if body.kind == "tray":
-        centre[2] = world.surface_height(name) + 0.15
-    return centre
+def progress_line(text: str) -> None:
+    sys.stdout.write("\r" + text[:110].ljust(110))
+    sys.stdout.flush()
+
+
+def wait_with_progress(commander, describe) -> object:
+    tick = 0
+    while not commander.is_task_complete():
+        progress_line(f"{SPINNER[tick % 4]} {describe(commander.feedback())}")
+        tick += 1
+    progress_line("")
+    sys.stdout.write("\r")
+    return commander.result()
+
+
+def describe_planning(feedback) -> str:
+    if feedback is None:
+        return "planning: waiting for the planner"
+    best = "-" if not math.isfinite(feedback.best_cost) else f"{feedback.best_cost:.2f}"
+    return (f"planning: level {feedback.level:8s} nodes expanded {feedback.nodes_expanded:6d}  "
+            f"best cost {best}  {feedback.elapsed:6.1f} s")
+
+
+def describe_execution(feedback) -> str:
+    if feedback is None:
+        return "executing: starting"
+    bar = "#" * int(30 * feedback.progress)
+    return (f"executing: [{bar:30s}] {100 * feedback.progress:5.1f}%  t = {feedback.time_from_start:6.1f} s  "
+            f"tracking error {feedback.tracking_error:.3f}")
+
+
+class SimObserver:
+    """Reads the simulator's ground truth, snapshots and the graph markers (a small rclpy node)."""
+
+    def __init__(self, node):
+        from rlgp_interfaces.msg import SimState
+        from rclpy.qos import DurabilityPolicy, QoSProfile
+        from std_srvs.srv import Trigger
+        from visualization_msgs.msg import MarkerArray
+
+        self.node = node
+        self.state = None
+        self.markers = None
+        node.create_subscription(SimState, "/sim/state", self._on_state, 10)
+        latched = QoSProfile(depth=1, durability=DurabilityPolicy.TRANSIENT_LOCAL)
+        node.create_subscription(MarkerArray, "/reachability_service/graph_markers", self._on_markers, latched)
+        self.snapshot = node.create_client(Trigger, "/sim/save_snapshot")
+        self._trigger = Trigger
+
+    def _on_state(self, message) -> None:
+        self.state = message
+
+    def _on_markers(self, message) -> None:
+        self.markers = message
+
+    def spin_for(self, seconds: float) -> None:
+        import rclpy
+
+        deadline = time.monotonic() + seconds
+        while time.monotonic() < deadline:
+            rclpy.spin_once(self.node, timeout_sec=0.05)
+
+    def save_snapshot(self) -> str | None:
+        import rclpy
+
+        if not self.snapshot.wait_for_service(timeout_sec=2.0):
+            return None
+        future = self.snapshot.call_async(self._trigger.Request())
+        rclpy.spin_until_future_complete(self.node, future, timeout_sec=10.0)
+        answer = future.result() if future.done() else None
+        return answer.message if answer is not None and answer.success else None
+
+    def object_positions(self) -> dict[str, np.ndarray]:
+        if self.state is None:
+            return {}
+        return {name: np.array([pose.position.x, pose.position.y, pose.position.z])
+                for name, pose in zip(self.state.object_names, self.state.object_poses)}
+
+
+def goal_report(world, positions: dict[str, np.ndarray]) -> list[tuple[str, bool, str]]:
+    """Each 'on object tray' goal checked against where the simulator says the object is."""
+    report = []
+    for fact in world.goal:
+        if fact[0] != "on" or fact[2] not in world.bodies:
+            continue
+        name, target = fact[1], world.bodies[fact[2]]
+        position = positions.get(name)
+        if position is None:
+            report.append((f"{name} on {target.name}", False, "no ground truth"))
+            continue
+        half = np.array(target.primitives[0].size[:2]) / 2
+        local = np.linalg.inv(target.X_WB) @ np.r_[position, 1.0]
+        inside = bool(np.all(np.abs(local[:2]) <= half) and -0.02 <= local[2] <= 0.15)
+        report.append((f"{name} on {target.name}", inside, f"at {np.round(position, 3).tolist()}"))
+    return report
+
+
+def save_picture(world, trajectory_xy: np.ndarray, markers, path: Path) -> None:
+    from .plotting import save_top_down
+
+    def overlay(ax) -> None:
+        if markers is not None:
+            for marker in markers.markers:
+                points = np.array([[p.x, p.y] for p in marker.points]) if marker.points else np.zeros((0, 2))
+                if marker.type == marker.LINE_LIST and len(points):
+                    for a, b in zip(points[0::2], points[1::2]):
+                        ax.plot([a[0], b[0]], [a[1], b[1]], color="0.6", linewidth=0.3, alpha=0.5, zorder=3)
+                elif marker.type == marker.SPHERE_LIST and len(points):
+                    colour = "tab:green" if marker.id == 1 else "tab:blue"
+                    label = "graph nodes added by queries" if marker.id == 1 else "graph nodes"
+                    ax.scatter(points[:, 0], points[:, 1], s=5, color=colour, zorder=4, label=label)
+        if len(trajectory_xy):
+            ax.plot(trajectory_xy[:, 0], trajectory_xy[:, 1], color="gold", linewidth=2.2, zorder=6, label="base path")
+        ax.legend(loc="upper right", fontsize=7)
+
+    save_top_down(world, path, title=f"{world.name}: R-LGP plan (base path) and reachability graph", extra=overlay)
 
 
 def main(argv: list[str] | None = None) -> int:
     args = parse_args(argv)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    settings = ServiceSettings(Path(args.robot), None, out / "graph_cache", GraphParams(n_nodes=args.nodes, seed=args.seed))
+    world_file = Path(args.world).resolve()
     try:
-        service = ReachabilityService(settings, log=lambda text: print(f"  {text}"))
-        robot = service.robot
-        print(f"robot '{robot.config.name}': {robot.nq} planning joints {list(robot.joint_names)}")
-        report = service.load_world(args.world)
+        world = load_world(world_file)
     except RlgpError as error:
         print(f"error: {error}", file=sys.stderr)
         return 2
-    world = service.world
-    print(f"world '{world.name}' from {args.world}:")
-    for body in world.bodies.values():
-        x, y, z = body.X_WB[:3, 3]
-        print(f"  {body.kind:8s} {body.name:14s} at ({x:+.2f}, {y:+.2f}, {z:+.2f}) colour {body.colour}")
-    print(f"  goal: {world.goal}")
-    stats = service.stats()
-    print(f"reachability graph: {stats['nodes']} nodes, {stats['edges']} edges "
-          f"({'cache' if report.from_cache else 'built'} in {report.build_time:.2f} s)")
+    log_file = (out / "nodes.log").open("w")
 
-    start = np.array([world.robot_start[0], world.robot_start[1], world.robot_start[2]])
-    q_start = robot.home.copy()
-    q_start[:3] = start
-    hand = robot.ee_position(q_start)
-    pairs = [("hand", hand, fact[1], grasp_point(world, fact[1])) for fact in world.goal if fact[0] == "on"]
-    pairs += [(fact[1], grasp_point(world, fact[1]), fact[2], grasp_point(world, fact[2]))
-              for fact in world.goal if fact[0] == "on"]
-    paths = []
-    print("heuristic costs (reachability graph) and straight-line distances:")
-    for name_a, x_a, name_b, x_b in pairs:
-        started = time.perf_counter()
+    def node_log(line: str) -> None:
+        log_file.write(line + "\n")
+        log_file.flush()
+
+    print(f"R-LGP demo: world '{world.name}' ({world_file}), goal {[list(f) for f in world.goal]}")
+    print(f"starting the reachability service, planner, executor and simulator (logs: {out / 'nodes.log'})")
+    import rclpy
+
+    from rlgp_planner.ros_commander import PlannerCommander
+
+    status = 1
+    frames_dir = out / "frames"
+    with Bringup("sim_hsr", world=str(world_file), log=node_log,
+                 overrides={"sim_hsr": {"snapshot_dir": str(frames_dir)}}) as bringup:
+        rclpy.init()
+        commander = PlannerCommander("rlgp_demo")
+        observer = SimObserver(rclpy.create_node("rlgp_demo_observer"))
         try:
-            result = service.path(x_a, x_b)
-        except RlgpError as error:
-            print(f"  {name_a:>10s} -> {name_b:<10s} unreachable: {error}")
-            continue
-        elapsed = (time.perf_counter() - started) * 1000
-        base = result.configurations[:, :2]
-        base_length = float(np.sum(np.linalg.norm(np.diff(base, axis=0), axis=1)))
-        print(f"  {name_a:>10s} -> {name_b:<10s} h = {result.cost:6.2f}   |x_a - x_b| = {np.linalg.norm(x_a - x_b):4.2f} m"
-              f"   base travel {base_length:4.2f} m   {len(result.configurations)} waypoints   {elapsed:6.1f} ms")
-        paths.append(result)
-    service.save()
-
-    picture = out / f"{world.name}_top_down.png"
-    draw_scene_with_graph(world, service.graph, paths, picture)
-    print(f"saved {picture}")
-    return 0
-
-
-def draw_scene_with_graph(world, graph, paths, picture: Path) -> None:
-    from .plotting import save_top_down
-
-    state = graph.export_state()
-
-    def overlay(ax) -> None:
-        points = state.points
-        for i, j in state.edge_pairs:
-            ax.plot(points[[i, j], 0], points[[i, j], 1], color="0.6", linewidth=0.3, alpha=0.5, zorder=3)
-        alive = state.alive
-        ax.scatter(points[alive, 0], points[alive, 1], s=5, color="tab:blue", zorder=4, label="graph nodes (EE)")
-        for k, result in enumerate(paths):
-            ax.plot(result.configurations[:, 0], result.configurations[:, 1], color="gold", linewidth=2.0, zorder=5,
-                    label="base path" if k == 0 else None)
-            ax.plot(result.points[:, 0], result.points[:, 1], color="red", linewidth=1.2, zorder=6,
-                    label="hand path" if k == 0 else None)
-        ax.legend(loc="upper right", fontsize=7)
-
-    save_top_down(world, picture, title=f"{world.name}: reachability graph and guided paths", extra=overlay)
+            if not commander.wait_until_ready(timeout=120.0, executor=True):
+                print("error: the planner or executor did not come up; see nodes.log", file=sys.stderr)
+                return 1
+            commander.plan(str(world_file), heuristic=args.heuristic, time_budget=args.budget, wait=False)
+            result = wait_with_progress(commander, describe_planning)
+            if result is None or not result.success:
+                print(f"planning failed: {result.message if result else 'no result'}")
+                return 1
+            plan = result.plan
+            metrics = plan.metrics
+            print(f"plan ({len(plan.actions)} actions): {', '.join(plan.actions)}")
+            print(f"  planning time {metrics.planning_time:.2f} s (symbolic {metrics.symbolic_time:.2f}, switches "
+                  f"{metrics.switch_time:.2f}, full path {metrics.path_time:.2f}); base path {metrics.base_path_length:.2f} m; "
+                  f"{metrics.num_steps} steps; {metrics.nodes_expanded} nodes expanded; {metrics.replans} replans")
+            duration = plan.trajectory.points[-1].time_from_start.sec if plan.trajectory.points else 0
+            frame_times = np.linspace(0.0, duration, args.frames) if args.frames > 0 else []
+            frames = []
+            commander.execute(plan, wait=False)
+            started = time.monotonic()
+            tick = 0
+            while not commander.is_task_complete():
+                progress_line(f"{SPINNER[tick % 4]} {describe_execution(commander.feedback())}")
+                tick += 1
+                if len(frames) < len(frame_times) and time.monotonic() - started >= frame_times[len(frames)]:
+                    frames.append(observer.save_snapshot())
+            progress_line("")
+            sys.stdout.write("\r")
+            executed = commander.result()
+            frames.append(observer.save_snapshot())
+            print(f"execution: {'succeeded' if executed and executed.success else 'FAILED'} "
+                  f"{executed.message if executed else ''} (max tracking error "
+                  f"{executed.max_tracking_error if executed else float('nan'):.3f})")
+            observer.spin_for(1.0)
+            report = goal_report(world, observer.object_positions())
+            for what, ok, where in report:
+                print(f"  {'ok  ' if ok else 'MISS'} {what} {where}")
+            contacts = observer.state.contact_events if observer.state is not None else -1
+            print(f"  robot-furniture contact events during the run: {contacts}")
+            xy = np.array([[p.positions[0], p.positions[1]] for p in plan.trajectory.points])
+            picture = out / f"{world.name}_plan_top_down.png"
+            save_picture(world, xy, observer.markers, picture)
+            print(f"saved {picture}; frames: {[f for f in frames if f]}")
+            status = 0 if executed and executed.success and all(ok for _, ok, _ in report) and contacts == 0 else 1
+        finally:
+            commander.destroy()
+            observer.node.destroy_node()
+            if rclpy.ok():
+                rclpy.shutdown()
+    codes = bringup.exit_codes
+    print(f"nodes stopped: {codes}")
+    log_file.close()
+    return status if all(code == 0 for code in codes.values()) else 1
 
 
 if __name__ == "__main__":

@@ -1,0 +1,272 @@
+"""Benchmark suite after the paper's Sec. V: randomised runs of each task for each planner variant, same seeds.
+
+    python -m rlgp_bringup_scripts.benchmark --runs 100 --out out/benchmark          # run, then write the report
+    python -m rlgp_bringup_scripts.benchmark --render out/benchmark                   # re-render from saved results
+
+Variants: R-LGP (reachability heuristic + waypoint-guided full path), RHH-LGP-style (Euclidean heuristic, linear
+initialisation) and LGP without heuristic (linear initialisation). A run succeeds only if the planner returns a plan
+that reaches the goal (effects replayed), keeps the limits and is collision-free under pybullet at 1 cm / 0.02 rad
+(plan_check.py). A run that raises, crashes its worker or overruns its budget is recorded as a failure, never dropped.
+Planning time excludes building the reachability graph (built once per world, as in the paper); the build time is
+recorded per run.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import multiprocessing
+import os
+import statistics
+import sys
+import time
+import traceback
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+TASKS = {
+    "pick_and_place": {"n_objects": 3},
+    "sorting": {"n_colours": 2, "n_objects": 2},
+    "table_clearing": {"n_objects": 1},
+}
+VARIANTS = {
+    "R-LGP": {"heuristic": "reachability", "init": "waypoints"},
+    "RHH-LGP": {"heuristic": "euclidean", "init": "linear"},
+    "LGP": {"heuristic": "none", "init": "linear"},
+}
+PAPER = {  # published figures (paper Sec. V) shown next to ours
+    ("sorting", "R-LGP"): "2 s planning, 100% success",
+    ("sorting", "RHH-LGP"): "about 50% success",
+    ("table_clearing", "R-LGP"): "17 s for 6 steps (real HSR), 9 m base travel",
+    ("pick_and_place", "R-LGP"): "100% success",
+}
+RESULT_FIELDS = ("task", "seed", "variant", "success", "failure", "planning_time", "symbolic_time", "switch_time",
+                 "path_time", "base_path_length", "num_steps", "nodes_expanded", "replans", "graph_build_time",
+                 "wall_time")
+
+
+@dataclass
+class RunResult:
+    task: str
+    seed: int
+    variant: str
+    success: bool = False
+    failure: str = ""
+    planning_time: float = math.nan
+    symbolic_time: float = math.nan
+    switch_time: float = math.nan
+    path_time: float = math.nan
+    base_path_length: float = math.nan
+    num_steps: int = 0
+    nodes_expanded: int = 0
+    replans: int = 0
+    graph_build_time: float = math.nan
+    wall_time: float = math.nan
+
+
+# ----- worker side ----------------------------------------------------------------------------------------
+_WORKER: dict = {}
+
+
+def _worker_init(robot_config: str, cache_dir: str, budget: float) -> None:
+    from rlgp_planner.pddl_model import load_domain
+    from rlgp_reachability_srv.reachability_graph import GraphParams
+    from rlgp_reachability_srv.reachability_service import ReachabilityService, ServiceSettings
+
+    from .paths import config_dir
+
+    service = ReachabilityService(ServiceSettings(Path(robot_config), None, Path(cache_dir), GraphParams()),
+                                  log=lambda text: None)
+    _WORKER.update(service=service, domain=load_domain(config_dir() / "tasks" / "domain.pddl"), budget=budget,
+                   planners={}, cache_dir=Path(cache_dir))
+
+
+def _planner(variant: str):
+    from rlgp_planner.lgp import LgpPlanner, PlannerParams
+
+    if variant not in _WORKER["planners"]:
+        params = PlannerParams(time_budget=_WORKER["budget"], **VARIANTS[variant])
+        _WORKER["planners"][variant] = LgpPlanner(_WORKER["service"].robot, _WORKER["domain"], params, _WORKER["service"])
+    return _WORKER["planners"][variant]
+
+
+def run_one(task: str, seed: int, variant: str) -> dict:
+    """One planning run in a worker; any exception becomes a failure row."""
+    from rlgp_planner.lgp import problem_for_world
+    from rlgp_reachability_srv.scenes import generate
+    from rlgp_reachability_srv.world import save_world
+
+    from .plan_check import check_plan
+
+    result = RunResult(task, seed, variant)
+    started = time.perf_counter()
+    try:
+        service = _WORKER["service"]
+        world_file = _WORKER["cache_dir"] / f"{task}-{seed}.yaml"
+        if not world_file.exists():
+            save_world(generate(task, seed, **TASKS[task]), world_file)
+        report = service.load_world(world_file)
+        result.graph_build_time = report.build_time
+        world = service.world
+        plan = _planner(variant).plan(world)
+        metrics = plan.metrics
+        result.planning_time, result.symbolic_time = metrics.planning_time, metrics.symbolic_time
+        result.switch_time, result.path_time = metrics.switch_time, metrics.path_time
+        result.nodes_expanded, result.replans = metrics.nodes_expanded, metrics.replans
+        if not plan.success:
+            result.failure = plan.message
+        else:
+            check = check_plan(service.robot, world, problem_for_world(world, _WORKER["domain"]), plan)
+            result.base_path_length, result.num_steps = metrics.base_path_length, metrics.num_steps
+            result.success = check.ok
+            result.failure = "; ".join(check.problems)
+    except Exception as error:                       # recorded, never dropped
+        result.failure = f"{type(error).__name__}: {error} | {traceback.format_exc(limit=3)}"
+    result.wall_time = time.perf_counter() - started
+    return asdict(result)
+
+
+# ----- driver side ----------------------------------------------------------------------------------------
+def run_suite(args) -> list[dict]:
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    cache = out / "cache"
+    cache.mkdir(exist_ok=True)
+    jobs = [(task, seed, variant) for task in args.tasks for seed in range(args.seed0, args.seed0 + args.runs)
+            for variant in args.variants]
+    results_file = out / "results.jsonl"
+    results_file.write_text("")
+    context = multiprocessing.get_context("spawn")
+    hard_limit = args.hard_limit or args.budget * 2 + 120     # a run past this is recorded as a timeout
+    rows: list[dict] = []
+    pool = context.Pool(args.workers, initializer=_worker_init, initargs=(args.robot, str(cache), args.budget),
+                        maxtasksperchild=None)
+    try:
+        pending = [(job, pool.apply_async(run_one, job)) for job in jobs]
+        for index, (job, future) in enumerate(pending, 1):
+            try:
+                row = future.get(timeout=hard_limit)
+            except multiprocessing.TimeoutError:
+                row = asdict(RunResult(*job, failure=f"timeout: no answer within {hard_limit:.0f} s"))
+            except Exception as error:             # a worker that died
+                row = asdict(RunResult(*job, failure=f"worker crashed: {error!r}"))
+            rows.append(row)
+            with results_file.open("a") as stream:
+                stream.write(json.dumps(row) + "\n")
+            status = "ok  " if row["success"] else "FAIL"
+            print(f"[{index:4d}/{len(jobs)}] {status} {row['task']:15s} seed {row['seed']:3d} {row['variant']:8s} "
+                  f"{row['planning_time']:7.2f} s  {row['failure'][:90]}", flush=True)
+    finally:
+        pool.terminate()
+        pool.join()
+    return rows
+
+
+def load_results(directory: Path) -> list[dict]:
+    return [json.loads(line) for line in (directory / "results.jsonl").read_text().splitlines() if line.strip()]
+
+
+def _median(values: list[float]) -> float:
+    return statistics.median(values) if values else math.nan
+
+
+def summary_table(rows: list[dict]) -> str:
+    lines = ["| task | planner | runs | success | planning time median / mean (s) | base path (m) | steps | "
+             "nodes expanded | graph build (s) | paper |",
+             "|---|---|---|---|---|---|---|---|---|---|"]
+    tasks = list(dict.fromkeys(r["task"] for r in rows))
+    variants = list(dict.fromkeys(r["variant"] for r in rows))
+    for task in tasks:
+        for variant in variants:
+            group = [r for r in rows if r["task"] == task and r["variant"] == variant]
+            if not group:
+                continue
+            ok = [r for r in group if r["success"]]
+            times = [r["planning_time"] for r in ok]
+            paths = [r["base_path_length"] for r in ok]
+            steps = [r["num_steps"] for r in ok]
+            builds = [r["graph_build_time"] for r in group if not math.isnan(r["graph_build_time"])]
+            lines.append(
+                f"| {task} | {variant} | {len(group)} | {100 * len(ok) / len(group):.0f}% | "
+                f"{_median(times):.2f} / {statistics.fmean(times) if times else math.nan:.2f} | "
+                f"{statistics.fmean(paths) if paths else math.nan:.2f} | "
+                f"{statistics.fmean(steps) if steps else math.nan:.1f} | "
+                f"{_median([r['nodes_expanded'] for r in group]):.0f} | {_median(builds):.2f} | "
+                f"{PAPER.get((task, variant), '')} |")
+    return "\n".join(lines)
+
+
+def failure_table(rows: list[dict]) -> str:
+    failed = [r for r in rows if not r["success"]]
+    if not failed:
+        return "No failed runs."
+    lines = ["| task | seed | planner | reason |", "|---|---|---|---|"]
+    for r in failed:
+        lines.append(f"| {r['task']} | {r['seed']} | {r['variant']} | {r['failure'][:160].replace('|', '/')} |")
+    return "\n".join(lines)
+
+
+def render(directory: Path) -> str:
+    """summary.md and the bar plots (as the paper's Fig. 3 and 4) from results.jsonl; returns the Markdown."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    rows = load_results(directory)
+    tasks = list(dict.fromkeys(r["task"] for r in rows))
+    variants = list(dict.fromkeys(r["variant"] for r in rows))
+    measures = [("success rate (%)", lambda g, ok: 100 * len(ok) / len(g) if g else math.nan),
+                ("planning time, median (s)", lambda g, ok: _median([r["planning_time"] for r in ok])),
+                ("base path length, mean (m)",
+                 lambda g, ok: statistics.fmean([r["base_path_length"] for r in ok]) if ok else math.nan),
+                ("steps, mean", lambda g, ok: statistics.fmean([r["num_steps"] for r in ok]) if ok else math.nan)]
+    figure, axes = plt.subplots(1, len(measures), figsize=(4.2 * len(measures), 3.6))
+    width = 0.8 / max(1, len(variants))
+    for axis, (label, measure) in zip(axes, measures):
+        for k, variant in enumerate(variants):
+            values = []
+            for task in tasks:
+                group = [r for r in rows if r["task"] == task and r["variant"] == variant]
+                values.append(measure(group, [r for r in group if r["success"]]))
+            axis.bar([i + k * width for i in range(len(tasks))], values, width, label=variant)
+        axis.set_xticks([i + width * (len(variants) - 1) / 2 for i in range(len(tasks))])
+        axis.set_xticklabels([t.replace("_", "\n") for t in tasks], fontsize=8)
+        axis.set_title(label, fontsize=9)
+    axes[0].legend(fontsize=8)
+    figure.tight_layout()
+    figure.savefig(directory / "benchmark.png", dpi=120)
+    plt.close(figure)
+    text = (f"# Benchmark results\n\n{len(rows)} runs; success = verified plan (goal replayed, limits, pybullet "
+            f"clearance).\n\n{summary_table(rows)}\n\n![bar plots](benchmark.png)\n\n## Failed runs\n\n"
+            f"{failure_table(rows)}\n")
+    (directory / "summary.md").write_text(text)
+    return text
+
+
+def main(argv: list[str] | None = None) -> int:
+    from .paths import config_dir
+
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--runs", type=int, default=100, help="seeds per task (the paper uses 100)")
+    parser.add_argument("--seed0", type=int, default=0)
+    parser.add_argument("--tasks", nargs="+", default=list(TASKS), choices=list(TASKS))
+    parser.add_argument("--variants", nargs="+", default=list(VARIANTS), choices=list(VARIANTS))
+    parser.add_argument("--workers", type=int, default=os.cpu_count() or 1)
+    parser.add_argument("--budget", type=float, default=60.0, help="planning time budget per run (s)")
+    parser.add_argument("--hard-limit", type=float, default=0.0,
+                        help="seconds to wait for one run's answer before recording a timeout (0: 2 x budget + 120)")
+    parser.add_argument("--robot", default=str(config_dir() / "robots" / "hsrb.yaml"))
+    parser.add_argument("--out", default="out/benchmark")
+    parser.add_argument("--render", metavar="DIR", help="only re-render the report from DIR/results.jsonl")
+    args = parser.parse_args(argv)
+    if args.render:
+        print(render(Path(args.render)))
+        return 0
+    rows = run_suite(args)
+    print(render(Path(args.out)))
+    return 0 if rows else 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,253 @@
+"""ROS 2 node executing plans on the HSR's trajectory controllers: action server ~/execute_plan (by default
+/executor/execute_plan).
+
+A goal (rlgp_interfaces/action/ExecutePlan: a Plan) is checked, split into the base, arm and gripper
+JointTrajectory messages (one time grid, one header stamp = now + start_delay) and published on base_topic,
+arm_topic and gripper_topic. The node then follows odometry (odom_topic: the base pose) and joint states
+(joint_states_topic: arm and gripper by name) at feedback_rate, sends feedback and ends the goal as execution.py's
+monitor decides (parameters as in the contract, plus settle_time: seconds within tolerance after the plan's end).
+On abort, cancel or shutdown (Ctrl-C, SIGTERM) every commanded controller gets a hold: one point at the measured
+position (the gripper keeps its current command, so a grasp holds). A bad plan ends with success=false and a
+message; the node keeps serving; a goal while another runs is refused the same way. Subscriptions and the action
+run in a reentrant group on a multi-threaded executor, so feedback keeps flowing during an execution.
+"""
+from __future__ import annotations
+
+import math
+import signal
+import sys
+import threading
+
+import rclpy
+from nav_msgs.msg import Odometry
+from rclpy.action import ActionServer, CancelResponse
+from rclpy.callback_groups import ReentrantCallbackGroup
+from rclpy.duration import Duration
+from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
+from rclpy.node import Node
+from rclpy.qos import qos_profile_sensor_data
+from rclpy.signals import SignalHandlerOptions
+from rclpy.time import Time
+from sensor_msgs.msg import JointState
+from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
+
+from rlgp_interfaces.action import ExecutePlan
+from rlgp_reachability_srv.errors import ConfigError, QueryError
+
+from .execution import (ExecutionMonitor, ExecutionPlan, FeedbackCache, GroupTrajectory, JointGroups, MonitorSettings,
+                        RobotState, Status, Tolerances, build_execution_plan, hold_state, split_plan,
+                        yaw_from_quaternion)
+
+HOLD_TIME_FROM_START = 0.1    # s: the hold point is where the robot already is, so it is reached at once
+FEEDBACK_WAIT_STEP = 0.02     # s between looks for the first fresh feedback of a goal
+SHUTDOWN_WAIT = 3.0           # s for a running goal to publish its holds when the node stops
+
+
+def stamp_seconds(stamp) -> float:
+    return stamp.sec + stamp.nanosec * 1e-9
+
+
+def plan_from_message(trajectory: JointTrajectory, groups: JointGroups) -> ExecutionPlan:
+    times = [stamp_seconds(point.time_from_start) for point in trajectory.points]
+    return build_execution_plan(list(trajectory.joint_names), times, [list(point.positions) for point in
+                                                                      trajectory.points], groups)
+
+
+def stream_message(stream: GroupTrajectory, stamp: Time) -> JointTrajectory:
+    message = JointTrajectory(joint_names=list(stream.joint_names))
+    message.header.stamp = stamp.to_msg()
+    message.points = [JointTrajectoryPoint(positions=[float(v) for v in row],
+                                           time_from_start=Duration(seconds=float(t)).to_msg())
+                      for t, row in zip(stream.times, stream.positions)]
+    return message
+
+
+def hold_message(joint_names: tuple[str, ...], positions: list[float]) -> JointTrajectory:
+    """A single point with a zero stamp: the controller goes (stays) there now."""
+    return JointTrajectory(joint_names=list(joint_names), points=[JointTrajectoryPoint(
+        positions=[float(v) for v in positions], time_from_start=Duration(seconds=HOLD_TIME_FROM_START).to_msg())])
+
+
+class ExecutorNode(Node):
+    def __init__(self):
+        super().__init__("executor")
+        declare = self.declare_parameter
+        declare("base_topic", "/omni_base_controller/joint_trajectory")
+        declare("arm_topic", "/arm_trajectory_controller/joint_trajectory")
+        declare("gripper_topic", "/gripper_controller/joint_trajectory")
+        declare("joint_states_topic", "/joint_states")
+        declare("odom_topic", "/omni_base_controller/wheel_odom")
+        declare("base_joints", list(JointGroups().base))
+        declare("arm_joints", list(JointGroups().arm))
+        declare("gripper_joint", JointGroups().gripper)
+        declare("max_base_error", 0.15)
+        declare("max_yaw_error", 0.3)
+        declare("max_arm_error", 0.25)
+        declare("joint_state_timeout", 0.5)
+        declare("start_delay", 0.5)
+        declare("timeout_margin", 10.0)
+        declare("settle_time", MonitorSettings().settle_time)
+        declare("feedback_rate", 10.0)
+        declare("check_gripper", False)
+        get = lambda name: self.get_parameter(name).value  # noqa: E731
+        self.groups = JointGroups(tuple(get("base_joints")), tuple(get("arm_joints")), get("gripper_joint"))
+        check_gripper = bool(get("check_gripper"))
+        # the gripper's threshold is the arm's: both are joint angles
+        tolerances = Tolerances(float(get("max_base_error")), float(get("max_yaw_error")), float(get("max_arm_error")),
+                                float(get("max_arm_error")) if check_gripper else None)
+        self.settings = MonitorSettings(tolerances, float(get("joint_state_timeout")), float(get("timeout_margin")),
+                                        float(get("settle_time")))
+        self.start_delay = float(get("start_delay"))
+        feedback_rate = float(get("feedback_rate"))
+        if not (math.isfinite(self.start_delay) and self.start_delay >= 0):
+            raise ConfigError(f"start_delay must be a non-negative number of seconds, got {self.start_delay}")
+        if not (math.isfinite(feedback_rate) and feedback_rate > 0):
+            raise ConfigError(f"feedback_rate must be a positive number of Hz, got {feedback_rate}")
+        self.feedback_period = 1.0 / feedback_rate
+        self.feedback = FeedbackCache(self.groups, check_gripper, get("joint_states_topic"), get("odom_topic"))
+
+        group = ReentrantCallbackGroup()
+        self.publishers_by_group = {
+            "base": self.create_publisher(JointTrajectory, get("base_topic"), 10),
+            "arm": self.create_publisher(JointTrajectory, get("arm_topic"), 10),
+            "gripper": self.create_publisher(JointTrajectory, get("gripper_topic"), 10)}
+        # best effort matches both reliable and best-effort publishers of sensor streams
+        self.create_subscription(JointState, get("joint_states_topic"), self.on_joint_state, qos_profile_sensor_data,
+                                 callback_group=group)
+        self.create_subscription(Odometry, get("odom_topic"), self.on_odometry, qos_profile_sensor_data,
+                                 callback_group=group)
+        self._busy = threading.Lock()
+        self._stopping = threading.Event()
+        self._wake = threading.Event()
+        # under the node's name, so a namespace moves it with the node (default /executor/execute_plan)
+        self.action_server = ActionServer(self, ExecutePlan, "~/execute_plan", self.execute,
+                                          callback_group=group, cancel_callback=self.on_cancel)
+        self.get_logger().info(f"executor ready on {self.get_fully_qualified_name()}/execute_plan")
+
+    def now(self) -> float:
+        return self.get_clock().now().nanoseconds * 1e-9
+
+    # ----- feedback --------------------------------------------------------------------------------------------
+    def on_joint_state(self, message: JointState) -> None:
+        self.feedback.on_joint_state(message.name, message.position, self.now(), stamp_seconds(message.header.stamp))
+
+    def on_odometry(self, message: Odometry) -> None:
+        pose = message.pose.pose
+        q = pose.orientation
+        self.feedback.on_odometry(pose.position.x, pose.position.y, yaw_from_quaternion(q.x, q.y, q.z, q.w),
+                                  self.now(), stamp_seconds(message.header.stamp))
+
+    # ----- the action ------------------------------------------------------------------------------------------
+    def on_cancel(self, goal_handle) -> CancelResponse:
+        self._wake.set()
+        return CancelResponse.ACCEPT
+
+    def execute(self, goal_handle) -> ExecutePlan.Result:
+        if not self._busy.acquire(blocking=False):
+            goal_handle.abort()
+            return ExecutePlan.Result(success=False, message="the executor is already executing a plan")
+        try:
+            success, message, max_error = self._run(goal_handle)
+        finally:
+            self._busy.release()
+        if success:
+            self.get_logger().info(message)
+        else:
+            self.get_logger().warning(message)
+        return ExecutePlan.Result(success=success, message=message, max_tracking_error=max_error)
+
+    def _run(self, goal_handle) -> tuple[bool, str, float]:
+        accepted = self.now()
+        try:
+            plan = plan_from_message(goal_handle.request.plan.trajectory, self.groups)
+        except QueryError as error:
+            goal_handle.abort()
+            return False, f"rejected {error}", 0.0     # "rejected plan: <what is wrong>"
+        # a goal right after start-up may come before the first feedback: wait for it up to joint_state_timeout
+        while self.feedback.measured() is None and self.now() - accepted <= self.settings.joint_state_timeout:
+            self._stopping.wait(FEEDBACK_WAIT_STEP)
+        measured = self.feedback.measured()
+        if measured is not None:
+            plan = plan.starting_from(measured)
+        start = self.now() + self.start_delay
+        monitor = ExecutionMonitor(plan, self.settings, start, accepted)
+        # before sending anything: the feedback is fresh and the robot stands where the plan begins
+        if monitor.update(self.now(), self.feedback) is Status.RUNNING:
+            stamp = Time(nanoseconds=int(round(start * 1e9)), clock_type=self.get_clock().clock_type)
+            for stream in split_plan(plan):
+                self.publishers_by_group[stream.group].publish(stream_message(stream, stamp))
+            self._monitor(goal_handle, monitor)
+            if monitor.status is not Status.SUCCEEDED:
+                self._publish_hold(plan, monitor)
+        if monitor.status is Status.SUCCEEDED:
+            goal_handle.succeed()
+        elif monitor.status is Status.CANCELLED:
+            goal_handle.canceled()
+        else:
+            goal_handle.abort()
+        return monitor.status is Status.SUCCEEDED, monitor.message, monitor.max_tracking_error
+
+    def _monitor(self, goal_handle, monitor: ExecutionMonitor) -> None:
+        while True:
+            self._wake.clear()
+            if goal_handle.is_cancel_requested:
+                monitor.cancel(self.now())
+            elif self._stopping.is_set():
+                monitor.abort(f"the executor is shutting down at t = {self.now() - monitor.start_time:.2f} s")
+            elif monitor.update(self.now(), self.feedback) is Status.RUNNING:
+                goal_handle.publish_feedback(ExecutePlan.Feedback(
+                    progress=monitor.progress, time_from_start=monitor.time_from_start,
+                    tracking_error=monitor.tracking_error))
+            if monitor.status is not Status.RUNNING:
+                return
+            self._wake.wait(self.feedback_period)
+
+    def _publish_hold(self, plan: ExecutionPlan, monitor: ExecutionMonitor) -> None:
+        desired = plan.desired_at(self.now() - monitor.start_time)
+        hold: RobotState = hold_state(desired, self.feedback.measured(fallback=desired))
+        self.publishers_by_group["base"].publish(hold_message(self.groups.base, list(hold.base)))
+        self.publishers_by_group["arm"].publish(hold_message(self.groups.arm, list(hold.arm)))
+        if plan.has_gripper:
+            self.publishers_by_group["gripper"].publish(hold_message((self.groups.gripper,), [hold.gripper]))
+        self.get_logger().info("published hold commands at the measured position")
+
+    def stop(self) -> None:
+        """Ends a running execution (with its holds) before the node goes away."""
+        self._stopping.set()
+        self._wake.set()
+        if self._busy.acquire(timeout=SHUTDOWN_WAIT):
+            self._busy.release()
+
+
+def main(args: list[str] | None = None) -> int:
+    # rclpy's own SIGINT handler shuts the context down at once, before a running plan could publish its holds;
+    # Python's KeyboardInterrupt lets main stop the execution first (SIGTERM likewise).
+    rclpy.init(args=args if args is not None else sys.argv, signal_handler_options=SignalHandlerOptions.NO)
+    signal.signal(signal.SIGTERM, signal.default_int_handler)
+    node = None
+    executor = None
+    try:
+        node = ExecutorNode()
+        executor = MultiThreadedExecutor(num_threads=4)
+        executor.add_node(node)
+        while rclpy.ok():
+            executor.spin_once(timeout_sec=0.1)     # returns often, so a KeyboardInterrupt gets through
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    except ConfigError as error:
+        print(f"executor: {error}", file=sys.stderr)
+        return 2
+    finally:
+        if node is not None:
+            node.stop()
+        if executor is not None:
+            executor.shutdown(timeout_sec=SHUTDOWN_WAIT)
+        if node is not None:
+            node.destroy_node()
+        if rclpy.ok():
+            rclpy.shutdown()
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,147 @@
+"""The reachability service node seen through ROS 2 with the in-process ReachabilityService's query interface.
+
+LgpPlanner needs `heuristic_costs(pairs)` (answers with .cost, .ok, .error) and `path(start, goal)` (.configurations,
+.cost; QueryError when unreachable). RosReachabilityClient offers exactly these over the service node's
+~/heuristic_cost_batch and ~/get_waypoints (one batch call per search expansion), plus graph_stats and load_world.
+
+Calls block the calling thread until the answer comes, the timeout passes or `interrupted()` turns true; the node
+must be spun by another thread meanwhile (a MultiThreadedExecutor, as the planner node does), and the clients live
+in a reentrant callback group so the answers are handled while the caller waits. Every failure -- service absent,
+timeout, an answer with success=false -- raises QueryError naming the service and what went wrong.
+"""
+from __future__ import annotations
+
+import math
+import threading
+import time
+from dataclasses import dataclass
+from typing import Callable, Sequence
+
+import numpy as np
+from geometry_msgs.msg import Point
+from rclpy.callback_groups import ReentrantCallbackGroup
+from rclpy.node import Node
+
+from rlgp_interfaces.srv import GetWaypoints, GraphStats, HeuristicCostBatch, LoadWorld
+from rlgp_reachability_srv.errors import QueryError
+from rlgp_reachability_srv.reachability_service import PairAnswer
+
+POLL_PERIOD = 0.05      # s between looks at `interrupted` while waiting for an answer
+
+
+@dataclass(frozen=True)
+class WaypointPath:
+    """getWaypoints' answer: joint-space waypoints (n, nq) of the graph path and its cost (Eq. 4 units)."""
+
+    configurations: np.ndarray
+    cost: float
+    joint_names: tuple[str, ...]
+    from_library: bool
+
+
+@dataclass(frozen=True)
+class GraphStatus:
+    robot: str
+    world: str            # the name of the world the graph is built for
+    num_nodes: int
+    num_edges: int
+    library_size: int
+    cache_file: str
+
+
+@dataclass(frozen=True)
+class WorldLoad:
+    message: str
+    num_nodes: int
+    build_time: float
+    from_cache: bool
+
+
+def _point(x: Sequence[float]) -> Point:
+    values = [float(v) for v in x]
+    if len(values) != 3:
+        raise QueryError(f"reachability client: a workspace point has 3 coordinates, got {values}")
+    return Point(x=values[0], y=values[1], z=values[2])
+
+
+class RosReachabilityClient:
+    def __init__(self, node: Node, prefix: str = "/reachability_service", timeout: float = 30.0,
+                 load_timeout: float = 300.0, interrupted: Callable[[], bool] = lambda: False):
+        if not (math.isfinite(timeout) and timeout > 0 and math.isfinite(load_timeout) and load_timeout > 0):
+            raise QueryError(f"reachability client: timeouts must be positive seconds, got timeout={timeout}, "
+                             f"load_timeout={load_timeout}")
+        self.node = node
+        self.prefix = prefix.rstrip("/")
+        self.timeout, self.load_timeout = timeout, load_timeout
+        self.interrupted = interrupted
+        group = ReentrantCallbackGroup()
+        self._clients = {kind: node.create_client(kind, f"{self.prefix}/{name}", callback_group=group)
+                         for kind, name in ((HeuristicCostBatch, "heuristic_cost_batch"),
+                                            (GetWaypoints, "get_waypoints"), (GraphStats, "graph_stats"),
+                                            (LoadWorld, "load_world"))}
+
+    def wait_until_ready(self, timeout: float) -> bool:
+        """True when every service of the node answers to discovery within `timeout` seconds."""
+        return all(client.wait_for_service(timeout_sec=timeout) for client in self._clients.values())
+
+    # ----- ReachabilityService's query interface ---------------------------------------------------------------
+    def heuristic_costs(self, pairs: Sequence[tuple[Sequence[float], Sequence[float]]]) -> list[PairAnswer]:
+        """One answer per (start, goal) pair, in one service call; an unreachable pair has cost inf and an error."""
+        if not pairs:
+            return []
+        request = HeuristicCostBatch.Request(starts=[_point(a) for a, _ in pairs], goals=[_point(b) for _, b in pairs])
+        response = self._call(HeuristicCostBatch, request, self.timeout)
+        if not (len(response.costs) == len(response.reachable) == len(response.messages) == len(pairs)):
+            raise QueryError(f"{self._name(HeuristicCostBatch)} answered {len(response.costs)} costs for "
+                             f"{len(pairs)} pairs: {response.message}")
+        # the batch answer does not say which costs came from the library
+        return [PairAnswer(cost if ok else math.inf, False, message if not ok else "")
+                for cost, ok, message in zip(response.costs, response.reachable, response.messages)]
+
+    def path(self, start: Sequence[float], goal: Sequence[float]) -> WaypointPath:
+        response = self._call(GetWaypoints, GetWaypoints.Request(start=_point(start), goal=_point(goal)), self.timeout)
+        if not response.success:
+            raise QueryError(f"{self._name(GetWaypoints)}: {response.message}")
+        waypoints = response.waypoints
+        return WaypointPath(np.array([list(p.positions) for p in waypoints.points], float), response.cost,
+                            tuple(waypoints.joint_names), response.message == "from library")
+
+    # ----- the graph's world ---------------------------------------------------------------------------------
+    def graph_stats(self) -> GraphStatus:
+        response = self._call(GraphStats, GraphStats.Request(), self.timeout)
+        if not response.success:
+            raise QueryError(f"{self._name(GraphStats)}: {response.message}")
+        return GraphStatus(response.robot, response.world, response.num_nodes, response.num_edges,
+                           response.library_size, response.cache_file)
+
+    def load_world(self, world_file: str, rebuild: bool = False) -> WorldLoad:
+        """Makes the service build (or load from its cache) the graph of another world; waits up to load_timeout."""
+        response = self._call(LoadWorld, LoadWorld.Request(world_file=str(world_file), rebuild=rebuild),
+                              self.load_timeout)
+        if not response.success:
+            raise QueryError(f"{self._name(LoadWorld)}: {response.message}")
+        return WorldLoad(response.message, response.num_nodes, response.build_time, response.from_cache)
+
+    # ----- plumbing ------------------------------------------------------------------------------------------
+    def _name(self, kind: type) -> str:
+        return self._clients[kind].service_name
+
+    def _call(self, kind: type, request, timeout: float):
+        client = self._clients[kind]
+        if not client.service_is_ready() and not client.wait_for_service(timeout_sec=min(timeout, 5.0)):
+            raise QueryError(f"{self._name(kind)} is not available: is the reachability service node running "
+                             f"(its prefix here is '{self.prefix}')?")
+        answered = threading.Event()
+        future = client.call_async(request)
+        future.add_done_callback(lambda _: answered.set())
+        deadline = time.monotonic() + timeout
+        while not answered.wait(POLL_PERIOD):
+            if self.interrupted():
+                client.remove_pending_request(future)
+                raise QueryError(f"{self._name(kind)}: call cancelled while waiting for the answer")
+            if time.monotonic() >= deadline:
+                client.remove_pending_request(future)
+                raise QueryError(f"{self._name(kind)}: no answer within {timeout:.1f} s")
+        if future.exception() is not None:
+            raise QueryError(f"{self._name(kind)}: the call failed: {future.exception()}")
+        return future.result()

@@ -1,0 +1,3 @@
+# Broken on purpose (tests/test_deployment.py): not YAML
+executor:
+  ros__parameters: [unclosed
