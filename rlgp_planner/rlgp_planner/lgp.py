@@ -13,7 +13,6 @@ from __future__ import annotations
 import math
 import time
 from dataclasses import dataclass, field
-from pathlib import Path
 from typing import Callable, Protocol, Sequence
 
 import numpy as np
@@ -25,7 +24,7 @@ from rlgp_reachability_srv.world import World
 from .heuristics import CachedProvider, EuclideanHeuristic, HeuristicProvider, NoHeuristic
 from .keyframes import KeyframeParams, SwitchOptimiser
 from .path_optimisation import PathOptimiser, PathParams
-from .pddl_model import Domain, GroundAction, Problem, State, load_domain, parse_problem, problem_from_world
+from .pddl_model import Domain, GroundAction, Problem, State, parse_problem, problem_from_world
 from .symbolic_search import SymbolicSearch
 from .trajectory import Trajectory
 
@@ -69,8 +68,6 @@ class PlannerParams:
             raise ConfigError(f"planner: heuristic must be one of {HEURISTICS}, got {self.heuristic!r}")
         if self.init not in (None, "waypoints", "linear"):
             raise ConfigError(f"planner: init must be 'waypoints', 'linear' or None, got {self.init!r}")
-        if self.init == "waypoints" and self.heuristic != "reachability":
-            raise ConfigError("planner: init='waypoints' needs the reachability graph (heuristic='reachability')")
         if not (math.isfinite(self.time_budget) and self.time_budget > 0):
             raise ConfigError(f"planner: time_budget must be a positive number of seconds, got {self.time_budget}")
         if self.max_candidates < 1 or self.node_budget < 1:
@@ -185,8 +182,9 @@ class LgpPlanner:
 
     def __init__(self, robot: RobotModel, domain: Domain, params: PlannerParams = PlannerParams(),
                  reachability: ReachabilityQueries | None = None):
-        if params.heuristic == "reachability" and reachability is None:
-            raise ConfigError("planner: heuristic 'reachability' needs a reachability graph (service or in-process)")
+        if (params.heuristic == "reachability" or params.path_init == "waypoints") and reachability is None:
+            raise ConfigError("planner: the reachability heuristic and waypoint initialisation need a reachability "
+                              "graph (service or in-process)")
         self.robot, self.domain, self.params = robot, domain, params
         self.reachability = reachability
         self.switches = SwitchOptimiser(robot, params.keyframes)
