@@ -18,11 +18,9 @@ import threading
 import time
 from pathlib import Path
 
-import rclpy
 from geometry_msgs.msg import Pose
 from nav_msgs.msg import Odometry
 from rcl_interfaces.msg import ParameterDescriptor
-from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.time import Time
 from sensor_msgs.msg import JointState
@@ -33,6 +31,7 @@ from trajectory_msgs.msg import JointTrajectory
 from rlgp_interfaces.msg import SimState as SimStateMsg
 from rlgp_reachability_srv.errors import ConfigError, RlgpError
 from rlgp_reachability_srv.robot_model import load_robot
+from rlgp_reachability_srv.ros_node_runner import run_node
 from rlgp_reachability_srv.world import load_world
 
 from .sim_hsr import Camera, SimHsr, SimState
@@ -128,6 +127,10 @@ class SimHsrNode(Node):
         self._stop.set()
         self._stepper.join(timeout=5.0)
 
+    def destroy_node(self) -> None:
+        super().destroy_node()
+        self.sim.close()          # after the executor stopped: no callback touches pybullet any more
+
     def _sim_time_of(self, stamp) -> float | None:
         """Sim time of a header stamp (None for a zero stamp: start now)."""
         if stamp.sec == 0 and stamp.nanosec == 0:
@@ -206,27 +209,8 @@ class SimHsrNode(Node):
 
 
 def main(args: list[str] | None = None) -> int:
-    rclpy.init(args=args if args is not None else sys.argv)
-    node = None
-    try:
-        node = SimHsrNode()
-        executor = SingleThreadedExecutor()
-        executor.add_node(node)
-        executor.spin()
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    except RlgpError as error:
-        # a bad start-up parameter (robot config, world file, camera): say what, exit non-zero
-        print(f"sim_hsr: {error}", file=sys.stderr)
-        return 2
-    finally:
-        if node is not None:
-            node.stop()
-            node.sim.close()
-            node.destroy_node()
-        rclpy.try_shutdown()
-    return 0
-
+    # one thread: pybullet is not thread-safe, and the stepping thread already takes the lock it needs
+    return run_node(SimHsrNode, "sim_hsr", args, threads=1)
 
 if __name__ == "__main__":
     sys.exit(main())

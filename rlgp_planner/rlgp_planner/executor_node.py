@@ -14,25 +14,22 @@ run in a reentrant group on a multi-threaded executor, so feedback keeps flowing
 from __future__ import annotations
 
 import math
-import signal
 import sys
 import threading
 
-import rclpy
 from nav_msgs.msg import Odometry
 from rclpy.action import ActionServer, CancelResponse
 from rclpy.callback_groups import ReentrantCallbackGroup
 from rclpy.duration import Duration
-from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
 from rclpy.node import Node
 from rclpy.qos import qos_profile_sensor_data
-from rclpy.signals import SignalHandlerOptions
 from rclpy.time import Time
 from sensor_msgs.msg import JointState
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
 from rlgp_interfaces.action import ExecutePlan
 from rlgp_reachability_srv.errors import ConfigError, QueryError
+from rlgp_reachability_srv.ros_node_runner import run_node
 
 from .execution import (ExecutionMonitor, ExecutionPlan, FeedbackCache, GroupTrajectory, JointGroups, MonitorSettings,
                         RobotState, Status, Tolerances, build_execution_plan, hold_state, split_plan,
@@ -220,34 +217,7 @@ class ExecutorNode(Node):
 
 
 def main(args: list[str] | None = None) -> int:
-    # rclpy's own SIGINT handler shuts the context down at once, before a running plan could publish its holds;
-    # Python's KeyboardInterrupt lets main stop the execution first (SIGTERM likewise).
-    rclpy.init(args=args if args is not None else sys.argv, signal_handler_options=SignalHandlerOptions.NO)
-    signal.signal(signal.SIGTERM, signal.default_int_handler)
-    node = None
-    executor = None
-    try:
-        node = ExecutorNode()
-        executor = MultiThreadedExecutor(num_threads=4)
-        executor.add_node(node)
-        while rclpy.ok():
-            executor.spin_once(timeout_sec=0.1)     # returns often, so a KeyboardInterrupt gets through
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    except ConfigError as error:
-        print(f"executor: {error}", file=sys.stderr)
-        return 2
-    finally:
-        if node is not None:
-            node.stop()
-        if executor is not None:
-            executor.shutdown(timeout_sec=SHUTDOWN_WAIT)
-        if node is not None:
-            node.destroy_node()
-        if rclpy.ok():
-            rclpy.shutdown()
-    return 0
-
+    return run_node(ExecutorNode, "executor", args)
 
 if __name__ == "__main__":
     sys.exit(main())

@@ -23,7 +23,6 @@ world load), service_wait (s to wait for the service to appear), frame_id (of th
 """
 from __future__ import annotations
 
-import signal
 import sys
 import threading
 import traceback
@@ -31,15 +30,12 @@ from dataclasses import dataclass, fields
 from pathlib import Path
 
 import numpy as np
-import rclpy
 from geometry_msgs.msg import Point
 from rclpy.action import ActionServer, CancelResponse, GoalResponse
 from rclpy.callback_groups import ReentrantCallbackGroup
 from rclpy.duration import Duration
-from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
-from rclpy.signals import SignalHandlerOptions
 from std_msgs.msg import ColorRGBA
 from trajectory_msgs.msg import JointTrajectoryPoint
 from visualization_msgs.msg import Marker, MarkerArray
@@ -49,6 +45,7 @@ from rlgp_interfaces.msg import Plan as PlanMessage
 from rlgp_interfaces.msg import PlanMetrics as PlanMetricsMessage
 from rlgp_reachability_srv.errors import ConfigError, QueryError, RlgpError
 from rlgp_reachability_srv.robot_model import RobotConfig, RobotModel
+from rlgp_reachability_srv.ros_node_runner import run_node
 from rlgp_reachability_srv.world import World, load_world
 
 from .lgp import LgpPlanner, Plan, PlannerParams
@@ -283,36 +280,7 @@ class PlannerNode(Node):
 
 
 def main(args: list[str] | None = None) -> int:
-    # rclpy's SIGINT handler would shut the context down under a running plan; a KeyboardInterrupt lets main stop
-    # the plan first. Set explicitly: a process started in the background of a script inherits SIGINT ignored.
-    rclpy.init(args=args if args is not None else sys.argv, signal_handler_options=SignalHandlerOptions.NO)
-    for stop_signal in (signal.SIGINT, signal.SIGTERM):
-        signal.signal(stop_signal, signal.default_int_handler)
-    node = None
-    executor = None
-    try:
-        node = PlannerNode()
-        executor = MultiThreadedExecutor(num_threads=4)
-        executor.add_node(node)
-        while rclpy.ok():
-            executor.spin_once(timeout_sec=0.1)     # returns often, so a KeyboardInterrupt gets through
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    except RlgpError as error:
-        # a bad start-up parameter (robot config, domain file): say what, exit non-zero
-        print(f"planner: {error}", file=sys.stderr)
-        return 2
-    finally:
-        if node is not None:
-            node.stop()
-        if executor is not None:
-            executor.shutdown(timeout_sec=SHUTDOWN_WAIT)
-        if node is not None:
-            node.destroy_node()
-        if rclpy.ok():
-            rclpy.shutdown()
-    return 0
-
+    return run_node(PlannerNode, "planner", args)
 
 if __name__ == "__main__":
     sys.exit(main())

@@ -14,11 +14,9 @@ import sys
 import threading
 
 import numpy as np
-import rclpy
 from builtin_interfaces.msg import Duration
 from geometry_msgs.msg import Point
 from rclpy.callback_groups import ReentrantCallbackGroup
-from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from std_msgs.msg import ColorRGBA
@@ -30,6 +28,7 @@ from rlgp_interfaces.srv import GetWaypoints, GraphStats, HeuristicCost, Heurist
 from .errors import RlgpError
 from .reachability_graph import GraphParams
 from .reachability_service import ReachabilityService, settings_from_parameters
+from .ros_node_runner import run_node
 
 GRAPH_PARAMETERS = {name: field.default for name, field in GraphParams.__dataclass_fields__.items()}
 
@@ -143,6 +142,10 @@ class ReachabilityServiceNode(Node):
         self.publish_markers()
         return response
 
+    def stop(self) -> None:
+        """Persists what the queries taught the graph (enhanced nodes, removed edges, library) before exiting."""
+        self.service.save()
+
     # ----- RViz --------------------------------------------------------------------------------------------
     def publish_markers(self) -> None:
         graph = self.service.graph
@@ -177,27 +180,7 @@ class ReachabilityServiceNode(Node):
 
 
 def main(args: list[str] | None = None) -> int:
-    rclpy.init(args=args if args is not None else sys.argv)
-    node = None
-    try:
-        node = ReachabilityServiceNode()
-        executor = MultiThreadedExecutor(num_threads=4)
-        executor.add_node(node)
-        executor.spin()
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    except RlgpError as error:
-        # a bad start-up parameter (robot config, world file): say what, exit non-zero
-        print(f"reachability_service: {error}", file=sys.stderr)
-        return 2
-    finally:
-        if node is not None:
-            node.service.save()
-            node.destroy_node()
-        if rclpy.ok():
-            rclpy.shutdown()
-    return 0
-
+    return run_node(ReachabilityServiceNode, "reachability_service", args)
 
 if __name__ == "__main__":
     sys.exit(main())
