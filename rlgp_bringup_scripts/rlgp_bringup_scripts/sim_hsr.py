@@ -481,6 +481,21 @@ class SimHsr:
         return np.array([positions[n] for n in self.robot.joint_names])
 
     # ----- rendering ---------------------------------------------------------------------------------------
+    def show(self, state: SimState) -> None:
+        """Poses robot, objects and drawers as in `state` (another instance's), without physics: a render copy."""
+        positions = state.joint_positions
+        q = np.array([positions[n] for n in self.robot.joint_names])
+        for name, value in self.robot.full_joint_values(q, positions[self.robot.config.gripper_joint]).items():
+            if name in self.joint_index:
+                p.resetJointState(self.body, self.joint_index[name], value, physicsClientId=self.client)
+        for name, X_WO in state.object_poses.items():
+            quaternion = Rotation.from_matrix(X_WO[:3, :3]).as_quat()
+            p.resetBasePositionAndOrientation(self.scene.body_ids[name], X_WO[:3, 3].tolist(), quaternion.tolist(),
+                                              physicsClientId=self.client)
+        for name, opening in state.drawer_openings.items():
+            body, joint = self.scene.drawer_joint[name]
+            p.resetJointState(body, joint, opening, physicsClientId=self.client)
+
     def render(self, camera: Camera | None = None) -> np.ndarray:
         """RGB image (height x width x 3, uint8) from pybullet's TinyRenderer (no display needed)."""
         camera = camera or self.camera

@@ -12,6 +12,7 @@ a warning and changes nothing.
 from __future__ import annotations
 
 import math
+import multiprocessing
 import sys
 import tempfile
 import threading
@@ -21,6 +22,7 @@ from pathlib import Path
 from geometry_msgs.msg import Pose
 from nav_msgs.msg import Odometry
 from rcl_interfaces.msg import ParameterDescriptor
+from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
 from rclpy.node import Node
 from rclpy.time import Time
 from sensor_msgs.msg import JointState
@@ -98,7 +100,11 @@ class SimHsrNode(Node):
         self.odom_publishers = [self.create_publisher(Odometry, get(name), 10)
                                 for name in ("wheel_odom_topic", "odom_topic")]
         self.state_publisher = self.create_publisher(SimStateMsg, get("sim_state_topic"), 10)
-        self.create_service(Trigger, "/sim/save_snapshot", self.on_save_snapshot)
+        # snapshots render in a process of their own (TinyRenderer holds the GIL for a good part of a second), and
+        # the service waits for it in a callback group of its own, so joint states keep flowing meanwhile
+        self._renderer = SnapshotRenderer(get("robot_config"), get("world_file"), camera)
+        self.create_service(Trigger, "/sim/save_snapshot", self.on_save_snapshot,
+                            callback_group=MutuallyExclusiveCallbackGroup())
         self.create_timer(1.0 / rates["publish_rate"], self.publish_sensors)
         self.create_timer(1.0 / rates["state_rate"], self.publish_sim_state)
 
@@ -130,6 +136,7 @@ class SimHsrNode(Node):
     def destroy_node(self) -> None:
         super().destroy_node()
         self.sim.close()          # after the executor stopped: no callback touches pybullet any more
+        self._renderer.close()
 
     def _sim_time_of(self, stamp) -> float | None:
         """Sim time of a header stamp (None for a zero stamp: start now)."""
@@ -198,19 +205,61 @@ class SimHsrNode(Node):
 
     def on_save_snapshot(self, request, response):
         self._snapshots += 1
-        try:
-            with self._lock:
-                path = self.sim.save_snapshot(self.snapshot_dir / f"snapshot_{self._snapshots:03d}.png")
-        except (OSError, RlgpError) as error:
-            response.success, response.message = False, f"snapshot failed: {error}"
-            return response
-        response.success, response.message = True, str(path)
+        with self._lock:
+            state = self.sim.state()
+        ok, message = self._renderer.render(state, self.snapshot_dir / f"snapshot_{self._snapshots:03d}.png")
+        response.success, response.message = ok, message if ok else f"snapshot failed: {message}"
         return response
 
 
+def _render_snapshots(connection, robot_config: str, world_file: str, camera: Camera) -> None:
+    """The renderer process: its own pybullet copy of the scene, posed from each state it is sent."""
+    sim = SimHsr(load_robot(robot_config), load_world(world_file), camera=camera)
+    try:
+        while True:
+            job = connection.recv()
+            if job is None:
+                return
+            state, path = job
+            try:
+                sim.show(state)
+                connection.send((True, str(sim.save_snapshot(path))))
+            except (OSError, RlgpError) as error:
+                connection.send((False, str(error)))
+    finally:
+        sim.close()
+
+
+class SnapshotRenderer:
+    def __init__(self, robot_config: str, world_file: str, camera: Camera):
+        context = multiprocessing.get_context("spawn")     # no fork of a process that runs DDS threads
+        self._connection, child = context.Pipe()
+        self._process = context.Process(target=_render_snapshots, args=(child, robot_config, world_file, camera),
+                                        daemon=True)
+        self._process.start()
+        self._lock = threading.Lock()
+
+    def render(self, state: SimState, path: Path, timeout: float = 30.0) -> tuple[bool, str]:
+        with self._lock:
+            if not self._process.is_alive():
+                return False, "the renderer process is not running"
+            self._connection.send((state, path))
+            if not self._connection.poll(timeout):
+                return False, f"no image within {timeout:.0f} s"
+            return self._connection.recv()
+
+    def close(self) -> None:
+        if self._process.is_alive():
+            self._connection.send(None)
+            self._process.join(timeout=5.0)
+        if self._process.is_alive():
+            self._process.kill()
+
+
 def main(args: list[str] | None = None) -> int:
-    # one thread: pybullet is not thread-safe, and the stepping thread already takes the lock it needs
-    return run_node(SimHsrNode, "sim_hsr", args, threads=1)
+    # two threads: the snapshot service waits in one while the other publishes; every pybullet call of the
+    # simulation itself happens under the node's lock
+    return run_node(SimHsrNode, "sim_hsr", args, threads=2)
 
 if __name__ == "__main__":
     sys.exit(main())
