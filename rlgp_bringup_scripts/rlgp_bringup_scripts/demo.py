@@ -176,8 +176,10 @@ def main(argv: list[str] | None = None) -> int:
 
     status = 1
     frames_dir = out / "frames"
-    with Bringup("sim_hsr", world=str(world_file), log=node_log,
-                 overrides={"sim_hsr": {"snapshot_dir": str(frames_dir)}}) as bringup:
+    # the simulator shares this machine's cores with the other nodes (and, in the tests, with other jobs): a
+    # feedback gap of half a second means a busy machine here, not a lost robot, so the executor waits longer
+    overrides = {"sim_hsr": {"snapshot_dir": str(frames_dir)}, "executor": {"joint_state_timeout": 2.0}}
+    with Bringup("sim_hsr", world=str(world_file), log=node_log, overrides=overrides) as bringup:
         rclpy.init()
         commander = PlannerCommander("rlgp_demo")
         observer = SimObserver(rclpy.create_node("rlgp_demo_observer"))

@@ -13,6 +13,8 @@ from __future__ import annotations
 
 import math
 import multiprocessing
+import os
+import signal
 import sys
 import tempfile
 import threading
@@ -214,6 +216,8 @@ class SimHsrNode(Node):
 
 def _render_snapshots(connection, robot_config: str, world_file: str, camera: Camera) -> None:
     """The renderer process: its own pybullet copy of the scene, posed from each state it is sent."""
+    os.nice(10)      # a picture may wait; the simulation's joint states and odometry may not
+    signal.signal(signal.SIGINT, signal.SIG_IGN)     # a Ctrl-C to the group is the node's to handle: it closes us
     sim = SimHsr(load_robot(robot_config), load_world(world_file), camera=camera)
     try:
         while True:
