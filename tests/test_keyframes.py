@@ -11,7 +11,10 @@ import time
 import numpy as np
 import pytest
 
-from rlgp_planner.keyframes import CollisionModel, KeyframeParams, SwitchOptimiser, finger_gap
+import pinocchio as pin
+
+from rlgp_planner.keyframes import CollisionModel, KeyframeParams, SwitchOptimiser, clearances, finger_gap, \
+    pose_configuration
 from rlgp_planner.pddl_model import Switch
 from rlgp_reachability_srv.errors import QueryError
 from rlgp_reachability_srv.robot_model import load_robot
@@ -91,7 +94,7 @@ def test_top_grasp_puts_the_box_between_the_fingers_palm_down_and_collision_free
     q = keyframe.q
     assert keyframe.grasp == "top"
     X_WE = robot.frame_pose(q, "hand_palm_link")
-    assert X_WE[:3, 2] @ np.array([0.0, 0.0, -1.0]) > 0.99
+    assert X_WE[:3, 2] @ np.array([0.0, 0.0, -1.0]) > math.cos(KeyframeParams().approach_tolerance) - 1e-6
     centre = pick_world.bodies["box1"].X_WB[:3, 3]
     grasp_point = X_WE[:3, 3] + PALM_TO_CENTRE * X_WE[:3, 2]
     assert np.linalg.norm(grasp_point - centre) < 0.01
@@ -109,26 +112,30 @@ def test_top_grasp_puts_the_box_between_the_fingers_palm_down_and_collision_free
     np.testing.assert_allclose(X_WE @ keyframe.X_EO, pick_world.bodies["box1"].X_WB, atol=1e-9)
 
 
-def test_grasp_keeps_the_cheaper_of_top_and_side(robot, collision_model):
-    world = make_world([table("table", (1.0, 0.0), size=(0.6, 1.0, 0.6)),
-                        box("tall", (0.8, -0.2, 0.7), yaw=0.4, size=(0.06, 0.06, 0.2))])
-    switches = [Switch("grasp", "tall", None)]
-    costs = {}
-    for approaches in (("top",), ("side",)):
-        result = timed_solve(optimiser(robot, collision_model, grasp_approaches=approaches), world, switches,
-                             robot.home, f"{approaches[0]} grasp of a tall box")
-        assert result.success, result.reason
-        costs[approaches[0]] = result.keyframes[0].cost
-        X_WE = robot.frame_pose(result.keyframes[0].q)
-        if approaches == ("side",):
-            assert abs(X_WE[2, 2]) < math.sin(0.1)  # palm z horizontal
-            towards = world.bodies["tall"].X_WB[:2, 3] - result.keyframes[0].q[:2]
-            assert X_WE[:2, 2] @ towards > 0       # pointing away from the robot's base
-    both = timed_solve(optimiser(robot, collision_model), world, switches, robot.home, "both grasps")
-    assert both.success, both.reason
-    cheaper = min(costs, key=costs.get)
-    assert both.keyframes[0].grasp == cheaper
-    assert both.keyframes[0].cost == pytest.approx(costs[cheaper], rel=1e-6)
+def test_a_box_too_deep_on_the_table_for_a_top_grasp_is_grasped_from_the_side(robot, collision_model):
+    # 0.42 m in from the near edge of a 1.2 m deep, 2 m wide table: beyond the palm-down reach from every side,
+    # within the reach of a horizontal hand from the near side
+    world = make_world([table("deep", (1.3, 0.0), size=(1.2, 2.0, TABLE_TOP)),
+                        box("far", (1.12, 0.0, TABLE_TOP + BOX_SIZE[2] / 2), yaw=0.2)])
+    switches = [Switch("grasp", "far", None)]
+    top_only = timed_solve(optimiser(robot, collision_model, grasp_approaches=("top",)), world, switches, robot.home,
+                           "top grasp of a deep box")
+    assert not top_only.success and "top grasp" in top_only.reason
+    result = timed_solve(optimiser(robot, collision_model), world, switches, robot.home, "top, then side")
+    assert result.success, result.reason
+    keyframe = result.keyframes[0]
+    assert keyframe.grasp == "side"
+    params = KeyframeParams()
+    X_WE = robot.frame_pose(keyframe.q)
+    assert abs(X_WE[2, 2]) <= math.sin(params.approach_tolerance) + 1e-6      # palm z horizontal
+    centre = world.bodies["far"].X_WB[:3, 3]
+    assert X_WE[:2, 2] @ (centre[:2] - keyframe.q[:2]) > 0                    # pointing away from the base
+    # the fingers hold the box's upper part, so the wrist stays above the table top
+    grasp_point = X_WE[:3, 3] + PALM_TO_CENTRE * X_WE[:3, 2]
+    expected = centre + np.array([0.0, 0.0, BOX_SIZE[2] / 2 - params.side_grasp_from_top])
+    assert np.linalg.norm(grasp_point - expected) < 0.01
+    checker = robot.collision_checker(world.collision_geometries())
+    assert not checker.in_collision(keyframe.q, robot.config.gripper_open)
 
 
 def test_place_keeps_the_grasp_transform_and_puts_the_box_upright_on_the_tray(robot, collision_model, pick_world):
@@ -200,7 +207,14 @@ def test_knob_grasp_and_drawer_opening_move_the_hand_with_the_drawer(robot, coll
     X_grasp, X_open = robot.frame_pose(grasp.q), robot.frame_pose(opened.q)
     assert X_grasp[:3, 2] @ -axis > 0.99                      # palm pushes into the drawer
     knob = world.knob_position("drawer")
-    assert np.linalg.norm(X_grasp[:3, 3] + PALM_TO_CENTRE * X_grasp[:3, 2] - knob) < 0.01
+    # the knob on the palm axis, its outer centimetre and more between the fingers, the fingertips short of the
+    # drawer front
+    knob_E = X_grasp[:3, :3].T @ (knob - X_grasp[:3, 3])
+    knob_length = drawer.primitives[-1].size[1]
+    assert np.linalg.norm(knob_E[:2]) < 0.005 and 0.0 < knob_E[2] - knob_length / 2 < FINGER_LENGTH - 0.01
+    front = knob - axis * knob_length / 2
+    fingertips = X_grasp[:3, 3] + FINGER_LENGTH * X_grasp[:3, 2]
+    assert (fingertips - front) @ axis >= KeyframeParams().knob_standoff - 1e-3
     # the hand moved by the opening along the drawer axis, without turning
     np.testing.assert_allclose(X_open[:3, 3] - X_grasp[:3, 3], drawer.max_opening * axis, atol=1e-3)
     assert rotation_angle(X_grasp[:3, :3], X_open[:3, :3]) < 1e-3
@@ -222,3 +236,94 @@ def test_bad_requests_raise_query_errors_that_name_the_problem(robot, collision_
         opt.solve(pick_world, [Switch("grasp", "box1", None), Switch("place", "box1", "floor")], robot.home, rng)
     with pytest.raises(QueryError, match="grasp_depth must be a finite number > 0"):
         KeyframeParams(grasp_depth=-0.1)
+
+
+def test_the_base_keeps_its_exact_distance_to_a_table_and_its_shoulder_passes_above_the_top(robot, collision_model):
+    """The planar model of the base is its cylinder itself: the NLP's clearance to the closed table base is the true
+    distance (a sphere cover would understate it by its overshoot), and the shoulder over the table top counts its
+    height above it."""
+    world = make_world([table("table", (1.0, 0.0))])
+    spheres = collision_model.sphere_set(robot.config.gripper_open, None)
+    obstacles = collision_model.obstacles_near(world, np.zeros((1, 2)), 3.0)
+    names = [o.name for o in obstacles]
+    base_cylinder = next(o.geometry for o in robot.geometry_model.geometryObjects
+                         if o.name.startswith("base_link") and type(o.geometry).__name__ == "Cylinder")
+    table_front = 1.0 - 0.3 + 0.05                      # the closed base is inset by leg_size under the top
+    q = robot.home.copy()
+    q[:3] = (table_front - float(base_cylinder.radius) - 0.03, 0.0, 0.4)
+    matrix = clearances(spheres, obstacles, q)
+    disc = int(np.argmax(spheres.is_planar))            # the first planar disc is the base cylinder's
+    assert matrix[names.index("table/base"), disc] == pytest.approx(0.03, abs=1e-6)
+    # the shoulder (arm_lift_link) over the table top at a height taken from pinocchio's geometry placement
+    q[:3] = (table_front - 0.25, 0.0, 0.0)
+    q[3] = 0.69
+    data = pin.GeometryData(robot.geometry_model)
+    pin.updateGeometryPlacements(robot.model, robot.data, robot.geometry_model, data, robot.full_configuration(q))
+    index = next(k for k, o in enumerate(robot.geometry_model.geometryObjects) if o.name.startswith("arm_lift_link"))
+    shoulder = robot.geometry_model.geometryObjects[index].geometry
+    bottom = data.oMg[index].translation[2] - float(shoulder.halfSide[2])
+    matrix = clearances(spheres, obstacles, q)
+    shoulder_discs = [i for i, d in enumerate(collision_model.planar) if d.link == "arm_lift_link"]
+    offset = len(collision_model.spheres.spheres)
+    gaps = matrix[names.index("table/top"), [offset + i for i in shoulder_discs]]
+    assert np.all(gaps > 0)
+    assert np.max(gaps) == pytest.approx(bottom - TABLE_TOP, abs=1e-6)
+
+
+def test_pose_configuration_reaches_a_pose_the_arm_lift_alone_cannot(robot):
+    # a top grasp near the top of the lift range: 0.036 m of lift are left for a 0.1 m retreat upwards
+    q = np.array([0.569, -0.744, 0.234, 0.654, -1.775, -0.116, -1.315, 0.081])
+    target = robot.frame_pose(q)
+    target[:3, 3] += (0.0, 0.0, 0.1)
+    reached = pose_configuration(robot, q, target)
+    assert np.linalg.norm(robot.frame_pose(reached)[:3, 3] - target[:3, 3]) < 1e-4
+    assert rotation_angle(robot.frame_pose(reached)[:3, :3], target[:3, :3]) < 1e-4
+    assert robot.within_limits(reached)
+
+
+def test_three_boxes_go_onto_one_tray_side_by_side_with_room_for_the_open_fingers(robot, collision_model):
+    world = make_world([table("table", (1.0, 0.0), size=(0.6, 1.2, TABLE_TOP)),
+                        box("box1", (0.8, -0.25, 0.75), yaw=0.2), box("box2", (0.8, 0.0, 0.75), yaw=-0.3),
+                        box("box3", (0.8, 0.25, 0.75), yaw=0.5),
+                        dict(tray(), pose={"xyz": [1.1, 0.0, TABLE_TOP], "rpy": [0, 0, 0]})])
+    switches = [Switch(kind, name, target) for name in ("box1", "box2", "box3")
+                for kind, target in (("grasp", None), ("place", "tray"))]
+    result = timed_solve(optimiser(robot, collision_model), world, switches, robot.home, "three boxes onto a tray")
+    assert result.success, result.reason
+    final = result.keyframes[-1].world_after
+    inner_half = TRAY_SIZE / 2 - TRAY_WALL
+    centres = []
+    for name in ("box1", "box2", "box3"):
+        X_WO = final.bodies[name].X_WB
+        corners = [X_WO[:3, 3] + X_WO[:3, :3] @ np.array([sx * BOX_SIZE[0] / 2, sy * BOX_SIZE[1] / 2, 0.0])
+                   for sx in (-1, 1) for sy in (-1, 1)]
+        assert all(np.all(np.abs(c[:2] - (1.1, 0.0)) < inner_half) for c in corners)
+        centres.append(X_WO[:2, 3])
+    nearest = min(np.linalg.norm(a - b) for k, a in enumerate(centres) for b in centres[k + 1:])
+    assert nearest > BOX_SIZE[0] * math.sqrt(2)     # footprints apart whichever way the boxes turned
+    # every release leaves the open hand free of the tray and the boxes placed before
+    for keyframe in result.keyframes[1::2]:
+        checker = robot.collision_checker(keyframe.world_after.collision_geometries())
+        assert not checker.in_collision(keyframe.q, robot.config.gripper_open), \
+            checker.colliding_pairs(keyframe.q, robot.config.gripper_open)
+
+
+def test_a_shared_cache_returns_the_same_keyframes_and_failures_at_once(robot, collision_model, pick_world):
+    opt = optimiser(robot, collision_model)
+    cache: dict = {}
+    switches = [Switch("grasp", "box1", None), Switch("place", "box1", "tray")]
+    first = opt.solve(pick_world, switches, robot.home, np.random.default_rng(0), cache=cache)
+    assert first.success, first.reason
+    start = time.perf_counter()
+    again = opt.solve(pick_world, switches, robot.home, np.random.default_rng(1), cache=cache)
+    assert time.perf_counter() - start < 0.05
+    assert all(a is b for a, b in zip(first.keyframes, again.keyframes))
+    # a switch that cannot be done fails the same way without being solved again
+    unreachable = make_world([wall("pillar", (1.0, 0.0), (0.3, 0.3, 1.95)), box("high_box", (1.0, 0.0, 2.0))])
+    failed = opt.solve(unreachable, [Switch("grasp", "high_box", None)], robot.home, np.random.default_rng(0),
+                       cache=cache)
+    start = time.perf_counter()
+    repeated = opt.solve(unreachable, [Switch("grasp", "high_box", None)], robot.home, np.random.default_rng(0),
+                         cache=cache)
+    assert time.perf_counter() - start < 0.05
+    assert not repeated.success and repeated.reason == failed.reason and repeated.failed_index == 0

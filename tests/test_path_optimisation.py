@@ -13,9 +13,10 @@ import coal
 import numpy as np
 import pytest
 
-from rlgp_planner.keyframes import CollisionModel, KeyframeParams, PhaseScene, SwitchOptimiser, \
+from rlgp_planner.keyframes import CollisionModel, FloorMap, KeyframeParams, PhaseScene, SwitchOptimiser, \
     displaced_configuration, phase_scenes
-from rlgp_planner.path_optimisation import PathOptimiser, PathParams, verify_trajectory
+from rlgp_planner.path_optimisation import PathOptimiser, PathParams, shortcut_guidance, verify_trajectory
+from rlgp_reachability_srv.scenes import generate_table_clearing
 from rlgp_planner.pddl_model import Switch
 from rlgp_planner.trajectory import Trajectory
 from rlgp_reachability_srv.errors import QueryError
@@ -253,3 +254,116 @@ def test_bad_path_requests_raise_query_errors(robot, collision_model, pick_and_p
         optimiser.solve(world, q_start, keyframes.keyframes, guidance=[None])
     with pytest.raises(QueryError, match="window_steps must be an integer"):
         PathParams(steps=6, window_steps=3)
+
+
+def base_at(robot, x, y, yaw):
+    """The arm raised straight up (above every table): only the base's parts can touch the furniture."""
+    q = np.zeros(robot.nq)
+    q[:3] = (x, y, yaw)
+    q[3] = 0.69
+    return q
+
+
+def test_the_floor_map_never_calls_a_colliding_base_drive_free(robot, collision_model, around_table):
+    """FloorMap.free (planar discs against outlines) against coal at 1 cm steps on random drives near the table,
+    the arm out of the way: 'free' must mean free; it may be cautious about a drive coal lets through, but
+    rarely."""
+    world = around_table[0]
+    floor = FloorMap(collision_model, world)
+    checker = robot.collision_checker(world.collision_geometries())
+    rng = np.random.default_rng(0)
+    agree = free_count = 0
+    for _ in range(150):
+        a = base_at(robot, *rng.uniform((-1.0, -1.4, -np.pi), (1.0, 1.4, np.pi)))
+        b = base_at(robot, *(a[:3] + rng.uniform((-0.6, -0.6, -1.0), (0.6, 0.6, 1.0))))
+        steps = max(2, int(np.ceil(np.max(np.abs(robot.difference(a, b)[:3])) / 0.01)))
+        coal_free = checker.path_free(a, b, steps)
+        if floor.free(a, b):
+            assert coal_free, (a[:3], b[:3])
+            free_count += 1
+        agree += floor.free(a, b) == coal_free
+    assert free_count > 20 and agree >= 0.9 * 150
+
+
+def test_a_route_around_the_table_is_free_for_coal(robot, collision_model, around_table):
+    world = around_table[0]
+    floor = FloorMap(collision_model, world)
+    start, goal = base_at(robot, -0.8, 0.0, 0.0), base_at(robot, 0.8, 0.0, np.pi)
+    assert not floor.free(start, goal)                     # straight through the table
+    route = floor.route(start, goal, posture=start)
+    assert route
+    checker = robot.collision_checker(world.collision_geometries())
+    rows = [start] + route + [goal]
+    for a, b in zip(rows[:-1], rows[1:]):
+        assert floor.free(a, b)
+        assert checker.path_free(a, b, max(2, int(np.ceil(np.linalg.norm(b[:2] - a[:2]) / 0.01))))
+    assert max(abs(q[1]) for q in route) > TABLE_HALF[1]    # it goes round an end of the table
+
+
+def test_guidance_that_detours_to_the_graphs_far_end_is_cut_short(robot, collision_model, around_table):
+    world = around_table[0]
+    floor = FloorMap(collision_model, world)
+    # along the table's -x side: the drive is direct, the graph's path went round to the far side and back
+    start, goal = base_at(robot, -0.8, 0.0, -1.57), base_at(robot, -0.8, -1.3, -1.57)
+    assert floor.free(start, goal)
+    detour = [base_at(robot, -0.9, -1.3, 0.0), base_at(robot, 0.0, -1.35, 0.0), base_at(robot, 0.9, -1.2, 1.2),
+              base_at(robot, 0.9, -0.5, 2.5)]
+    assert shortcut_guidance(floor, start, detour, goal) == []
+    # to the far side the way round stays: at least one row of the guidance is kept, and the kept rows are free
+    far = base_at(robot, 0.8, 0.0, np.pi)
+    assert not floor.free(start, far)
+    kept = shortcut_guidance(floor, start, detour, far)
+    assert kept
+    rows = [start] + kept + [far]
+    assert all(floor.free(a, b) for a, b in zip(rows[:-1], rows[1:]))
+
+
+def test_a_shared_phase_cache_returns_the_solved_phases(robot, collision_model, pick_and_place):
+    world, q_start, keyframes, result = pick_and_place
+    optimiser = PathOptimiser(robot, collision_model=collision_model)
+    cache: dict = {}
+    first = optimiser.solve(world, q_start, keyframes.keyframes, cache=cache)
+    assert first.success, first.reason
+    assert not any(report.cached for report in first.phases)
+    start = time.perf_counter()
+    again = optimiser.solve(world, q_start, keyframes.keyframes, cache=cache)
+    assert time.perf_counter() - start < 0.05
+    assert all(report.cached for report in again.phases)
+    np.testing.assert_array_equal(again.trajectory.q, first.trajectory.q)
+    # another initialisation is another phase
+    other = optimiser.solve(world, q_start, keyframes.keyframes, init="linear", cache=cache)
+    assert not any(report.cached for report in other.phases)
+
+
+def test_without_guess_acceptance_every_phase_is_optimised_and_still_verified(robot, collision_model, pick_and_place):
+    world, q_start, keyframes, _ = pick_and_place
+    optimiser = PathOptimiser(robot, PathParams(accept_valid_guess=False), collision_model)
+    result = optimiser.solve(world, q_start, keyframes.keyframes)
+    assert result.success, result.reason
+    assert all(report.status == "Solve_Succeeded" and report.rounds >= 1 for report in result.phases)
+    assert verify_trajectory(robot, phase_scenes(world, keyframes.keyframes), result.trajectory, 0.005, 0.01).ok
+
+
+def test_a_drawer_is_pulled_with_the_palm_on_its_axis(robot, collision_model):
+    world = generate_table_clearing(2)
+    q_start = robot.home.copy()
+    q_start[:3] = world.robot_start
+    keyframes = SwitchOptimiser(robot, collision_model=collision_model).solve(
+        world, [Switch("grasp_knob", "drawer", None), Switch("open_drawer", "drawer", None)], q_start,
+        np.random.default_rng(0))
+    assert keyframes.success, keyframes.reason
+    params = PathParams()
+    result = PathOptimiser(robot, params, collision_model).solve(world, q_start, keyframes.keyframes)
+    assert result.success, result.reason
+    trajectory = result.trajectory
+    pull = trajectory.q[trajectory.phase_slice(1)]
+    start, end = (robot.frame_pose(q) for q in (pull[0], pull[-1]))
+    axis = np.asarray(world.drawers["drawer"].axis_W, float)
+    np.testing.assert_allclose(end[:3, 3] - start[:3, 3], world.drawers["drawer"].max_opening * axis, atol=2e-3)
+    for q in pull:
+        X = robot.frame_pose(q)
+        offset = X[:3, 3] - start[:3, 3]
+        assert np.linalg.norm(offset - (offset @ axis) * axis) <= params.drawer_line_tolerance + 1e-4
+        assert np.arccos(np.clip((np.trace(start[:3, :3].T @ X[:3, :3]) - 1) / 2, -1, 1)) <= \
+            0.1 * params.orientation_tolerance * math.sqrt(3) + 1e-4
+    assert verify_trajectory(robot, phase_scenes(world, keyframes.keyframes), trajectory, 0.005, 0.01).ok

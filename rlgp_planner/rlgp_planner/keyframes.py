@@ -6,10 +6,19 @@ per switch is found by a small NLP in CasADi/IPOPT:
     min_q  sum_i w_i (q_i - q_seed,i)^2 + w_posture |q_arm - q_home,arm|^2
     s.t.   joint limits, the switch's pose constraints, sd(sphere centre, obstacle) - radius >= margin
 
-with the robot (and a held object) covered by spheres (sphere_model) and obstacles within reach of the seed. Pairs
-far from the initial guess are left out (an active set); after IPOPT the keyframe is checked exactly with coal
-(world + held object attached): the sphere model is conservative, coal is the judge, and a coal collision adds the
-pairs near the solution and solves again.
+The robot is its collision model (CollisionModel): the parts only the base moves in the plane (base, column,
+shoulder, torso, head) as upright cylinders kept off each obstacle's upright prism (exact for the base cylinder,
+so the base gets as close to a table as it really can), the arm and hand (finely) and a held object as spheres
+(sphere_model). Pairs far from the initial guess are left out (an active set); after IPOPT the keyframe is checked
+exactly with coal (world + held object attached): the models are conservative, coal is the judge, and a coal
+collision adds the pairs near the solution and solves again.
+
+Starts: whole-body position IK (Eq. 2) at the palm target from the previous keyframe and from base placements
+around it, the solutions that move least first, each also moved onto the switch's ideal palm poses (palm down or
+level along a face for grasps, the object upright on a free spot of the support with room for the opening fingers
+for releases), so IPOPT starts with the pose constraints met. Variants of a switch (top, then side grasp) are tried
+in turn; the first feasible one is kept. A cache shared across calls (KeyframeCache) answers a switch met again in
+the same situation at once, feasible or not.
 
 Grasping fixes X_EO (the grasped body in the palm frame E); every later switch of that body keeps it (kinematic
 consistency: X_WO = X_WE(q) X_EO). The NLP building blocks (obstacles, sphere sets, active pairs, the IPOPT
@@ -18,6 +27,7 @@ program) are shared with level 3 (path_optimisation).
 from __future__ import annotations
 
 import dataclasses
+import heapq
 import math
 import time
 from dataclasses import dataclass, field
@@ -28,7 +38,7 @@ import coal
 import numpy as np
 import pinocchio as pin
 
-from rlgp_reachability_srv.errors import QueryError
+from rlgp_reachability_srv.errors import ConfigError, QueryError
 from rlgp_reachability_srv.ik import IkParams, WholeBodyIk
 from rlgp_reachability_srv.robot_model import MimicRule, RobotModel
 from rlgp_reachability_srv.world import Body, Drawer, World, WorldGeometry
@@ -44,12 +54,16 @@ HELD_OBJECT_OVERSHOOT = 0.02     # m
 
 @dataclass(frozen=True)
 class KeyframeParams:
-    grasp_approaches: tuple[str, ...] = ("top", "side")  # tried in turn; the cheaper feasible grasp is kept
+    grasp_approaches: tuple[str, ...] = ("top", "side")  # tried in turn; the first feasible grasp is kept
     grasp_depth: float = 0.08          # m, palm -> object centre along the approach (centre between the fingers)
     palm_clearance: float = 0.01       # m, palm face to the object (tall objects are grasped nearer the top)
     fingertip_length: float = 0.094    # m, fingertips along palm +z
     finger_clearance: float = 0.01     # m per side between an object and the open fingers
-    approach_tolerance: float = 0.08   # rad, palm z vs the approach direction (and finger axis vs an object face)
+    approach_tolerance: float = 0.25   # rad, palm z vs the approach direction (and finger axis vs an object face)
+    knob_alignment: float = 0.05       # rad, palm z vs the drawer axis (a tilted hand's fingertips reach the front)
+    knob_standoff: float = 0.025       # m, fingertips short of the drawer front (beyond the finger spheres' reach)
+    side_grasp_from_top: float = 0.025  # m from an object's top down to the palm axis of a side grasp (the wrist
+                                        # stays clear of the support)
     side_cone: float = 1.05            # rad, a side approach points within this of the robot -> object direction
     upright_tolerance: float = 0.03    # rad, a placed object's tilt
     drop_tilt_tolerance: float = 0.17  # rad
@@ -59,25 +73,29 @@ class KeyframeParams:
     collision_margin: float = 0.005    # m, sphere surface to obstacle
     contact_tolerance: float = 1e-3    # m, interpenetration coal accepts as touching (as the world's layout check)
     pre_distance: float = 0.1          # m, IK seeds also try the palm this far back along the approach
+    ik_candidates: int = 2             # IK solutions (distinct base positions) per IK target that seed the NLP
     reach_radius: float = 1.5          # m, obstacles farther than this from the seed's base are left out
     activation_distance: float = 0.15  # m, sphere-obstacle pairs nearer than this at a guess enter the NLP
     base_weight: float = 1.0           # per m^2 of base translation away from the seed
     yaw_weight: float = 0.3            # per rad^2
     arm_weight: float = 0.1            # per rad^2 (m^2): the arm adjusts before the base does
-    posture_weight: float = 0.01       # towards the home posture: keeps the arm away from odd elbow flips
+    posture_weight: float = 0.001      # towards the home posture: keeps the arm away from odd elbow flips
     max_cpu_time: float = 1.0          # s per IPOPT call
     max_rounds: int = 3                # active-set rounds after a coal collision
     constraint_tolerance: float = 1e-4
-    hessian: str = "limited-memory"    # keyframe NLPs are small: building an exact Hessian costs more than it saves
+    hessian: str = "exact"             # quasi-Newton needs hundreds of iterations between crowded obstacles
+    max_iterations: int = 150          # IPOPT iterations per call: a start that needs more rarely converges
 
     def __post_init__(self) -> None:
-        for name in ("grasp_depth", "fingertip_length", "approach_tolerance", "side_cone", "upright_tolerance",
+        for name in ("grasp_depth", "fingertip_length", "approach_tolerance", "knob_alignment", "side_cone",
+                     "upright_tolerance",
                      "drop_tilt_tolerance", "reach_radius", "activation_distance", "max_cpu_time",
                      "constraint_tolerance"):
             value = getattr(self, name)
             if not (math.isfinite(value) and value > 0):
                 raise QueryError(f"KeyframeParams.{name} must be a finite number > 0, got {value!r}")
-        for name in ("palm_clearance", "finger_clearance", "place_lift", "support_margin", "collision_margin",
+        for name in ("palm_clearance", "finger_clearance", "knob_standoff", "side_grasp_from_top", "place_lift",
+                     "support_margin", "collision_margin",
                      "contact_tolerance", "pre_distance",
                      "base_weight", "yaw_weight", "arm_weight", "posture_weight"):
             value = getattr(self, name)
@@ -87,8 +105,9 @@ class KeyframeParams:
         if not (0 <= low < high):
             raise QueryError(f"KeyframeParams.drop_height must be (low, high) with 0 <= low < high, got "
                              f"{self.drop_height}")
-        if self.max_rounds < 1:
-            raise QueryError(f"KeyframeParams.max_rounds must be >= 1, got {self.max_rounds}")
+        if self.max_rounds < 1 or self.max_iterations < 1 or self.ik_candidates < 1:
+            raise QueryError(f"KeyframeParams.max_rounds, max_iterations and ik_candidates must be >= 1, got "
+                             f"{self.max_rounds}, {self.max_iterations} and {self.ik_candidates}")
         if not self.grasp_approaches or not set(self.grasp_approaches) <= {"top", "side"}:
             raise QueryError(f"KeyframeParams.grasp_approaches must be a non-empty selection of 'top' and 'side', "
                              f"got {self.grasp_approaches!r}")
@@ -98,23 +117,55 @@ class KeyframeParams:
 
 # ----------------------------------------------------------------------------------------------- obstacles
 
+def _footprint(geometry, X_WG: np.ndarray) -> tuple[np.ndarray, np.ndarray, float | None]:
+    """The outline of a box or cylinder seen from above: (X_WF, half_xy, radius); a disc when radius is not None,
+    else the rectangle of half extents half_xy in frame F (z up). Exact for an upright box or cylinder, the
+    bounding rectangle of the projection otherwise."""
+    R_WG, centre = X_WG[:3, :3], X_WG[:3, 3]
+    X_WF = np.eye(4)
+    X_WF[:3, 3] = centre
+    if isinstance(geometry, coal.Cylinder) and abs(R_WG[2, 2]) > 1 - 1e-9:
+        return X_WF, np.zeros(2), float(geometry.radius)
+    if isinstance(geometry, coal.Box):
+        upright = [k for k in range(3) if abs(R_WG[2, k]) > 1 - 1e-9]
+        if upright:
+            a, b = (k for k in range(3) if k != upright[0])
+            u = R_WG[:, a] / np.linalg.norm(R_WG[:, a])
+            X_WF[:3, :3] = np.column_stack([u, np.cross(E_Z, u), E_Z])
+            half = np.asarray(geometry.halfSide, float)
+            return X_WF, np.array([half[a], half[b]]), None
+    return X_WF, np.array([_half_extent(geometry, R_WG, axis) for axis in np.eye(3)[:2]]), None
+
+
 @dataclass(frozen=True, eq=False)
 class Obstacle:
-    """A world box or cylinder with its signed-distance function sd(p) (3x1 -> 1; a 3xn argument maps over columns)."""
+    """A world box or cylinder: `sd(p)` its signed distance (3x1 -> 1; a 3xn argument maps over columns), `prism(p)`
+    the signed distance in the plane to its outline seen from above (p's z is ignored), which is what a planar
+    disc of the robot keeps off when the heights overlap; the obstacle spans world heights z_low .. z_high."""
     name: str
     body: str
     X_WG: np.ndarray
     sd: ca.Function
+    prism: ca.Function
+    z_low: float
+    z_high: float
 
     @classmethod
     def from_geometry(cls, item: WorldGeometry) -> Obstacle:
         p = ca.SX.sym("p", 3)
-        geometry = item.geometry
+        geometry, X_WG = item.geometry, np.asarray(item.X_WG, float)
         if isinstance(geometry, coal.Box):
-            expression = sd_point_box(p, item.X_WG, np.asarray(geometry.halfSide, float))
+            expression = sd_point_box(p, X_WG, np.asarray(geometry.halfSide, float))
         else:
-            expression = sd_point_cylinder(p, item.X_WG, float(geometry.radius), float(geometry.halfLength))
-        return cls(item.name, item.body, np.asarray(item.X_WG, float), ca.Function("sd", [p], [expression]))
+            expression = sd_point_cylinder(p, X_WG, float(geometry.radius), float(geometry.halfLength))
+        # the plane distance is the distance to an upright prism, evaluated at the prism's own mid height
+        X_WF, half_xy, radius = _footprint(geometry, X_WG)
+        level = ca.vertcat(p[0], p[1], X_WF[2, 3])
+        planar = sd_point_cylinder(level, X_WF, radius, 1.0) if radius is not None else \
+            sd_point_box(level, X_WF, np.append(half_xy, 1.0))
+        vertical = _half_extent(geometry, X_WG[:3, :3], E_Z)
+        return cls(item.name, item.body, X_WG, ca.Function("sd", [p], [expression]),
+                   ca.Function("prism", [p], [planar]), float(X_WG[2, 3] - vertical), float(X_WG[2, 3] + vertical))
 
 
 def _bounding_radius(item: WorldGeometry) -> float:
@@ -125,18 +176,6 @@ def _bounding_radius(item: WorldGeometry) -> float:
         return math.hypot(float(geometry.radius), float(geometry.halfLength))
     raise QueryError(f"obstacle '{item.name}': only coal Box and Cylinder world geometries are supported, got "
                      f"{type(geometry).__name__}")
-
-
-def obstacles_near(world: World, base_xy: np.ndarray, reach: float, exclude: Sequence[str] = ()) -> list[Obstacle]:
-    """World geometries within `reach` (horizontally) of any of the base positions (rows of base_xy), minus the
-    excluded bodies."""
-    base_xy = np.atleast_2d(base_xy)
-    result = []
-    for item in world.collision_geometries(exclude=exclude):
-        gap = np.min(np.linalg.norm(base_xy - item.X_WG[:2, 3], axis=1)) - _bounding_radius(item)
-        if gap <= reach:
-            result.append(Obstacle.from_geometry(item))
-    return result
 
 
 # ----------------------------------------------------------------------------------------------- what the hand holds
@@ -230,71 +269,307 @@ def hand_links(robot: RobotModel) -> frozenset[str]:
 
 # ----------------------------------------------------------------------------------------------- spheres
 
-class CollisionModel:
-    """The robot's sphere model and CasADi kinematics, shared by all keyframe and path NLPs of one robot.
+@dataclass(frozen=True)
+class PlanarDisc:
+    """Part of a robot link that only turns about the vertical (HSR: base, column, shoulder, torso, head): an upright
+    cylinder of `radius` over its outline seen from above, `half_height` up and down from its centre `centre_L`
+    (link frame). Against an obstacle's upright prism the separation is max(distance in the plane - radius, vertical
+    gap): exact in the plane for the base cylinder, so the base comes as close to a table as it really can (a sphere
+    cover keeps it several cm further off), and a part above a table top (the shoulder) is free of it."""
+    link: str
+    centre_L: np.ndarray
+    radius: float
+    half_height: float
 
-    Finger spheres depend on the gripper value, so kinematics are built (and cached) per gripper value.
+
+def _cover_rectangle(half: np.ndarray, max_overshoot: float, max_discs: int = 16) -> tuple[np.ndarray, float]:
+    """(centres n x 2, radius): an n1 x n2 grid of equal cells, each inside its circumscribed disc; the fewest discs
+    that reach at most max_overshoot beyond the rectangle, else the least overshoot within max_discs."""
+    options = []
+    for n1 in range(1, max_discs + 1):
+        for n2 in range(1, max_discs // n1 + 1):
+            cell = half / (n1, n2)
+            overshoot = float(np.linalg.norm(cell) - cell.min())
+            rank = (0, n1 * n2, overshoot) if overshoot <= max_overshoot else (1, overshoot, n1 * n2)
+            options.append((rank, (n1, n2)))
+    n1, n2 = min(options)[1]
+    cell = half / (n1, n2)
+    axes = [np.linspace(-half[k] + cell[k], half[k] - cell[k], n) for k, n in ((0, n1), (1, n2))]
+    return np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, 2), float(np.linalg.norm(cell))
+
+
+def planar_discs(robot: RobotModel, max_overshoot: float) -> tuple[tuple[PlanarDisc, ...], frozenset[str]]:
+    """Upright cylinders covering the collision geometries that keep their orientation and place in the plane of
+    the base frame over the arm's whole range (tested at the joint limits and between them; they may move up and
+    down), and those geometries' names."""
+    geometry_model = robot.geometry_model
+    data = pin.GeometryData(geometry_model)
+    low = np.where(np.isfinite(robot.lower), robot.lower, -np.pi)
+    high = np.where(np.isfinite(robot.upper), robot.upper, np.pi)
+    samples = [low + f * (high - low) for f in (0.0, 0.3, 0.7, 1.0)] + [robot.home.copy()]
+    for q in samples:
+        q[:3] = 0.0                  # the base at the origin
+    placements = []
+    for q in samples:
+        pin.updateGeometryPlacements(robot.model, robot.data, geometry_model, data, robot.full_configuration(q))
+        placements.append([data.oMg[k].homogeneous.copy() for k in range(len(geometry_model.geometryObjects))])
+    discs, names = [], set()
+    for k, item in enumerate(geometry_model.geometryObjects):
+        X_BG = placements[-1][k]
+        if not all(np.allclose(X[k][:3, :3], X_BG[:3, :3], atol=1e-9)
+                   and np.allclose(X[k][:2, 3], X_BG[:2, 3], atol=1e-9) for X in placements):
+            continue
+        X_BF, half_xy, radius = _footprint(item.geometry, X_BG)
+        if radius is not None:
+            centres_F, disc_radius = np.zeros((1, 2)), radius
+        else:
+            centres_F, disc_radius = _cover_rectangle(half_xy, max_overshoot)
+        link = robot.model.frames[item.parentFrame].name
+        X_LB = np.linalg.inv(robot.frame_pose(samples[-1], link))
+        half_height = _half_extent(item.geometry, X_BG[:3, :3], E_Z)
+        for centre in centres_F:
+            centre_B = X_BF[:3, :3] @ np.array([centre[0], centre[1], 0.0]) + X_BF[:3, 3]
+            discs.append(PlanarDisc(link, X_LB[:3, :3] @ centre_B + X_LB[:3, 3], disc_radius, half_height))
+        names.add(item.name)
+    return tuple(discs), frozenset(names)
+
+
+class CollisionModel:
+    """The robot for the NLPs, shared by all keyframe and path NLPs of one robot: planar discs for the parts only
+    the base moves horizontally, spheres (sphere_model) for the arm and hand, and the CasADi kinematics.
+
+    The hand is covered finely (it works next to what it grasps), the rest of the arm coarsely. Finger spheres
+    depend on the gripper value, so kinematics are built (and cached) per gripper value; obstacles and the sphere
+    sets of held objects are cached too, so NLPs of the same scene share their CasADi functions and derivatives.
     """
 
-    def __init__(self, robot: RobotModel, spheres: SphereModel | None = None):
+    def __init__(self, robot: RobotModel, hand_overshoot: float = 0.02, arm_overshoot: float = 0.05,
+                 planar_overshoot: float = 0.03):
         self.robot = robot
-        # 5 cm overshoot halves the sphere count of the default covering (most of it on the base and torso)
-        self.spheres = spheres if spheres is not None else SphereModel.from_robot(robot, 32, 0.05)
-        self.radii = self.spheres.radii
+        self.planar, planar_geometries = planar_discs(robot, planar_overshoot)
         hand = hand_links(robot)
-        self.is_hand = np.array([s.link in hand for s in self.spheres.spheres])
+        links = {robot.model.frames[o.parentFrame].name for o in robot.geometry_model.geometryObjects
+                 if o.name not in planar_geometries}
+        partial = sorted(link for link in links if any(
+            o.name in planar_geometries for o in robot.geometry_model.geometryObjects
+            if robot.model.frames[o.parentFrame].name == link))
+        if partial:
+            raise ConfigError(f"collision model of robot {robot.config.name}: links {partial} have geometries that "
+                             f"move with the arm and others that do not; split them into separate links")
+        spheres, overshoots = [], {}
+        for selection, overshoot in ((sorted(links & hand), hand_overshoot), (sorted(links - hand), arm_overshoot)):
+            if selection:
+                part = SphereModel.from_robot(robot, 32, overshoot, links=selection)
+                spheres.extend(part.spheres)
+                overshoots.update(part.overshoot)
+        self.spheres = SphereModel(tuple(spheres), overshoots)
+        self.radii = np.concatenate([self.spheres.radii, [d.radius for d in self.planar]])
+        self.is_hand = np.concatenate([[s.link in hand for s in self.spheres.spheres], np.zeros(len(self.planar))]
+                                      ).astype(bool)
+        self.is_planar = np.arange(len(self.radii)) >= len(self.spheres.spheres)
+        self.half_heights = np.concatenate([np.zeros(len(self.spheres.spheres)),
+                                            [d.half_height for d in self.planar]])
         self._kinematics: dict[float, tuple[SymbolicKinematics, ca.Function]] = {}
+        self._sets: dict[tuple[float, Held | None, bool], SphereSet] = {}
+        self._obstacles: dict[tuple, Obstacle] = {}
         self.ee_pose = self._cached(robot.config.gripper_open)[0].pose_function(robot.config.end_effector_frame)
 
     def _cached(self, gripper: float) -> tuple[SymbolicKinematics, ca.Function]:
         key = round(float(gripper), 6)
         if key not in self._kinematics:
             kin = SymbolicKinematics(self.robot, gripper=key)
-            self._kinematics[key] = (kin, self.spheres.centres_function(kin))
+            columns = [c for c, _, _ in self.spheres.sphere_centres(kin, kin.q)]
+            for disc in self.planar:
+                R_WL, p_WL = kin.frame_pose(kin.q, disc.link)
+                columns.append(p_WL + ca.mtimes(R_WL, ca.DM(disc.centre_L)))
+            self._kinematics[key] = (kin, ca.Function("robot_centres", [kin.q], [ca.horzcat(*columns)]))
         return self._kinematics[key]
 
-    def sphere_set(self, gripper: float, held: Held | None) -> SphereSet:
+    def sphere_set(self, gripper: float, held: Held | None, release: bool = False) -> SphereSet:
         """Robot spheres at this gripper value, plus a held object's spheres (a held drawer has none: it moves on
-        the line the drawer constraint keeps the hand on)."""
-        _, centres = self._cached(gripper)
-        held_centres_E = np.zeros((0, 3))
-        held_radii = np.zeros(0)
-        if held is not None and held.kind == "object":
-            blocks = []
+        the line the drawer constraint keeps the hand on); `release` adds the hand's spheres with the gripper open
+        (a release keyframe must leave room for the fingers to open)."""
+        held = held if held is not None and held.kind == "object" else None
+        key = (round(float(gripper), 6), held, release)
+        if key in self._sets:
+            return self._sets[key]
+        _, robot_centres = self._cached(gripper)
+        q = ca.SX.sym("q", self.robot.nq)
+        blocks = [robot_centres(q)]
+        radii, kinds = [self.radii], [np.where(self.is_hand, "hand", "body")]
+        planar, half_heights = [self.is_planar], [self.half_heights]
+        if release:
+            hand = np.flatnonzero(self.is_hand)
+            blocks.append(self._cached(self.robot.config.gripper_open)[1](q)[:, hand])
+            radii.append(self.radii[hand])
+            kinds.append(np.full(len(hand), "hand"))
+            planar.append(np.zeros(len(hand), bool))
+            half_heights.append(np.zeros(len(hand)))
+        if held is not None:
             for name, geometry, X_EG in held.parts:
                 covering = cover_geometry(geometry, HELD_OBJECT_SPHERES, HELD_OBJECT_OVERSHOOT, name)
-                blocks.append((covering.centres @ X_EG[:3, :3].T + X_EG[:3, 3], covering.radii))
-            held_centres_E = np.vstack([c for c, _ in blocks])
-            held_radii = np.concatenate([r for _, r in blocks])
-        return SphereSet(self, centres, held_centres_E, held_radii, held.name if held is not None else "")
+                centres_E = covering.centres @ X_EG[:3, :3].T + X_EG[:3, 3]
+                R_WE, p_WE = self.ee_pose(q)
+                blocks.append(ca.mtimes(R_WE, ca.DM(centres_E.T)) + ca.repmat(p_WE, 1, len(centres_E)))
+                radii.append(covering.radii)
+                kinds.append(np.full(len(centres_E), "held"))
+                planar.append(np.zeros(len(centres_E), bool))
+                half_heights.append(np.zeros(len(centres_E)))
+        self._sets[key] = SphereSet(ca.Function("centres", [q], [ca.horzcat(*blocks)]), np.concatenate(radii),
+                                    np.concatenate(kinds), np.concatenate(planar), np.concatenate(half_heights))
+        return self._sets[key]
+
+    def obstacles_near(self, world: World, base_xy: np.ndarray, reach: float,
+                       exclude: Sequence[str] = ()) -> list[Obstacle]:
+        """World geometries within `reach` (horizontally) of any of the base positions (rows of base_xy), minus the
+        excluded bodies."""
+        base_xy = np.atleast_2d(base_xy)
+        result = []
+        for item in world.collision_geometries(exclude=exclude):
+            gap = np.min(np.linalg.norm(base_xy - item.X_WG[:2, 3], axis=1)) - _bounding_radius(item)
+            if gap <= reach:
+                # the same name and pose may be another shape in another world
+                key = (item.name, np.round(np.asarray(item.X_WG, float), 9).tobytes(), item.primitive.shape,
+                       tuple(np.round(item.primitive.size, 9)))
+                if key not in self._obstacles:
+                    self._obstacles[key] = Obstacle.from_geometry(item)
+                result.append(self._obstacles[key])
+        return result
+
+
+class FloorMap:
+    """The obstacles' outlines seen from above against the robot's planar discs (base, column, shoulder, torso,
+    head at the home posture's heights): a quick test of whether the base can drive straight from one configuration
+    to another, the arm aside (the path NLP moves it), and a grid search for a way around furniture when it
+    cannot."""
+
+    def __init__(self, model: CollisionModel, world: World, exclude: Sequence[str] = ()):
+        robot = model.robot
+        self.robot, self.world = robot, world
+        q = robot.home.copy()
+        q[:3] = 0.0
+        planar = model.is_planar
+        centres = np.asarray(model.sphere_set(robot.config.gripper_open, None).centres(q))[:, planar]
+        self._centres_B = centres[:2].T
+        self._radii = model.radii[planar]
+        z_low, z_high = centres[2] - model.half_heights[planar], centres[2] + model.half_heights[planar]
+        self._outlines = []
+        for item in world.collision_geometries(exclude=exclude):
+            X_WF, half_xy, radius = _footprint(item.geometry, np.asarray(item.X_WG, float))
+            vertical = _half_extent(item.geometry, item.X_WG[:3, :3], E_Z)
+            overlap = (z_low < item.X_WG[2, 3] + vertical) & (z_high > item.X_WG[2, 3] - vertical)
+            if overlap.any():
+                self._outlines.append((X_WF[:2, :2], X_WF[:2, 3], half_xy, radius, overlap))
+
+    def free(self, q_a: np.ndarray, q_b: np.ndarray, step: float = 0.05, turn: float = 0.1) -> bool:
+        """True when every planar disc stays off every outline it shares heights with while the base moves on the
+        straight line from q_a to q_b (checked every `step` m and `turn` rad)."""
+        dx, dy = q_b[0] - q_a[0], q_b[1] - q_a[1]
+        dyaw = math.remainder(q_b[2] - q_a[2], 2 * math.pi)
+        count = max(1, math.ceil(math.hypot(dx, dy) / step), math.ceil(abs(dyaw) / turn))
+        s = np.linspace(0.0, 1.0, count + 1)
+        yaw = q_a[2] + s * dyaw
+        cos, sin = np.cos(yaw)[:, None], np.sin(yaw)[:, None]
+        x = q_a[0] + s[:, None] * dx + cos * self._centres_B[:, 0] - sin * self._centres_B[:, 1]
+        y = q_a[1] + s[:, None] * dy + sin * self._centres_B[:, 0] + cos * self._centres_B[:, 1]
+        for R_WF, centre, half_xy, radius, overlap in self._outlines:
+            px, py = x[:, overlap] - centre[0], y[:, overlap] - centre[1]
+            if radius is not None:
+                distance = np.hypot(px, py) - radius
+            else:
+                u, v = np.abs(R_WF[0, 0] * px + R_WF[1, 0] * py) - half_xy[0], \
+                    np.abs(R_WF[0, 1] * px + R_WF[1, 1] * py) - half_xy[1]
+                distance = np.hypot(np.maximum(u, 0.0), np.maximum(v, 0.0)) + np.minimum(np.maximum(u, v), 0.0)
+            if np.any(distance < self._radii[overlap]):
+                return False
+        return True
+
+    def _outline_distance(self, points: np.ndarray) -> np.ndarray:
+        """Distance in the plane from each point (n x 2) to the nearest outline any planar disc shares heights with."""
+        nearest = np.full(len(points), np.inf)
+        for R_WF, centre, half_xy, radius, _ in self._outlines:
+            offset = points - centre
+            if radius is not None:
+                distance = np.linalg.norm(offset, axis=1) - radius
+            else:
+                local = np.abs(offset @ R_WF) - half_xy
+                distance = np.linalg.norm(np.maximum(local, 0.0), axis=1) + np.minimum(local.max(axis=1), 0.0)
+            nearest = np.minimum(nearest, distance)
+        return nearest
+
+    def route(self, q_from: np.ndarray, q_to: np.ndarray, cell: float = 0.05, exit_radius: float = 0.2,
+              posture: np.ndarray | None = None) -> list[np.ndarray] | None:
+        """Configurations (the arm in `posture`, default the home posture; yaw blended from q_from's to q_to's)
+        along a shortest 8-connected grid path between the two base positions that keeps the base's outline radius
+        off every outline, except within exit_radius of either end (keyframes stand close to furniture);
+        simplified to the rows the base cannot drive straight between. None when the grid has no such path."""
+        reach = float(np.max(np.linalg.norm(self._centres_B, axis=1) + self._radii))
+        lo, hi = self.world.workspace_lo[:2], self.world.workspace_hi[:2]
+        shape = np.maximum(np.ceil((hi - lo) / cell).astype(int), 1)
+        u, v = np.meshgrid(np.arange(shape[0]), np.arange(shape[1]), indexing="ij")
+        centres = lo + (np.column_stack([u.ravel(), v.ravel()]) + 0.5) * cell
+        start, goal = (np.clip(((np.asarray(q[:2]) - lo) / cell).astype(int), 0, shape - 1) for q in (q_from, q_to))
+        near_end = np.minimum(np.linalg.norm(centres - q_from[:2], axis=1), np.linalg.norm(centres - q_to[:2], axis=1))
+        free = ((self._outline_distance(centres) >= reach) | (near_end <= exit_radius)).reshape(shape)
+        cells = _grid_path(free, tuple(start), tuple(goal))
+        if cells is None:
+            return None
+        points = lo + (np.array(cells, float) + 0.5) * cell
+        arc = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(points, axis=0), axis=1))])
+        turn = self.robot.difference(q_from, q_to)[2]
+        rows = []
+        for point, length in zip(points[1:-1], arc[1:-1]):
+            q = self.robot.home.copy() if posture is None else np.asarray(posture, float).copy()
+            q[:2] = point
+            q[2] = q_from[2] + turn * length / max(arc[-1], 1e-9)
+            rows.append(q)
+        kept, current, path = [], 0, [q_from] + rows + [q_to]
+        while current < len(path) - 1:
+            reach_index = next((j for j in range(len(path) - 1, current, -1) if self.free(path[current], path[j])),
+                               current + 1)
+            if reach_index < len(path) - 1:
+                kept.append(path[reach_index])
+            current = reach_index
+        return kept
+
+
+def _grid_path(free: np.ndarray, start: tuple[int, int], goal: tuple[int, int]) -> list[tuple[int, int]] | None:
+    """A* over the free cells of a 2-D grid (8-connected, Euclidean costs), start and goal included."""
+    if not (free[start] and free[goal]):
+        return None
+    steps = [(di, dj, math.hypot(di, dj)) for di in (-1, 0, 1) for dj in (-1, 0, 1) if di or dj]
+    best = {start: 0.0}
+    parent: dict[tuple[int, int], tuple[int, int]] = {}
+    queue = [(math.dist(start, goal), start)]
+    while queue:
+        _, node = heapq.heappop(queue)
+        if node == goal:
+            cells = [node]
+            while cells[-1] in parent:
+                cells.append(parent[cells[-1]])
+            return cells[::-1]
+        for di, dj, length in steps:
+            other = (node[0] + di, node[1] + dj)
+            if not (0 <= other[0] < free.shape[0] and 0 <= other[1] < free.shape[1]) or not free[other]:
+                continue
+            cost = best[node] + length
+            if cost < best.get(other, math.inf):
+                best[other] = cost
+                parent[other] = node
+                heapq.heappush(queue, (cost + math.dist(other, goal), other))
+    return None
 
 
 @dataclass(frozen=True, eq=False)
 class SphereSet:
-    """Spheres of one NLP: robot spheres (kind 'hand' or 'body') then held-object spheres (kind 'held')."""
-    model: CollisionModel
-    robot_centres: ca.Function
-    held_centres_E: np.ndarray
-    held_radii: np.ndarray
-    held_name: str
-
-    @property
-    def radii(self) -> np.ndarray:
-        return np.concatenate([self.model.radii, self.held_radii])
-
-    @property
-    def kinds(self) -> np.ndarray:
-        robot_kinds = np.where(self.model.is_hand, "hand", "body")
-        return np.concatenate([robot_kinds, np.full(len(self.held_radii), "held")])
-
-    def centres(self, q):
-        """3 x n centres for q (numeric or symbolic)."""
-        robot_part = self.robot_centres(q)
-        if len(self.held_radii) == 0:
-            return robot_part
-        R_WE, p_WE = self.model.ee_pose(q)
-        held_part = ca.mtimes(R_WE, ca.DM(self.held_centres_E.T)) + ca.repmat(p_WE, 1, len(self.held_radii))
-        return ca.horzcat(robot_part, held_part)
+    """Spheres of one NLP: `centres(q)` 3 x n (numeric or symbolic; a planar disc's centre for a disc), with each
+    one's radius, kind ('hand' or 'body' for the robot, planar discs being 'body'; 'held' for a held object), whether
+    it is a planar disc and that disc's half height."""
+    centres: ca.Function
+    radii: np.ndarray
+    kinds: np.ndarray
+    is_planar: np.ndarray
+    half_heights: np.ndarray
 
 
 @dataclass(frozen=True)
@@ -313,13 +588,29 @@ class PairRules:
                     or (kind == "held" and listed(self.held)))
 
 
+def _separation(obstacle: Obstacle, centres, radii, half_heights):
+    """Planar discs: max(distance in the plane - radius, vertical gap); >= 0 exactly when the upright cylinder and
+    the obstacle's upright prism are apart (numeric or symbolic centres, 3 x n)."""
+    plane = obstacle.prism(centres)
+    z = centres[2, :]
+    if isinstance(plane, ca.DM):
+        plane, z = np.asarray(plane).ravel(), np.asarray(z).ravel()
+        return np.maximum(plane - radii,
+                          np.maximum(obstacle.z_low - (z + half_heights), z - half_heights - obstacle.z_high))
+    return ca.fmax(ca.vec(plane) - ca.DM(radii), ca.fmax(obstacle.z_low - (ca.vec(z) + ca.DM(half_heights)),
+                                                         ca.vec(z) - ca.DM(half_heights) - obstacle.z_high))
+
+
 def clearances(spheres: SphereSet, obstacles: Sequence[Obstacle], q: np.ndarray) -> np.ndarray:
-    """(obstacles x spheres) matrix of sd(centre, obstacle) - radius at a numeric q."""
-    centres = ca.DM(spheres.centres(ca.DM(q)))
+    """(obstacles x spheres) matrix of sd(centre, obstacle) - radius at a numeric q (planar discs: their
+    separation from the obstacle's upright prism)."""
     radii = spheres.radii
     if not obstacles:
         return np.zeros((0, len(radii)))
-    return np.array([np.asarray(o.sd(centres)).ravel() for o in obstacles]) - radii
+    centres = spheres.centres(q)
+    planar, half_heights = spheres.is_planar, spheres.half_heights
+    return np.array([np.where(planar, _separation(o, centres, radii, half_heights),
+                              np.asarray(o.sd(centres)).ravel() - radii) for o in obstacles])
 
 
 def active_pairs(spheres: SphereSet, obstacles: Sequence[Obstacle], guesses: Sequence[np.ndarray],
@@ -337,15 +628,19 @@ def active_pairs(spheres: SphereSet, obstacles: Sequence[Obstacle], guesses: Seq
     return {(int(j), int(i)) for j, i in zip(*np.nonzero(near & allowed))}
 
 
-def collision_rows(spheres: SphereSet, obstacles: Sequence[Obstacle], centres: ca.SX,
-                   pairs: set[tuple[int, int]]) -> ca.SX:
-    """sd - radius for the given pairs, as one column (grouped by obstacle so each sd function maps once)."""
-    radii = spheres.radii
+def collision_rows(spheres: SphereSet, obstacles: Sequence[Obstacle], centres, pairs: set[tuple[int, int]]):
+    """sd - radius (planar discs: the separation) for the given pairs, as one column, grouped by obstacle so each
+    sd function maps once. `centres`: spheres.centres of a symbolic q."""
+    radii, planar, half_heights = spheres.radii, spheres.is_planar, spheres.half_heights
     rows = []
     for j, obstacle in enumerate(obstacles):
         indices = sorted(i for (k, i) in pairs if k == j)
-        if indices:
-            rows.append(ca.vec(obstacle.sd(centres[:, indices])) - ca.DM(radii[indices]))
+        spatial = [i for i in indices if not planar[i]]
+        flat = [i for i in indices if planar[i]]
+        if spatial:
+            rows.append(ca.vec(obstacle.sd(centres[:, spatial])) - ca.DM(radii[spatial]))
+        if flat:
+            rows.append(_separation(obstacle, centres[:, flat], radii[flat], half_heights[flat]))
     return ca.vertcat(*rows) if rows else type(centres)(0, 1)
 
 
@@ -359,6 +654,7 @@ class NlpSolution:
     seconds: float
     violation: float
     cost: float
+    iterations: int
 
 
 class NlpProgram:
@@ -392,11 +688,16 @@ class NlpProgram:
         return g, lbg, ubg
 
     def solve(self, objective, x0: np.ndarray, lbx: np.ndarray, ubx: np.ndarray, *, max_cpu_time: float,
-              hessian: str, tolerance: float, max_iter: int = 500) -> NlpSolution:
+              hessian: str, tolerance: float, max_iter: int = 500, warm: bool = False) -> NlpSolution:
+        """`warm`: x0 is nearly the answer (a feasible-looking path): start IPOPT's barrier small and x0 close to
+        the bounds it sits at, which saves about a third of the iterations."""
         g, lbg, ubg = self.stacked()
-        options = {"print_time": False,
-                   "ipopt": {"print_level": 0, "sb": "yes", "max_cpu_time": max_cpu_time, "max_iter": max_iter,
-                             "hessian_approximation": hessian, "tol": 1e-6, "constr_viol_tol": tolerance / 10}}
+        ipopt = {"print_level": 0, "sb": "yes", "max_cpu_time": max_cpu_time, "max_iter": max_iter,
+                 "hessian_approximation": hessian, "tol": 1e-6, "constr_viol_tol": tolerance / 10}
+        if warm:
+            ipopt.update(mu_init=1e-4, warm_start_init_point="yes", warm_start_bound_push=1e-6,
+                         warm_start_mult_bound_push=1e-6)
+        options = {"print_time": False, "ipopt": ipopt}
         solver = ca.nlpsol("nlp", "ipopt", {"x": self.x, "f": objective, "g": g}, options)
         start = time.perf_counter()
         result = solver(x0=np.clip(x0, lbx, ubx), lbx=lbx, ubx=ubx, lbg=lbg, ubg=ubg)
@@ -405,9 +706,10 @@ class NlpProgram:
         values = np.asarray(result["g"]).ravel()
         violation = float(max(np.max(lbg - values, initial=0.0), np.max(values - ubg, initial=0.0),
                               np.max(lbx - x, initial=0.0), np.max(x - ubx, initial=0.0)))
-        status = str(solver.stats()["return_status"])
+        stats = solver.stats()
+        status = str(stats["return_status"])
         success = status in ("Solve_Succeeded", "Solved_To_Acceptable_Level") and violation <= tolerance
-        return NlpSolution(x, success, status, seconds, violation, float(result["f"]))
+        return NlpSolution(x, success, status, seconds, violation, float(result["f"]), int(stats["iter_count"]))
 
 
 # ----------------------------------------------------------------------------------------------- support regions
@@ -460,7 +762,7 @@ class Keyframe:
     """
     switch: Switch
     q: np.ndarray
-    cost: float
+    cost: float                # weighted squared motion from the previous keyframe (base first)
     held: Held | None          # carried in the phase after the switch (None after a release)
     world_after: World
     grasp: str | None          # "top", "side" or "knob" for grasps
@@ -468,6 +770,12 @@ class Keyframe:
     approach_W: np.ndarray
     retreat_W: np.ndarray
     seconds: float
+
+
+KeyframeCache = dict
+"""Keyframes (or why a switch is infeasible) keyed by the switch and its situation (objects, drawers, what the hand
+holds, the previous keyframe): pass the same dict to several SwitchOptimiser.solve calls on one world so candidate
+plans with a common prefix solve it once, and a switch found infeasible fails at once."""
 
 
 @dataclass(frozen=True, eq=False)
@@ -503,6 +811,9 @@ class _SwitchProblem:
     finish: Callable[[np.ndarray], tuple[Held | None, World, str | None, np.ndarray | None, np.ndarray, np.ndarray]]
     # a guess made from the previous keyframe (a drawer moves the hand a few cm from where it grasped the knob)
     from_previous: Callable[[np.ndarray], np.ndarray] | None = None
+    release: bool = False         # the gripper opens at this switch: its open fingers must be free too
+    # ideal palm poses for a seed configuration, best first: a seed moved onto one satisfies the pose constraints
+    palm_poses: Callable[[np.ndarray], list[np.ndarray]] = lambda q: []
 
 
 class SwitchOptimiser:
@@ -521,11 +832,13 @@ class SwitchOptimiser:
 
     # ----- public -----------------------------------------------------------------------------------------
     def solve(self, world: World, switches: Sequence[Switch], q_start: np.ndarray, rng: np.random.Generator,
-              seeds: Sequence[np.ndarray | None] | None = None, held: Held | None = None) -> SwitchResult:
+              seeds: Sequence[np.ndarray | None] | None = None, held: Held | None = None,
+              cache: KeyframeCache | None = None) -> SwitchResult:
         """One keyframe per switch, in order; stops at the first infeasible switch (failed_index names it).
 
         seeds[k] (optional) is a configuration near switch k's end-effector point (the reachability graph's node);
-        without one, WholeBodyIk provides it. `held` is what the hand carries before the first switch.
+        without one, WholeBodyIk provides it. `held` is what the hand carries before the first switch. `cache`
+        (see KeyframeCache) returns the answer of an earlier call for the same switch in the same situation.
         """
         start = time.perf_counter()
         q_start = self._checked_q(q_start, "q_start")
@@ -538,11 +851,19 @@ class SwitchOptimiser:
             seed = None if seeds[index] is None else self._checked_q(seeds[index], f"seeds[{index}]")
             target = f" -> {switch.target}" if switch.target else ""
             label = f"switch {index} ({switch.kind} {switch.object}{target})"
-            try:
-                problems = self._problems(world, switch, held, label, seed if seed is not None else q_previous)
-                outcome = self._solve_best(switch, problems, seed, q_previous, rng)
-            except _Infeasible as failure:
-                outcome = str(failure)
+            key = (switch, _state_key(world), held, None if seed is None else seed.tobytes(),
+                   np.round(q_previous, 9).tobytes())
+            if cache is not None and key in cache:
+                outcome = cache[key]
+            else:
+                try:
+                    problems = self._problems(world, switch, held, label, seed if seed is not None else q_previous,
+                                              rng)
+                    outcome = self._solve_best(switch, problems, seed, q_previous, rng)
+                except _Infeasible as failure:
+                    outcome = str(failure)
+                if cache is not None:
+                    cache[key] = outcome
             if isinstance(outcome, str):
                 return SwitchResult(False, tuple(keyframes), index, f"{label} is infeasible: {outcome}",
                                     time.perf_counter() - start)
@@ -572,7 +893,8 @@ class SwitchOptimiser:
 
     # ----- dispatch ---------------------------------------------------------------------------------------
     def _problems(self, world: World, switch: Switch, held: Held | None, label: str,
-                  q_near: np.ndarray) -> list[_SwitchProblem]:
+                  q_near: np.ndarray, rng: np.random.Generator) -> list[Callable[[], _SwitchProblem]]:
+        """The switch's problem variants, in the order to try them, each built only when it is tried."""
         kind = switch.kind
         approaches = self.params.grasp_approaches
         if kind in ("grasp", "grasp_knob") and held is not None:
@@ -583,21 +905,34 @@ class SwitchOptimiser:
                 raise QueryError(f"{label}: needs '{switch.object}' in the hand, but the hand holds {holding}")
         if kind == "grasp":
             body = self._object(world, switch.object, label)
-            return [self._grasp_problem(world, body, approach, label, q_near) for approach in approaches]
+
+            def grasp(approach: str) -> Callable[[], _SwitchProblem]:
+                def make() -> _SwitchProblem:
+                    q_stand = q_near
+                    if approach == "side":
+                        # a side grasp comes from where the robot can stand to reach the object, not from where
+                        # it is now
+                        above = body.X_WB[:3, 3] + E_Z * 0.15
+                        standing = self._ik_solutions(self._ik(world, ()), above, rng, q_near, q_near)[0]
+                        q_stand = standing[0] if standing else q_near
+                    return self._grasp_problem(world, body, approach, label, q_stand)
+                return make
+
+            return [grasp(approach) for approach in approaches]
         if kind in ("place", "drop"):
             if switch.target is None:
                 wanted = "a drawer" if kind == "drop" else "a tray or table"
                 raise QueryError(f"{label}: a {kind} needs a target ({wanted})")
             if kind == "drop":
                 self._drawer(world, switch.target, label)
-            return [self._release_problem(world, held, switch.target, kind, label, q_near)]
+            return [lambda: self._release_problem(world, held, switch.target, kind, label, q_near)]
         if kind == "grasp_knob":
             drawer = self._drawer(world, switch.object, label)
-            return [self._knob_problem(world, drawer, label)]
+            return [lambda: self._knob_problem(world, drawer, label)]
         if kind in ("open_drawer", "close_drawer"):
             drawer = self._drawer(world, switch.object, label)
             opening = drawer.max_opening if kind == "open_drawer" else 0.0
-            return [self._drawer_problem(world, held, drawer, opening, label)]
+            return [lambda: self._drawer_problem(world, held, drawer, opening, label)]
         raise QueryError(f"{label}: unknown switch kind '{kind}'; valid: grasp, place, drop, grasp_knob, "
                          f"open_drawer, close_drawer")
 
@@ -633,15 +968,35 @@ class SwitchOptimiser:
         towards = c_WO[:2] - q_near[:2]
         u = np.append(towards / max(float(np.linalg.norm(towards)), 1e-9), 0.0)
         if approach == "top":
-            direction, extent = -E_Z, half_height
+            direction, extent, grasp_point = -E_Z, half_height, c_WO
         else:
             horizontal_axes = [R_WO[:, k] for k in range(3) if k != up_index]
             direction, extent = u, max(_half_extent(geometry, R_WO, axis) for axis in horizontal_axes)
+            grasp_point = c_WO + E_Z * max(0.0, half_height - params.side_grasp_from_top)
         depth = max(params.grasp_depth, extent + params.palm_clearance)
         cos_tol, sin_tol = math.cos(params.approach_tolerance), math.sin(params.approach_tolerance)
 
+        def palm_poses(q_seed):
+            """Palm z along the approach, the fingers across a face that fits (either sign; nearest to the seed)."""
+            R_seed = robot.frame_pose(q_seed)[:3, :3]
+            if approach == "top":
+                closing = aligned_axes or [np.cross(E_Z, u)]
+                frames = [(-E_Z, sign * axis) for axis in closing for sign in (1, -1)]
+            else:
+                faces = [sign * axis for axis in aligned_axes for sign in (1, -1)] or [u]
+                frames = [(n, np.cross(n, E_Z)) for n in faces if n @ u >= math.cos(params.side_cone)]
+            poses = []
+            for z_axis, y_axis in frames:
+                y_axis = y_axis - (y_axis @ z_axis) * z_axis
+                y_axis /= np.linalg.norm(y_axis)
+                X = np.eye(4)
+                X[:3, :3] = np.column_stack([np.cross(y_axis, z_axis), y_axis, z_axis])
+                X[:3, 3] = grasp_point - depth * z_axis
+                poses.append((_rotation_angle(R_seed, X[:3, :3]), X))
+            return [X for _, X in sorted(poses, key=lambda item: item[0])]
+
         def pose_constraints(R_WE, p_WE):
-            rows = [(p_WE + depth * R_WE[:, 2] - ca.DM(c_WO), 0.0, 0.0)]
+            rows = [(p_WE + depth * R_WE[:, 2] - ca.DM(grasp_point), 0.0, 0.0)]
             if approach == "top":
                 rows.append((ca.dot(R_WE[:, 2], ca.DM(-E_Z)), cos_tol, 1.0))
                 aligned = R_WE[:, 1]
@@ -669,8 +1024,8 @@ class SwitchOptimiser:
             return free + PhaseScene(world, held).checker(robot, tolerance).colliding_pairs(q, held.gripper)
 
         return _SwitchProblem(f"{label}, {approach} grasp", world, (), PairRules(all_spheres=frozenset({body.name})),
-                              robot.config.gripper_open, None, pose_constraints, c_WO - depth * direction, direction,
-                              check, finish)
+                              robot.config.gripper_open, None, pose_constraints, grasp_point - depth * direction,
+                              direction, check, finish, palm_poses=palm_poses)
 
     # ----- place / drop -----------------------------------------------------------------------------------
     def _release_problem(self, world: World, held: Held, target: str, kind: str, label: str,
@@ -718,17 +1073,28 @@ class SwitchOptimiser:
                 q, robot.config.gripper_open)
             return holding + released
 
-        centre_target = X_WS[:3, 3] + E_Z * (0.5 * sum(bottom_range) - surface + held.half_height)
+        centre_height = 0.5 * sum(bottom_range) - surface + held.half_height
+        finger_reach = self._gap_open / 2 + params.finger_clearance
+
+        def palm_poses(q_seed):
+            """The object upright on a free spot, turned about the vertical by quarter turns from how the seed holds
+            it, with room for the open fingers (see _release_poses)."""
+            X_WO = _settled_pose(robot.frame_pose(q_seed) @ X_EO, held, 0.0)
+            return _release_poses(world, held, X_WS, half, half_inner, X_WO, centre_height, finger_reach)
+
+        centre_target = palm_poses(q_near)[0] @ X_EO @ np.array([0.0, 0.0, 0.0, 1.0])
         # the object stays above the surface, so nothing below it (the table under a tray) can touch it
         below = frozenset(g.name for g in world.collision_geometries(exclude=held.bodies)
                           if g.X_WG[2, 3] + _half_extent(g.geometry, g.X_WG[:3, :3], E_Z) <= surface + 1e-6)
         return _SwitchProblem(label, world, held.bodies, PairRules(held=below | {target}), held.gripper, held,
-                              pose_constraints, centre_target - _palm_to_object(held, centre_target, q_near), -E_Z,
-                              check, finish)
+                              pose_constraints, centre_target[:3] - _palm_to_object(held, centre_target[:3], q_near),
+                              -E_Z,
+                              check, finish, release=True, palm_poses=palm_poses)
 
     # ----- drawers ----------------------------------------------------------------------------------------
     def _knob_problem(self, world: World, drawer: Drawer, label: str) -> _SwitchProblem:
-        """Palm z against the drawer axis, the knob centre between the fingers, fingertips short of the front."""
+        """Palm z against the drawer axis, the knob on it between the fingers, the fingertips knob_standoff short of
+        the drawer front."""
         params, robot = self.params, self.robot
         tolerance = params.contact_tolerance
         knob = drawer.primitives[-1]
@@ -736,10 +1102,24 @@ class SwitchOptimiser:
         knob_W = world.knob_position(drawer.name)
         axis = np.asarray(drawer.axis_W, float)
         depth = max(params.grasp_depth, length / 2 + params.palm_clearance,
-                    params.fingertip_length + params.palm_clearance - length / 2)
-        cos_tol = math.cos(params.approach_tolerance)
+                    params.fingertip_length + params.knob_standoff - length / 2)
+        cos_tol = math.cos(params.knob_alignment)
         if 2 * radius + 2 * params.finger_clearance > self._gap_open:
             raise _Infeasible(f"the knob of '{drawer.name}' is wider than the open gripper")
+
+        def palm_poses(q_seed):
+            """Palm z into the drawer, the fingers closing across the knob horizontally or vertically (nearest to
+            the seed first)."""
+            R_seed = robot.frame_pose(q_seed)[:3, :3]
+            z_axis = -axis
+            across = np.cross(z_axis, E_Z)
+            poses = []
+            for y_axis in (across, -across, E_Z, -E_Z):
+                X = np.eye(4)
+                X[:3, :3] = np.column_stack([np.cross(y_axis, z_axis), y_axis, z_axis])
+                X[:3, 3] = knob_W - depth * z_axis
+                poses.append((_rotation_angle(R_seed, X[:3, :3]), X))
+            return [X for _, X in sorted(poses, key=lambda item: item[0])]
 
         def pose_constraints(R_WE, p_WE):
             return [(p_WE + depth * R_WE[:, 2] - ca.DM(knob_W), 0.0, 0.0),
@@ -755,8 +1135,10 @@ class SwitchOptimiser:
             held = finish(q)[0]
             return free + PhaseScene(world, held).checker(robot, tolerance).colliding_pairs(q, held.gripper)
 
-        return _SwitchProblem(label, world, (), PairRules(hand=frozenset({drawer.name})), robot.config.gripper_open,
-                              None, pose_constraints, knob_W + depth * axis, -axis, check, finish)
+        knob_geometry = f"{drawer.name}/{knob.name}"
+        return _SwitchProblem(label, world, (), PairRules(hand=frozenset({knob_geometry})), robot.config.gripper_open,
+                              None, pose_constraints, knob_W + depth * axis, -axis, check, finish,
+                              palm_poses=palm_poses)
 
     def _held_drawer(self, world: World, name: str, X_WE: np.ndarray, gripper: float) -> Held:
         """The drawer and the objects resting in it, as parts riding on the hand."""
@@ -799,49 +1181,91 @@ class SwitchOptimiser:
                                   robot, q, X_WE_target[:3, 3] - robot.frame_pose(q)[:3, 3]))
 
     # ----- solving ----------------------------------------------------------------------------------------
-    def _solve_best(self, switch: Switch, problems: list[_SwitchProblem], seed: np.ndarray | None,
+    def _ik(self, world: World, exclude: tuple[str, ...]) -> WholeBodyIk:
+        """Whole-body position IK (Eq. 2) against the world minus the excluded bodies."""
+        checker = self.robot.collision_checker(world.collision_geometries(exclude=exclude))
+
+        def static_obstacle(x: np.ndarray) -> str | None:
+            return world.point_in_obstacle(x, exclude=exclude)
+
+        return WholeBodyIk(self.robot, checker, static_obstacle, self.ik_params)
+
+    def _solve_best(self, switch: Switch, problems: list[Callable[[], _SwitchProblem]], seed: np.ndarray | None,
                     q_previous: np.ndarray, rng: np.random.Generator) -> Keyframe | str:
-        """The cheapest feasible keyframe over the problem variants (e.g. top and side grasp), or why none is."""
+        """The keyframe of the first feasible problem variant (e.g. top, then side grasp), or why none is."""
         best: Keyframe | None = None
         reasons = []
         start = time.perf_counter()
-        for problem in problems:
+        for make in problems:
             try:
-                outcome = self._solve_problem(problem, seed, q_previous, rng)
+                problem = make()
             except _Infeasible as failure:
-                outcome = str(failure)
+                reasons.append(str(failure))
+                continue
+            outcome = self._solve_problem(problem, seed, q_previous, rng)
             if isinstance(outcome, str):
                 reasons.append(f"{problem.label}: {outcome}")
                 continue
-            q, cost = outcome
-            if best is None or cost < best.cost:
-                held, world_after, grasp, X_EO, approach_W, retreat_W = problem.finish(q)
-                best = Keyframe(switch, q, cost, held, world_after, grasp, X_EO, approach_W, retreat_W, 0.0)
+            held, world_after, grasp, X_EO, approach_W, retreat_W = problem.finish(outcome)
+            best = Keyframe(switch, outcome, self._motion_cost(outcome, q_previous), held, world_after, grasp, X_EO,
+                            approach_W, retreat_W, 0.0)
+            break
         if best is None:
             return "; ".join(reasons)
         return dataclasses.replace(best, seconds=time.perf_counter() - start)
+
+    def _motion_cost(self, q: np.ndarray, q_previous: np.ndarray) -> float:
+        """Weighted squared motion from the previous keyframe (base first): how a keyframe is chosen."""
+        return float(self._weights @ self.robot.difference(q_previous, q) ** 2)
+
+    def _ik_solutions(self, ik: WholeBodyIk, target: np.ndarray, rng: np.random.Generator, hint: np.ndarray,
+                      q_previous: np.ndarray) -> tuple[list[np.ndarray], str]:
+        """Collision-free IK solutions from the hint and from base placements around the target, the ones that move
+        least from the previous keyframe first (at most ik_candidates), or why there is none. Trying every
+        placement instead of taking the first success keeps the robot on the near side of a table."""
+        robot = self.robot
+        obstacle = ik.point_in_obstacle(target)
+        if obstacle is not None:
+            return [], f"target {np.round(target, 3).tolist()} is inside obstacle '{obstacle}'"
+        found, converged = [], False
+        for start in ik.seeds(target, rng, hint):
+            q, error = ik.descend(start, target)
+            if error > ik.params.position_tolerance:
+                continue
+            converged = True
+            if not ik.checker.in_collision(q):
+                found.append(q)
+        if not found:
+            what = "every IK solution collides" if converged else "out of reach (IK did not converge)"
+            return [], f"target {np.round(target, 3).tolist()}: {what}"
+        found.sort(key=lambda q: self._motion_cost(q, q_previous))
+        kept: list[np.ndarray] = []
+        for q in found:
+            if all(np.linalg.norm(q[:2] - other[:2]) > 0.1 for other in kept):
+                kept.append(q)
+        return kept[:self.params.ik_candidates], ""
 
     def _guesses(self, problem: _SwitchProblem, seed: np.ndarray | None, q_previous: np.ndarray,
                  rng: np.random.Generator) -> tuple[np.ndarray | None, list[np.ndarray], str]:
         """(reference for the objective, initial guesses, why IK failed)."""
         robot = self.robot
-        checker = robot.collision_checker(problem.world.collision_geometries(exclude=problem.exclude))
-
-        def static_obstacle(x: np.ndarray) -> str | None:
-            return problem.world.point_in_obstacle(x, exclude=problem.exclude)
-
-        ik = WholeBodyIk(robot, checker, static_obstacle, self.ik_params)
+        ik = self._ik(problem.world, problem.exclude)
         hint = seed if seed is not None else q_previous
         # IPOPT's answer depends on its start: IK at the palm target and backed off along the approach (where the
-        # palm is free of what it grasps) give two different starts
+        # palm is free of what it grasps) give different starts
         solutions, reasons = [], []
         for target in (problem.palm_target, problem.palm_target - self.params.pre_distance * problem.approach_W):
-            result = ik.solve(target, rng, q_hint=hint)
-            if result.ok:
-                solutions.append(result.q)
-            reasons.append(result.reason)
+            found, reason = self._ik_solutions(ik, target, rng, hint, q_previous)
+            solutions += found
+            reasons.append(reason)
         moved = problem.from_previous(q_previous) if problem.from_previous is not None else None
-        guesses = [g for g in (seed, moved) if g is not None] + solutions
+        # an IK solution moved onto an ideal palm pose satisfies the pose constraints: IPOPT only has collisions
+        # left to fix from there
+        posed = [pose_configuration(robot, q, X) for q in solutions for X in problem.palm_poses(q)[:2]]
+        guesses = []
+        for guess in [g for g in (seed, moved) if g is not None] + posed + solutions:
+            if all(robot.distance(guess, other) > 1e-3 for other in guesses):
+                guesses.append(guess)
         reference = guesses[0] if guesses else None
         return reference, guesses, "; ".join(r for r in reasons if r)
 
@@ -851,10 +1275,11 @@ class SwitchOptimiser:
         reference, guesses, ik_reason = self._guesses(problem, seed, q_previous, rng)
         if reference is None:
             return f"no seed given and the whole-body IK found none ({ik_reason})"
-        spheres = self.model.sphere_set(problem.gripper, problem.held)
-        obstacles = obstacles_near(problem.world, np.array([g[:2] for g in guesses]), params.reach_radius,
-                                   problem.exclude)
-        q = ca.SX.sym("q", robot.nq)
+        spheres = self.model.sphere_set(problem.gripper, problem.held, problem.release)
+        obstacles = self.model.obstacles_near(problem.world, np.array([g[:2] for g in guesses]), params.reach_radius,
+                                              problem.exclude)
+        # MX calls of the collision model's functions: their derivatives are built once, not per NLP
+        q = ca.MX.sym("q", robot.nq)
         R_WE, p_WE = self.model.ee_pose(q)
         pose_rows = problem.pose_constraints(R_WE, p_WE)
         centres = spheres.centres(q)
@@ -874,7 +1299,8 @@ class SwitchOptimiser:
                     program.constrain(expression, lower, upper)
                 program.constrain(collision_rows(spheres, obstacles, centres, pairs), params.collision_margin, np.inf)
                 solution = program.solve(objective, x0, lbx, ubx, max_cpu_time=params.max_cpu_time,
-                                         hessian=params.hessian, tolerance=params.constraint_tolerance)
+                                         hessian=params.hessian, tolerance=params.constraint_tolerance,
+                                         max_iter=params.max_iterations)
                 if not solution.success:
                     failures.append(f"IPOPT {solution.status} (constraint violation {solution.violation:.2g})")
                     break
@@ -882,7 +1308,7 @@ class SwitchOptimiser:
                 q_found[robot.continuous] = (q_found[robot.continuous] + np.pi) % (2 * np.pi) - np.pi
                 colliding = problem.check(q_found)
                 if not colliding:
-                    return q_found, solution.cost
+                    return q_found
                 more = active_pairs(spheres, obstacles, [q_found], params.activation_distance, problem.rules)
                 if more <= pairs:
                     failures.append(f"coal finds collisions {colliding[:3]} that the sphere model does not see")
@@ -892,6 +1318,12 @@ class SwitchOptimiser:
             else:
                 failures.append(f"still colliding after {params.max_rounds} active-set rounds")
         return "; ".join(failures)
+
+
+def _state_key(world: World) -> tuple:
+    """What a keyframe depends on besides the switch: where the objects are and how far the drawers are open."""
+    return (tuple((body.name, np.round(body.X_WB, 9).tobytes()) for body in world.objects()),
+            tuple((name, round(drawer.opening, 9)) for name, drawer in world.drawers.items()))
 
 
 class _Infeasible(Exception):
@@ -925,6 +1357,50 @@ def _settled_pose(X_WO: np.ndarray, held: Held, surface: float) -> np.ndarray:
     return settled
 
 
+def _release_poses(world: World, held: Held, X_WS: np.ndarray, half: np.ndarray, half_inner: np.ndarray,
+                   X_WO_carried: np.ndarray, centre_height: float, finger_reach: float, spacing: float = 0.08,
+                   grid: int = 9, central: float = 0.15) -> list[np.ndarray]:
+    """Palm poses for releasing `held` on a support, best first: the object upright at a spot of a grid over the
+    region's central part, turned about the vertical by 0, 1, 2 or 3 quarter turns from how it is carried. A spot
+    should keep `spacing` from the objects already there and leave room inside the region for the open fingertips
+    (finger_reach either side of the object along the palm y axis), so that a tray fills up in a row beside its
+    first object instead of the next object being aimed at it; among those, the nearest to the centre with the least
+    turning wins."""
+    X_SW = np.linalg.inv(X_WS)
+    reach = max((float(np.linalg.norm(corner[:2])) for corner in held.footprint_O), default=held.footprint_radius)
+    room = np.minimum(np.maximum(half_inner - reach + held.footprint_radius, 0.0), central)
+    others = []
+    for body in world.objects():
+        local = X_SW[:3, :3] @ body.X_WB[:3, 3] + X_SW[:3, 3]
+        if body.name not in held.bodies and np.all(np.abs(local[:2]) <= half) and 0 < local[2] < 0.3:
+            others.append(local[:2])
+    others = np.array(others).reshape(-1, 2)
+    u, v = np.meshgrid(np.linspace(-room[0], room[0], grid), np.linspace(-room[1], room[1], grid), indexing="ij")
+    spots = np.column_stack([u.ravel(), v.ravel()])
+    gap = np.min(np.linalg.norm(spots[:, None] - others[None], axis=2), axis=1) if len(others) \
+        else np.full(len(spots), 1.0)
+    X_EO_inverse = np.linalg.inv(held.X_EO)
+    options = []
+    for turns in range(4):
+        angle = turns * math.pi / 2
+        R_turn = np.array([[math.cos(angle), -math.sin(angle), 0.0], [math.sin(angle), math.cos(angle), 0.0],
+                           [0.0, 0.0, 1.0]])
+        X_WO = X_WO_carried.copy()
+        X_WO[:3, :3] = R_turn @ X_WO_carried[:3, :3]
+        palm_y_S = (X_SW[:3, :3] @ (X_WO @ X_EO_inverse)[:3, :3][:, 1])[:2]
+        tips = [spots + sign * finger_reach * palm_y_S for sign in (1, -1)]
+        fingers_inside = np.all([np.all(np.abs(t) <= half, axis=1) for t in tips], axis=0)
+        fingers_apart = np.all([np.min(np.linalg.norm(t[:, None] - others[None], axis=2), axis=1) >= spacing / 2
+                                for t in tips], axis=0) if len(others) else np.ones(len(spots), bool)
+        score = np.where(fingers_inside & fingers_apart & (gap >= spacing), 0.0, -1.0) + np.minimum(gap, spacing) \
+            - 0.1 * np.linalg.norm(spots, axis=1) - 0.01 * min(turns, 4 - turns)
+        for k in np.argsort(-score)[:1]:
+            X = X_WO.copy()
+            X[:3, 3] = X_WS[:3, :3] @ np.array([spots[k, 0], spots[k, 1], centre_height]) + X_WS[:3, 3]
+            options.append((float(score[k]), X @ X_EO_inverse))
+    return [X for _, X in sorted(options, key=lambda item: -item[0])]
+
+
 def _palm_to_object(held: Held, centre_W: np.ndarray, q_near: np.ndarray) -> np.ndarray:
     """Object centre minus palm position for an upright carry, to seed the IK of a release: a top grasp holds the
     object below the palm, a side grasp beside it, on the far side from the robot."""
@@ -935,25 +1411,44 @@ def _palm_to_object(held: Held, centre_W: np.ndarray, q_near: np.ndarray) -> np.
     return np.append(towards / max(float(np.linalg.norm(towards)), 1e-9), 0.0) * depth
 
 
-def displaced_configuration(robot: RobotModel, q: np.ndarray, delta_W: np.ndarray, iterations: int = 30,
-                            base_weight: float = 10.0) -> np.ndarray:
-    """A configuration whose end effector is translated by delta_W with the same orientation (damped least squares
-    on pinocchio's Jacobian; the base moves only when the arm cannot): a pre-pose, or where a drawer pull ends."""
-    target = robot.frame_pose(q)
-    target[:3, 3] += delta_W
-    inverse_weights = np.ones(robot.nq)
-    inverse_weights[:3] = 1.0 / base_weight
+def pose_configuration(robot: RobotModel, q: np.ndarray, X_WE: np.ndarray, iterations: int = 60,
+                       base_weight: float = 10.0, step_limit: float = 0.3) -> np.ndarray:
+    """A configuration near q whose end effector is at pose X_WE, as far as the joint limits allow (damped least
+    squares on pinocchio's Jacobian, steps capped at step_limit; the base moves only when the arm cannot)."""
+    weights = np.ones(robot.nq)
+    weights[:3] = 1.0 / base_weight
     q = np.asarray(q, float).copy()
     for _ in range(iterations):
         current = robot.frame_pose(q)
-        error = np.concatenate([target[:3, 3] - current[:3, 3], pin.log3(target[:3, :3] @ current[:3, :3].T)])
+        error = np.concatenate([X_WE[:3, 3] - current[:3, 3], pin.log3(X_WE[:3, :3] @ current[:3, :3].T)])
         if np.linalg.norm(error) < 1e-5:
             break
         jacobian = robot.frame_jacobian(q)
-        weighted = inverse_weights[:, None] * jacobian.T
-        step = weighted @ np.linalg.solve(jacobian @ weighted + 1e-4 * np.eye(6), error)
-        q = robot.clip(q + step)
+        inverse_weights = weights.copy()
+        for _ in range(2):
+            weighted = inverse_weights[:, None] * jacobian.T
+            step = weighted @ np.linalg.solve(jacobian @ weighted + 1e-4 * np.eye(6), error)
+            # a joint at its limit that the step pushes further out sits this iteration out, so the others take
+            # over instead of the clipped step stalling
+            blocked = ((q <= robot.lower + 1e-9) & (step < 0)) | ((q >= robot.upper - 1e-9) & (step > 0))
+            if not blocked.any():
+                break
+            inverse_weights[blocked] = 0.0
+        q = robot.clip(q + step * min(1.0, step_limit / max(float(np.max(np.abs(step))), 1e-12)))
     return q
+
+
+def displaced_configuration(robot: RobotModel, q: np.ndarray, delta_W: np.ndarray, iterations: int = 30,
+                            base_weight: float = 10.0) -> np.ndarray:
+    """A configuration whose end effector is translated by delta_W with the same orientation: a pre-pose, or where
+    a drawer pull ends."""
+    target = robot.frame_pose(q)
+    target[:3, 3] += delta_W
+    return pose_configuration(robot, q, target, iterations, base_weight)
+
+
+def _rotation_angle(R_a: np.ndarray, R_b: np.ndarray) -> float:
+    return float(np.linalg.norm(pin.log3(R_a.T @ R_b)))
 
 
 def _unwrapped_near(robot: RobotModel, q: np.ndarray, reference: np.ndarray) -> np.ndarray:

@@ -6,7 +6,9 @@ Level 2 optimises a configuration per kinematic switch; an infeasible switch pru
 prefix. Level 3 optimises the whole-body trajectory through all phases, initialised from the graph's joint-space
 waypoints (getWaypoints) or, for the baselines, by linear interpolation between keyframes, and checks it with coal
 at fine resolution. A failure at level 3 sends the search on to the next candidate (replanning), within the
-caller's time budget.
+caller's time budget, and prunes the prefix up to the failing phase: keyframes and phases are cached per plan()
+call, so a candidate with that prefix would fail the same way. A candidate that comes back to a symbolic state it
+was in (take the knob, open, take it, close) is pruned before any geometry is solved.
 """
 from __future__ import annotations
 
@@ -135,6 +137,16 @@ def problem_for_world(world: World, domain: Domain) -> Problem:
     return parse_problem(problem_from_world(description, domain), domain, f"{world.source} (generated problem)")
 
 
+def _first_repeat(states: Sequence[State]) -> int | None:
+    """The number of actions after which a sequence first returns to a state it was in before, or None."""
+    seen = set()
+    for index, state in enumerate(states):
+        if state in seen:
+            return index
+        seen.add(state)
+    return None
+
+
 class EndEffectorTargets:
     """ee_target(action, state) of the search: where the hand is when the action's switch happens.
 
@@ -216,6 +228,9 @@ class LgpPlanner:
         search = SymbolicSearch(problem, self._provider(), ee_targets, self.robot.ee_position(q_start),
                                 action_cost=params.action_cost, node_budget=params.node_budget, deadline=deadline)
         rng = np.random.default_rng(params.seed)
+        # candidates share prefixes: a switch or phase solved (or failed) for one is not solved again for the next
+        keyframe_cache: dict = {}
+        phase_cache: dict = {}
         times = {"symbolic": 0.0, "switch": 0.0, "path": 0.0}
         replans, last_failure = 0, "no candidate action sequence was tried"
         report = progress or (lambda *args: None)
@@ -245,12 +260,17 @@ class LgpPlanner:
             if not math.isfinite(candidate.estimated_cost):
                 return Plan(False, "every action sequence has an unreachable step (infinite heuristic cost)",
                             world.name, metrics=metrics())
+            loop = _first_repeat(candidate.states)
+            if loop is not None:
+                # the actions between two visits of one symbolic state undo each other (take the knob, open the
+                # drawer, take it, close it): every plan through that prefix has a shorter twin
+                search.reject(candidate.actions[:loop])
+                continue
             report("switch", search.nodes_expanded, candidate.estimated_cost, time.perf_counter() - started)
-            guidance_paths = self._waypoints(candidate.ee_points) if params.path_init == "waypoints" else None
             t0 = time.perf_counter()
             # level 2 seeds itself by IK at each grasp/placement pose; the graph's node reaches the bare EE point
             # (palm at the object centre), a poorer start for the pose-constrained NLP
-            switch_result = self.switches.solve(world, candidate.switches, q_start, rng)
+            switch_result = self.switches.solve(world, candidate.switches, q_start, rng, cache=keyframe_cache)
             times["switch"] += time.perf_counter() - t0
             if not switch_result.success:
                 search.reject(candidate.actions[:switch_result.failed_index + 1])
@@ -259,15 +279,19 @@ class LgpPlanner:
                 say(f"candidate {[str(a) for a in candidate.actions]} pruned: {last_failure}")
                 continue
             report("path", search.nodes_expanded, candidate.estimated_cost, time.perf_counter() - started)
+            guidance_paths = self._waypoints(candidate.ee_points) if params.path_init == "waypoints" else None
             guidance = [path[1:-1] if path is not None and len(path) > 2 else None
                         for path in guidance_paths] if guidance_paths else None
             t0 = time.perf_counter()
             path_result = self.paths.solve(world, q_start, switch_result.keyframes, guidance=guidance,
-                                           init=params.path_init)
+                                           init=params.path_init, cache=phase_cache, deadline=deadline)
             times["path"] += time.perf_counter() - t0
             if not path_result.success:
                 replans += 1
                 last_failure = f"full-path optimisation: {path_result.reason}"
+                if path_result.failed_phase is not None and time.monotonic() <= deadline:
+                    # the same prefix gives the same keyframes, guidance and so the same failing phase
+                    search.reject(candidate.actions[:path_result.failed_phase + 1])
                 say(f"candidate {[str(a) for a in candidate.actions]} replanned: {last_failure}")
                 continue
             trajectory = path_result.trajectory

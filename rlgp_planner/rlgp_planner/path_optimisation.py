@@ -5,19 +5,32 @@ constraints hold there). Each phase is one CasADi/IPOPT NLP over q_1 .. q_{T-1} 
 
     min  sum_t |q_{t+1} - q_t|_W^2 / dt + w_acc sum_t |q_{t+1} - 2 q_t + q_{t-1}|_W^2 / dt^3   (W: base weighted)
     s.t. joint limits, |q_{t+1} - q_t| <= v_max dt,
-         sd(sphere centre, obstacle) - radius >= margin for the active sphere-obstacle pairs,
+         sd(sphere centre, obstacle) - radius >= margin for the active sphere-obstacle pairs (planar discs of the
+         base: their separation from the obstacle's upright prism), at the steps and at the points between steps
+         where an earlier round collided,
          near a switch the palm on its approach / retreat line (a grasp is entered along the palm axis, a placed
          object is lowered onto its support, a released hand backs out); a held drawer keeps the palm on its axis.
 
+T follows from the length of the initial guess (about one step per step_translation of a prismatic joint or
+step_rotation of a revolute one, between `steps` and `max_steps`), so a long drive gets more steps than a lift.
 The active set holds the pairs nearer than `activation_distance` somewhere along the initial guess; when the exact
-coal check of the solution finds a collision, pairs near the solution are added and the phase is solved again.
+coal check of the solution finds a collision, the pairs near the solution are added, at the steps and at the
+colliding points between them (the motion between two steps is the straight line in joint space, which is what
+coal checks), and the phase is solved again from the last answer within a trust region.
 The initial guess is either the reachability graph's joint-space path ('waypoints', the paper's getWaypoints)
 resampled evenly in the time it takes at the velocity limits, or the straight line between the keyframes
-('linear', the RHH-LGP-style baseline).
+('linear', the RHH-LGP-style baseline); a held drawer's phase starts from the straight line of the hand.
+The graph's path runs between IK solutions for the bare end-effector points, not the keyframes: it is shortcut
+where the base can drive straight (FloorMap) and, where it still cannot, replaced by a grid route around the
+furniture. A guess that already meets every constraint (limits, coal, approach lines) is kept without an NLP.
 dt follows from the guess and the velocity limits, so |dq| <= v_max dt is satisfiable by the guess itself.
+
+The NLP calls the CasADi functions of the collision model (sphere centres, obstacle distances) on MX symbols, so
+their derivatives are generated once per function and shared by every phase and candidate plan of a scene.
 """
 from __future__ import annotations
 
+import dataclasses
 import math
 import time
 from dataclasses import dataclass
@@ -25,14 +38,15 @@ from typing import NamedTuple, Sequence
 
 import casadi as ca
 import numpy as np
+from pinocchio import log3 as pin_log3
 
 from rlgp_reachability_srv.errors import QueryError
 from rlgp_reachability_srv.robot_model import RobotModel
 from rlgp_reachability_srv.world import World
 
 from .keyframes import (CollisionModel, Held, Keyframe, NlpProgram, Obstacle, PairRules, PhaseScene, SphereSet,
-                        active_pairs, clearances, collision_rows, displaced_configuration, is_prismatic, obstacles_near,
-                        phase_scenes)
+                        FloorMap, active_pairs, clearances, collision_rows, displaced_configuration, is_prismatic,
+                        phase_scenes, pose_configuration)
 from .trajectory import Trajectory
 
 INITIALISATIONS = ("waypoints", "linear")
@@ -40,17 +54,23 @@ INITIALISATIONS = ("waypoints", "linear")
 
 @dataclass(frozen=True)
 class PathParams:
-    steps: int = 20                    # T per phase
+    steps: int = 12                    # fewest steps T per phase
+    max_steps: int = 40
+    step_translation: float = 0.1      # m a prismatic joint moves per step of the guess (sets T)
+    step_rotation: float = 0.25        # rad, the same for revolute joints
     window_steps: int = 4              # steps on the approach / retreat line at each switch
     approach_distance: float = 0.1     # m the palm travels on that line
     line_tolerance: float = 0.005      # m, palm distance from the line
     drawer_line_tolerance: float = 0.002  # m, palm distance from the drawer axis (the drawer has 5 mm play)
     orientation_tolerance: float = 0.1    # rad, palm z on an approach line; 0.1 x this for a held drawer
     collision_margin: float = 0.01     # m, sphere surface to obstacle
-    activation_distance: float = 0.2   # m (the trust region keeps a round within 0.15 m of where pairs were taken)
+    activation_distance: float = 0.1   # m; a pair the trust region lets a round come nearer than this is added
+                                       # by the next round when coal finds the collision
     trust_translation: float = 0.15    # m a prismatic joint may move away from the guess (or the last round's answer)
     trust_rotation: float = 0.3        # rad, the same for revolute joints: the solution stays where the active set
                                        # was taken, instead of cutting corners through obstacles it does not see
+    linear_trust_factor: float = 5.0   # the trust region around a straight-line guess is this much wider: the line
+                                       # misses the approach lines and crosses furniture by more than the graph does
     reach_radius: float = 1.5          # m, obstacles farther from every guess base position are left out
     base_weight: float = 4.0           # smoothness weight of base x, y (the arm moves before the base does)
     yaw_weight: float = 1.0
@@ -58,8 +78,12 @@ class PathParams:
     time_slack: float = 1.5            # dt = time_slack x the least dt at which the guess keeps the velocity limits
     min_step_time: float = 0.05        # s
     switch_duration: float = 1.0       # s the robot stands still while the gripper closes or opens
-    max_cpu_time: float = 20.0         # s per IPOPT call
-    max_rounds: int = 3
+    max_cpu_time: float = 5.0          # s per IPOPT call
+    max_iterations: int = 300          # IPOPT iterations per call
+    max_rounds: int = 4
+    accept_valid_guess: bool = True    # a guess that already meets the phase's constraints is kept as it is
+    guess_margin: float = 0.005        # m, sphere clearance such a guess keeps at every step (the keyframes' margin:
+                                       # the base stays by a table while the hand lifts off)
     constraint_tolerance: float = 1e-4
     hessian: str = "exact"
     position_resolution: float = 0.01  # m, verification step of prismatic joints
@@ -69,17 +93,19 @@ class PathParams:
     def __post_init__(self) -> None:
         if not (isinstance(self.steps, int) and self.steps >= 4):
             raise QueryError(f"PathParams.steps must be an integer >= 4, got {self.steps!r}")
+        if not (isinstance(self.max_steps, int) and self.max_steps >= self.steps):
+            raise QueryError(f"PathParams.max_steps must be an integer >= steps ({self.steps}), got {self.max_steps!r}")
         if not (isinstance(self.window_steps, int) and 1 <= self.window_steps <= (self.steps - 2) // 2):
             raise QueryError(f"PathParams.window_steps must be an integer in 1 .. (steps - 2) / 2 = "
                              f"{(self.steps - 2) // 2}, got {self.window_steps!r}")
-        for name in ("approach_distance", "line_tolerance", "drawer_line_tolerance", "orientation_tolerance",
-                     "activation_distance", "trust_translation", "trust_rotation", "reach_radius", "time_slack",
-                     "min_step_time", "max_cpu_time",
-                     "constraint_tolerance", "position_resolution", "angle_resolution"):
+        for name in ("step_translation", "step_rotation", "approach_distance", "line_tolerance",
+                     "drawer_line_tolerance", "orientation_tolerance", "activation_distance", "trust_translation",
+                     "trust_rotation", "linear_trust_factor", "reach_radius", "time_slack", "min_step_time",
+                     "max_cpu_time", "constraint_tolerance", "position_resolution", "angle_resolution"):
             value = getattr(self, name)
             if not (math.isfinite(value) and value > 0):
                 raise QueryError(f"PathParams.{name} must be a finite number > 0, got {value!r}")
-        for name in ("collision_margin", "base_weight", "yaw_weight", "acceleration_weight", "switch_duration",
+        for name in ("collision_margin", "guess_margin", "base_weight", "yaw_weight", "acceleration_weight", "switch_duration",
                      "contact_tolerance"):
             value = getattr(self, name)
             if not (math.isfinite(value) and value >= 0):
@@ -87,8 +113,9 @@ class PathParams:
         if self.time_slack < 1.0:
             raise QueryError(f"PathParams.time_slack must be >= 1 (the guess must keep the velocity limits), got "
                              f"{self.time_slack}")
-        if self.max_rounds < 1:
-            raise QueryError(f"PathParams.max_rounds must be >= 1, got {self.max_rounds}")
+        if self.max_rounds < 1 or self.max_iterations < 1:
+            raise QueryError(f"PathParams.max_rounds and max_iterations must be >= 1, got {self.max_rounds} and "
+                             f"{self.max_iterations}")
         if self.hessian not in ("exact", "limited-memory"):
             raise QueryError(f"PathParams.hessian must be 'exact' or 'limited-memory', got {self.hessian!r}")
 
@@ -108,6 +135,8 @@ class PhaseReport:
     rounds: int
     constraints: int         # rows of the last NLP
     status: str
+    steps: int = 0           # T of the phase
+    cached: bool = False     # the same phase was solved for an earlier candidate
 
 
 @dataclass(frozen=True, eq=False)
@@ -118,6 +147,12 @@ class PathResult:
     phases: tuple[PhaseReport, ...]
     verification: Verification | None
     seconds: float
+    failed_phase: int | None = None   # the phase that failed (it ends at keyframe failed_phase)
+
+
+PhaseCache = dict
+"""Solved phases, keyed by what determines them (start, both keyframes, guidance, initialisation): pass the same
+dict to several PathOptimiser.solve calls on one world so candidates with a common prefix solve it once."""
 
 
 # ----------------------------------------------------------------------------------------------- verification
@@ -125,6 +160,25 @@ class PathResult:
 def prismatic_mask(robot: RobotModel) -> np.ndarray:
     """Which planning joints are prismatic (their resolution is in metres, the others' in radians)."""
     return np.array([is_prismatic(robot, name) for name in robot.joint_names])
+
+
+def _colliding_points(robot: RobotModel, checker, gripper: float, path: np.ndarray, resolution: np.ndarray,
+                      every: bool) -> list[tuple[int, float]]:
+    """(k, s): configurations path[k] + s (path[k+1] - path[k]) that collide, checked every `resolution` per joint;
+    the first collision of each segment when `every`, else only the first of all. (0, 0.0) is path[0] itself."""
+    if checker.in_collision(path[0], gripper):
+        return [(0, 0.0)]
+    hits = []
+    for k in range(len(path) - 1):
+        delta = robot.difference(path[k], path[k + 1])
+        count = max(1, int(math.ceil(float(np.max(np.abs(delta) / resolution)))))
+        for j in range(1, count + 1):
+            if checker.in_collision(path[k] + (j / count) * delta, gripper):
+                hits.append((k, j / count))
+                break
+        if hits and not every:
+            break
+    return hits
 
 
 def verify_trajectory(robot: RobotModel, scenes: Sequence[PhaseScene], trajectory: Trajectory,
@@ -146,24 +200,25 @@ def verify_trajectory(robot: RobotModel, scenes: Sequence[PhaseScene], trajector
     resolution = np.where(prismatic_mask(robot), position_resolution, angle_resolution)
     checkers: dict[int, object] = {}
 
-    def colliding(phase: int, q: np.ndarray) -> list[tuple[str, str]]:
+    def colliding(phase: int, q: np.ndarray) -> bool:
         if phase not in checkers:
             checkers[phase] = scenes[phase].checker(robot, contact_tolerance)
-        return checkers[phase].colliding_pairs(q, scenes[phase].gripper(robot))
+        return checkers[phase].in_collision(q, scenes[phase].gripper(robot))
+
+    def found(phase: int, q: np.ndarray, when: float) -> Verification:
+        return Verification(False, when, checkers[phase].colliding_pairs(q, scenes[phase].gripper(robot)), phase)
 
     times, q, phases = trajectory.times, trajectory.q, trajectory.phase_index
-    pairs = colliding(int(phases[0]), q[0])
-    if pairs:
-        return Verification(False, float(times[0]), pairs, int(phases[0]))
+    if colliding(int(phases[0]), q[0]):
+        return found(int(phases[0]), q[0], float(times[0]))
     for k in range(len(times) - 1):
         phase = int(phases[k + 1])
         delta = robot.difference(q[k], q[k + 1])
         count = max(1, int(math.ceil(float(np.max(np.abs(delta) / resolution)))))
         for j in range(1, count + 1):
             s = j / count
-            pairs = colliding(phase, q[k] + s * delta)
-            if pairs:
-                return Verification(False, float(times[k] + s * (times[k + 1] - times[k])), pairs, phase)
+            if colliding(phase, q[k] + s * delta):
+                return found(phase, q[k] + s * delta, float(times[k] + s * (times[k + 1] - times[k])))
     return Verification(True, None, [], None)
 
 
@@ -187,6 +242,23 @@ def unwrap_path(robot: RobotModel, path: Sequence[np.ndarray]) -> np.ndarray:
     for q in path[1:]:
         rows.append(rows[-1] + robot.difference(rows[-1], np.asarray(q, float)))
     return np.array(rows)
+
+
+def shortcut_guidance(floor: FloorMap, q_from: np.ndarray, via: Sequence[np.ndarray], q_to: np.ndarray
+                      ) -> list[np.ndarray]:
+    """The guidance rows that remain when, from each row (starting at q_from), the base drives straight to the
+    farthest later row (or q_to) it can reach without touching furniture. The graph's path runs between IK
+    solutions for the bare end-effector points, which may stand on another side of a table than the keyframes do:
+    this drops the detour to the graph's ends and the graph's zig-zags, but keeps its way around furniture."""
+    path = [q_from] + list(via) + [q_to]
+    kept, current = [], 0
+    while current < len(path) - 1:
+        reach = next((j for j in range(len(path) - 1, current, -1) if floor.free(path[current], path[j])),
+                     current + 1)
+        if reach < len(path) - 1:
+            kept.append(path[reach])
+        current = reach
+    return kept
 
 
 # ----------------------------------------------------------------------------------------------- the optimiser
@@ -216,6 +288,22 @@ class _DrawerMotion:
     angle: float
 
 
+@dataclass
+class _Phase:
+    """One phase's NLP data: the fixed ends, step count and time, sphere set and obstacles, the active pairs at each
+    step and at points between steps (segment k, fraction s), the lines and the drawer motion."""
+    q_from: np.ndarray
+    q_to: np.ndarray
+    steps: int
+    dt: float
+    spheres: SphereSet
+    obstacles: list[Obstacle]
+    step_pairs: list[set[tuple[int, int]]]
+    between: dict[tuple[int, float], set[tuple[int, int]]]
+    lines: list[_Line]
+    drawer: _DrawerMotion | None
+
+
 class PathOptimiser:
     """Build once per robot (it shares the sphere model with the switch optimiser), then `solve` plans."""
 
@@ -226,16 +314,21 @@ class PathOptimiser:
         weights = np.ones(robot.nq)
         weights[:2], weights[2] = params.base_weight, params.yaw_weight
         self._weights = weights
-        self._trust = np.where(prismatic_mask(robot), params.trust_translation, params.trust_rotation)
+        self._prismatic = prismatic_mask(robot)
+        self._trust = np.where(self._prismatic, params.trust_translation, params.trust_rotation)
+        self._step_length = np.where(self._prismatic, params.step_translation, params.step_rotation)
+        self._resolution = np.where(self._prismatic, params.position_resolution, params.angle_resolution)
 
     def solve(self, world: World, q_start: np.ndarray, keyframes: Sequence[Keyframe],
               guidance: Sequence[np.ndarray | None] | None = None, init: str = "waypoints",
-              held: Held | None = None) -> PathResult:
+              held: Held | None = None, cache: PhaseCache | None = None,
+              deadline: float | None = None) -> PathResult:
         """Optimise every phase of a plan; `guidance[k]` holds configurations between the ends of phase k (the
-        reachability graph's path; None: straight line); `held` is carried from the start. The result's
-        trajectory is verified with coal in the scenes of keyframes.phase_scenes."""
+        reachability graph's path; None: straight line); `held` is carried from the start. Every phase is verified
+        with coal in its scene of keyframes.phase_scenes. `cache` (see PhaseCache) reuses phases solved before;
+        `deadline` (time.monotonic()) stops before a phase or round that would start after it."""
         start_time = time.perf_counter()
-        robot, params = self.robot, self.params
+        robot = self.robot
         if init not in INITIALISATIONS:
             raise QueryError(f"path optimisation: init must be one of {INITIALISATIONS}, got {init!r}")
         q_start = np.asarray(q_start, float)
@@ -246,113 +339,223 @@ class PathOptimiser:
         guidance = list(guidance) if guidance is not None else [None] * len(keyframes)
         if len(guidance) != len(keyframes):
             raise QueryError(f"path optimisation: {len(guidance)} guidance paths for {len(keyframes)} phases")
-        scenes = phase_scenes(world, keyframes, held)
-        blocks, reports = [], []
-        q_from = q_start
-        failure = ""
-        for index, keyframe in enumerate(keyframes):
-            previous = keyframes[index - 1] if index > 0 else None
-            path_guidance = guidance[index]
+        checked = []
+        for index, path_guidance in enumerate(guidance):
             if path_guidance is not None:
                 path_guidance = np.atleast_2d(np.asarray(path_guidance, float))
                 if path_guidance.shape[1] != robot.nq or not np.all(np.isfinite(path_guidance)):
                     raise QueryError(f"path optimisation: guidance[{index}] must be rows of {robot.nq} finite numbers, "
                                      f"got shape {path_guidance.shape}")
-            Q, dt, report, failure = self._solve_phase(index, scenes[index], q_from, previous, keyframe,
-                                                      path_guidance, init)
+            checked.append(path_guidance)
+        scenes = phase_scenes(world, keyframes, held)
+        blocks, reports = [], []
+        q_from = q_start
+        failure, failed = "", None
+        for index, keyframe in enumerate(keyframes):
+            previous = keyframes[index - 1] if index > 0 else None
+            key = (np.round(q_from, 9).tobytes(), previous, keyframe,
+                   None if checked[index] is None else np.round(checked[index], 9).tobytes(), init)
+            if cache is not None and key in cache:
+                Q, dt, report, failure = cache[key]
+                report = dataclasses.replace(report, cached=True)
+            else:
+                if deadline is not None and time.monotonic() > deadline:
+                    failure = f"phase {index} (-> {_describe(keyframe)}): the time budget ran out"
+                    failed = index
+                    break
+                Q, dt, report, failure = self._solve_phase(index, scenes[index], q_from, previous, keyframe,
+                                                          checked[index], init, deadline)
+                if cache is not None:
+                    cache[key] = (Q, dt, report, failure)
             blocks.append((Q, dt))
             reports.append(report)
             if failure:
+                failed = index
                 break
             q_from = Q[-1]
         trajectory = self._assemble(blocks, scenes)
         if failure:
-            return PathResult(False, failure, trajectory, tuple(reports), None, time.perf_counter() - start_time)
-        verification = verify_trajectory(robot, scenes, trajectory, params.position_resolution,
-                                         params.angle_resolution, params.contact_tolerance)
-        reason = "" if verification.ok else (f"the trajectory collides at t = {verification.time:.2f} s (phase "
-                                             f"{verification.phase}): {verification.pairs[:3]}")
-        return PathResult(verification.ok, reason, trajectory, tuple(reports), verification,
+            return PathResult(False, failure, trajectory, tuple(reports), None, time.perf_counter() - start_time,
+                              failed)
+        # every phase passed the same check in its own scene (the switch samples stand still at a keyframe, which
+        # level 2 checked in both scenes)
+        return PathResult(True, "", trajectory, tuple(reports), Verification(True, None, [], None),
                           time.perf_counter() - start_time)
 
     # ----- one phase --------------------------------------------------------------------------------------
     def _solve_phase(self, index: int, scene: PhaseScene, q_from: np.ndarray, previous: Keyframe | None,
-                     keyframe: Keyframe, guidance: np.ndarray | None, init: str):
+                     keyframe: Keyframe, guidance: np.ndarray | None, init: str, deadline: float | None):
         """(path (T+1) x nq, dt, report, failure reason or "")."""
         robot, params = self.robot, self.params
-        T = params.steps
         held = scene.held
         drawer_phase = held is not None and held.kind == "drawer"
-        via = [] if guidance is None else list(guidance)
+        via = [] if guidance is None or drawer_phase else list(guidance)
+        if init == "waypoints" and not drawer_phase:
+            via = self._repaired(scene, q_from, via, keyframe.q)
         q_to = unwrap_path(robot, [q_from] + via + [keyframe.q])[-1]  # the guidance decides which way the yaw turns
         spheres = self.model.sphere_set(scene.gripper(robot), None if drawer_phase else held)
         # a held drawer moves on its axis instead: no approach or retreat lines
         retreat = previous.retreat_W if previous is not None and not drawer_phase else None
         approach = None if drawer_phase else keyframe.approach_W
-        guess = self._guess(q_from, q_to, retreat, approach, via, init)
+        if drawer_phase:
+            guess = self._drawer_guess(q_from, q_to, params.steps)
+        else:
+            guess = self._guess(q_from, q_to, retreat, approach, via, init)
+        T = len(guess) - 1
         dt = max(params.time_slack * float(np.max(np.abs(np.diff(guess, axis=0)) / robot.velocity_limits)),
                  params.min_step_time)
-        obstacles = obstacles_near(scene.world, guess[:, :2], params.reach_radius,
-                                   held.bodies if held is not None else ())
-        lines = self._lines(spheres, obstacles, q_from, q_to, retreat, approach)
+        obstacles = self.model.obstacles_near(scene.world, guess[:, :2], params.reach_radius,
+                                              held.bodies if held is not None else ())
+        lines = self._lines(spheres, obstacles, q_from, q_to, retreat, approach, T)
         drawer = None
         if drawer_phase:
             X_from, X_to = robot.frame_pose(q_from), robot.frame_pose(q_to)
             drawer = _DrawerMotion(X_from[:3, 3], X_to[:3, 3], X_from[:3, :3], params.drawer_line_tolerance,
                                    0.1 * params.orientation_tolerance)
-        step_pairs = [self._near_pairs(spheres, obstacles, guess[t], t, lines) for t in range(T + 1)]
-
-        X = ca.MX.sym("q", robot.nq, T - 1)
-        Q = ca.horzcat(ca.DM(q_from), X, ca.DM(q_to))
-        objective = self._smoothness(Q, dt)
-        lower, upper, trust = (np.tile(v, T - 1) for v in (robot.lower, robot.upper, self._trust))
+        phase = _Phase(q_from, q_to, T, dt, spheres, obstacles,
+                       [self._near_pairs(spheres, obstacles, guess[t], t, lines) for t in range(T + 1)], {}, lines,
+                       drawer)
+        checker = scene.checker(robot, params.contact_tolerance)
+        gripper = scene.gripper(robot)
+        where = f"phase {index} (-> {_describe(keyframe)})"
+        if params.accept_valid_guess and self._acceptable(phase, guess, checker, gripper):
+            return guess, dt, PhaseReport(index, dt, 0.0, 0, 0, "guess accepted", T), ""
+        trust_region = self._trust * (params.linear_trust_factor if init == "linear" else 1.0)
+        lower, upper, trust = (np.tile(v, T - 1) for v in (robot.lower, robot.upper, trust_region))
         x0 = guess[1:-1].ravel()
         seconds = 0.0
-        where = f"phase {index} (-> {_describe(keyframe)})"
+        path, report = guess, PhaseReport(index, dt, 0.0, 0, 0, "not solved", T)
+        hits: list[tuple[int, float]] = []
         for round_index in range(params.max_rounds):
-            program = self._program(X, Q, dt, spheres, obstacles, step_pairs, lines, drawer)
+            budget = params.max_cpu_time if deadline is None else min(params.max_cpu_time, deadline - time.monotonic())
+            if budget <= 0:
+                return path, dt, report, f"{where}: the time budget ran out after {round_index} rounds"
+            X, program, objective = self._program(phase)
             solution = program.solve(objective, x0, np.maximum(lower, x0 - trust), np.minimum(upper, x0 + trust),
-                                     max_cpu_time=params.max_cpu_time, hessian=params.hessian,
-                                     tolerance=params.constraint_tolerance)
+                                     max_cpu_time=budget, hessian=params.hessian,
+                                     tolerance=params.constraint_tolerance, max_iter=params.max_iterations,
+                                     warm=init == "waypoints")
             seconds += solution.seconds
             path = np.vstack([q_from, solution.x.reshape(T - 1, robot.nq), q_to])
-            report = PhaseReport(index, dt, seconds, round_index + 1, program.num_constraints, solution.status)
+            report = PhaseReport(index, dt, seconds, round_index + 1, program.num_constraints, solution.status, T)
             if not solution.success:
                 return path, dt, report, (f"{where}: IPOPT {solution.status}, constraint violation "
                                           f"{solution.violation:.2g}")
-            phase_only = Trajectory(dt * np.arange(T + 1), path, np.zeros(T + 1), np.zeros(T + 1, int))
-            verification = verify_trajectory(robot, [scene], phase_only, params.position_resolution,
-                                             params.angle_resolution, params.contact_tolerance)
-            if verification.ok:
+            hits = _colliding_points(robot, checker, gripper, path, self._resolution, every=True)
+            if not hits:
                 return path, dt, report, ""
-            added = False
-            for t in range(1, T):
-                more = self._near_pairs(spheres, obstacles, path[t], t, lines)
-                if not more <= step_pairs[t]:
-                    step_pairs[t] |= more
-                    added = True
-            if not added:
-                return path, dt, report, (f"{where}: coal finds {verification.pairs[:3]} at t = "
-                                          f"{verification.time:.2f} s that the sphere model does not see")
+            if not self._refine(phase, path, hits):
+                k, s = hits[0]
+                pairs = checker.colliding_pairs(path[k] + s * (path[min(k + 1, T)] - path[k]), gripper)
+                return path, dt, report, (f"{where}: coal finds {pairs[:3]} at t = {(k + s) * dt:.2f} s that the "
+                                          f"sphere model does not see")
             x0 = solution.x
+        k, s = hits[0]
+        pairs = checker.colliding_pairs(path[k] + s * (path[min(k + 1, T)] - path[k]), gripper)
         return path, dt, report, (f"{where}: still colliding after {params.max_rounds} active-set rounds "
-                                  f"({verification.pairs[:3]} at t = {verification.time:.2f} s)")
+                                  f"({pairs[:3]} at t = {(k + s) * dt:.2f} s)")
+
+    def _acceptable(self, phase: _Phase, path: np.ndarray, checker, gripper: float) -> bool:
+        """Whether a path already meets the constraints of the phase NLP: joint limits, every sphere-obstacle pair
+        (not only the active ones) at least guess_margin apart at every step, the palm on its approach and
+        retreat lines and on the drawer's axis (the velocity limits hold by the choice of dt); and coal finds it
+        free between the steps too."""
+        robot, params = self.robot, self.params
+        finite = np.isfinite(robot.lower)
+        if np.any(path[:, finite] < robot.lower[finite] - 1e-9) or np.any(path[:, finite] > robot.upper[finite] + 1e-9):
+            return False
+        for t in range(1, phase.steps):
+            apart = clearances(phase.spheres, phase.obstacles, path[t]) >= params.guess_margin
+            for line in phase.lines:
+                if t in line.steps:
+                    for j, i in line.excluded:
+                        apart[j, i] = True
+            if not apart.all():
+                return False
+        for line in phase.lines:
+            if not line.distance:
+                continue
+            basis = _perpendicular_basis(line.direction)
+            for t in line.steps:
+                X = robot.frame_pose(path[t])
+                offset = X[:3, 3] - line.origin
+                if np.any(np.abs(basis @ offset) > line.tolerance) or X[:3, 2] @ line.palm_z < math.cos(line.angle) \
+                        or offset @ line.direction < (line.distance if t == line.far_step else 0.0) - 1e-9:
+                    return False
+        if phase.drawer is not None:
+            drawer = phase.drawer
+            axis = drawer.end - drawer.start
+            length = float(np.linalg.norm(axis))
+            direction = axis / length if length > 1e-9 else np.array([1.0, 0.0, 0.0])
+            for q in path[1:-1]:
+                X = robot.frame_pose(q)
+                offset = X[:3, 3] - drawer.start
+                along = offset @ direction
+                off_axis = np.linalg.norm(offset - along * direction)
+                if off_axis > drawer.tolerance or not -1e-9 <= along <= length + 1e-9 \
+                        or np.linalg.norm(pin_log3(drawer.R_WE.T @ X[:3, :3])) > drawer.angle:
+                    return False
+        return not _colliding_points(robot, checker, gripper, path, self._resolution, every=False)
+
+    def _repaired(self, scene: PhaseScene, q_from: np.ndarray, via: list[np.ndarray], q_to: np.ndarray
+                  ) -> list[np.ndarray]:
+        """The guidance shortcut (see shortcut_guidance); where the base still cannot drive straight from one row
+        to the next (the graph's path ends on another side of the furniture than the keyframe), a grid route
+        around the furniture instead, if there is one."""
+        floor = FloorMap(self.model, scene.world, scene.held.bodies if scene.held is not None else ())
+        via = shortcut_guidance(floor, q_from, via, q_to)
+        rows = [q_from] + via + [q_to]
+        if all(floor.free(a, b) for a, b in zip(rows[:-1], rows[1:])):
+            return via
+        route = floor.route(q_from, q_to)
+        return via if route is None else route
+
+    def _refine(self, phase: _Phase, path: np.ndarray, hits: list[tuple[int, float]]) -> bool:
+        """Adds the pairs near the solution at every step and at the colliding points between steps; False when
+        nothing new was added (coal sees a collision the spheres cannot)."""
+        added = False
+        T = phase.steps
+        for t in range(1, T):
+            more = self._near_pairs(phase.spheres, phase.obstacles, path[t], t, phase.lines)
+            if not more <= phase.step_pairs[t]:
+                phase.step_pairs[t] |= more
+                added = True
+        points = set()
+        for k, s in hits:
+            if (k == 0 and s == 0.0) or (k == T - 1 and s == 1.0):
+                continue                       # a fixed end collides: no variable to move
+            # the solution moves the cut to the next segment otherwise (a base rounding a table corner): the
+            # neighbouring segments' midpoints are held too
+            points.add((k, s))
+            points.update((j, 0.5) for j in range(max(k - 2, 0), min(k + 3, T)))
+        for k, s in sorted(points):
+            at = path[k] + s * (path[k + 1] - path[k])
+            # a point inside a switch's window keeps the window's allowed contacts
+            more = self._near_pairs(phase.spheres, phase.obstacles, at, k if s < 0.5 else k + 1, phase.lines)
+            known = phase.between.setdefault((k, s), set())
+            if not more <= known:
+                known |= more
+                added = True
+        return added
 
     def _guess(self, q_from: np.ndarray, q_to: np.ndarray, retreat: np.ndarray | None, approach: np.ndarray | None,
                via: list[np.ndarray], init: str) -> np.ndarray:
         """(T+1) x nq initial path: 'linear' the straight line; 'waypoints' out along the retreat line, through the
-        guidance (resampled by time), in along the approach line."""
+        guidance (resampled by time), in along the approach line. T from the path's length (see PathParams)."""
         robot, params = self.robot, self.params
-        T, window, d = params.steps, params.window_steps, params.approach_distance
+        window, d = params.window_steps, params.approach_distance
         if init == "linear":
-            return robot.interpolate(q_from, q_to, T)
+            return robot.interpolate(q_from, q_to, self._step_count(np.vstack([q_from, q_to]), params.steps,
+                                                                    params.max_steps))
         q_after = displaced_configuration(robot, q_from, d * retreat) if retreat is not None else q_from
         q_before = displaced_configuration(robot, q_to, -d * approach) if approach is not None else q_to
         start_steps = window if retreat is not None else 0
         end_steps = window if approach is not None else 0
         middle = unwrap_path(robot, [q_after] + via + [q_before])
         middle[-1] = q_to + robot.difference(q_to, q_before)  # the same turn as q_to's unwrapping
-        middle = resample_by_time(robot, middle, T - start_steps - end_steps)
+        middle_steps = self._step_count(middle, max(params.steps - start_steps - end_steps, 2),
+                                        params.max_steps - start_steps - end_steps)
+        middle = resample_by_time(robot, middle, middle_steps)
         parts = [robot.interpolate(q_from, middle[0], start_steps)[:-1]] if start_steps else []
         parts.append(middle)
         if end_steps:
@@ -361,19 +564,41 @@ class PathOptimiser:
         guess[0], guess[-1] = q_from, q_to
         return guess
 
+    def _drawer_guess(self, q_from: np.ndarray, q_to: np.ndarray, T: int) -> np.ndarray:
+        """The hand on the straight line from its start to its end, orientation kept, each step solved from the
+        last (the graph's path knows nothing of the drawer)."""
+        robot = self.robot
+        X_from, X_to = robot.frame_pose(q_from), robot.frame_pose(q_to)
+        rows = [q_from]
+        for t in range(1, T):
+            X = X_from.copy()
+            X[:3, 3] += (t / T) * (X_to[:3, 3] - X_from[:3, 3])
+            rows.append(pose_configuration(robot, rows[-1], X, iterations=20))
+        rows.append(q_to)
+        return unwrap_path(robot, rows)
+
+    def _step_count(self, polyline: np.ndarray, fewest: int, most: int) -> int:
+        """Steps for a polyline: one per step_translation / step_rotation its longest-moving joint travels."""
+        length = np.sum(np.abs(np.diff(polyline, axis=0)), axis=0)
+        return int(np.clip(math.ceil(float(np.max(length / self._step_length))), fewest, most))
+
     def _lines(self, spheres: SphereSet, obstacles: Sequence[Obstacle], q_from: np.ndarray, q_to: np.ndarray,
-               retreat: np.ndarray | None, approach: np.ndarray | None) -> list[_Line]:
+               retreat: np.ndarray | None, approach: np.ndarray | None, T: int) -> list[_Line]:
         """The retreat window after the start switch and the approach window before the end switch. Pairs in
         contact at a switch (fingers around the object, the object on its support) are free in its window: the
-        line keeps that motion straight instead."""
+        line keeps that motion straight instead; the keyframe keeps every other pair apart by its own (smaller)
+        margin, which the first steps of the window then widen."""
         params = self.params
-        T, window = params.steps, params.window_steps
+        window = params.window_steps
         lines = []
         # (window steps, the step farthest from the switch, the switch configuration, direction away from it)
         for steps, far, q_end, direction in ((range(1, window + 1), window, q_from, retreat),
                                              (range(T - window, T), T - window, q_to,
                                               None if approach is None else -approach)):
-            in_contact = np.nonzero(clearances(spheres, obstacles, q_end) < params.collision_margin)
+            # contact by design: only the hand and what it holds touch things at a switch (the keyframe kept the
+            # rest off by its own margin)
+            touching = (clearances(spheres, obstacles, q_end) < 0.0) & np.isin(spheres.kinds, ("hand", "held"))
+            in_contact = np.nonzero(touching)
             X_end = self.robot.frame_pose(q_end)
             lines.append(_Line(tuple(steps), far, X_end[:3, 3],
                                direction if direction is not None else np.zeros(3),
@@ -397,39 +622,40 @@ class PathOptimiser:
         return (ca.sum2(ca.sum1(weights * velocity ** 2)) / dt
                 + self.params.acceleration_weight * ca.sum2(ca.sum1(weights * acceleration ** 2)) / dt ** 3)
 
-    def _program(self, X: ca.MX, Q: ca.MX, dt: float, spheres: SphereSet, obstacles, step_pairs,
-                 lines: list[_Line], drawer: _DrawerMotion | None) -> NlpProgram:
-        """Velocity limits on the MX path; each step's collision and line rows as one small SX function of q_t, so
-        CasADi differentiates 8-variable functions instead of one expression graph over the whole path."""
+    def _program(self, phase: _Phase) -> tuple[ca.MX, NlpProgram, ca.MX]:
+        """(X, the NLP's rows, objective): velocity limits, then per step its collision, line and drawer rows, then
+        the points between steps, all as calls of the collision model's cached functions."""
         robot, params = self.robot, self.params
-        T = params.steps
+        T = phase.steps
+        X = ca.MX.sym("q", robot.nq, T - 1)
+        Q = ca.horzcat(ca.DM(phase.q_from), X, ca.DM(phase.q_to))
         program = NlpProgram(ca.vec(X))
-        step_limit = robot.velocity_limits * dt
-        for t in range(T):
-            program.constrain(Q[:, t + 1] - Q[:, t], -step_limit, step_limit)
+        step_limit = np.tile(robot.velocity_limits * phase.dt, (T, 1)).T
+        program.constrain(Q[:, 1:] - Q[:, :-1], -step_limit.ravel(order="F"), step_limit.ravel(order="F"))
+        spheres, obstacles = phase.spheres, phase.obstacles
         for t in range(1, T):
-            q = ca.SX.sym("q", robot.nq)
-            rows = NlpProgram(q)
-            rows.constrain(collision_rows(spheres, obstacles, spheres.centres(q), step_pairs[t]),
-                           params.collision_margin, np.inf)
-            for line in lines:
+            q = Q[:, t]
+            program.constrain(collision_rows(spheres, obstacles, spheres.centres(q), phase.step_pairs[t]),
+                              params.collision_margin, np.inf)
+            for line in phase.lines:
                 if line.distance and t in line.steps:
-                    self._line_rows(rows, q, line, t)
-            if drawer is not None:
-                self._drawer_rows(rows, q, drawer)
-            expression, lower, upper = rows.stacked()
-            if lower.size:
-                program.constrain(ca.Function(f"step{t}", [q], [expression])(Q[:, t]), lower, upper)
-        return program
+                    self._line_rows(program, q, line, t)
+            if phase.drawer is not None:
+                self._drawer_rows(program, q, phase.drawer)
+        for (k, s), pairs in sorted(phase.between.items()):
+            q = (1 - s) * Q[:, k] + s * Q[:, k + 1]
+            program.constrain(collision_rows(spheres, obstacles, spheres.centres(q), pairs),
+                              params.collision_margin, np.inf)
+        return X, program, self._smoothness(Q, phase.dt)
 
-    def _line_rows(self, rows: NlpProgram, q: ca.SX, line: _Line, t: int) -> None:
+    def _line_rows(self, rows: NlpProgram, q: ca.MX, line: _Line, t: int) -> None:
         R_WE, p_WE = self.model.ee_pose(q)
         offset = p_WE - ca.DM(line.origin)
         rows.constrain(ca.mtimes(ca.DM(_perpendicular_basis(line.direction)), offset), -line.tolerance, line.tolerance)
         rows.constrain(ca.dot(offset, ca.DM(line.direction)), line.distance if t == line.far_step else 0.0, np.inf)
         rows.constrain(ca.dot(R_WE[:, 2], ca.DM(line.palm_z)), math.cos(line.angle), 1.0)
 
-    def _drawer_rows(self, rows: NlpProgram, q: ca.SX, drawer: _DrawerMotion) -> None:
+    def _drawer_rows(self, rows: NlpProgram, q: ca.MX, drawer: _DrawerMotion) -> None:
         axis = drawer.end - drawer.start
         length = float(np.linalg.norm(axis))
         direction = axis / length if length > 1e-9 else np.array([1.0, 0.0, 0.0])

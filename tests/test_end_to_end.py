@@ -1,0 +1,101 @@
+"""End to end over DDS: the four nodes as separate processes (bringup), a task planned and executed on the
+pybullet stand-in HSR, judged by the simulator's ground truth; and the executor's abort when the simulator stops."""
+from __future__ import annotations
+
+import os
+import re
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from rlgp_reachability_srv.scenes import generate
+from rlgp_reachability_srv.world import save_world
+
+REPO = Path(__file__).resolve().parents[1]
+SOURCE_PATH = os.pathsep.join(str(REPO / p) for p in ("rlgp_reachability_srv", "rlgp_planner", "rlgp_bringup_scripts"))
+
+
+def _env() -> dict:
+    env = dict(os.environ)
+    env["PYTHONPATH"] = SOURCE_PATH + os.pathsep + env.get("PYTHONPATH", "")
+    env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+    return env
+
+
+def run_demo(world: Path, out: Path) -> subprocess.CompletedProcess:
+    pytest.importorskip("rlgp_interfaces", reason="run rlgp_bringup_scripts/scripts/setup_env.sh to build the interfaces")
+    return subprocess.run([sys.executable, "-m", "rlgp_bringup_scripts.demo", "--world", str(world), "--out", str(out),
+                           "--frames", "2", "--budget", "180"],
+                          capture_output=True, text=True, timeout=900, env=_env(), cwd=REPO)
+
+
+def assert_demo_succeeded(done: subprocess.CompletedProcess, out: Path, objects: list[str]) -> None:
+    text = done.stdout.replace("\r", "\n")
+    log = (out / "nodes.log").read_text() if (out / "nodes.log").exists() else ""
+    assert done.returncode == 0, f"{text[-4000:]}\n{done.stderr[-2000:]}\n--- node log tail ---\n{log[-3000:]}"
+    assert "execution: succeeded" in text
+    for name in objects:
+        assert re.search(rf"ok\s+{name} on tray", text), text[-3000:]
+    assert "contact events during the run: 0" in text
+    codes = re.search(r"nodes stopped: (\{.*\})", text).group(1)
+    assert codes.count(": 0") == 4, codes           # every process exited cleanly
+    assert list(out.glob("*_plan_top_down.png")) and list((out / "frames").glob("*.png"))
+    assert "Traceback" not in log
+
+
+def test_sorting_is_planned_and_executed_and_every_object_ends_in_its_tray(tmp_path):
+    world = generate("sorting", 1, n_colours=2, n_objects=2)
+    world_file = tmp_path / "sorting2.yaml"
+    save_world(world, world_file)
+    done = run_demo(world_file, tmp_path / "out")
+    assert_demo_succeeded(done, tmp_path / "out", [o.name for o in world.objects()])
+
+
+def test_pick_and_place_is_planned_and_executed_with_all_objects_on_the_tray(tmp_path):
+    world_file = REPO / "rlgp_bringup_scripts/config/worlds/pick_and_place.yaml"
+    done = run_demo(world_file, tmp_path / "out")
+    assert_demo_succeeded(done, tmp_path / "out", ["box1", "box2", "box3"])
+
+
+def test_the_executor_aborts_with_a_message_when_the_simulator_stops_publishing(tmp_path):
+    pytest.importorskip("rlgp_interfaces")
+    import rclpy
+    from builtin_interfaces.msg import Duration
+    from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
+
+    from rlgp_bringup_scripts.bringup import Bringup
+    from rlgp_interfaces.msg import Plan
+    from rlgp_planner.ros_commander import PlannerCommander
+
+    lines: list[str] = []
+    with Bringup("sim_hsr", nodes=("executor", "sim_hsr"), log=lines.append, env=_env()) as bringup:
+        rclpy.init()
+        commander = PlannerCommander("abort_test")
+        try:
+            names = ["odom_x", "odom_y", "odom_t", "arm_lift_joint", "arm_flex_joint", "arm_roll_joint",
+                     "wrist_flex_joint", "wrist_roll_joint"]
+            start = [0.0, 0.0, 0.0, 0.0, 0.0, -1.57, -1.57, 0.0]
+            goal = [-0.8, 0.0, 0.0, 0.2, 0.0, -1.57, -1.57, 0.0]
+            trajectory = JointTrajectory(joint_names=names, points=[
+                JointTrajectoryPoint(positions=start, time_from_start=Duration(sec=0)),
+                JointTrajectoryPoint(positions=goal, time_from_start=Duration(sec=8))])
+            time.sleep(5.0)   # both nodes up; execute() itself waits for the executor's action server
+            commander.execute(Plan(task="abort test", actions=["move"], trajectory=trajectory), wait=False)
+            time.sleep(2.0)
+            os.killpg(bringup.processes["sim_hsr"].pid, signal.SIGSTOP)
+            deadline = time.monotonic() + 20.0
+            while not commander.is_task_complete() and time.monotonic() < deadline:
+                pass
+            result = commander.result()
+            assert result is not None and not result.success
+            assert "joint" in result.message.lower() or "feedback" in result.message.lower(), result.message
+        finally:
+            os.killpg(bringup.processes["sim_hsr"].pid, signal.SIGCONT)
+            commander.destroy()
+            if rclpy.ok():
+                rclpy.shutdown()
+    assert bringup.exit_codes == {"executor": 0, "sim_hsr": 0}, (bringup.exit_codes, lines[-30:])

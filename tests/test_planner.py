@@ -1,0 +1,164 @@
+"""Algorithm 1 end to end (no ROS): symbolic goal reached, limits kept, collision-free in pybullet, and the two
+effects of the reachability graph the paper claims: a better action order and a trajectory that gets around furniture."""
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from rlgp_reachability_srv.reachability_graph import GraphParams
+from rlgp_reachability_srv.reachability_service import ReachabilityService, ServiceSettings
+from rlgp_reachability_srv.world import World, load_world, save_world, world_from_dict
+from rlgp_bringup_scripts.plan_check import check_plan
+from rlgp_planner.lgp import LgpPlanner, Plan, PlannerParams, problem_for_world
+from rlgp_planner.pddl_model import load_domain, load_problem
+from rlgp_reachability_srv.errors import ConfigError
+
+from robot_helpers import HSRB_CONFIG, REPO
+
+CONFIG = REPO / "rlgp_bringup_scripts/config"
+DOMAIN = load_domain(CONFIG / "tasks/domain.pddl")
+
+
+@pytest.fixture(scope="module")
+def service(tmp_path_factory) -> ReachabilityService:
+    return ReachabilityService(ServiceSettings(HSRB_CONFIG, None, tmp_path_factory.mktemp("graphs"), GraphParams()),
+                               log=lambda text: None)
+
+
+def plan_in(service: ReachabilityService, world_file: Path, **params) -> tuple[World, Plan]:
+    service.load_world(world_file)
+    params.setdefault("time_budget", 120.0)
+    planner = LgpPlanner(service.robot, DOMAIN, PlannerParams(**params), service)
+    return service.world, planner.plan(service.world)
+
+
+def check(service, world: World, plan: Plan) -> None:
+    assert plan.success, plan.message
+    result = check_plan(service.robot, world, problem_for_world(world, DOMAIN), plan)
+    assert result.ok, result.problems
+    q = plan.trajectory.q
+    metrics = plan.metrics
+    assert metrics.num_steps == len(plan.actions)
+    assert metrics.base_path_length == pytest.approx(
+        float(np.sum(np.linalg.norm(np.diff(q[:, :2], axis=0), axis=1))))
+    assert metrics.planning_time >= metrics.symbolic_time + metrics.switch_time + metrics.path_time - 1e-6
+
+
+@pytest.mark.parametrize("task", ["pick_and_place", "sorting", "table_clearing"])
+def test_each_task_is_planned_to_its_goal_within_limits_and_collision_free(service, task, tmp_path):
+    world, plan = plan_in(service, CONFIG / f"worlds/{task}.yaml")
+    check(service, world, plan)
+    if task == "table_clearing":
+        kinds = [a.switch.kind for a in plan.actions]
+        assert kinds[:2] == ["grasp_knob", "open_drawer"] and kinds[-2:] == ["grasp_knob", "close_drawer"]
+
+
+def detour_world(tmp_path: Path) -> Path:
+    """A long table between the robot and a second table with the trays.
+
+    'near_far' lies at the long table's far edge near the robot's end: close in a straight line, reachable only
+    from the far side. 'far_near' lies at the near edge at the other end: far in a straight line, reachable from
+    the robot's side. Each tray stands across from the other object, so straight-line costs favour taking
+    near_far first, while the base has to go round the table three times that way and once the other way.
+    """
+    table = {"name": "table1", "kind": "table", "pose": {"xyz": [0.6, 1.6, 0.0], "rpy": [0, 0, 0]},
+             "size": [1.2, 4.0, 0.7], "top_thickness": 0.05, "leg_size": 0.05, "colour": "grey"}
+    trays_table = {"name": "table2", "kind": "table", "pose": {"xyz": [2.75, 1.55, 0.0], "rpy": [0, 0, 0]},
+                   "size": [0.5, 3.7, 0.7], "top_thickness": 0.05, "leg_size": 0.05, "colour": "grey"}
+
+    # the trays' table stands against a wall: the robot reaches the trays from the corridor only
+    wall = {"name": "wall", "kind": "wall", "pose": {"xyz": [3.1, 1.55, 0.0], "rpy": [0, 0, 0]},
+            "size": [0.1, 6.0, 1.0], "colour": "white"}
+
+    def box(name, xy, colour):
+        return {"name": name, "kind": "object", "shape": "box", "pose": {"xyz": [xy[0], xy[1], 0.75], "rpy": [0, 0, 0]},
+                "size": [0.05, 0.05, 0.1], "colour": colour}
+
+    def tray(name, y, colour):
+        return {"name": name, "kind": "tray", "pose": {"xyz": [2.75, y, 0.7], "rpy": [0, 0, 0]},
+                "size": [0.27, 0.27, 0.04], "wall_thickness": 0.01, "colour": colour}
+
+    data = {
+        "name": "detour", "workspace": {"min": [-1.7, -1.7, 0.0], "max": [3.9, 5.0, 1.6]},
+        "robot_start": {"x": -0.7, "y": 0.0, "yaw": 0.0},
+        "regions": [{"name": "above_table1", "min": [0.0, -0.4, 0.72], "max": [1.2, 3.6, 1.05]},
+                    {"name": "above_table2", "min": [2.5, -0.3, 0.72], "max": [3.0, 3.4, 1.05]},
+                    {"name": "transit", "min": [-1.4, -1.4, 0.9], "max": [3.0, 4.7, 0.95]}],
+        "bodies": [table, trays_table, wall, box("near_far", (1.1, 0.3), "red"), box("far_near", (0.12, 3.2), "blue"),
+                   tray("tray_red", 2.8, "red"), tray("tray_blue", 0.3, "blue")],
+        "goal": [["on", "near_far", "tray_red"], ["on", "far_near", "tray_blue"]],
+    }
+    path = tmp_path / "detour.yaml"
+    save_world(world_from_dict(data, "detour (test)"), path)
+    return path
+
+
+def test_reachability_heuristic_picks_the_shorter_order_where_euclidean_does_not(service, tmp_path):
+    world_file = detour_world(tmp_path)
+    world = load_world(world_file)
+    hand = service.robot.ee_position(np.r_[world.robot_start, service.robot.home[3:]])
+    distances = {o.name: float(np.linalg.norm(o.X_WB[:3, 3] - hand)) for o in world.objects()}
+    assert distances["near_far"] < distances["far_near"], distances     # the premise of the scene
+    # both use the graph's waypoints for level 3, so only the symbolic ordering differs
+    _, reachability = plan_in(service, world_file)
+    _, euclidean = plan_in(service, world_file, heuristic="euclidean", init="waypoints")
+    assert reachability.success, reachability.message
+    assert euclidean.success, euclidean.message
+    assert reachability.actions[0].args[0] == "far_near"
+    assert euclidean.actions[0].args[0] == "near_far"
+    assert reachability.metrics.base_path_length < euclidean.metrics.base_path_length
+
+
+def test_waypoint_guidance_gets_around_the_table_where_linear_initialisation_fails(service, tmp_path):
+    world_file = detour_world(tmp_path)
+    _, guided = plan_in(service, world_file, init="waypoints")
+    _, linear = plan_in(service, world_file, init="linear", time_budget=60.0)
+    assert guided.success, guided.message
+    if linear.success:
+        # linear initialisation may still succeed after replanning; then it needed more replans or a longer path
+        assert (linear.metrics.replans > guided.metrics.replans
+                or linear.metrics.base_path_length > guided.metrics.base_path_length)
+    else:
+        assert linear.message
+
+
+def test_an_object_unreachable_from_every_side_ends_in_a_clear_failure_within_the_budget(service, tmp_path):
+    data = load_world(CONFIG / "worlds/pick_and_place.yaml").to_dict()
+    for body in data["bodies"]:
+        if body["name"] == "table1":
+            body["size"] = [2.6, 2.6, body["size"][2]]        # a 2.6 m square table: its centre is out of reach
+            body["pose"]["xyz"] = [1.8, -0.1, 0.0]
+    data["bodies"] = [b for b in data["bodies"] if b["kind"] != "object"] + [
+        {"name": "box1", "kind": "object", "shape": "box", "pose": {"xyz": [1.8, -0.1, 0.73], "rpy": [0, 0, 0]},
+         "size": [0.05, 0.05, 0.1], "colour": "red"}]
+    data["goal"] = [["on", "box1", "tray"]]
+    data["workspace"]["max"][0] = 3.6
+    data["regions"] = [r for r in data["regions"] if r["name"] != "above_table1"] + [
+        {"name": "above_table1", "min": [0.5, -1.4, 0.72], "max": [3.1, 1.2, 1.05]}]
+    path = tmp_path / "unreachable.yaml"
+    save_world(world_from_dict(data, "unreachable (test)"), path)
+    world, plan = plan_in(service, path, time_budget=30.0)
+    assert not plan.success
+    assert "unreachable" in plan.message or "no feasible" in plan.message
+    assert plan.metrics.planning_time < 30.0 + 15.0
+
+
+def test_a_task_the_planner_cannot_read_is_rejected_with_a_message(service, tmp_path):
+    world = load_world(CONFIG / "worlds/pick_and_place.yaml")
+    data = world.to_dict()
+    for body in data["bodies"]:
+        if body["name"] == "box1":
+            body["pose"]["xyz"][2] = 1.3                  # floating: no support to start from
+    floating = world_from_dict(data, "floating (test)")
+    planner = LgpPlanner(service.robot, DOMAIN, PlannerParams(heuristic="none", time_budget=5.0))
+    plan = planner.plan(floating)
+    assert not plan.success and "task not understood" in plan.message and "box1" in plan.message
+    # a user's PDDL problem naming an object the world does not have
+    problem = tmp_path / "bad.pddl"
+    problem.write_text("(define (problem p) (:domain rlgp-mobile-manipulation)\n"
+                       "  (:objects box1 - movable table1 - table)\n  (:init (handempty) (on box1 table1))\n"
+                       "  (:goal (on box9 table1)))\n")
+    with pytest.raises(ConfigError, match="box9"):
+        load_problem(problem, DOMAIN)
