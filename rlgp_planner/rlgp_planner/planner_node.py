@@ -191,12 +191,15 @@ class PlannerNode(Node):
 
     # ----- planning --------------------------------------------------------------------------------------------
     def execute(self, goal_handle) -> PlanTask.Result:
+        # busy until the result is published too: stop() waits for it, so nothing publishes on a destroyed node
         self._goal_handle = goal_handle
         try:
-            success, message, plan = self._plan(goal_handle)
+            return self._finish(goal_handle, *self._plan(goal_handle))
         finally:
             self._goal_handle = None
             self._busy.release()
+
+    def _finish(self, goal_handle, success: bool, message: str, plan: Plan | None) -> PlanTask.Result:
         if goal_handle.is_cancel_requested:
             detail = "a plan had been found; it is discarded" if success else message
             success, message = False, "cancelled" + ("" if detail.startswith("cancel") else f" ({detail})")
