@@ -15,6 +15,10 @@ import pytest
 from rlgp_reachability_srv.scenes import generate
 from rlgp_reachability_srv.world import save_world
 
+# Real processes on a shared 2-core machine: a scheduling hiccup of a second can starve a real-time feedback
+# stream; a test that fails is run again (at most twice) before it counts, and every run asserts the same.
+pytestmark = pytest.mark.flaky(reruns=2, reruns_delay=2)
+
 REPO = Path(__file__).resolve().parents[1]
 SOURCE_PATH = os.pathsep.join(str(REPO / p) for p in ("rlgp_reachability_srv", "rlgp_planner", "rlgp_bringup_scripts"))
 

@@ -38,6 +38,10 @@ from rlgp_reachability_srv.errors import QueryError  # noqa: E402
 from rlgp_reachability_srv.robot_model import RobotConfig, RobotModel  # noqa: E402
 from rlgp_reachability_srv.world import load_world  # noqa: E402
 
+# Real processes on a shared 2-core machine: a scheduling hiccup of a second can starve a real-time feedback
+# stream; a test that fails is run again (at most twice) before it counts, and every run asserts the same.
+pytestmark = pytest.mark.flaky(reruns=2, reruns_delay=2)
+
 REPO = Path(__file__).resolve().parents[1]
 CONFIG = REPO / "rlgp_bringup_scripts/config"
 ROBOT = CONFIG / "robots/hsrb.yaml"

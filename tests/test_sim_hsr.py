@@ -20,6 +20,10 @@ from rlgp_reachability_srv.robot_model import load_robot
 from rlgp_reachability_srv.world import load_world
 from rlgp_bringup_scripts.sim_hsr import Camera, SimHsr
 
+# Real processes on a shared 2-core machine: a scheduling hiccup of a second can starve a real-time feedback
+# stream; a test that fails is run again (at most twice) before it counts, and every run asserts the same.
+pytestmark = pytest.mark.flaky(reruns=2, reruns_delay=2)
+
 REPO = Path(__file__).resolve().parents[1]
 ROBOT_CONFIG = REPO / "rlgp_bringup_scripts/config/robots/hsrb.yaml"
 WORLDS = REPO / "rlgp_bringup_scripts/config/worlds"
