@@ -128,9 +128,6 @@ class SimHsrNode(Node):
             elif behind >= self.sim.dt:
                 with self._lock:
                     self.sim.step()
-                # hand the lock (and the GIL) over: catching up after a busy spell would otherwise re-take it at
-                # once, starving the publishing callbacks for seconds
-                time.sleep(0)
             else:
                 self._stop.wait((self.sim.dt - behind) / self.real_time_factor)
 
