@@ -178,7 +178,7 @@ def main(argv: list[str] | None = None) -> int:
     frames_dir = out / "frames"
     # the simulator shares this machine's cores with the other nodes (and, in the tests, with other jobs): a
     # feedback gap of half a second means a busy machine here, not a lost robot, so the executor waits longer
-    overrides = {"sim_hsr": {"snapshot_dir": str(frames_dir)}, "executor": {"joint_state_timeout": 2.0}}
+    overrides = {"sim_hsr": {"snapshot_dir": str(frames_dir)}, "executor": {"joint_state_timeout": 5.0}}
     with Bringup("sim_hsr", world=str(world_file), log=node_log, overrides=overrides) as bringup:
         rclpy.init()
         commander = PlannerCommander("rlgp_demo")
