@@ -24,7 +24,6 @@ pytest.importorskip("rlgp_interfaces", reason="run rlgp_bringup_scripts/scripts/
 
 from action_msgs.msg import GoalStatus  # noqa: E402
 from builtin_interfaces.msg import Duration  # noqa: E402
-from rclpy.executors import MultiThreadedExecutor  # noqa: E402
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy  # noqa: E402
 from trajectory_msgs.msg import JointTrajectoryPoint  # noqa: E402
 from visualization_msgs.msg import Marker, MarkerArray  # noqa: E402
@@ -37,6 +36,7 @@ from rlgp_planner.ros_reachability_client import RosReachabilityClient  # noqa: 
 from rlgp_reachability_srv.errors import QueryError  # noqa: E402
 from rlgp_reachability_srv.robot_model import RobotConfig, RobotModel  # noqa: E402
 from rlgp_reachability_srv.world import load_world  # noqa: E402
+from rlgp_reachability_srv.ros_node_runner import CallbackPool  # noqa: E402
 
 # Real processes on a shared 2-core machine: a scheduling hiccup of a second can starve a real-time feedback
 # stream; a test that fails is run again (at most twice) before it counts, and every run asserts the same.
@@ -119,7 +119,7 @@ def commander(ros, nodes):
 def reachability(ros, nodes):
     """The ROS client on a node of this process, spun by a background thread as in the planner node."""
     node = rclpy.create_node("test_reachability_client")
-    executor = MultiThreadedExecutor(num_threads=2)
+    executor = CallbackPool(2)
     executor.add_node(node)
     spinner = threading.Thread(target=executor.spin, daemon=True)
     spinner.start()

@@ -6,8 +6,11 @@ Publishes: joint_states_topic (sensor_msgs/JointState: arm, gripper and head joi
 robot), wheel_odom_topic and odom_topic (nav_msgs/Odometry odom -> base_footprint, twist in base_footprint from
 finite differences) at publish_rate; sim_state_topic (rlgp_interfaces/SimState: ground truth for tests) at
 state_rate. Service /sim/save_snapshot (std_srvs/Trigger): a TinyRenderer PNG in snapshot_dir, its path in message.
-Physics steps in a thread of its own at real_time_factor x wall-clock time. A malformed trajectory is rejected with
-a warning and changes nothing.
+Physics steps in a thread of its own at real_time_factor x wall-clock time, and the same thread publishes the joint
+states and odometry (a timer on the executor would compete with the callbacks for the GIL and the lock, and its
+messages would be late exactly when the physics is). Stamps and trajectory start times map sim time to wall time
+through one clock origin, so a simulation that falls behind (a loaded machine) shows up as older stamps, not as
+tracking error. A malformed trajectory is rejected with a warning and changes nothing.
 """
 from __future__ import annotations
 
@@ -87,6 +90,7 @@ class SimHsrNode(Node):
         camera = Camera(eye=tuple(get("camera_eye")), target=tuple(get("camera_target")))
         self.sim = SimHsr(robot, world, physics_rate=float(get("physics_rate")), camera=camera)
         self.real_time_factor = rates["real_time_factor"]
+        self.publish_period = 1.0 / rates["publish_rate"]
         self.snapshot_dir = Path(get("snapshot_dir"))
         self.odom_frame, self.base_frame = get("odom_frame"), get("base_frame")
         self.base_joints = set(self.sim.groups["base"])
@@ -103,13 +107,13 @@ class SimHsrNode(Node):
                                 for name in ("wheel_odom_topic", "odom_topic")]
         self.state_publisher = self.create_publisher(SimStateMsg, get("sim_state_topic"), 10)
         # snapshots render in a process of their own (TinyRenderer holds the GIL for a good part of a second), and
-        # the service waits for it in a callback group of its own, so joint states keep flowing meanwhile
+        # the service waits for it in a callback group of its own, so commands keep arriving meanwhile
         self._renderer = SnapshotRenderer(get("robot_config"), get("world_file"), camera)
         self.create_service(Trigger, "/sim/save_snapshot", self.on_save_snapshot,
                             callback_group=MutuallyExclusiveCallbackGroup())
-        self.create_timer(1.0 / rates["publish_rate"], self.publish_sensors)
         self.create_timer(1.0 / rates["state_rate"], self.publish_sim_state)
 
+        self._set_clock_origin()
         self._stop = threading.Event()
         self._stepper = threading.Thread(target=self._step_in_real_time, name="sim_hsr_physics", daemon=True)
         self._stepper.start()
@@ -118,18 +122,37 @@ class SimHsrNode(Node):
 
     # ----- physics thread ----------------------------------------------------------------------------------
     def _step_in_real_time(self) -> None:
-        wall_start, sim_start = time.monotonic(), self.sim.time
+        next_publish = time.monotonic()
         while not self._stop.is_set():
-            behind = sim_start + (time.monotonic() - wall_start) * self.real_time_factor - self.sim.time
+            now = time.monotonic()
+            behind = self._sim_time_at(now) - self.sim.time
             if behind > MAX_LAG:
                 self.get_logger().warning(f"physics fell {behind:.2f} s behind the wall clock; skipping ahead",
                                           throttle_duration_sec=5.0)
-                wall_start, sim_start = time.monotonic(), self.sim.time
+                self._set_clock_origin()
             elif behind >= self.sim.dt:
                 with self._lock:
                     self.sim.step()
-            else:
-                self._stop.wait((self.sim.dt - behind) / self.real_time_factor)
+            if now >= next_publish:
+                self.publish_sensors()
+                next_publish = max(next_publish + self.publish_period, now)
+            elif behind < self.sim.dt:
+                self._stop.wait(min((self.sim.dt - behind) / self.real_time_factor, next_publish - now))
+
+    def _set_clock_origin(self) -> None:
+        """From now on, sim time `sim.time` is this instant (monotonic clock, and the node's clock for stamps)."""
+        with self._lock:
+            self._origin = (time.monotonic(), self.get_clock().now().nanoseconds * 1e-9, self.sim.time)
+
+    def _sim_time_at(self, monotonic: float) -> float:
+        wall, _, sim = self._origin
+        return sim + (monotonic - wall) * self.real_time_factor
+
+    def _stamp_of(self, sim_time: float) -> Time:
+        """The node-clock time at which the simulation is meant to be at `sim_time`."""
+        _, clock, sim = self._origin
+        return Time(nanoseconds=int(round((clock + (sim_time - sim) / self.real_time_factor) * 1e9)),
+                    clock_type=self.get_clock().clock_type)
 
     def stop(self) -> None:
         self._stop.set()
@@ -144,8 +167,8 @@ class SimHsrNode(Node):
         """Sim time of a header stamp (None for a zero stamp: start now)."""
         if stamp.sec == 0 and stamp.nanosec == 0:
             return None
-        ahead = (Time.from_msg(stamp) - self.get_clock().now()).nanoseconds * 1e-9
-        return self.sim.time + ahead * self.real_time_factor
+        _, clock, sim = self._origin
+        return sim + (Time.from_msg(stamp).nanoseconds * 1e-9 - clock) * self.real_time_factor
 
     # ----- callbacks ---------------------------------------------------------------------------------------
     def on_trajectory(self, group: str, message: JointTrajectory) -> None:
@@ -160,7 +183,7 @@ class SimHsrNode(Node):
     def publish_sensors(self) -> None:
         with self._lock:
             state = self.sim.state()
-        stamp = self.get_clock().now().to_msg()
+        stamp = self._stamp_of(state.time).to_msg()
         joints = JointState()
         joints.header.stamp = stamp
         joints.name = [name for name in state.joint_positions if name not in self.base_joints]
@@ -195,7 +218,7 @@ class SimHsrNode(Node):
         with self._lock:
             state = self.sim.state()
         message = SimStateMsg()
-        message.stamp = self.get_clock().now().to_msg()
+        message.stamp = self._stamp_of(state.time).to_msg()
         message.object_names = list(state.object_poses)
         message.object_poses = [pose_message(X) for X in state.object_poses.values()]
         message.held_object = state.held_object or ""
@@ -261,7 +284,7 @@ class SnapshotRenderer:
 
 
 def main(args: list[str] | None = None) -> int:
-    # two threads: the snapshot service waits in one while the other publishes; every pybullet call of the
+    # two threads: the snapshot service waits in one while the other takes commands; every pybullet call of the
     # simulation itself happens under the node's lock
     return run_node(SimHsrNode, "sim_hsr", args, threads=2)
 

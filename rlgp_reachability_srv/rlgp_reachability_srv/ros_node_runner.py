@@ -4,21 +4,73 @@ rclpy's own signal handler would shut the context down at once, under a running 
 KeyboardInterrupt reaches the loop instead, the node's stop() ends its work (an executor publishes its holds, the
 service saves its graph), and only then does rclpy shut down. Both signals are installed explicitly: a process
 started in the background of a shell script inherits SIGINT ignored.
+
+Nodes with more than one thread spin a CallbackPool instead of rclpy's MultiThreadedExecutor: see its docstring.
 """
 from __future__ import annotations
 
 import signal
 import sys
+import threading
+from concurrent.futures import ThreadPoolExecutor
 from typing import Callable
 
 import rclpy
-from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor, SingleThreadedExecutor
+from rclpy.executors import (ConditionReachedException, Executor, ExternalShutdownException, ShutdownException,
+                             SingleThreadedExecutor, TimeoutException)
 from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
 
 from .errors import RlgpError
 
 EXECUTOR_SHUTDOWN_WAIT = 15.0   # s for callbacks still running when the node stops
+
+
+class CallbackPool(Executor):
+    """Runs ready callbacks in a pool of threads, each queued callback once.
+
+    rclpy's (Jazzy) executor yields a callback's task again on every wake-up until a thread starts it, and its
+    MultiThreadedExecutor queues every such yield. While one callback runs long (an action goal), a burst of 100 Hz
+    sensor messages then piles thousands of copies into the pool's queue and its list of futures, the spinning thread
+    spends its time walking that list, and the sensor callbacks wait seconds behind it (measured: joint-state gaps of
+    0.5-2.6 s in the executor node on an idle machine). Here a task already queued is not queued again."""
+
+    def __init__(self, num_threads: int, *, context=None):
+        super().__init__(context=context)
+        self._pool = ThreadPoolExecutor(num_threads, thread_name_prefix="rlgp_callback")
+        self._queued: set = set()
+        self._lock = threading.Lock()
+        self._errors: list[BaseException] = []
+
+    def spin_once(self, timeout_sec: float | None = None) -> None:
+        try:
+            task, _, _ = self.wait_for_ready_callbacks(timeout_sec=timeout_sec)
+        except (TimeoutException, ShutdownException, ExternalShutdownException, ConditionReachedException):
+            task = None
+        if task is not None:
+            with self._lock:
+                fresh = task not in self._queued
+                self._queued.add(task)
+            if fresh:
+                self._pool.submit(self._run, task)
+        with self._lock:
+            error = self._errors.pop(0) if self._errors else None
+        if error is not None:
+            raise error     # as rclpy's executors do: a callback's exception ends the spin
+
+    def _run(self, task) -> None:
+        try:
+            task()
+        finally:
+            with self._lock:
+                self._queued.discard(task)
+                if task.done() and task.exception() is not None:
+                    self._errors.append(task.exception())
+
+    def shutdown(self, timeout_sec: float | None = None) -> bool:
+        finished = super().shutdown(timeout_sec)
+        self._pool.shutdown(wait=True, cancel_futures=True)
+        return finished
 
 
 def run_node(make_node: Callable[[], Node], name: str, args: list[str] | None = None, threads: int = 4) -> int:
@@ -29,7 +81,7 @@ def run_node(make_node: Callable[[], Node], name: str, args: list[str] | None = 
     node = executor = None
     try:
         node = make_node()
-        executor = MultiThreadedExecutor(num_threads=threads) if threads > 1 else SingleThreadedExecutor()
+        executor = CallbackPool(threads) if threads > 1 else SingleThreadedExecutor()
         executor.add_node(node)
         while rclpy.ok():
             executor.spin_once(timeout_sec=0.1)     # returns often, so a KeyboardInterrupt gets through
