@@ -7,6 +7,7 @@ Obstacles are described once as coal primitives and built identically in pybulle
 from __future__ import annotations
 
 import math
+import os
 import re
 from dataclasses import dataclass
 from pathlib import Path
@@ -23,6 +24,17 @@ REPO = Path(__file__).resolve().parents[1]
 ROBOT_CONFIGS = REPO / "rlgp_bringup_scripts" / "config" / "robots"
 HSRB_CONFIG = ROBOT_CONFIGS / "hsrb.yaml"
 PR2_CONFIG = ROBOT_CONFIGS / "pr2.yaml"
+SOURCE_PATH = os.pathsep.join(str(REPO / p) for p in ("rlgp_reachability_srv", "rlgp_planner", "rlgp_bringup_scripts"))
+
+
+def node_env() -> dict:
+    """The environment for a node (or ROS client) process started by a test: the packages from the source tree,
+    discovery kept on this machine, output unbuffered so a log shows what happened up to a hang."""
+    env = dict(os.environ)
+    env["PYTHONPATH"] = SOURCE_PATH + os.pathsep + env.get("PYTHONPATH", "")
+    env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+    env["PYTHONUNBUFFERED"] = "1"
+    return env
 
 # Bullet's and coal's robot-obstacle distances agreed within 0.84 mm near contact (1000 samples, see
 # test_robot_model); a disagreement on collision / no collision within this distance is a tie, not an error

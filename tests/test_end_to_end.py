@@ -15,26 +15,21 @@ import pytest
 from rlgp_reachability_srv.scenes import generate
 from rlgp_reachability_srv.world import save_world
 
+from robot_helpers import node_env
+
 # Real processes on a shared 2-core machine: a scheduling hiccup of a second can starve a real-time feedback
 # stream; a test that fails is run again (at most twice) before it counts, and every run asserts the same.
 pytestmark = pytest.mark.flaky(reruns=2, reruns_delay=2)
 
 REPO = Path(__file__).resolve().parents[1]
-SOURCE_PATH = os.pathsep.join(str(REPO / p) for p in ("rlgp_reachability_srv", "rlgp_planner", "rlgp_bringup_scripts"))
 
-
-def _env() -> dict:
-    env = dict(os.environ)
-    env["PYTHONPATH"] = SOURCE_PATH + os.pathsep + env.get("PYTHONPATH", "")
-    env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
-    return env
 
 
 def run_demo(world: Path, out: Path) -> subprocess.CompletedProcess:
     pytest.importorskip("rlgp_interfaces", reason="run rlgp_bringup_scripts/scripts/setup_env.sh to build the interfaces")
     return subprocess.run([sys.executable, "-m", "rlgp_bringup_scripts.demo", "--world", str(world), "--out", str(out),
                            "--frames", "2", "--budget", "180"],
-                          capture_output=True, text=True, timeout=900, env=_env(), cwd=REPO)
+                          capture_output=True, text=True, timeout=900, env=node_env(), cwd=REPO)
 
 
 def assert_demo_succeeded(done: subprocess.CompletedProcess, out: Path, objects: list[str]) -> None:
@@ -76,7 +71,7 @@ def test_the_executor_aborts_with_a_message_when_the_simulator_stops_publishing(
     from rlgp_planner.ros_commander import PlannerCommander
 
     lines: list[str] = []
-    with Bringup("sim_hsr", nodes=("executor", "sim_hsr"), log=lines.append, env=_env()) as bringup:
+    with Bringup("sim_hsr", nodes=("executor", "sim_hsr"), log=lines.append, env=node_env()) as bringup:
         rclpy.init()
         commander = PlannerCommander("abort_test")
         try:

@@ -40,12 +40,13 @@ from rlgp_interfaces.action import ExecutePlan  # noqa: E402
 from rlgp_interfaces.msg import Plan  # noqa: E402
 from rlgp_planner.execution import ARM_JOINTS, BASE_JOINTS, GRIPPER_JOINT, wrap_angle, yaw_from_quaternion  # noqa: E402
 
+from robot_helpers import node_env  # noqa: E402
+
 # Real processes on a shared 2-core machine: a scheduling hiccup of a second can starve a real-time feedback
 # stream; a test that fails is run again (at most twice) before it counts, and every run asserts the same.
 pytestmark = pytest.mark.flaky(reruns=2, reruns_delay=2)
 
 REPO = Path(__file__).resolve().parents[1]
-SOURCE_PATH = os.pathsep.join(str(REPO / p) for p in ("rlgp_reachability_srv", "rlgp_planner", "rlgp_bringup_scripts"))
 ROBOT = REPO / "rlgp_bringup_scripts/config/robots/hsrb.yaml"
 WORLD = REPO / "rlgp_bringup_scripts/config/worlds/pick_and_place.yaml"
 SIMULATOR = REPO / "rlgp_bringup_scripts/rlgp_bringup_scripts/sim_hsr_node.py"
@@ -142,12 +143,6 @@ ECHO_CONTROLLER = textwrap.dedent(r'''
         rclpy.try_shutdown()
 ''')
 
-
-def _env() -> dict:
-    env = dict(os.environ)
-    env["PYTHONPATH"] = SOURCE_PATH + os.pathsep + env.get("PYTHONPATH", "")
-    env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
-    return env
 
 
 def seconds(stamp) -> float:
@@ -319,7 +314,7 @@ class Processes:
 
     def _start(self, name: str, command: list[str]) -> subprocess.Popen:
         log = open(self.logs / f"{name}-{time.monotonic_ns()}.log", "w")
-        process = subprocess.Popen(command, env=_env(), stdout=log, stderr=subprocess.STDOUT, text=True)
+        process = subprocess.Popen(command, env=node_env(), stdout=log, stderr=subprocess.STDOUT, text=True)
         process.log_path = Path(log.name)
         log.close()
         return process

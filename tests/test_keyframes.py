@@ -13,15 +13,14 @@ import pytest
 
 import pinocchio as pin
 
-from rlgp_planner.keyframes import CollisionModel, KeyframeParams, SwitchOptimiser, clearances, finger_gap, \
+from rlgp_planner.keyframes import KeyframeParams, SwitchOptimiser, clearances, finger_gap, \
     pose_configuration
 from rlgp_planner.pddl_model import Switch
 from rlgp_reachability_srv.errors import QueryError
-from rlgp_reachability_srv.robot_model import load_robot
 from rlgp_reachability_srv.scenes import generate_table_clearing
 from rlgp_reachability_srv.world import world_from_dict
 
-from robot_helpers import HSRB_CONFIG, rotation_angle
+from robot_helpers import rotation_angle
 
 TABLE_TOP = 0.7
 TRAY_XY, TRAY_WALL, TRAY_SIZE = (0.95, -0.3), 0.01, 0.27
@@ -56,16 +55,6 @@ def make_world(bodies, name="keyframe_test"):
         "robot_start": {"x": 0.0, "y": 0.0, "yaw": 0.0},
         "regions": [{"name": "above", "min": [0.6, -0.5, 0.7], "max": [1.2, 0.5, 1.0]}],
         "bodies": bodies, "goal": []}, name)
-
-
-@pytest.fixture(scope="module")
-def robot():
-    return load_robot(HSRB_CONFIG)
-
-
-@pytest.fixture(scope="module")
-def collision_model(robot):
-    return CollisionModel(robot)
 
 
 @pytest.fixture(scope="module")

@@ -13,17 +13,15 @@ import coal
 import numpy as np
 import pytest
 
-from rlgp_planner.keyframes import CollisionModel, FloorMap, KeyframeParams, PhaseScene, SwitchOptimiser, \
+from rlgp_planner.keyframes import FloorMap, KeyframeParams, PhaseScene, SwitchOptimiser, \
     displaced_configuration, phase_scenes
-from rlgp_planner.path_optimisation import PathOptimiser, PathParams, shortcut_guidance, verify_trajectory
+from rlgp_planner.path_optimisation import PathOptimiser, PathParams, verify_trajectory
 from rlgp_reachability_srv.scenes import generate_table_clearing
 from rlgp_planner.pddl_model import Switch
 from rlgp_planner.trajectory import Trajectory
 from rlgp_reachability_srv.errors import QueryError
-from rlgp_reachability_srv.robot_model import load_robot
 from rlgp_reachability_srv.world import world_from_dict
 
-from robot_helpers import HSRB_CONFIG
 
 TABLE_HALF = (0.35, 0.8)      # the table in the middle of the room: 0.7 x 1.6 m footprint at the origin
 START_XY = (-1.0, 0.0)
@@ -45,16 +43,6 @@ def table(name, xy, size):
 def box(name, xyz):
     return {"name": name, "kind": "object", "shape": "box", "pose": {"xyz": list(xyz), "rpy": [0, 0, 0]},
             "size": [0.05, 0.05, 0.1], "colour": "red"}
-
-
-@pytest.fixture(scope="module")
-def robot():
-    return load_robot(HSRB_CONFIG)
-
-
-@pytest.fixture(scope="module")
-def collision_model(robot):
-    return CollisionModel(robot)
 
 
 @pytest.fixture(scope="module")
@@ -308,11 +296,11 @@ def test_guidance_that_detours_to_the_graphs_far_end_is_cut_short(robot, collisi
     assert floor.free(start, goal)
     detour = [base_at(robot, -0.9, -1.3, 0.0), base_at(robot, 0.0, -1.35, 0.0), base_at(robot, 0.9, -1.2, 1.2),
               base_at(robot, 0.9, -0.5, 2.5)]
-    assert shortcut_guidance(floor, start, detour, goal) == []
+    assert floor.shortcut(start, detour, goal) == []
     # to the far side the way round stays: at least one row of the guidance is kept, and the kept rows are free
     far = base_at(robot, 0.8, 0.0, np.pi)
     assert not floor.free(start, far)
-    kept = shortcut_guidance(floor, start, detour, far)
+    kept = floor.shortcut(start, detour, far)
     assert kept
     rows = [start] + kept + [far]
     assert all(floor.free(a, b) for a, b in zip(rows[:-1], rows[1:]))

@@ -8,7 +8,6 @@ plan to the executor's action.
 from __future__ import annotations
 
 import math
-import os
 import signal
 import subprocess
 import sys
@@ -34,9 +33,10 @@ from rlgp_planner.lgp import problem_for_world  # noqa: E402
 from rlgp_planner.pddl_model import ground_actions, load_domain  # noqa: E402
 from rlgp_planner.ros_reachability_client import RosReachabilityClient  # noqa: E402
 from rlgp_reachability_srv.errors import QueryError  # noqa: E402
-from rlgp_reachability_srv.robot_model import RobotConfig, RobotModel  # noqa: E402
 from rlgp_reachability_srv.world import load_world  # noqa: E402
 from rlgp_reachability_srv.ros_node_runner import CallbackPool  # noqa: E402
+
+from robot_helpers import node_env  # noqa: E402
 
 # Real processes on a shared 2-core machine: a scheduling hiccup of a second can starve a real-time feedback
 # stream; a test that fails is run again (at most twice) before it counts, and every run asserts the same.
@@ -48,7 +48,6 @@ ROBOT = CONFIG / "robots/hsrb.yaml"
 DOMAIN = CONFIG / "tasks/domain.pddl"
 WORLD = CONFIG / "worlds/pick_and_place.yaml"
 OTHER_WORLD = CONFIG / "worlds/sorting.yaml"
-SOURCE_PATH = os.pathsep.join(str(REPO / p) for p in ("rlgp_reachability_srv", "rlgp_planner", "rlgp_bringup_scripts"))
 JOINTS = ["odom_x", "odom_y", "odom_t", "arm_lift_joint", "arm_flex_joint", "arm_roll_joint", "wrist_flex_joint",
           "wrist_roll_joint", "hand_motor_joint"]
 LATCHED = QoSProfile(depth=1, durability=DurabilityPolicy.TRANSIENT_LOCAL, reliability=ReliabilityPolicy.RELIABLE)
@@ -56,16 +55,10 @@ PLAN_BUDGET = 150.0          # s: generous, the planner takes ~10-30 s for pick-
 NO_TIME = 1e-6               # s: a budget used up before the first candidate, so the goal ends right after its checks
 
 
-def _env() -> dict:
-    env = dict(os.environ)
-    env["PYTHONPATH"] = SOURCE_PATH + os.pathsep + env.get("PYTHONPATH", "")
-    env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
-    return env
-
 
 def _start(module: str, *parameters: str) -> subprocess.Popen:
     arguments = [item for parameter in parameters for item in ("-p", parameter)]
-    return subprocess.Popen([sys.executable, "-m", module, "--ros-args", *arguments], env=_env(),
+    return subprocess.Popen([sys.executable, "-m", module, "--ros-args", *arguments], env=node_env(),
                             stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
 
 
@@ -128,11 +121,6 @@ def reachability(ros, nodes):
     yield client, node
     executor.shutdown()
     node.destroy_node()
-
-
-@pytest.fixture(scope="module")
-def robot():
-    return RobotModel(RobotConfig.from_yaml(ROBOT))
 
 
 def _latched(node_name: str, kind: type, topic: str, timeout: float = 10.0):
@@ -312,7 +300,7 @@ def test_ctrl_c_in_the_middle_of_a_plan_stops_the_planner_cleanly():
     process = subprocess.Popen(
         [sys.executable, "-m", "rlgp_planner.planner_node", "--ros-args", "-r", "__ns:=/ctrl_c_test",
          "-p", f"robot_config:={ROBOT}", "-p", "heuristic:=none"],
-        env=_env(), stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+        env=node_env(), stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     commander = PlannerCommander("test_ctrl_c_commander", plan_action="/ctrl_c_test/planner/plan_task")
     try:
         assert commander.wait_until_ready(timeout=60.0)

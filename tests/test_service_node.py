@@ -8,15 +8,15 @@ import signal
 import subprocess
 import sys
 import textwrap
-import time
 from pathlib import Path
 
 import pytest
 
+from robot_helpers import SOURCE_PATH, node_env
+
 REPO = Path(__file__).resolve().parents[1]
 ROBOT = REPO / "rlgp_bringup_scripts/config/robots/hsrb.yaml"
 WORLD = REPO / "rlgp_bringup_scripts/config/worlds/pick_and_place.yaml"
-SOURCE_PATH = os.pathsep.join(str(REPO / p) for p in ("rlgp_reachability_srv", "rlgp_planner", "rlgp_bringup_scripts"))
 
 CLIENT = textwrap.dedent(r'''
     import json, math, sys
@@ -55,12 +55,6 @@ CLIENT = textwrap.dedent(r'''
 ''')
 
 
-def _env() -> dict:
-    env = dict(os.environ)
-    env["PYTHONPATH"] = SOURCE_PATH + os.pathsep + env.get("PYTHONPATH", "")
-    env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
-    return env
-
 
 @pytest.fixture(scope="module")
 def service_process(tmp_path_factory):
@@ -70,7 +64,7 @@ def service_process(tmp_path_factory):
         [sys.executable, "-m", "rlgp_reachability_srv.service_node", "--ros-args",
          "-p", f"robot_config:={ROBOT}", "-p", f"world_file:={WORLD}", "-p", f"cache_dir:={cache}",
          "-p", "n_nodes:=80"],
-        env=_env(), stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+        env=node_env(), stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     yield process
     process.send_signal(signal.SIGINT)      # Ctrl-C: the node saves its graph and exits cleanly
     try:
@@ -83,7 +77,7 @@ def service_process(tmp_path_factory):
 
 
 def _run_clients(pairs: list, count: int) -> list[dict]:
-    clients = [subprocess.Popen([sys.executable, "-c", CLIENT, json.dumps(pairs), str(k)], env=_env(),
+    clients = [subprocess.Popen([sys.executable, "-c", CLIENT, json.dumps(pairs), str(k)], env=node_env(),
                                 stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True) for k in range(count)]
     results = []
     for client in clients:

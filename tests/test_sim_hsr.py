@@ -3,7 +3,6 @@ furniture contacts, and the sim_hsr node over DDS (topics, ground truth, snapsho
 from __future__ import annotations
 
 import math
-import os
 import signal
 import subprocess
 import sys
@@ -16,9 +15,10 @@ import pybullet as p
 import pytest
 
 from rlgp_reachability_srv.errors import ConfigError, QueryError
-from rlgp_reachability_srv.robot_model import load_robot
 from rlgp_reachability_srv.world import load_world
 from rlgp_bringup_scripts.sim_hsr import Camera, SimHsr
+
+from robot_helpers import node_env
 
 # Real processes on a shared 2-core machine: a scheduling hiccup of a second can starve a real-time feedback
 # stream; a test that fails is run again (at most twice) before it counts, and every run asserts the same.
@@ -27,7 +27,6 @@ pytestmark = pytest.mark.flaky(reruns=2, reruns_delay=2)
 REPO = Path(__file__).resolve().parents[1]
 ROBOT_CONFIG = REPO / "rlgp_bringup_scripts/config/robots/hsrb.yaml"
 WORLDS = REPO / "rlgp_bringup_scripts/config/worlds"
-SOURCE_PATH = os.pathsep.join(str(REPO / p) for p in ("rlgp_reachability_srv", "rlgp_planner", "rlgp_bringup_scripts"))
 BASE = ("odom_x", "odom_y", "odom_t")
 ARM = ("arm_lift_joint", "arm_flex_joint", "arm_roll_joint", "wrist_flex_joint", "wrist_roll_joint")
 GRIPPER = "hand_motor_joint"
@@ -39,11 +38,6 @@ FINGER_OFFSET, FINGER_PER_RAD = 0.0022, 0.05435
 # arm stretched forward, palm facing down (arm_flex + wrist_flex = -pi), fingers closing along the world y axis
 PALM_DOWN = {"arm_flex_joint": -math.pi / 2, "arm_roll_joint": 0.0, "wrist_flex_joint": -math.pi / 2,
              "wrist_roll_joint": 0.0}
-
-
-@pytest.fixture(scope="module")
-def robot():
-    return load_robot(ROBOT_CONFIG)
 
 
 @pytest.fixture
@@ -332,13 +326,6 @@ def test_render_shows_the_robot(sim):
 
 # ----------------------------------------------------------------------------- the node over DDS
 
-def _env() -> dict:
-    env = dict(os.environ)
-    env["PYTHONPATH"] = SOURCE_PATH + os.pathsep + env.get("PYTHONPATH", "")
-    env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
-    env["PYTHONUNBUFFERED"] = "1"
-    return env
-
 
 class NodeProcess:
     """The sim_hsr process and its output lines, read as they come."""
@@ -348,7 +335,7 @@ class NodeProcess:
             [sys.executable, "-m", "rlgp_bringup_scripts.sim_hsr_node", "--ros-args",
              "-p", f"robot_config:={ROBOT_CONFIG}", "-p", f"world_file:={world}",
              "-p", f"snapshot_dir:={snapshot_dir}"],
-            env=_env(), stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+            env=node_env(), stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
         self.lines: list[str] = []
         self.reader = threading.Thread(target=self._read, daemon=True)
         self.reader.start()
@@ -557,6 +544,6 @@ def test_node_with_a_missing_world_file_exits_with_a_message(tmp_path):
     missing = tmp_path / "no_such_world.yaml"
     run = subprocess.run([sys.executable, "-m", "rlgp_bringup_scripts.sim_hsr_node", "--ros-args",
                           "-p", f"robot_config:={ROBOT_CONFIG}", "-p", f"world_file:={missing}"],
-                         env=_env(), capture_output=True, text=True, timeout=120)
+                         env=node_env(), capture_output=True, text=True, timeout=120)
     assert run.returncode == 2, run.stderr
     assert str(missing) in run.stderr and "Traceback" not in run.stderr

@@ -523,13 +523,19 @@ class FloorMap:
             q[:2] = point
             q[2] = q_from[2] + turn * length / max(arc[-1], 1e-9)
             rows.append(q)
-        kept, current, path = [], 0, [q_from] + rows + [q_to]
+        return self.shortcut(q_from, rows, q_to)
+
+    def shortcut(self, q_from: np.ndarray, via: Sequence[np.ndarray], q_to: np.ndarray) -> list[np.ndarray]:
+        """The rows of `via` that remain when, from each row (starting at q_from), the base drives straight to the
+        farthest later row (or q_to) it can reach without touching furniture."""
+        path = [q_from] + list(via) + [q_to]
+        kept, current = [], 0
         while current < len(path) - 1:
-            reach_index = next((j for j in range(len(path) - 1, current, -1) if self.free(path[current], path[j])),
-                               current + 1)
-            if reach_index < len(path) - 1:
-                kept.append(path[reach_index])
-            current = reach_index
+            reach = next((j for j in range(len(path) - 1, current, -1) if self.free(path[current], path[j])),
+                         current + 1)
+            if reach < len(path) - 1:
+                kept.append(path[reach])
+            current = reach
         return kept
 
 
@@ -985,15 +991,8 @@ class SwitchOptimiser:
             else:
                 faces = [sign * axis for axis in aligned_axes for sign in (1, -1)] or [u]
                 frames = [(n, np.cross(n, E_Z)) for n in faces if n @ u >= math.cos(params.side_cone)]
-            poses = []
-            for z_axis, y_axis in frames:
-                y_axis = y_axis - (y_axis @ z_axis) * z_axis
-                y_axis /= np.linalg.norm(y_axis)
-                X = np.eye(4)
-                X[:3, :3] = np.column_stack([np.cross(y_axis, z_axis), y_axis, z_axis])
-                X[:3, 3] = grasp_point - depth * z_axis
-                poses.append((_rotation_angle(R_seed, X[:3, :3]), X))
-            return [X for _, X in sorted(poses, key=lambda item: item[0])]
+            return _palm_poses_nearest_first(R_seed, [(z_axis, y_axis - (y_axis @ z_axis) * z_axis)
+                                                      for z_axis, y_axis in frames], grasp_point, depth)
 
         def pose_constraints(R_WE, p_WE):
             rows = [(p_WE + depth * R_WE[:, 2] - ca.DM(grasp_point), 0.0, 0.0)]
@@ -1113,13 +1112,8 @@ class SwitchOptimiser:
             R_seed = robot.frame_pose(q_seed)[:3, :3]
             z_axis = -axis
             across = np.cross(z_axis, E_Z)
-            poses = []
-            for y_axis in (across, -across, E_Z, -E_Z):
-                X = np.eye(4)
-                X[:3, :3] = np.column_stack([np.cross(y_axis, z_axis), y_axis, z_axis])
-                X[:3, 3] = knob_W - depth * z_axis
-                poses.append((_rotation_angle(R_seed, X[:3, :3]), X))
-            return [X for _, X in sorted(poses, key=lambda item: item[0])]
+            return _palm_poses_nearest_first(R_seed, [(z_axis, y_axis) for y_axis in (across, -across, E_Z, -E_Z)],
+                                             knob_W, depth)
 
         def pose_constraints(R_WE, p_WE):
             return [(p_WE + depth * R_WE[:, 2] - ca.DM(knob_W), 0.0, 0.0),
@@ -1223,7 +1217,6 @@ class SwitchOptimiser:
         """Collision-free IK solutions from the hint and from base placements around the target, the ones that move
         least from the previous keyframe first (at most ik_candidates), or why there is none. Trying every
         placement instead of taking the first success keeps the robot on the near side of a table."""
-        robot = self.robot
         obstacle = ik.point_in_obstacle(target)
         if obstacle is not None:
             return [], f"target {np.round(target, 3).tolist()} is inside obstacle '{obstacle}'"
@@ -1449,6 +1442,20 @@ def displaced_configuration(robot: RobotModel, q: np.ndarray, delta_W: np.ndarra
 
 def _rotation_angle(R_a: np.ndarray, R_b: np.ndarray) -> float:
     return float(np.linalg.norm(pin.log3(R_a.T @ R_b)))
+
+
+def _palm_poses_nearest_first(R_seed: np.ndarray, axes: Sequence[tuple[np.ndarray, np.ndarray]], point: np.ndarray,
+                              depth: float) -> list[np.ndarray]:
+    """Palm poses with z along each pair's first axis and the fingers closing along its second (normalised),
+    standing `depth` back from `point`, the one that turns least from R_seed first."""
+    poses = []
+    for z_axis, y_axis in axes:
+        y_axis = y_axis / np.linalg.norm(y_axis)
+        X = np.eye(4)
+        X[:3, :3] = np.column_stack([np.cross(y_axis, z_axis), y_axis, z_axis])
+        X[:3, 3] = point - depth * z_axis
+        poses.append((_rotation_angle(R_seed, X[:3, :3]), X))
+    return [X for _, X in sorted(poses, key=lambda item: item[0])]
 
 
 def _unwrapped_near(robot: RobotModel, q: np.ndarray, reference: np.ndarray) -> np.ndarray:

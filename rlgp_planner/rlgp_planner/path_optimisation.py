@@ -244,23 +244,6 @@ def unwrap_path(robot: RobotModel, path: Sequence[np.ndarray]) -> np.ndarray:
     return np.array(rows)
 
 
-def shortcut_guidance(floor: FloorMap, q_from: np.ndarray, via: Sequence[np.ndarray], q_to: np.ndarray
-                      ) -> list[np.ndarray]:
-    """The guidance rows that remain when, from each row (starting at q_from), the base drives straight to the
-    farthest later row (or q_to) it can reach without touching furniture. The graph's path runs between IK
-    solutions for the bare end-effector points, which may stand on another side of a table than the keyframes do:
-    this drops the detour to the graph's ends and the graph's zig-zags, but keeps its way around furniture."""
-    path = [q_from] + list(via) + [q_to]
-    kept, current = [], 0
-    while current < len(path) - 1:
-        reach = next((j for j in range(len(path) - 1, current, -1) if floor.free(path[current], path[j])),
-                     current + 1)
-        if reach < len(path) - 1:
-            kept.append(path[reach])
-        current = reach
-    return kept
-
-
 # ----------------------------------------------------------------------------------------------- the optimiser
 
 @dataclass(frozen=True)
@@ -499,11 +482,13 @@ class PathOptimiser:
 
     def _repaired(self, scene: PhaseScene, q_from: np.ndarray, via: list[np.ndarray], q_to: np.ndarray
                   ) -> list[np.ndarray]:
-        """The guidance shortcut (see shortcut_guidance); where the base still cannot drive straight from one row
+        """The guidance shortcut (FloorMap.shortcut: the graph's path runs between IK solutions for the bare
+        end-effector points, which may stand on another side of a table than the keyframes do, so this drops the
+        detour to the graph's ends and the graph's zig-zags but keeps its way around furniture); where the base still cannot drive straight from one row
         to the next (the graph's path ends on another side of the furniture than the keyframe), a grid route
         around the furniture instead, if there is one."""
         floor = FloorMap(self.model, scene.world, scene.held.bodies if scene.held is not None else ())
-        via = shortcut_guidance(floor, q_from, via, q_to)
+        via = floor.shortcut(q_from, via, q_to)
         rows = [q_from] + via + [q_to]
         if all(floor.free(a, b) for a, b in zip(rows[:-1], rows[1:])):
             return via

@@ -1,0 +1,16 @@
+"""Fixtures many test modules share: the HSR model and its sphere collision model (both read-only once built)."""
+import pytest
+
+from rlgp_reachability_srv.robot_model import load_robot
+from robot_helpers import HSRB_CONFIG
+
+
+@pytest.fixture(scope="module")
+def robot():
+    return load_robot(HSRB_CONFIG)
+
+
+@pytest.fixture(scope="module")
+def collision_model(robot):
+    from rlgp_planner.keyframes import CollisionModel
+    return CollisionModel(robot)
