@@ -24,6 +24,7 @@ from rclpy.signals import SignalHandlerOptions
 from .errors import RlgpError
 
 EXECUTOR_SHUTDOWN_WAIT = 15.0   # s for callbacks still running when the node stops
+HANDOVER_WAIT = 0.01            # s the spinning thread waits for a pool thread to take up (or finish) a callback
 
 
 class CallbackPool(Executor):
@@ -33,7 +34,9 @@ class CallbackPool(Executor):
     MultiThreadedExecutor queues every such yield. While one callback runs long (an action goal), a burst of 100 Hz
     sensor messages then piles thousands of copies into the pool's queue and its list of futures, the spinning thread
     spends its time walking that list, and the sensor callbacks wait seconds behind it (measured: joint-state gaps of
-    0.5-2.6 s in the executor node on an idle machine). Here a task already queued is not queued again."""
+    0.5-2.6 s in the executor node on an idle machine). Here a task already queued is not queued again, and the
+    spinning thread waits for a submitted task to start (or, when all threads are busy, for one to finish) before it
+    looks for more work, instead of yielding the same task thousands of times a second."""
 
     def __init__(self, num_threads: int, *, context=None):
         super().__init__(context=context)
@@ -41,6 +44,7 @@ class CallbackPool(Executor):
         self._queued: set = set()
         self._lock = threading.Lock()
         self._errors: list[BaseException] = []
+        self._finished = threading.Event()
 
     def spin_once(self, timeout_sec: float | None = None) -> None:
         try:
@@ -52,13 +56,19 @@ class CallbackPool(Executor):
                 fresh = task not in self._queued
                 self._queued.add(task)
             if fresh:
-                self._pool.submit(self._run, task)
+                started = threading.Event()
+                self._pool.submit(self._run, task, started)
+                started.wait(HANDOVER_WAIT)
+            else:
+                self._finished.wait(HANDOVER_WAIT)
+                self._finished.clear()
         with self._lock:
             error = self._errors.pop(0) if self._errors else None
         if error is not None:
             raise error     # as rclpy's executors do: a callback's exception ends the spin
 
-    def _run(self, task) -> None:
+    def _run(self, task, started: threading.Event) -> None:
+        started.set()
         try:
             task()
         finally:
@@ -66,6 +76,7 @@ class CallbackPool(Executor):
                 self._queued.discard(task)
                 if task.done() and task.exception() is not None:
                     self._errors.append(task.exception())
+            self._finished.set()
 
     def shutdown(self, timeout_sec: float | None = None) -> bool:
         finished = super().shutdown(timeout_sec)
