@@ -4,10 +4,12 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+import rlgp_reachability_srv.reachability_graph as graph_module
 from rlgp_reachability_srv.errors import QueryError
 from rlgp_reachability_srv.reachability_graph import GraphParams, ReachabilityGraph
 from rlgp_reachability_srv.robot_geometry import RobotGraphGeometry
 from rlgp_reachability_srv.robot_model import load_robot
+from rlgp_reachability_srv.scenes import generate
 from rlgp_reachability_srv.world import load_into_pybullet, load_world
 
 from robot_helpers import CONTACT_TOLERANCE, HSRB_CONFIG, REPO, load_in_pybullet
@@ -97,3 +99,26 @@ def test_bad_query_points_are_rejected_and_leave_the_graph_unchanged(robot_world
             graph.query(bad, good)
     after = graph.stats()
     assert (after.nodes, after.edges, after.library_size) == (before.nodes, before.edges, before.library_size)
+
+
+@pytest.mark.parametrize("rounds, reachable", [(graph_module.ENDPOINT_IK_ROUNDS, True), (1, False)])
+def test_a_box_reachable_from_one_side_of_a_table_only_is_not_declared_unreachable(monkeypatch, rounds, reachable):
+    """Generated sorting world, seed 30 (the benchmark's failing case before the retry rounds): box_green2 stands
+    0.32 m in from the table's edge, reachable over the table from that side alone. With the default retry rounds
+    the query from the start finds it and its last configuration reaches the box (pinocchio FK); with one
+    round (the old behaviour) the same seeded query declared it unreachable, so the test can tell the two apart."""
+    monkeypatch.setattr(graph_module, "ENDPOINT_IK_ROUNDS", rounds)
+    robot = load_robot(HSRB_CONFIG)
+    world = generate("sorting", 30, n_colours=2, n_objects=2)
+    graph = ReachabilityGraph(RobotGraphGeometry(robot, world), GraphParams())
+    graph.build()
+    start = robot.home.copy()
+    start[:3] = world.robot_start
+    box = world.bodies["box_green2"].X_WB[:3, 3]
+    graph.query(robot.ee_position(start), world.bodies["box_red1"].X_WB[:3, 3])   # the search's first query
+    if not reachable:
+        with pytest.raises(QueryError, match="unreachable"):
+            graph.query(robot.ee_position(start), box)
+        return
+    result = graph.query(robot.ee_position(start), box)
+    assert np.linalg.norm(robot.ee_position(result.configurations[-1]) - box) < 2e-3

@@ -33,6 +33,9 @@ from .trajectory import Trajectory
 HEURISTICS = ("reachability", "euclidean", "none")
 KNOB_STANDOFF = 0.1      # m the palm stays in front of the knob along the drawer axis (the knob itself is an obstacle)
 ABOVE_SUPPORT = 0.15     # m above a tray floor / table top / drawer floor where a placing hand is, for the heuristic
+# m above an object's centre where a grasping hand is (a top grasp's palm, KeyframeParams.grasp_depth): the object's
+# centre itself puts the fingers into the surface under a small object, which the graph's IK rightly calls unreachable
+GRASP_STANDOFF = 0.08
 
 
 class ReachabilityQueries(Protocol):
@@ -155,7 +158,8 @@ class EndEffectorTargets:
 
     def __init__(self, world: World):
         self.world = world
-        self._initial = {o.name: (o.X_WB[:3, 3].copy(), support_of(world, o.name)) for o in world.objects()}
+        self._initial = {o.name: (o.X_WB[:3, 3] + (0.0, 0.0, GRASP_STANDOFF), support_of(world, o.name))
+                         for o in world.objects()}
         self._above = {b.name: self._above_support(world, b.name) for b in world.bodies.values()
                        if b.kind in ("table", "tray")}
         self._knob: dict[tuple[str, bool], np.ndarray] = {}

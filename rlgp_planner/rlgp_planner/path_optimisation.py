@@ -348,6 +348,14 @@ class PathOptimiser:
                     break
                 Q, dt, report, failure = self._solve_phase(index, scenes[index], q_from, previous, keyframe,
                                                           checked[index], init, deadline)
+                if failure and init == "waypoints" and (deadline is None or time.monotonic() < deadline):
+                    # the graph's guidance can lead IPOPT into a corner a straight start avoids (measured: the drop
+                    # into an open drawer in 5 of 100 generated table-clearing worlds); only this phase starts over
+                    retry = self._solve_phase(index, scenes[index], q_from, previous, keyframe, None, "linear",
+                                              deadline)
+                    if not retry[3]:
+                        Q, dt, report, failure = retry[0], retry[1], dataclasses.replace(
+                            retry[2], status=f"{retry[2].status} (straight start after: {failure})"), ""
                 if cache is not None:
                     cache[key] = (Q, dt, report, failure)
             blocks.append((Q, dt))

@@ -34,6 +34,13 @@ from .solution_library import PathResult, SolutionKey, SolutionLibrary, as_point
 EdgeKey = tuple[int, int]
 
 
+# rounds of IK restarts (IkParams.restarts base placements each, fresh headings) before a query's end point counts as
+# unreachable. A box reachable over a table from one side only (generated sorting world, seed 30) is found by about
+# 1 IK call in 4 (most converged solutions collide), so two rounds declared it unreachable and R-LGP pruned every plan
+# through it; twelve rounds leave about 3 % of such points. Only unreachable points pay for all rounds.
+ENDPOINT_IK_ROUNDS = 12
+
+
 @dataclass(frozen=True)
 class GraphParams:
     """Every tunable of the graph; lengths in metres, sigma of enhancement in Cartesian space."""
@@ -397,8 +404,12 @@ class ReachabilityGraph:
     def _solve_endpoint(self, point: np.ndarray, name: str) -> IkSolution:
         hint = self._nearest_configuration(point)
         solution = self.geometry.solve_ik(point, self._rng, q_hint=hint)
-        if solution is None and hint is not None:
-            # A local IK can fail from the neighbour's configuration yet succeed from its own starts.
+        # A local IK can fail from the neighbour's configuration yet succeed from its own starts; a point reachable
+        # from a narrow side only (over a table) may need more base placements than one round tries. An endpoint
+        # wrongly declared unreachable makes the search prune every plan through it, so failure costs more rounds.
+        for _ in range(ENDPOINT_IK_ROUNDS):
+            if solution is not None:
+                break
             solution = self.geometry.solve_ik(point, self._rng, q_hint=None)
         if solution is None:
             raise QueryError(f"{name} point {point.tolist()}: unreachable (IK of Eq. 2 found no collision-free "
