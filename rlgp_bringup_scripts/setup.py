@@ -35,6 +35,7 @@ setup(
         'console_scripts': [
             'demo = rlgp_bringup_scripts.demo:main',
             'bench_reachability = rlgp_bringup_scripts.bench_reachability:main',
+            'bench_executor = rlgp_bringup_scripts.bench_executor:main',
             'sim_hsr = rlgp_bringup_scripts.sim_hsr_node:main',
         ],
     },

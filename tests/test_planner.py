@@ -46,6 +46,16 @@ def check(service, world: World, plan: Plan) -> None:
     assert metrics.planning_time >= metrics.symbolic_time + metrics.switch_time + metrics.path_time - 1e-6
 
 
+@pytest.mark.parametrize("world_name", ["table_clearing_drawer_drop", "sorting_box_reachable_from_one_side"])
+def test_worlds_r_lgp_failed_in_the_first_100_run_study_are_planned(service, world_name):
+    """Generated worlds (tests/data/study_worlds, from the generators before this fix) R-LGP failed: in the
+    table-clearing one (seed 26) the waypoint-guided drop into the drawer ends IPOPT-infeasible and only a straight
+    start of that one phase solves it; in the sorting one (seed 30) the graph's IK declared a box that is reachable
+    over its table from one side only unreachable, and the search pruned every plan."""
+    world, plan = plan_in(service, REPO / f"tests/data/study_worlds/{world_name}.yaml")
+    check(service, world, plan)
+
+
 @pytest.mark.parametrize("task", ["pick_and_place", "sorting", "table_clearing"])
 def test_each_task_is_planned_to_its_goal_within_limits_and_collision_free(service, task, tmp_path):
     world, plan = plan_in(service, CONFIG / f"worlds/{task}.yaml")
