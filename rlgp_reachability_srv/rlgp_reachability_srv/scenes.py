@@ -4,7 +4,7 @@ Every generator draws only from np.random.default_rng(seed) and returns a valida
 names a scene. Layout rules: the robot starts at the origin facing +x; tables and the cabinet keep
 CORRIDOR metres of free floor around them (to each other and to the workspace boundary) so the
 robot can drive around; an object is reachable from a table side when its centre lies between
-EDGE_MARGIN and REACH_FROM_EDGE inside that edge (STEP_REACH_FROM_EDGE on the cabinet steps).
+EDGE_MARGIN and REACH_FROM_EDGE inside that edge (less on the cabinet's steps, least on its low ones).
 
 Regenerate the shipped files with
     python -m rlgp_reachability_srv.scenes rlgp_bringup_scripts/config/worlds
@@ -22,9 +22,12 @@ from .errors import ConfigError
 from .world import DRAWER_CLEARANCE, Body, World, save_world, world_from_dict
 
 REACH_FROM_EDGE = 0.35  # m: HSR hand reach beyond the base edge at table heights, with margin
-# m: the same on the cabinet's low steps (0.3-0.6 m), where the arm reaches down: a box 0.31 m in on a 0.33 m step
-# (table clearing seed 12 with the table figure) defeated both grasps of level 2
+# m: the same on the cabinet's steps, where the arm reaches down (below LOW_STEP) or forward: in 41 generated worlds
+# R-LGP and level 2 alone failed to grasp boxes 0.19-0.24 m in on steps up to 0.40 m high; 0.31 m in defeated both
+# of level 2's grasps even on a 0.33 m step
 STEP_REACH_FROM_EDGE = 0.25
+LOW_STEP = 0.45
+LOW_STEP_REACH_FROM_EDGE = 0.17
 EDGE_MARGIN = 0.06  # m: an object centre at least this far inside an edge stands safely on the table
 BASE_FOOTPRINT_RADIUS = 0.30  # m: HSR base radius 0.22 plus the navigation margin
 CORRIDOR = 0.9  # m: free floor kept around tables and cabinets
@@ -327,7 +330,8 @@ def generate_table_clearing(seed: int, n_objects: int = 1) -> World:
         v, w, h = step_v[step], widths[step], heights[step]
 
         def on_step() -> np.ndarray:
-            return np.array([-rng.uniform(EDGE_MARGIN, STEP_REACH_FROM_EDGE),
+            reach = LOW_STEP_REACH_FROM_EDGE if h < LOW_STEP else STEP_REACH_FROM_EDGE
+            return np.array([-rng.uniform(EDGE_MARGIN, reach),
                              v + rng.uniform(-w / 2 + EDGE_MARGIN, w / 2 - EDGE_MARGIN)])
 
         x, y = to_world(*_place_apart(rng, on_step, placed, f"object {i}"))
