@@ -28,6 +28,10 @@ REACH_FROM_EDGE = 0.35  # m: HSR hand reach beyond the base edge at table height
 STEP_REACH_FROM_EDGE = 0.25
 LOW_STEP = 0.45
 LOW_STEP_REACH_FROM_EDGE = 0.17
+# m: an object closer than DRAWER_SIDE_CLEARANCE (sideways) to the open drawer's side, where the base must stand off
+# to the side, stays within BESIDE_DRAWER_REACH of the front: 0.15-0.16 m in beside the drawer failed twice in 55 worlds
+DRAWER_SIDE_CLEARANCE = 0.25
+BESIDE_DRAWER_REACH = 0.10
 EDGE_MARGIN = 0.06  # m: an object centre at least this far inside an edge stands safely on the table
 BASE_FOOTPRINT_RADIUS = 0.30  # m: HSR base radius 0.22 plus the navigation margin
 CORRIDOR = 0.9  # m: free floor kept around tables and cabinets
@@ -326,13 +330,17 @@ def generate_table_clearing(seed: int, n_objects: int = 1) -> World:
                              (drawer_v - 0.05, drawer_v + 0.05), (knob_z - 0.05, knob_z + 0.05)))
     placed: list[np.ndarray] = []
     goal: list[list[str]] = []
+    drawer_side = drawer_v + direction * width / 2   # the open drawer's side towards the stairs
     for i, step in enumerate(rng.choice(n_steps, size=n_objects, replace=False)):
         v, w, h = step_v[step], widths[step], heights[step]
 
         def on_step() -> np.ndarray:
+            v_object = v + rng.uniform(-w / 2 + EDGE_MARGIN, w / 2 - EDGE_MARGIN)
             reach = LOW_STEP_REACH_FROM_EDGE if h < LOW_STEP else STEP_REACH_FROM_EDGE
-            return np.array([-rng.uniform(EDGE_MARGIN, reach),
-                             v + rng.uniform(-w / 2 + EDGE_MARGIN, w / 2 - EDGE_MARGIN)])
+            # the drawer is open while the robot picks: beside it the base cannot stand square to the cabinet
+            if abs(v_object - drawer_side) < DRAWER_SIDE_CLEARANCE:
+                reach = min(reach, BESIDE_DRAWER_REACH)
+            return np.array([-rng.uniform(EDGE_MARGIN, reach), v_object])
 
         x, y = to_world(*_place_apart(rng, on_step, placed, f"object {i}"))
         colour = str(rng.choice(OBJECT_COLOURS))

@@ -48,7 +48,7 @@ bodies:
   kind: object
   shape: cylinder
   pose:
-    xyz: [1.271858, -0.08028, 0.35]
+    xyz: [1.201634, -0.11247, 0.35]
     rpy: [0.0, 0.0, 0.0]
   radius: 0.03
   height: 0.1
