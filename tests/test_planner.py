@@ -46,12 +46,14 @@ def check(service, world: World, plan: Plan) -> None:
     assert metrics.planning_time >= metrics.symbolic_time + metrics.switch_time + metrics.path_time - 1e-6
 
 
-@pytest.mark.parametrize("world_name", ["table_clearing_drawer_drop", "sorting_box_reachable_from_one_side"])
+@pytest.mark.parametrize("world_name", ["table_clearing_drawer_drop", "sorting_box_reachable_from_one_side",
+                                        "table_clearing_can_on_low_step"])
 def test_worlds_r_lgp_failed_in_the_first_100_run_study_are_planned(service, world_name):
-    """Generated worlds (tests/data/study_worlds, from the generators before this fix) R-LGP failed: in the
-    table-clearing one (seed 26) the waypoint-guided drop into the drawer ends IPOPT-infeasible and only a straight
-    start of that one phase solves it; in the sorting one (seed 30) the graph's IK declared a box that is reachable
-    over its table from one side only unreachable, and the search pruned every plan."""
+    """Generated worlds (tests/data/study_worlds) R-LGP failed in the study: in the first table-clearing one (seed 26
+    of an earlier generator) the waypoint-guided drop into the drawer ends IPOPT-infeasible and only a straight start
+    of that one phase solves it; in the sorting one (seed 30) the graph's IK declared a box that is reachable over its
+    table from one side only unreachable, and the search pruned every plan; in the last (seed 15) the graph finds no
+    configuration for a can on a low step that level 2 grasps, and only the unconfirmed-move cost lets it try."""
     world, plan = plan_in(service, REPO / f"tests/data/study_worlds/{world_name}.yaml")
     check(service, world, plan)
 

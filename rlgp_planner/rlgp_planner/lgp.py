@@ -36,6 +36,10 @@ ABOVE_SUPPORT = 0.15     # m above a tray floor / table top / drawer floor where
 # m above an object's centre where a grasping hand is (a top grasp's palm, KeyframeParams.grasp_depth): the object's
 # centre itself puts the fingers into the surface under a small object, which the graph's IK rightly calls unreachable
 GRASP_STANDOFF = 0.08
+# cost of a move the reachability graph could not confirm (see ReachabilityHeuristic): above the graph's own costs
+# for a move across a room (Eq. 3 costs of 4-12 in the paper's worlds), so confirmed plans come first
+UNCONFIRMED_PENALTY = 20.0
+UNCONFIRMED_COST_PER_METRE = 5.0
 
 
 class ReachabilityQueries(Protocol):
@@ -47,13 +51,30 @@ class ReachabilityQueries(Protocol):
 
 
 class ReachabilityHeuristic:
-    """heuristicCost(RG) of Alg. 1: the graph's path cost h between two end-effector points (inf if unreachable)."""
+    """heuristicCost(RG) of Alg. 1: the graph's path cost h between two end-effector points.
 
-    def __init__(self, queries: ReachabilityQueries):
+    A move the graph cannot confirm (its sampled IK found no configuration for an end point, or no path) is not
+    pruned: it costs UNCONFIRMED_PENALTY plus UNCONFIRMED_COST_PER_METRE per metre, after every confirmed move of
+    similar length, and level 2 decides. Measured: cans on a cabinet's low step that level 2 grasps were unreachable
+    for the graph in 3 of 100 generated table-clearing worlds. A move to or from a point inside an obstacle (of
+    `world`, when given) is unreachable (inf)."""
+
+    def __init__(self, queries: ReachabilityQueries, world: World | None = None):
         self.queries = queries
+        self.world = world
 
     def costs(self, pairs: Sequence[tuple[np.ndarray, np.ndarray]]) -> list[float]:
-        return [answer.cost if answer.ok else math.inf for answer in self.queries.heuristic_costs(list(pairs))]
+        pairs = list(pairs)
+        answers = self.queries.heuristic_costs(pairs)
+        return [answer.cost if answer.ok else self._unconfirmed(start, goal)
+                for (start, goal), answer in zip(pairs, answers)]
+
+    def _unconfirmed(self, start: np.ndarray, goal: np.ndarray) -> float:
+        if self.world is None or any(self.world.point_in_obstacle(p, include_objects=False) is not None
+                                     for p in (start, goal)):
+            return math.inf
+        distance = float(np.linalg.norm(np.asarray(goal, float) - np.asarray(start, float)))
+        return UNCONFIRMED_PENALTY + UNCONFIRMED_COST_PER_METRE * distance
 
 
 @dataclass(frozen=True)
@@ -206,9 +227,9 @@ class LgpPlanner:
         self.switches = SwitchOptimiser(robot, params.keyframes)
         self.paths = PathOptimiser(robot, params.path, self.switches.model)
 
-    def _provider(self) -> HeuristicProvider:
+    def _provider(self, world: World) -> HeuristicProvider:
         if self.params.heuristic == "reachability":
-            return CachedProvider(ReachabilityHeuristic(self.reachability))
+            return CachedProvider(ReachabilityHeuristic(self.reachability, world))
         return CachedProvider(EuclideanHeuristic() if self.params.heuristic == "euclidean" else NoHeuristic())
 
     def start_configuration(self, world: World) -> np.ndarray:
@@ -229,7 +250,7 @@ class LgpPlanner:
             return Plan(False, f"task not understood: {error}", world.name)
         q_start = self.start_configuration(world) if q_start is None else np.asarray(q_start, float)
         ee_targets = EndEffectorTargets(world)
-        search = SymbolicSearch(problem, self._provider(), ee_targets, self.robot.ee_position(q_start),
+        search = SymbolicSearch(problem, self._provider(world), ee_targets, self.robot.ee_position(q_start),
                                 action_cost=params.action_cost, node_budget=params.node_budget, deadline=deadline)
         rng = np.random.default_rng(params.seed)
         # candidates share prefixes: a switch or phase solved (or failed) for one is not solved again for the next
