@@ -446,7 +446,9 @@ def test_a_plan_runs_on_three_synchronised_streams_and_succeeds(echo, bench):
     # feedback_rate is 10 Hz over a 2.5 s plan; a busy machine may drop a few, never the order or the end
     assert len(progress) >= 10 and progress == sorted(progress) and progress[-1] > 0.9
     assert max(f.tracking_error for f in outcome.feedback) < 0.05
-    np.testing.assert_allclose(bench.state(), rows[-1], atol=1e-3)
+    final = bench.state()
+    final[2] = rows[-1, 2] + wrap_angle(final[2] - rows[-1, 2])   # odometry's yaw is wrapped, the plan's is not
+    np.testing.assert_allclose(final, rows[-1], atol=1e-3)
 
 
 def test_malformed_plans_get_messages_and_the_node_keeps_serving(echo, bench):
