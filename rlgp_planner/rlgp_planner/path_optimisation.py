@@ -351,11 +351,11 @@ class PathOptimiser:
                 if failure and init == "waypoints" and (deadline is None or time.monotonic() < deadline):
                     # the graph's guidance can lead IPOPT into a corner a straight start avoids (measured: the drop
                     # into an open drawer in 5 of 100 generated table-clearing worlds); only this phase starts over
-                    retry = self._solve_phase(index, scenes[index], q_from, previous, keyframe, None, "linear",
-                                              deadline)
-                    if not retry[3]:
-                        Q, dt, report, failure = retry[0], retry[1], dataclasses.replace(
-                            retry[2], status=f"{retry[2].status} (straight start after: {failure})"), ""
+                    Q_line, dt_line, report_line, failure_line = self._solve_phase(
+                        index, scenes[index], q_from, previous, keyframe, None, "linear", deadline)
+                    if not failure_line:
+                        status = f"{report_line.status} (straight start after: {failure})"
+                        Q, dt, report, failure = Q_line, dt_line, dataclasses.replace(report_line, status=status), ""
                 if cache is not None:
                     cache[key] = (Q, dt, report, failure)
             blocks.append((Q, dt))
@@ -492,9 +492,9 @@ class PathOptimiser:
                   ) -> list[np.ndarray]:
         """The guidance shortcut (FloorMap.shortcut: the graph's path runs between IK solutions for the bare
         end-effector points, which may stand on another side of a table than the keyframes do, so this drops the
-        detour to the graph's ends and the graph's zig-zags but keeps its way around furniture); where the base still cannot drive straight from one row
-        to the next (the graph's path ends on another side of the furniture than the keyframe), a grid route
-        around the furniture instead, if there is one."""
+        detour to the graph's ends and the graph's zig-zags but keeps its way around furniture); where the base
+        still cannot drive straight from one row to the next (the graph's path ends on another side of the
+        furniture than the keyframe), a grid route around the furniture instead, if there is one."""
         floor = FloorMap(self.model, scene.world, scene.held.bodies if scene.held is not None else ())
         via = floor.shortcut(q_from, via, q_to)
         rows = [q_from] + via + [q_to]
