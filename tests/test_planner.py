@@ -11,7 +11,9 @@ from rlgp_reachability_srv.reachability_graph import GraphParams
 from rlgp_reachability_srv.reachability_service import ReachabilityService, ServiceSettings
 from rlgp_reachability_srv.world import World, load_world, save_world, world_from_dict
 from rlgp_bringup_scripts.plan_check import check_plan
-from rlgp_planner.lgp import LgpPlanner, Plan, PlannerParams, problem_for_world
+from rlgp_planner.heuristics import CachedProvider
+from rlgp_planner.lgp import EndEffectorTargets, LgpPlanner, Plan, PlannerParams, ReachabilityHeuristic, problem_for_world
+from rlgp_planner.symbolic_search import SymbolicSearch
 from rlgp_planner.pddl_model import load_domain, load_problem
 from rlgp_reachability_srv.errors import ConfigError
 
@@ -65,6 +67,26 @@ def test_each_task_is_planned_to_its_goal_within_limits_and_collision_free(servi
     if task == "table_clearing":
         kinds = [a.switch.kind for a in plan.actions]
         assert kinds[:2] == ["grasp_knob", "open_drawer"] and kinds[-2:] == ["grasp_knob", "close_drawer"]
+    if task == "sorting":
+        assert len(plan.actions) == 8, plan.action_names     # graph seed 0 once gave 10 (a detour via tray_blue)
+
+
+@pytest.mark.parametrize("graph_seed", range(10))
+def test_the_sorting_world_gets_the_minimal_eight_actions_whatever_the_graph_seed(graph_seed, tmp_path):
+    """sorting.yaml: 4 objects, each to its tray, 2 actions each. Graph seed 0 once gave 10 actions (box_yellow4 into
+    tray_blue and on to tray_yellow later) because the end point above tray_yellow had one IK solution behind its
+    table; level 1's first candidate is the order the planner tries first."""
+    service = ReachabilityService(ServiceSettings(HSRB_CONFIG, None, tmp_path, GraphParams(seed=graph_seed)),
+                                  log=lambda text: None)
+    service.load_world(CONFIG / "worlds/sorting.yaml")
+    world = service.world
+    problem = problem_for_world(world, DOMAIN)
+    q_start = service.robot.home.copy()
+    q_start[:3] = world.robot_start
+    search = SymbolicSearch(problem, CachedProvider(ReachabilityHeuristic(service, world)), EndEffectorTargets(world),
+                            service.robot.ee_position(q_start), action_cost=PlannerParams().action_cost)
+    first = search.next_plan()
+    assert problem.is_goal(first.states[-1]) and len(first.actions) == 8, [str(a) for a in first.actions]
 
 
 def detour_world(tmp_path: Path) -> Path:

@@ -94,7 +94,8 @@ def scipy_shortest_cost(graph: ReachabilityGraph, start: int, goal: int, checked
     ("w_c", float("inf")), ("interpolation_steps", 0), ("bridge_pairs", 0), ("enhance_rounds", 0),
     ("enhance_samples", 0), ("enhance_sigma", 0.0), ("enhance_shrink", 1.5), ("enhance_shrink", 0.0),
     ("max_replans", 0), ("max_sample_attempts", 10),
-    ("seed", -1), ("seed", 1.5), ("library_resolution", 0.0), ("library_resolution", -1e-3)])
+    ("seed", -1), ("seed", 1.5), ("library_resolution", 0.0), ("library_resolution", -1e-3),
+    ("endpoint_placements", 0), ("endpoint_separation", -0.1)])
 def test_params_out_of_range_raise_config_error_naming_the_field(field, value):
     with pytest.raises(ConfigError, match=field):
         GraphParams(**{field: value})
@@ -283,6 +284,36 @@ def test_a_repeated_end_point_reuses_its_query_node():
     second = graph.query(GOAL_BEHIND_WALL, other)
     assert second.node_ids[0] == first.node_ids[-1]
     assert len(graph.node_ids()) == nodes + 1 + graph.stats().enhanced_nodes
+
+
+class TwoPlacementToyGeometry(ToyGeometry):
+    """Query ends get a second configuration at the same point with the yaw turned by 2.5 rad: another "base
+    placement", dearer to reach by Eq. 3's w_q term from some neighbours and cheaper from others."""
+
+    def solve_ik_placements(self, x, rng, count, min_separation, q_hint=None):
+        solutions = super().solve_ik_placements(x, rng, count, min_separation, q_hint)
+        if solutions and count > 1:
+            turned = solutions[0].q.copy()
+            turned[3] = (turned[3] + 2.5 + math.pi) % (2 * math.pi) - math.pi
+            solutions.append(dataclasses.replace(solutions[0], q=turned))
+        return solutions
+
+
+@pytest.mark.parametrize("placements", [1, 2])
+def test_a_query_costs_the_least_over_the_base_placements_of_its_ends(placements):
+    geometry = TwoPlacementToyGeometry(regions=table_world().regions, obstacles=table_world().obstacles)
+    params = dataclasses.replace(PARAMS, endpoint_placements=placements)
+    graph = built(geometry, params)
+    result = graph.query(START, GOAL_BEHIND_WALL)
+    ends = [[i for i in graph.node_ids() if np.linalg.norm(graph.node(i).x - point) < 1e-9]
+            for point in (START, GOAL_BEHIND_WALL)]
+    assert [len(nodes) for nodes in ends] == [placements, placements]
+    assert result.node_ids[0] in ends[0] and result.node_ids[-1] in ends[1]
+    independent = min(scipy_shortest_cost(graph, s, g, checked_only=False) for s in ends[0] for g in ends[1])
+    assert result.cost == pytest.approx(independent, rel=1e-12)
+    assert not path_collides(result.points, geometry.obstacles)
+    again = graph.query(GOAL_BEHIND_WALL, np.array([-0.7, 0.8, 0.9]))
+    assert again.node_ids[0] in ends[1], "a repeated end point reuses its placements"
 
 
 def test_an_edge_blocked_by_a_new_obstacle_is_removed_and_the_query_replans():

@@ -122,3 +122,47 @@ def test_a_box_reachable_from_one_side_of_a_table_only_is_not_declared_unreachab
         return
     result = graph.query(robot.ee_position(start), box)
     assert np.linalg.norm(robot.ee_position(result.configurations[-1]) - box) < 2e-3
+
+
+@pytest.mark.parametrize("placements", [1, GraphParams().endpoint_placements])
+def test_a_tray_reached_over_its_table_is_priced_from_the_near_side(placements):
+    """sorting.yaml, graph seed 0: the point above tray_yellow once got a single IK solution with the base at
+    (1.31, -2.64), behind table2, so the 2.45 m move from box_yellow4 to it was priced around the table (19.0) above
+    the longer move to tray_blue (13.2), and the plan parked box_yellow4 in tray_blue. With several base placements
+    per end point the path ends on the robot's side of table2 and the nearer tray is the cheaper one; one placement
+    (the old behaviour) still shows the far side, so the test tells the two apart."""
+    robot, world = load_robot(HSRB_CONFIG), load_world(WORLD)
+    graph = ReachabilityGraph(RobotGraphGeometry(robot, world), GraphParams(seed=0, endpoint_placements=placements))
+    graph.build()
+    grasp = world.bodies["box_yellow4"].X_WB[:3, 3] + (0.0, 0.0, 0.08)
+
+    def above(tray: str) -> np.ndarray:
+        centre = world.bodies[tray].X_WB[:3, 3]
+        return np.array([centre[0], centre[1], world.surface_height(tray) + 0.15])
+
+    to_yellow, to_blue = graph.query(grasp, above("tray_yellow")), graph.query(grasp, above("tray_blue"))
+    table_centre_y = world.bodies["table2"].X_WB[1, 3]
+    base_y = to_yellow.configurations[-1][1]
+    assert np.linalg.norm(robot.ee_position(to_yellow.configurations[-1]) - above("tray_yellow")) < 2e-3
+    if placements == 1:
+        assert base_y < table_centre_y and to_yellow.cost > to_blue.cost
+    else:
+        assert base_y > table_centre_y and to_yellow.cost < to_blue.cost
+
+
+def test_each_query_end_gets_several_base_placements_apart_and_collision_free(robot_world_graph):
+    robot, world, graph = robot_world_graph
+    start = world.bodies["box_yellow4"].X_WB[:3, 3] + (0.0, 0.0, 0.08)
+    tray = world.bodies["tray_red"].X_WB[:3, 3]
+    goal = np.array([tray[0], tray[1], world.surface_height("tray_red") + 0.15])
+    graph.query(start, goal)
+    params, geometry = graph.params, graph.geometry
+    for point in (start, goal):
+        placements = [graph.node(i) for i in graph.node_ids() if np.linalg.norm(graph.node(i).x - point) <= params.library_resolution]
+        assert 2 <= len(placements) <= params.endpoint_placements
+        bases = np.array([node.q[:2] for node in placements])
+        gaps = np.linalg.norm(bases[:, None] - bases[None], axis=2)[np.triu_indices(len(bases), 1)]
+        assert np.all(gaps >= params.endpoint_separation)
+        for node in placements:
+            assert np.linalg.norm(robot.ee_position(node.q) - point) <= geometry.ik.params.position_tolerance
+            assert not geometry.checker.in_collision(node.q)

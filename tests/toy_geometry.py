@@ -79,6 +79,12 @@ class ToyGeometry:
             return None
         return IkSolution(q=toy_configuration(x), cost=toy_ik_cost(x), x=x.copy())
 
+    def solve_ik_placements(self, x: np.ndarray, rng: np.random.Generator, count: int, min_separation: float,
+                            q_hint: np.ndarray | None = None) -> list[IkSolution]:
+        """The point robot has one configuration per point."""
+        solution = self.solve_ik(x, rng, q_hint)
+        return [] if solution is None else [solution]
+
     def config_distance(self, q1: np.ndarray, q2: np.ndarray) -> float:
         d = np.asarray(q2, dtype=float) - np.asarray(q1, dtype=float)
         d[3] = wrap_angle(d[3])

@@ -26,7 +26,7 @@ from rlgp_reachability_srv.world import World
 from .heuristics import CachedProvider, EuclideanHeuristic, HeuristicProvider, NoHeuristic
 from .keyframes import KeyframeParams, SwitchOptimiser
 from .path_optimisation import PathOptimiser, PathParams
-from .pddl_model import Domain, GroundAction, Problem, State, parse_problem, problem_from_world
+from .pddl_model import Domain, GroundAction, Problem, State, parse_problem, problem_from_world, with_capacities
 from .symbolic_search import SymbolicSearch
 from .trajectory import Trajectory
 
@@ -135,11 +135,15 @@ class Plan:
 ProgressCallback = Callable[[str, int, float, float], None]   # (level, nodes expanded, best cost, elapsed s)
 
 
+def half_height(body) -> float:
+    """Half the height of an upright object (its frame is at its centre)."""
+    return max(abs(p.X_BP[2, 3]) + p.size[2 if p.shape == "box" else 1] / 2 for p in body.primitives)
+
+
 def support_of(world: World, name: str) -> str:
     """The table, tray, cabinet or drawer an object rests on (the body just below its bottom face)."""
     body = world.bodies[name]
-    half_height = max(abs(p.X_BP[2, 3]) + p.size[2 if p.shape == "box" else 1] / 2 for p in body.primitives)
-    below = body.X_WB[:3, 3] - np.array([0.0, 0.0, half_height + 0.01])
+    below = body.X_WB[:3, 3] - np.array([0.0, 0.0, half_height(body) + 0.01])
     support = world.point_in_obstacle(below, include_objects=False)
     if support is None:
         raise ConfigError(f"world '{world.name}' ({world.source}): object '{name}' rests on nothing "
@@ -158,7 +162,14 @@ def problem_for_world(world: World, domain: Domain) -> Problem:
         "drawers": [{"name": d.name, "open": d.opening > 1e-3} for d in world.drawers.values()],
         "goal": [list(fact) for fact in world.goal],
     }
-    return parse_problem(problem_from_world(description, domain), domain, f"{world.source} (generated problem)")
+    problem = parse_problem(problem_from_world(description, domain), domain, f"{world.source} (generated problem)")
+    return with_capacities(problem, container_capacities(world, problem))
+
+
+def container_capacities(world: World, problem: Problem) -> dict[str, int]:
+    """World.capacity of the problem's trays and drawers (a task file may name only some of the world's)."""
+    containers = [t.name for t in world.trays()] + list(world.drawers)
+    return {name: world.capacity(name) for name in containers if name in problem.objects}
 
 
 def _first_repeat(states: Sequence[State]) -> int | None:
@@ -183,6 +194,11 @@ class EndEffectorTargets:
                          for o in world.objects()}
         self._above = {b.name: self._above_support(world, b.name) for b in world.bodies.values()
                        if b.kind in ("table", "tray")}
+        # where the hand grasps an object that an earlier action put on a table or tray: at its palm height above
+        # the surface, not at the placing hand's point, so taking it out again is priced as the motion it is
+        self._placed = {(o.name, support): np.array([above[0], above[1], world.surface_height(support)
+                                                      + half_height(o) + GRASP_STANDOFF])
+                        for o in world.objects() for support, above in self._above.items()}
         self._knob: dict[tuple[str, bool], np.ndarray] = {}
         for drawer in world.drawers.values():
             opened = world.with_drawer_opening(drawer.name, drawer.max_opening)
@@ -202,7 +218,7 @@ class EndEffectorTargets:
             position, initial_support = self._initial[switch.object]
             moved_to = [atom[2] for atom in state if atom[0] == "on" and atom[1] == switch.object]
             if moved_to and moved_to[0] != initial_support and moved_to[0] in self._above:
-                return self._above[moved_to[0]]       # re-picked where an earlier action put it
+                return self._placed[switch.object, moved_to[0]]       # re-picked where an earlier action put it
             return position
         if switch.kind in ("place", "drop"):
             return self._above[switch.target]
@@ -245,7 +261,8 @@ class LgpPlanner:
         params = self.params
         deadline = time.monotonic() + params.time_budget
         try:
-            problem = problem or problem_for_world(world, self.domain)
+            problem = problem_for_world(world, self.domain) if problem is None else \
+                problem if problem.capacities else with_capacities(problem, container_capacities(world, problem))
         except RlgpError as error:
             return Plan(False, f"task not understood: {error}", world.name)
         q_start = self.start_configuration(world) if q_start is None else np.asarray(q_start, float)

@@ -2,14 +2,17 @@
 
 A small parser for the STRIPS subset the planner needs (:strips, :typing, :negative-preconditions). It is our own
 so that every error can name the file, the line and what would be valid. Keywords are case-insensitive; names are
-case-sensitive, so world body names come back from a plan unchanged.
+case-sensitive, so world body names come back from a plan unchanged. Containers may have a capacity
+(Problem.capacities): an action that puts an object on or in a full one is not applicable.
 
 A ground atom is a tuple ("on", "box1", "tray_red"); a symbolic `State` is a frozenset of ground atoms.
 """
 from __future__ import annotations
 
+import dataclasses
 import itertools
 import re
+from collections import Counter
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Iterable, Literal, Mapping, Sequence
@@ -21,6 +24,8 @@ State = frozenset[Atom]
 
 SUPPORTED_REQUIREMENTS = (":strips", ":typing", ":negative-preconditions")
 ROOT_TYPE = "object"
+
+CONTAINMENT = ("on", "in")    # predicates (object, container) a capacity counts
 
 SwitchKind = Literal["grasp", "place", "drop", "grasp_knob", "open_drawer", "close_drawer"]
 
@@ -426,6 +431,8 @@ class Problem:
     goal_pos: frozenset[Atom]
     goal_neg: frozenset[Atom]
     source: str
+    # container -> the most objects on or in it at once: a resource limit outside STRIPS, kept by the grounding
+    capacities: Mapping[str, int] = field(default_factory=dict)
 
     def is_goal(self, state: State) -> bool:
         return self.goal_pos <= state and self.goal_neg.isdisjoint(state)
@@ -475,6 +482,27 @@ def parse_problem(text: str, domain: Domain, source: str = "<problem>") -> Probl
 
 def load_problem(path: str | Path, domain: Domain) -> Problem:
     return parse_problem(_read_file(path, "problem"), domain, str(path))
+
+
+def with_capacities(problem: Problem, capacities: Mapping[str, int]) -> Problem:
+    """The problem with container capacities (e.g. World.capacity of its trays and drawers)."""
+    for name, capacity in capacities.items():
+        if name not in problem.objects:
+            raise ConfigError(f"problem '{problem.name}' ({problem.source}): capacity given for {name!r}, which is "
+                              f"not one of its objects")
+        if isinstance(capacity, bool) or not isinstance(capacity, int) or capacity < 1:
+            raise ConfigError(f"problem '{problem.name}': capacity of {name!r} must be an integer >= 1, got "
+                              f"{capacity!r}")
+    for name, count in Counter(atom[2] for atom in problem.goal_pos if atom[0] in CONTAINMENT).items():
+        if count > capacities.get(name, count):
+            raise ConfigError(f"problem '{problem.name}' ({problem.source}): the goal puts {count} objects into "
+                              f"{name!r}, whose capacity is {capacities[name]}")
+    return dataclasses.replace(problem, capacities=dict(capacities))
+
+
+def contents(state: State, container: str) -> int:
+    """How many objects are on or in `container` in `state`."""
+    return sum(1 for atom in state if atom[0] in CONTAINMENT and len(atom) == 3 and atom[2] == container)
 
 
 # ----------------------------------------------------------------------------------------------- world input
@@ -580,15 +608,21 @@ class GroundAction:
     add: frozenset[Atom]
     delete: frozenset[Atom]
     switch: Switch
+    capacity: int | None = None      # of the container this action puts an object into, if it has one
 
     def applicable(self, state: State) -> bool:
-        return self.pre_pos <= state and self.pre_neg.isdisjoint(state)
+        return self.pre_pos <= state and self.pre_neg.isdisjoint(state) and not self._container_full(state)
+
+    def _container_full(self, state: State) -> bool:
+        return self.capacity is not None and contents(state, self.switch.target) >= self.capacity
 
     def apply(self, state: State) -> State:
         if not self.applicable(state):
             missing = sorted(self.pre_pos - state)
             forbidden = sorted(self.pre_neg & state)
-            raise QueryError(f"action {self} is not applicable: missing {missing}, forbidden but true {forbidden}")
+            full = f", and {self.switch.target} is full ({self.capacity} objects)" if self._container_full(state) else ""
+            raise QueryError(f"action {self} is not applicable: missing {missing}, forbidden but true {forbidden}"
+                             f"{full}")
         # STRIPS: deletes first, so an atom both deleted and added stays true.
         return (state - self.delete) | self.add
 
@@ -620,6 +654,9 @@ def ground_actions(problem: Problem) -> tuple[GroundAction, ...]:
 
             switch = Switch(rule.kind, args[rule.object_parameter],
                             None if rule.target_parameter is None else args[rule.target_parameter])
+            add = bind(schema.add)
+            fills = any(atom[0] in CONTAINMENT and atom[2] == switch.target for atom in add if len(atom) == 3)
             grounded.append(GroundAction(schema.name, tuple(args), bind(schema.pre_pos), bind(schema.pre_neg),
-                                         bind(schema.add), bind(schema.delete), switch))
+                                         add, bind(schema.delete), switch,
+                                         problem.capacities.get(switch.target) if fills else None))
     return tuple(grounded)

@@ -135,27 +135,41 @@ class WholeBodyIk:
         return q, error
 
     def solve(self, x0: np.ndarray, rng: np.random.Generator, q_hint: np.ndarray | None = None) -> IkResult:
+        return self.solve_placements(x0, rng, q_hint, count=1)[0]
+
+    def solve_placements(self, x0: np.ndarray, rng: np.random.Generator, q_hint: np.ndarray | None = None,
+                         count: int = 1, min_separation: float = 0.0) -> list[IkResult]:
+        """Up to `count` valid solutions whose bases lie at least `min_separation` (m) apart, the hint's first; a
+        single failed IkResult saying why when there is none. One point reached from several sides lets a path
+        query choose the side its path is shortest from."""
         x0 = np.asarray(x0, float)
         if x0.shape != (3,) or not np.all(np.isfinite(x0)):
-            return IkResult(None, math.inf, None, f"target {x0.tolist()} is not a finite 3-D point")
+            return [IkResult(None, math.inf, None, f"target {x0.tolist()} is not a finite 3-D point")]
         obstacle = self.point_in_obstacle(x0)
         if obstacle is not None:       # g_prec(x0) > 0: Eq. 2's precondition, no optimisation
-            return IkResult(None, math.inf, None, f"target {np.round(x0, 3).tolist()} is inside obstacle '{obstacle}'")
+            return [IkResult(None, math.inf, None, f"target {np.round(x0, 3).tolist()} is inside obstacle '{obstacle}'")]
+        found: list[IkResult] = []
         colliding = converged_any = False
         for seed in self.seeds(x0, rng, q_hint):
             q, error = self.descend(seed, x0)
             if error > self.params.position_tolerance:
                 continue
             converged_any = True
+            if any(np.linalg.norm(q[:2] - other.q[:2]) < min_separation for other in found):
+                continue
             if self.checker.in_collision(q):
                 colliding = True
                 continue
             q[self.robot.continuous] = (q[self.robot.continuous] + np.pi) % (2 * np.pi) - np.pi
-            return IkResult(q, self.node_cost(q, x0), self.robot.ee_position(q), "")
+            found.append(IkResult(q, self.node_cost(q, x0), self.robot.ee_position(q), ""))
+            if len(found) == count:
+                break
+        if found:
+            return found
         if colliding:
             reason = f"target {np.round(x0, 3).tolist()}: every IK solution collides"
         elif not converged_any:
             reason = f"target {np.round(x0, 3).tolist()} is out of reach (IK did not converge)"
         else:
             reason = f"target {np.round(x0, 3).tolist()}: no valid IK solution"
-        return IkResult(None, math.inf, None, reason)
+        return [IkResult(None, math.inf, None, reason)]

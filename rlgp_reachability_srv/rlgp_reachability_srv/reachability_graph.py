@@ -61,6 +61,11 @@ class GraphParams:
     max_sample_attempts: int = 20000
     seed: int = 0
     library_resolution: float = 1e-3
+    # A query end point gets IK nodes at up to this many base placements, this far apart (m), and a path may end at
+    # any of them: one arbitrary placement can put the base on the far side of a table and price every move to the
+    # point around it.
+    endpoint_placements: int = 4
+    endpoint_separation: float = 0.3
 
     def __post_init__(self) -> None:
         self.validate()
@@ -100,6 +105,8 @@ class GraphParams:
                               f"n_nodes ({self.n_nodes})")
         integer("seed", 0)
         real("library_resolution", 0.0, math.inf, low_open=True, high_open=True)
+        integer("endpoint_placements", 1)
+        real("endpoint_separation", 0.0, math.inf, low_open=False, high_open=True)
 
     @classmethod
     def from_mapping(cls, values: Mapping[str, Any], source: str) -> GraphParams:
@@ -132,6 +139,11 @@ class GraphGeometry(Protocol):
     def solve_ik(self, x: np.ndarray, rng: np.random.Generator,
                  q_hint: np.ndarray | None = None) -> IkSolution | None:
         """Eq. 2 with its precondition: None if x is in an obstacle, IK fails, or the result collides."""
+
+    def solve_ik_placements(self, x: np.ndarray, rng: np.random.Generator, count: int, min_separation: float,
+                            q_hint: np.ndarray | None = None) -> list[IkSolution]:
+        """Up to count solutions of Eq. 2 whose base placements lie min_separation apart, the hint's first;
+        empty when there is none."""
 
     def edge_free(self, q1: np.ndarray, q2: np.ndarray, steps: int) -> bool:
         """True if the C-space interpolation q1 -> q2 is collision-free at all steps + 1 points."""
@@ -374,68 +386,80 @@ class ReachabilityGraph:
     def _plan(self, start_point: np.ndarray, goal_point: np.ndarray) -> PathResult:
         p = self.params
         if self.library.point_key(start_point) == self.library.point_key(goal_point):
-            node = self._node_at(start_point)
-            if node is not None:
-                return self._path_result([node])
-            solution = self._solve_endpoint(start_point, "start")
+            nodes = self._nodes_at(start_point)
+            if nodes:
+                return self._path_result([nodes[0]])
+            solution = self._solve_endpoint(start_point, "start")[0]
             return PathResult(0.0, solution.q[None, :], (-1,), solution.x[None, :])  # -1: not a graph node
-        start = self._attach_endpoint(start_point, "start")
-        goal = self._attach_endpoint(goal_point, "goal")
-        ends = {start: "start", goal: "goal"}
+        ends = {"start": self._attach_endpoint(start_point, "start"),
+                "goal": self._attach_endpoint(goal_point, "goal")}
         for _ in range(p.max_replans):
-            path = self._shortest_path(start, goal)
+            path = self._shortest_path(ends["start"], ends["goal"])
             if path is None:
-                self._bridge(start, goal)
+                self._bridge(ends["start"][0], ends["goal"][0])
                 continue
             stranded = self._verify_path(path)
             if stranded is None:
                 return self._path_result(path)
             for node in stranded:
-                if node in ends:
-                    if not self._enhance_around(node, target=None):
-                        raise QueryError(
-                            f"{ends[node]} point {self._s.x[node].tolist()}: all its edges collide and enhancement "
-                            f"({p.enhance_rounds} rounds x {p.enhance_samples} samples) found no connection")
-                else:
+                name = next((name for name, nodes in ends.items() if node in nodes), None)
+                if name is None:
                     self._replace_isolated(node)
+                elif not self._enhance_around(node, target=None):
+                    if len(ends[name]) == 1:
+                        raise QueryError(
+                            f"{name} point {self._s.x[node].tolist()}: all its edges collide and enhancement "
+                            f"({p.enhance_rounds} rounds x {p.enhance_samples} samples) found no connection")
+                    ends[name] = [other for other in ends[name] if other != node]   # other placements remain
+                    self._drop_node(node)
         raise QueryError(f"no collision-free path from start {start_point.tolist()} to goal {goal_point.tolist()} "
                          f"after max_replans={p.max_replans} replans")
 
-    def _solve_endpoint(self, point: np.ndarray, name: str) -> IkSolution:
+    def _solve_endpoint(self, point: np.ndarray, name: str) -> list[IkSolution]:
+        p = self.params
         hint = self._nearest_configuration(point)
-        solution = self.geometry.solve_ik(point, self._rng, q_hint=hint)
+        solutions = self.geometry.solve_ik_placements(point, self._rng, p.endpoint_placements,
+                                                      p.endpoint_separation, q_hint=hint)
         # A local IK can fail from the neighbour's configuration yet succeed from its own starts; a point reachable
         # from a narrow side only (over a table) may need more base placements than one round tries. An endpoint
         # wrongly declared unreachable makes the search prune every plan through it, so failure costs more rounds.
         for _ in range(ENDPOINT_IK_ROUNDS):
-            if solution is not None:
+            if solutions:
                 break
-            solution = self.geometry.solve_ik(point, self._rng, q_hint=None)
-        if solution is None:
+            solutions = self.geometry.solve_ik_placements(point, self._rng, p.endpoint_placements,
+                                                          p.endpoint_separation, q_hint=None)
+        if not solutions:
             raise QueryError(f"{name} point {point.tolist()}: unreachable (IK of Eq. 2 found no collision-free "
                              "configuration reaching it)")
-        return solution
+        return solutions
 
-    def _attach_endpoint(self, point: np.ndarray, name: str) -> int:
-        """An existing node at the point, else a new IK node with collision-checked edges (enhanced if needed)."""
-        existing = self._node_at(point)
-        if existing is not None:
+    def _attach_endpoint(self, point: np.ndarray, name: str) -> list[int]:
+        """The nodes at the point (one per base placement), else new IK nodes with collision-checked edges
+        (enhanced if needed); a placement that cannot connect is dropped while another one can."""
+        existing = self._nodes_at(point)
+        if existing:
             return existing
-        solution = self._solve_endpoint(point, name)
-        neighbours = self._nearest_alive(solution.x, self.params.k)
-        node = self._add_node(solution)
-        for other in neighbours:  # nearest first
-            if self._edge_free(node, other):
-                self._add_edge(node, other, checked=True)
-                if len(self._s.adjacency[node]) == self.params.attach_edges:
-                    break
-        if not self._s.adjacency[node] and not self._enhance_around(node, target=None):
-            p = self.params
-            raise QueryError(
-                f"{name} point {point.tolist()}: cannot connect to the graph: the edges to its {len(neighbours)} "
-                f"nearest nodes collide and enhancement ({p.enhance_rounds} rounds x {p.enhance_samples} samples, "
-                f"sigma {p.enhance_sigma} m) found no collision-free connection")
-        return node
+        p = self.params
+        attached: list[int] = []
+        failure = ""
+        for solution in self._solve_endpoint(point, name):
+            neighbours = self._nearest_alive(solution.x, p.k)
+            node = self._add_node(solution)
+            for other in neighbours:  # nearest first
+                if self._edge_free(node, other):
+                    self._add_edge(node, other, checked=True)
+                    if len(self._s.adjacency[node]) == p.attach_edges:
+                        break
+            if self._s.adjacency[node] or self._enhance_around(node, target=None):
+                attached.append(node)
+                continue
+            self._drop_node(node)
+            failure = (f"{name} point {point.tolist()}: cannot connect to the graph: the edges to its "
+                       f"{len(neighbours)} nearest nodes collide and enhancement ({p.enhance_rounds} rounds x "
+                       f"{p.enhance_samples} samples, sigma {p.enhance_sigma} m) found no collision-free connection")
+        if not attached:
+            raise QueryError(failure)
+        return attached
 
     def _bridge(self, start: int, goal: int) -> None:
         """Start and goal are in different components (removed edges split the graph): reconnect them.
@@ -473,27 +497,32 @@ class ReachabilityGraph:
                     break
         return pairs
 
-    def _shortest_path(self, start: int, goal: int) -> list[int] | None:
-        """Shortest path over the non-removed edges (checked or lazy); None if goal is unreachable.
+    def _shortest_path(self, starts: list[int], goals: list[int]) -> list[int] | None:
+        """Shortest path from any start node to any goal node over the non-removed edges (checked or lazy); None
+        if no goal is reachable. All starts lie at one point, and so do all goals (one node per base placement).
 
-        Dijkstra's answer, found faster by A* with h(n) = w_x |x_n - x_goal| + w_c (c_n + c_goal):
+        Dijkstra's answer, found faster by A* with h(n) = w_x |x_n - x_goal| + w_c (c_n + min c_goal):
         every edge costs at least w_x |x1 - x2| + w_c (c1 + c2), so h is consistent and the search
         returns a shortest path, exploring only nodes that could lie on one.
         """
         s, p = self._s, self.params
         ids, points = self._alive_points()
         remaining = np.zeros(len(s.x))
-        remaining[ids] = p.w_x * np.linalg.norm(points - s.x[goal], axis=1) \
-            + p.w_c * (np.asarray(s.c)[ids] + s.c[goal])
-        remaining[goal] = 0.0
+        remaining[ids] = p.w_x * np.linalg.norm(points - s.x[goals[0]], axis=1) \
+            + p.w_c * (np.asarray(s.c)[ids] + min(s.c[g] for g in goals))
+        remaining[goals] = 0.0
         h = remaining.tolist()
-        distance = {start: 0.0}
+        goal_set = set(goals)
+        distance = {start: 0.0 for start in starts}
         previous: dict[int, int] = {}
         done: set[int] = set()
-        heap = [(h[start], start)]
+        heap = [(h[start], start) for start in starts]
+        heapq.heapify(heap)
+        reached = None
         while heap:
             _, u = heapq.heappop(heap)
-            if u == goal:
+            if u in goal_set:
+                reached = u
                 break
             if u in done:
                 continue
@@ -505,10 +534,10 @@ class ReachabilityGraph:
                     distance[v] = candidate
                     previous[v] = u
                     heapq.heappush(heap, (candidate + h[v], v))
-        if goal not in distance:
+        if reached is None:
             return None
-        path = [goal]
-        while path[-1] != start:
+        path = [reached]
+        while path[-1] in previous:
             path.append(previous[path[-1]])
         return path[::-1]
 
@@ -815,6 +844,10 @@ class ReachabilityGraph:
         self._alive_cache = None
         return len(s.x) - 1
 
+    def _drop_node(self, node: int) -> None:
+        self._kill_node(node)
+        self._s.dropped_nodes += 1
+
     def _kill_node(self, node: int) -> None:
         for other in list(self._s.adjacency[node]):
             self._remove_edge(node, other)
@@ -886,12 +919,12 @@ class ReachabilityGraph:
     def _ref_q(self, ref: int, staged: list[IkSolution]) -> np.ndarray:
         return self._s.q[ref] if ref >= 0 else staged[~ref].q
 
-    def _node_at(self, point: np.ndarray) -> int | None:
-        """An alive node within library_resolution of point: a repeated query end reuses its node."""
-        nearest = self._nearest_alive(point, 1)
-        if nearest and np.linalg.norm(self._s.x[nearest[0]] - point) <= self.params.library_resolution:
-            return nearest[0]
-        return None
+    def _nodes_at(self, point: np.ndarray) -> list[int]:
+        """The alive nodes within library_resolution of point: a repeated query end reuses its placements."""
+        ids, points = self._alive_points()
+        if len(ids) == 0:
+            return []
+        return [int(i) for i in ids[np.linalg.norm(points - point, axis=1) <= self.params.library_resolution]]
 
     def _nearest_configuration(self, point: np.ndarray) -> np.ndarray | None:
         nearest = self._nearest_alive(point, 1)

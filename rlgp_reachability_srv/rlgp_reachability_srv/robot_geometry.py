@@ -43,6 +43,11 @@ class RobotGraphGeometry:
             return None
         return IkSolution(q=result.q, cost=result.cost, x=result.x)
 
+    def solve_ik_placements(self, x: np.ndarray, rng: np.random.Generator, count: int, min_separation: float,
+                            q_hint: np.ndarray | None = None) -> list[IkSolution]:
+        return [IkSolution(q=result.q, cost=result.cost, x=result.x)
+                for result in self.ik.solve_placements(x, rng, q_hint, count, min_separation) if result.ok]
+
     def explain_ik_failure(self, x: np.ndarray, rng: np.random.Generator) -> str:
         return self.ik.solve(x, rng).reason
 

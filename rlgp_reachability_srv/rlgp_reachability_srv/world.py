@@ -20,19 +20,24 @@ Scene file (every field required unless marked optional; names: letters, digits,
     bodies:                                          # pose: {xyz: [3], rpy: [3]}; colour: a PALETTE name
       - {name, kind: table, pose, size: [sx, sy, top height], top_thickness, leg_size (top overhang), colour}
       - {name, kind: wall, pose, size: [sx, sy, sz], colour}
-      - {name, kind: tray, pose, size: [sx, sy, rim height], wall_thickness, colour}
+      - {name, kind: tray, pose, size: [sx, sy, rim height], wall_thickness, colour, capacity (optional)}
       - {name, kind: object, shape: box, pose, size: [sx, sy, sz], colour}
       - {name, kind: object, shape: cylinder, pose, radius, height, colour}
       - {name, kind: cabinet, pose, steps: [{size: [3], offset: [bottom centre, cabinet frame]}], colour,
          drawer (optional): {name, size: [width, depth, height], offset: [bottom centre], axis: [horizontal],
-                             max_opening, opening, wall_thickness, colour, knob: {name, radius, length}}}
+                             max_opening, opening, wall_thickness, colour, knob: {name, radius, length},
+                             capacity (optional)}}
     goal: [[on, object, table|tray|cabinet], [in, object, drawer], [closed, drawer], [open, drawer]]
 A cabinet builds an open-front housing ("carcass_*" parts) around its drawer with DRAWER_CLEARANCE.
+capacity: the most objects a tray or drawer holds at once (an integer >= 1). Without it, a container holds as many
+as the goal puts into it, at least one: a tray is sized for the objects meant for it, and an object parked in
+another colour's tray on the way is a detour no one asked for (World.capacity).
 """
 from __future__ import annotations
 
 import copy
 import hashlib
+from collections import Counter
 import json
 import math
 import re
@@ -300,7 +305,7 @@ def _parse_body(fields: _Fields) -> dict:
     else:
         extra = {"table": ("size", "top_thickness", "leg_size"), "wall": ("size",),
                  "tray": ("size", "wall_thickness")}[kind]
-        fields.check_keys(base + extra + ("colour",))
+        fields.check_keys(base + extra + ("colour",), optional=("capacity",) if kind == "tray" else ())
     spec: dict[str, Any] = {"name": name, "kind": kind}
     if kind == "object":
         spec["shape"] = shape
@@ -313,6 +318,7 @@ def _parse_body(fields: _Fields) -> dict:
         sx, sy, sz = spec["size"] = fields.vector("size", positive=True)
         spec["wall_thickness"] = _parse_thickness(fields, "wall_thickness", min(sx / 2, sy / 2, sz),
                                                   "min(size[0]/2, size[1]/2, size[2])")
+        _parse_capacity(fields, spec)
     elif kind == "wall" or (kind == "object" and spec["shape"] == "box"):
         spec["size"] = fields.vector("size", positive=True)
     elif kind == "object":
@@ -331,7 +337,7 @@ def _parse_body(fields: _Fields) -> dict:
 
 def _parse_drawer(fields: _Fields) -> dict:
     fields.check_keys(("name", "size", "offset", "axis", "max_opening", "opening", "wall_thickness",
-                       "colour", "knob"))
+                       "colour", "knob"), optional=("capacity",))
     spec: dict[str, Any] = {"name": fields.name()}
     width, depth, height = spec["size"] = fields.vector("size", positive=True)
     spec["offset"] = fields.vector("offset")
@@ -352,7 +358,18 @@ def _parse_drawer(fields: _Fields) -> dict:
     knob.check_keys(("name", "radius", "length"))
     spec["knob"] = {"name": knob.name(), "radius": knob.number("radius", positive=True),
                     "length": knob.number("length", positive=True)}
+    _parse_capacity(fields, spec)
     return spec
+
+
+def _parse_capacity(fields: _Fields, spec: dict) -> None:
+    """The optional capacity goes into the spec only when given, so worlds without one keep their fingerprint."""
+    if "capacity" not in fields.data:
+        return
+    value = fields.data["capacity"]
+    if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+        raise fields.fail("capacity", f"expected an integer >= 1 (objects held at once), got {value!r}")
+    spec["capacity"] = value
 
 
 def _owned_fields(entry: Any, source: str, what: str, index: int) -> _Fields:
@@ -444,6 +461,14 @@ def _check_goal(spec: dict, source: str) -> None:
             if kinds[argument] not in kinds_allowed:
                 raise _config_error(source, owner, "goal", f"body {argument!r} is a {kinds[argument]}, "
                                                            f"expected one of {', '.join(kinds_allowed)}")
+    containers = {body["name"]: body for body in spec["bodies"]}
+    containers.update({body["drawer"]["name"]: body["drawer"] for body in spec["bodies"] if "drawer" in body})
+    wanted = Counter(fact[2] for fact in spec["goal"] if fact[0] in ("on", "in"))
+    for name, count in sorted(wanted.items()):
+        capacity = containers[name].get("capacity")
+        if capacity is not None and count > capacity:
+            raise _config_error(source, "", "goal", f"puts {count} objects into {name!r}, whose capacity is "
+                                                         f"{capacity}; raise its capacity or change the goal")
 
 
 # ----------------------------------------------------------------------------- geometry construction
@@ -626,6 +651,21 @@ class World:
 
     def tables(self) -> list[Body]:
         return [body for body in self.bodies.values() if body.kind == "table"]
+
+    def capacity(self, name: str) -> int | None:
+        """The most objects tray or drawer `name` holds at once: its file's capacity, else as many as the goal puts
+        into it (at least one); None for tables and cabinets, which hold any number."""
+        if name in self.drawers:
+            entry = next(body["drawer"] for body in self.spec["bodies"] if body.get("drawer", {}).get("name") == name)
+        elif name in self.bodies and self.bodies[name].kind == "tray":
+            entry = next(body for body in self.spec["bodies"] if body["name"] == name)
+        elif name in self.bodies:
+            return None
+        else:
+            raise QueryError(f"world '{self.name}': no body or drawer {name!r}")
+        if "capacity" in entry:
+            return int(entry["capacity"])
+        return max(1, sum(1 for fact in self.goal if fact[0] in ("on", "in") and fact[2] == name))
 
     def _excluded_mask(self, include_objects: bool, exclude: Iterable[str]) -> np.ndarray:
         exclude = set(exclude)
