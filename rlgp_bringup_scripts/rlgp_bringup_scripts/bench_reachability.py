@@ -1,8 +1,8 @@
 """Reachability-graph benchmark (issue: build <= 2 s for 200 nodes, uncached query <= 50 ms, library hit <= 2 ms).
 
-Prints medians over repeated runs on this machine, and the baseline measured in the same run: IPOPT solving the same
+Prints medians over repeated runs on this machine, and baselines measured in the same run: IPOPT solving the same
 position IK (Eq. 2 without the collision term) through CasADi, against the projected Levenberg-Marquardt solver the
-graph uses. `--dds` also times the library hit as a service round trip between two processes over DDS.
+graph uses; and uncached queries whose end points get one IK solution each, against the default base placements. `--dds` also times the library hit as a service round trip between two processes over DDS.
 """
 from __future__ import annotations
 
@@ -28,11 +28,12 @@ def median_ms(samples: list[float]) -> str:
     return f"{statistics.median(samples) * 1000:8.2f} ms (median of {len(samples)})"
 
 
-def bench_build(robot, world, builds: int, nodes: int) -> tuple[list[float], ReachabilityGraph]:
+def bench_build(robot, world, builds: int, nodes: int, first_seed: int = 0,
+                **params) -> tuple[list[float], ReachabilityGraph]:
     times, graph = [], None
-    for seed in range(builds):
+    for seed in range(first_seed, first_seed + builds):
         geometry = RobotGraphGeometry(robot, world)
-        graph = ReachabilityGraph(geometry, GraphParams(n_nodes=nodes, seed=seed))
+        graph = ReachabilityGraph(geometry, GraphParams(n_nodes=nodes, seed=seed, **params))
         started = time.perf_counter()
         graph.build()
         times.append(time.perf_counter() - started)
@@ -106,6 +107,25 @@ def bench_dds(world_file: Path, robot_file: Path, calls: int) -> None:
         server.wait(timeout=20)
 
 
+def bench_queries(graph: ReachabilityGraph, pairs: list[tuple]) -> tuple[list[float], list[float], list]:
+    """Uncached query times, library-hit times of the reversed pairs, and each pair's cost (None if it failed)."""
+    uncached, hits, costs = [], [], []
+    for a, b in pairs:
+        started = time.perf_counter()
+        try:
+            costs.append(graph.query(a, b).cost)
+        except Exception as error:      # a failed query counts, and is reported, but has no time
+            costs.append(None)
+            print(f"  query failed: {error}")
+            continue
+        uncached.append(time.perf_counter() - started)
+        started = time.perf_counter()
+        graph.query(b, a)
+        hits.append(time.perf_counter() - started)
+    print(f"  {len(uncached)}/{len(pairs)} queries answered")
+    return uncached, hits, costs
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--world", default=str(config_dir() / "worlds" / "sorting.yaml"))
@@ -125,22 +145,18 @@ def main(argv: list[str] | None = None) -> int:
           f"attempts {stats.build.attempts}, rejections {dict(stats.build.rejections)}")
 
     pairs = query_points(graph.geometry, args.queries, seed=123)
-    uncached, hits, failures = [], [], 0
-    for a, b in pairs:
-        started = time.perf_counter()
-        try:
-            graph.query(a, b)
-        except Exception as error:      # a failed query counts, and is reported, but has no time
-            failures += 1
-            print(f"  query failed: {error}")
-            continue
-        uncached.append(time.perf_counter() - started)
-        started = time.perf_counter()
-        graph.query(b, a)
-        hits.append(time.perf_counter() - started)
-    print(f"uncached query: {median_ms(uncached)}  (target <= 50 ms); failed {failures}/{len(pairs)}")
+    _, single = bench_build(robot, world, 1, args.nodes, args.builds - 1, endpoint_placements=1)
+    uncached, hits, costs = bench_queries(graph, pairs)
+    print(f"uncached query, {graph.params.endpoint_placements} base placements per end point: {median_ms(uncached)}  "
+          f"(target <= 50 ms)")
     print(f"library hit in-process (reversed pair): {median_ms(hits)}  (target <= 2 ms)")
     print(f"after the queries: {graph.stats()}")
+    single_uncached, _, single_costs = bench_queries(single, pairs)
+    print(f"uncached query, 1 placement per end point (baseline): {median_ms(single_uncached)}; ratio "
+          f"{statistics.median(uncached) / statistics.median(single_uncached):.2f}x")
+    both = [(c, s) for c, s in zip(costs, single_costs) if c is not None and s is not None]
+    print(f"  median query cost with placements / with one: {statistics.median(c / s for c, s in both):.3f} "
+          f"over {len(both)} pairs answered by both")
     bench_ik(robot, world, 50)
     if args.dds:
         bench_dds(Path(args.world), Path(args.robot), 50)

@@ -405,13 +405,13 @@ class ReachabilityGraph:
                 name = next((name for name, nodes in ends.items() if node in nodes), None)
                 if name is None:
                     self._replace_isolated(node)
-                elif not self._enhance_around(node, target=None):
-                    if len(ends[name]) == 1:
-                        raise QueryError(
-                            f"{name} point {self._s.x[node].tolist()}: all its edges collide and enhancement "
-                            f"({p.enhance_rounds} rounds x {p.enhance_samples} samples) found no connection")
-                    ends[name] = [other for other in ends[name] if other != node]   # other placements remain
+                elif len(ends[name]) > 1:       # other placements of that end remain: not worth an enhancement
+                    ends[name] = [other for other in ends[name] if other != node]
                     self._drop_node(node)
+                elif not self._enhance_around(node, target=None):
+                    raise QueryError(
+                        f"{name} point {self._s.x[node].tolist()}: all its edges collide and enhancement "
+                        f"({p.enhance_rounds} rounds x {p.enhance_samples} samples) found no connection")
         raise QueryError(f"no collision-free path from start {start_point.tolist()} to goal {goal_point.tolist()} "
                          f"after max_replans={p.max_replans} replans")
 
@@ -434,8 +434,9 @@ class ReachabilityGraph:
         return solutions
 
     def _attach_endpoint(self, point: np.ndarray, name: str) -> list[int]:
-        """The nodes at the point (one per base placement), else new IK nodes with collision-checked edges
-        (enhanced if needed); a placement that cannot connect is dropped while another one can."""
+        """The nodes at the point (one per base placement), else new IK nodes: the first placement that connects
+        by collision-checked edges (enhanced if needed), the others by lazy k-nearest edges, checked only if a
+        path uses them (a placement left without edges is then dropped)."""
         existing = self._nodes_at(point)
         if existing:
             return existing
@@ -445,6 +446,11 @@ class ReachabilityGraph:
         for solution in self._solve_endpoint(point, name):
             neighbours = self._nearest_alive(solution.x, p.k)
             node = self._add_node(solution)
+            if attached:
+                for other in neighbours:
+                    self._add_edge(node, other, checked=False)
+                attached.append(node)
+                continue
             for other in neighbours:  # nearest first
                 if self._edge_free(node, other):
                     self._add_edge(node, other, checked=True)
