@@ -11,7 +11,7 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 from rlgp_planner.execution import (ARM_JOINTS, BASE_JOINTS, GRIPPER_JOINT, ExecutionMonitor, FeedbackCache,
-                                    JointGroups, MonitorSettings, RobotState, Status, Tolerances,
+                                    JointGroups, MonitorSettings, RobotState, StartSpeeds, Status, Tolerances,
                                     build_execution_plan, hold_state, split_plan, tracking_errors, wrap_angle,
                                     yaw_from_quaternion)
 from rlgp_reachability_srv.errors import ConfigError, QueryError
@@ -204,12 +204,37 @@ def test_a_plan_starting_later_starts_from_the_measured_state_with_the_nearest_y
     rows[:, 2] += 2 * math.pi                   # the plan's yaw branch is one turn up
     plan = build_execution_plan(NAMES, times + 1.0, rows)
     measured = RobotState(np.array([0.05, -0.02, -0.1]), np.full(5, 0.01), 0.9)
-    started = plan.starting_from(measured)
+    started = plan.starting_from(measured, Tolerances(), StartSpeeds())
     np.testing.assert_array_equal(started.times, np.concatenate([[0.0], times + 1.0]))
     np.testing.assert_allclose(started.positions[0], [0.05, -0.02, 2 * math.pi - 0.1, *np.full(5, 0.01), 0.9])
-    assert plan.starting_from(measured).positions[1:] == pytest.approx(rows)
+    assert started.positions[1:] == pytest.approx(rows)
     at_zero = build_execution_plan(NAMES, times, rows)
-    assert at_zero.starting_from(measured) is at_zero
+    assert at_zero.starting_from(measured, Tolerances(), StartSpeeds()) is at_zero
+
+
+@pytest.mark.parametrize("first_time", [0.0, 2.0])
+def test_a_plan_whose_first_point_is_far_from_the_robot_is_refused_whatever_its_time(first_time):
+    """The first point 1.5 m from the measured base: refused at t = 0 and, as it once was not, 2 s later too (the
+    executor put the measured state at t = 0 and the base drove 1.5 m in 2 s, 3.75 x its 0.2 m/s limit)."""
+    times, rows = straight_plan()
+    rows[:, 0] += 1.5
+    plan = build_execution_plan(NAMES, times + first_time, rows)
+    measured = RobotState(np.zeros(3), np.zeros(5), 0.0)
+    with pytest.raises(QueryError, match=r"not at the plan's start.*base position error 1\.500 m > max_base_error"):
+        plan.starting_from(measured, Tolerances(), StartSpeeds())
+
+
+def test_the_move_to_a_later_first_point_keeps_the_start_speeds():
+    """0.1 m and 0.2 rad of arm away, the first point 0.1 s after the start: the plan is delayed so that the base
+    needs 0.1 / 0.2 = 0.5 s and the arm 0.2 / 0.15 = 1.33 s; every later point keeps its spacing."""
+    times, rows = straight_plan()
+    plan = build_execution_plan(NAMES, times + 0.1, rows)
+    measured = RobotState(np.array([rows[0, 0] - 0.1, rows[0, 1], rows[0, 2]]), rows[0, 3:8] + [0.2, 0, 0, 0, 0], 0.0)
+    started = plan.starting_from(measured, Tolerances(), StartSpeeds())
+    assert started.times[1] == pytest.approx(0.2 / 0.15)
+    np.testing.assert_allclose(np.diff(started.times[1:]), np.diff(times))
+    implied = np.abs(started.positions[1] - started.positions[0]) / started.times[1]
+    assert implied[0] <= 0.2 + 1e-9 and np.all(implied[3:8] <= 0.15 + 1e-9)
 
 
 def test_hold_keeps_the_measured_pose_near_the_commanded_yaw_and_the_gripper_command():

@@ -473,6 +473,21 @@ def test_malformed_plans_get_messages_and_the_node_keeps_serving(echo, bench):
     assert outcome.status == GoalStatus.STATUS_SUCCEEDED and outcome.result.success, outcome.result.message
 
 
+def test_a_plan_starting_far_from_the_robot_is_refused_even_when_its_first_point_comes_later(echo, bench):
+    """The first point 1.5 m from the measured base at time_from_start 2 s: refused before anything is sent (it was
+    accepted once, and the base was commanded to 0.75 m/s, its limit 0.2 m/s, until the tracking abort)."""
+    start = bench.state()
+    far = start.copy()
+    far[0] += 1.5
+    times, rows = linear_plan(far, {"arm_lift_joint": 0.05}, 1.0, steps=4)
+    outcome = bench.execute(plan_message(times + 2.0, rows))
+    assert outcome.status == GoalStatus.STATUS_ABORTED and not outcome.result.success
+    assert outcome.result.message.startswith("rejected plan: the robot is not at the plan's start"), \
+        outcome.result.message
+    assert "base position error 1.500 m" in outcome.result.message
+    np.testing.assert_allclose(bench.state()[:2], start[:2], atol=0.01)
+
+
 def test_a_frozen_arm_joint_aborts_on_tracking_error_and_holds(echo, bench):
     start = bench.state()
     times, rows = linear_plan(start, {"odom_x": -0.2, "arm_flex_joint": -0.8}, 2.0)

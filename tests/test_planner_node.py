@@ -32,7 +32,7 @@ from rlgp_planner.ros_commander import PlannerCommander  # noqa: E402
 from rlgp_planner.lgp import problem_for_world  # noqa: E402
 from rlgp_planner.pddl_model import ground_actions, load_domain  # noqa: E402
 from rlgp_planner.ros_reachability_client import RosReachabilityClient  # noqa: E402
-from rlgp_reachability_srv.errors import QueryError  # noqa: E402
+from rlgp_reachability_srv.errors import QueryError, ServiceUnavailable  # noqa: E402
 from rlgp_reachability_srv.world import load_world  # noqa: E402
 from rlgp_reachability_srv.ros_node_runner import CallbackPool  # noqa: E402
 
@@ -163,7 +163,7 @@ def test_the_client_answers_heuristic_batches_and_waypoints_of_the_service(reach
     assert client.graph_stats().robot == "hsrb"
     absent = RosReachabilityClient(node, prefix="/no_such_service", timeout=0.5)
     started = time.monotonic()
-    with pytest.raises(QueryError, match="/no_such_service/heuristic_cost_batch is not available"):
+    with pytest.raises(ServiceUnavailable, match="/no_such_service/heuristic_cost_batch is not available"):
         absent.heuristic_costs([(a, b)])
     assert time.monotonic() - started < 5.0
 
@@ -316,3 +316,78 @@ def test_ctrl_c_in_the_middle_of_a_plan_stops_the_planner_cleanly():
             process.kill()
             process.communicate()
         commander.destroy()
+
+
+def test_a_reachability_service_lost_mid_plan_fails_the_goal_saying_so_and_a_restarted_one_is_used(tmp_path):
+    """The service is killed once the planner is past its symbolic search: the goal fails at the next call (the
+    waypoints) with a message that names the lost service, instead of waiting out service_timeout (set to 120 s
+    here, the planner once noticed only then), and the planner is not left degraded to planning without the graph
+    (a lost service once read as 'unreachable', and level 3 went on from straight lines). A service started again
+    under the same name serves the next goal. A frozen service (SIGSTOP) lapses the same way."""
+    namespace = "/service_loss_test"
+    service_args = [f"robot_config:={ROBOT}", f"world_file:={WORLD}", f"cache_dir:={tmp_path}"]
+    logs = []
+
+    def start(module: str, *parameters: str) -> subprocess.Popen:
+        log = tmp_path / f"{module.rsplit('.', 1)[-1]}_{len(logs)}.log"
+        logs.append(log)
+        arguments = [item for parameter in parameters for item in ("-p", parameter)]
+        with log.open("w") as output:   # a file, not a pipe: nobody reads it before the end
+            return subprocess.Popen([sys.executable, "-m", module, "--ros-args", "-r", f"__ns:={namespace}",
+                                     *arguments], env=node_env(), stdout=output, stderr=subprocess.STDOUT)
+
+    def start_service() -> subprocess.Popen:
+        process = start("rlgp_reachability_srv.service_node", *service_args)
+        deadline = time.monotonic() + 120.0
+        while "reachability service ready" not in logs[-1].read_text() and time.monotonic() < deadline:
+            assert process.poll() is None, logs[-1].read_text()
+            time.sleep(0.1)
+        return process
+
+    def outputs() -> str:
+        return "\n".join(f"--- {log.name}\n{log.read_text()}" for log in logs)
+
+    service = start_service()
+    planner = start("rlgp_planner.planner_node", f"robot_config:={ROBOT}", f"domain_file:={DOMAIN}",
+                    "service_timeout:=120.0", f"reachability_service:={namespace}/reachability_service")
+    commander = PlannerCommander("test_service_loss_commander", plan_action=f"{namespace}/planner/plan_task")
+    try:
+        assert commander.wait_until_ready(timeout=60.0)
+        commander.plan(str(WORLD), heuristic="reachability", time_budget=PLAN_BUDGET, wait=False)
+        deadline = time.monotonic() + 120.0
+        while getattr(commander.feedback(), "level", "symbolic") == "symbolic" and time.monotonic() < deadline:
+            assert not commander.is_task_complete(), commander.result()
+        service.kill()
+        service.communicate()
+        deadline = time.monotonic() + PLAN_BUDGET
+        while not commander.is_task_complete() and time.monotonic() < deadline:
+            time.sleep(0.05)
+        result = commander.result()
+        assert result is not None, f"the goal did not end after the service was killed:\n{outputs()}"
+        assert not result.success and "stopped answering" in result.message, f"{result.message}\n{outputs()}"
+        assert "reachability_service" in result.message
+
+        service = start_service()
+        deadline = time.monotonic() + 60.0     # the planner learns of the new node by discovery, a moment later
+        result = commander.plan(str(WORLD), heuristic="reachability", time_budget=NO_TIME, timeout=120.0)
+        while "stopped answering" in result.message and time.monotonic() < deadline:
+            result = commander.plan(str(WORLD), heuristic="reachability", time_budget=NO_TIME, timeout=120.0)
+        assert not result.success and "time budget" in result.message, f"{result.message}\n{outputs()}"
+
+        service.send_signal(signal.SIGSTOP)
+        try:
+            result = commander.plan(str(OTHER_WORLD), heuristic="reachability", time_budget=NO_TIME, timeout=120.0)
+        finally:
+            service.send_signal(signal.SIGCONT)
+        assert not result.success and "stopped answering" in result.message, f"{result.message}\n{outputs()}"
+        assert planner.poll() is None, f"the planner died:\n{outputs()}"
+    finally:
+        commander.destroy()
+        for process in (planner, service):
+            if process.poll() is None:
+                process.send_signal(signal.SIGINT)
+                try:
+                    process.wait(timeout=60.0)
+                except subprocess.TimeoutExpired:
+                    process.kill()
+                    process.wait()

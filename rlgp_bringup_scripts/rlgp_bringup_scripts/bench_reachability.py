@@ -2,7 +2,9 @@
 
 Prints medians over repeated runs on this machine, and baselines measured in the same run: IPOPT solving the same
 position IK (Eq. 2 without the collision term) through CasADi, against the projected Levenberg-Marquardt solver the
-graph uses; and uncached queries whose end points get one IK solution each, against the default base placements. `--dds` also times the library hit as a service round trip between two processes over DDS.
+graph uses; and uncached queries whose end points get one IK solution each, against the default base placements.
+`--loss N` times how long a client waiting on the service node takes to notice that the node was killed or frozen
+(N trials of each), against the 20 s in which DDS alone drops a killed participant. `--dds` also times the library hit as a service round trip between two processes over DDS.
 """
 from __future__ import annotations
 
@@ -126,6 +128,65 @@ def bench_queries(graph: ReachabilityGraph, pairs: list[tuple]) -> tuple[list[fl
     return uncached, hits, costs
 
 
+def _answers_within(client, seconds: float) -> bool:
+    """True once the service answers graph_stats (a new node is discovered a moment after an old one was lost)."""
+    from rlgp_reachability_srv.errors import ServiceUnavailable
+
+    deadline = time.monotonic() + seconds
+    while time.monotonic() < deadline:
+        try:
+            client.graph_stats()
+            return True
+        except ServiceUnavailable:
+            time.sleep(0.2)
+    return False
+
+
+def bench_service_loss(world_file: Path, robot_file: Path, trials: int) -> None:
+    import signal
+    import threading
+
+    import rclpy
+    from rlgp_planner.ros_reachability_client import RosReachabilityClient
+    from rlgp_reachability_srv.errors import ServiceUnavailable
+    from rlgp_reachability_srv.ros_node_runner import CallbackPool
+
+    env = dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
+    command = [sys.executable, "-m", "rlgp_reachability_srv.service_node", "--ros-args", "-r", "__ns:=/loss_bench",
+               "-p", f"robot_config:={robot_file}", "-p", f"world_file:={world_file}"]
+    rclpy.init()
+    node = rclpy.create_node("bench_service_loss")
+    executor = CallbackPool(2)
+    executor.add_node(node)
+    threading.Thread(target=executor.spin, daemon=True).start()
+    client = RosReachabilityClient(node, prefix="/loss_bench/reachability_service", timeout=60.0)
+    noticed: dict[str, list[float]] = {"SIGKILL": [], "SIGSTOP": []}
+    try:
+        for _ in range(trials):
+            for how in noticed:
+                server = subprocess.Popen(command, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+                try:
+                    if not _answers_within(client, 120.0):
+                        print("service did not come up within 120 s")
+                        return
+                    server.send_signal(getattr(signal, how))
+                    started = time.perf_counter()
+                    try:
+                        client.load_world(str(world_file), rebuild=True)
+                    except ServiceUnavailable:
+                        noticed[how].append(time.perf_counter() - started)
+                finally:
+                    server.kill()
+                    server.wait()
+        for how, times in noticed.items():
+            print(f"service loss ({how}) noticed by a waiting client: {median_ms(times)}, {len(times)}/{trials} "
+                  f"noticed (DDS alone: 20 s participant lease)")
+    finally:
+        executor.shutdown()
+        node.destroy_node()
+        rclpy.shutdown()
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--world", default=str(config_dir() / "worlds" / "sorting.yaml"))
@@ -134,6 +195,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--builds", type=int, default=5)
     parser.add_argument("--queries", type=int, default=30)
     parser.add_argument("--dds", action="store_true", help="also time the service round trip over DDS")
+    parser.add_argument("--loss", type=int, default=0, metavar="N",
+                        help="also time N times how fast a client notices a killed or frozen service node")
     args = parser.parse_args(argv)
     robot, world = load_robot(args.robot), load_world(args.world)
     print(f"machine: {os.cpu_count()} cores; world '{world.name}', robot '{robot.config.name}', N_node {args.nodes}")
@@ -160,6 +223,8 @@ def main(argv: list[str] | None = None) -> int:
     bench_ik(robot, world, 50)
     if args.dds:
         bench_dds(Path(args.world), Path(args.robot), 50)
+    if args.loss:
+        bench_service_loss(Path(args.world), Path(args.robot), args.loss)
     return 0
 
 

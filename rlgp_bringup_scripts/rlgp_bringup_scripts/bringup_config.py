@@ -209,6 +209,9 @@ NODE_KEYS: dict[str, dict[str, Key]] = {
         "settle_time": Key("double", _non_negative("s"), required=False),
         "feedback_rate": Key("double", _positive("Hz")),
         "check_gripper": Key("bool"),
+        "start_base_speed": Key("double", _positive("m/s"), required=False),
+        "start_yaw_speed": Key("double", _positive("rad/s"), required=False),
+        "start_arm_speed": Key("double", _positive("rad/s"), required=False),
         **_COMMON,
     },
     "sim_hsr": {

@@ -97,18 +97,31 @@ class ExecutionPlan:
         row = np.array([np.interp(t, self.times, column) for column in self.positions.T])
         return self.state(row)
 
-    def starting_from(self, measured: RobotState) -> ExecutionPlan:
+    def starting_from(self, measured: RobotState, tolerances: Tolerances,
+                      speeds: StartSpeeds) -> ExecutionPlan:
         """The plan as the controllers run it: when the first point lies after the start stamp, a controller moves
         there from where it is, so the measured state becomes the point at t = 0 (its yaw taken nearest the plan's
-        first yaw, so that the motion does not turn a full circle; an unmeasured gripper keeps the first command)."""
+        first yaw, so that the motion does not turn a full circle; an unmeasured gripper keeps the first command),
+        and the plan is delayed where that move would be faster than `speeds` allow.
+
+        Raises QueryError when the first point is beyond `tolerances` of the measured state, whatever its time: a
+        plan that begins elsewhere was made for another start (once accepted when its first point came 2 s after the
+        start stamp, and the base drove 1.5 m at 0.75 m/s into the tracking abort)."""
+        first = self.positions[0]
+        errors = tracking_errors(self.state(first), measured, self.groups)
+        violation = errors.violation(tolerances)
+        if violation is not None:
+            raise QueryError(f"plan: the robot is not at the plan's start (its first point, at t = "
+                             f"{self.times[0]:.2f} s): {violation}")
         if self.times[0] <= SAME_INSTANT:
             return self
-        first = self.positions[0]
         yaw = first[2] - wrap_angle(first[2] - measured.base[2])
         row = [measured.base[0], measured.base[1], yaw, *measured.arm]
         if self.has_gripper:
             row.append(first[-1] if measured.gripper is None else measured.gripper)
-        return ExecutionPlan(self.groups, np.concatenate([[0.0], self.times]),
+        needed = max(errors.base_xy / speeds.base, errors.base_yaw / speeds.yaw, errors.arm / speeds.arm)
+        delay = max(0.0, needed - float(self.times[0]))
+        return ExecutionPlan(self.groups, np.concatenate([[0.0], self.times + delay]),
                              np.vstack([np.asarray(row, float), self.positions]), self.has_gripper)
 
 
@@ -200,6 +213,22 @@ class Tolerances:
                 continue
             if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
                 raise ConfigError(f"{name} must be a positive number, got {value!r}")
+
+
+@dataclass(frozen=True)
+class StartSpeeds:
+    """Speeds of the move from the measured state to a plan's first point (HSR defaults: HSR_FACTS.md, the limits
+    Toyota's planners use; one arm speed, the slowest arm joint's, since the move is short)."""
+
+    base: float = 0.2       # m/s
+    yaw: float = 1.0        # rad/s
+    arm: float = 0.15       # rad/s or m/s
+
+    def __post_init__(self) -> None:
+        for name in ("base", "yaw", "arm"):
+            value = getattr(self, name)
+            if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
+                raise ConfigError(f"start_{name}_speed must be a positive number, got {value!r}")
 
 
 @dataclass(frozen=True)

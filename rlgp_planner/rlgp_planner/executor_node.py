@@ -32,7 +32,7 @@ from rlgp_reachability_srv.errors import ConfigError, QueryError
 from rlgp_reachability_srv.ros_node_runner import run_node
 
 from .execution import (ExecutionMonitor, ExecutionPlan, FeedbackCache, GroupTrajectory, JointGroups, MonitorSettings,
-                        RobotState, Status, Tolerances, build_execution_plan, hold_state, split_plan,
+                        RobotState, StartSpeeds, Status, Tolerances, build_execution_plan, hold_state, split_plan,
                         yaw_from_quaternion)
 
 HOLD_TIME_FROM_START = 0.1    # s: the hold point is where the robot already is, so it is reached at once
@@ -86,6 +86,9 @@ class ExecutorNode(Node):
         declare("settle_time", MonitorSettings().settle_time)
         declare("feedback_rate", 10.0)
         declare("check_gripper", False)
+        declare("start_base_speed", StartSpeeds().base)
+        declare("start_yaw_speed", StartSpeeds().yaw)
+        declare("start_arm_speed", StartSpeeds().arm)
         get = lambda name: self.get_parameter(name).value  # noqa: E731
         self.groups = JointGroups(tuple(get("base_joints")), tuple(get("arm_joints")), get("gripper_joint"))
         check_gripper = bool(get("check_gripper"))
@@ -95,6 +98,8 @@ class ExecutorNode(Node):
         self.settings = MonitorSettings(tolerances, float(get("joint_state_timeout")), float(get("timeout_margin")),
                                         float(get("settle_time")))
         self.start_delay = float(get("start_delay"))
+        self.start_speeds = StartSpeeds(float(get("start_base_speed")), float(get("start_yaw_speed")),
+                                        float(get("start_arm_speed")))
         feedback_rate = float(get("feedback_rate"))
         if not (math.isfinite(self.start_delay) and self.start_delay >= 0):
             raise ConfigError(f"start_delay must be a non-negative number of seconds, got {self.start_delay}")
@@ -165,7 +170,11 @@ class ExecutorNode(Node):
             self._stopping.wait(FEEDBACK_WAIT_STEP)
         measured = self.feedback.measured()
         if measured is not None:
-            plan = plan.starting_from(measured)
+            try:
+                plan = plan.starting_from(measured, self.settings.tolerances, self.start_speeds)
+            except QueryError as error:
+                goal_handle.abort()
+                return False, f"rejected {error}", 0.0
         start = self.now() + self.start_delay
         monitor = ExecutionMonitor(plan, self.settings, start, accepted)
         # before sending anything: the feedback is fresh and the robot stands where the plan begins

@@ -19,7 +19,7 @@ from typing import Callable, Protocol, Sequence
 
 import numpy as np
 
-from rlgp_reachability_srv.errors import ConfigError, QueryError, RlgpError
+from rlgp_reachability_srv.errors import ConfigError, QueryError, RlgpError, ServiceUnavailable
 from rlgp_reachability_srv.robot_model import RobotModel
 from rlgp_reachability_srv.world import World
 
@@ -321,7 +321,10 @@ class LgpPlanner:
                 say(f"candidate {[str(a) for a in candidate.actions]} pruned: {last_failure}")
                 continue
             report("path", search.nodes_expanded, candidate.estimated_cost, time.perf_counter() - started)
-            guidance_paths = self._waypoints(candidate.ee_points) if params.path_init == "waypoints" else None
+            try:
+                guidance_paths = self._waypoints(candidate.ee_points) if params.path_init == "waypoints" else None
+            except ServiceUnavailable as error:     # not an unreachable pair: planning on without the graph would hide it
+                return Plan(False, f"getWaypoints failed: {error}", world.name, metrics=metrics())
             guidance = [path[1:-1] if path is not None and len(path) > 2 else None
                         for path in guidance_paths] if guidance_paths else None
             t0 = time.perf_counter()

@@ -4,10 +4,12 @@ LgpPlanner needs `heuristic_costs(pairs)` (answers with .cost, .ok, .error) and 
 .cost; QueryError when unreachable). RosReachabilityClient offers exactly these over the service node's
 ~/heuristic_cost_batch and ~/get_waypoints (one batch call per search expansion), plus graph_stats and load_world.
 
-Calls block the calling thread until the answer comes, the timeout passes or `interrupted()` turns true; the node
-must be spun by another thread meanwhile (a MultiThreadedExecutor, as the planner node does), and the clients live
-in a reentrant callback group so the answers are handled while the caller waits. Every failure -- service absent,
-timeout, an answer with success=false -- raises QueryError naming the service and what went wrong.
+Calls block the calling thread until the answer comes, the timeout passes, `interrupted()` turns true or the service
+node's liveliness topic lapses (it was killed or froze: noticed within about a second, not at the timeout); the node
+must be spun by another thread meanwhile (a CallbackPool, as the planner node does), and the clients live in a
+reentrant callback group so the answers are handled while the caller waits. A service absent, lost or silent past
+the timeout raises ServiceUnavailable, an answer with success=false QueryError, each naming the service and what went
+wrong. A service node that comes back is used again at the next call.
 """
 from __future__ import annotations
 
@@ -20,13 +22,18 @@ from typing import Callable, Sequence
 import numpy as np
 from geometry_msgs.msg import Point
 from rclpy.callback_groups import ReentrantCallbackGroup
+from rclpy.event_handler import SubscriptionEventCallbacks
 from rclpy.node import Node
+from std_msgs.msg import Empty
 
 from rlgp_interfaces.srv import GetWaypoints, GraphStats, HeuristicCostBatch, LoadWorld
-from rlgp_reachability_srv.errors import QueryError
+from rlgp_reachability_srv.errors import QueryError, ServiceUnavailable
 from rlgp_reachability_srv.reachability_service import PairAnswer
+from rlgp_reachability_srv.ros_node_runner import ALIVE_TOPIC, LIVELINESS_LEASE, liveliness_qos
 
 POLL_PERIOD = 0.05      # s between looks at `interrupted` while waiting for an answer
+REVIVAL_WAIT = 5.0      # s a call waits for a lost service's liveliness to return: a restarted node is matched a
+                        # moment after it is up (seen: 0.1-3 s on a loaded machine)
 
 
 @dataclass(frozen=True)
@@ -79,6 +86,19 @@ class RosReachabilityClient:
                          for kind, name in ((HeuristicCostBatch, "heuristic_cost_batch"),
                                             (GetWaypoints, "get_waypoints"), (GraphStats, "graph_stats"),
                                             (LoadWorld, "load_world"))}
+        # None until the service's liveliness is first seen (a service without the topic falls back to timeouts)
+        self._alive_count: int | None = None
+        node.create_subscription(Empty, f"{self.prefix}/{ALIVE_TOPIC}", lambda _: None, liveliness_qos(),
+                                 callback_group=group,
+                                 event_callbacks=SubscriptionEventCallbacks(liveliness=self._on_liveliness))
+
+    def _on_liveliness(self, info) -> None:
+        # a drop counts even when the rise was not seen (it may have come before the first wait)
+        if info.alive_count > 0 or info.alive_count_change < 0 or self._alive_count is not None:
+            self._alive_count = info.alive_count
+
+    def _lost(self) -> bool:
+        return self._alive_count == 0
 
     def wait_until_ready(self, timeout: float) -> bool:
         """True when every service of the node answers to discovery within `timeout` seconds."""
@@ -128,8 +148,15 @@ class RosReachabilityClient:
 
     def _call(self, kind: type, request, timeout: float):
         client = self._clients[kind]
+        lost = (f"{self._name(kind)}: the reachability service node stopped answering (its liveliness lapsed "
+                f"{LIVELINESS_LEASE:.0f} s after its last sign of life: killed, crashed or frozen)")
+        revival_deadline = time.monotonic() + REVIVAL_WAIT
+        while self._lost() and time.monotonic() < revival_deadline:
+            time.sleep(POLL_PERIOD)
+        if self._lost():
+            raise ServiceUnavailable(lost)
         if not client.service_is_ready() and not client.wait_for_service(timeout_sec=min(timeout, 5.0)):
-            raise QueryError(f"{self._name(kind)} is not available: is the reachability service node running "
+            raise ServiceUnavailable(f"{self._name(kind)} is not available: is the reachability service node running "
                              f"(its prefix here is '{self.prefix}')?")
         answered = threading.Event()
         future = client.call_async(request)
@@ -139,9 +166,12 @@ class RosReachabilityClient:
             if self.interrupted():
                 client.remove_pending_request(future)
                 raise QueryError(f"{self._name(kind)}: call cancelled while waiting for the answer")
+            if self._lost():
+                client.remove_pending_request(future)
+                raise ServiceUnavailable(lost)
             if time.monotonic() >= deadline:
                 client.remove_pending_request(future)
-                raise QueryError(f"{self._name(kind)}: no answer within {timeout:.1f} s")
+                raise ServiceUnavailable(f"{self._name(kind)}: no answer within {timeout:.1f} s")
         if future.exception() is not None:
-            raise QueryError(f"{self._name(kind)}: the call failed: {future.exception()}")
+            raise ServiceUnavailable(f"{self._name(kind)}: the call failed: {future.exception()}")
         return future.result()

@@ -11,3 +11,8 @@ class ConfigError(RlgpError):
 
 class QueryError(RlgpError):
     """A request cannot be answered: bad numbers, a point outside the workspace, in an obstacle, or unreachable."""
+
+
+class ServiceUnavailable(RlgpError):
+    """A service the answer depends on is absent, was lost while answering, or did not answer in time: no statement
+    about the request itself (unlike QueryError, which says the request has no answer)."""

@@ -6,6 +6,10 @@ service saves its graph), and only then does rclpy shut down. Both signals are i
 started in the background of a shell script inherits SIGINT ignored.
 
 Nodes with more than one thread spin a CallbackPool instead of rclpy's MultiThreadedExecutor: see its docstring.
+
+A serving node also offers a liveliness topic (liveliness_qos): DDS itself asserts it, from its own threads, so a
+node busy in Python stays alive, while one that is killed or frozen lapses after LIVELINESS_LEASE. Without it a
+client learns of a killed server only when DDS drops the dead participant, 20 s later with Fast DDS's defaults.
 """
 from __future__ import annotations
 
@@ -18,13 +22,23 @@ from typing import Callable
 import rclpy
 from rclpy.executors import (ConditionReachedException, Executor, ExternalShutdownException, ShutdownException,
                              SingleThreadedExecutor, TimeoutException)
+from rclpy.duration import Duration
 from rclpy.node import Node
+from rclpy.qos import QoSLivelinessPolicy, QoSProfile
 from rclpy.signals import SignalHandlerOptions
 
 from .errors import RlgpError
 
 EXECUTOR_SHUTDOWN_WAIT = 15.0   # s for callbacks still running when the node stops
 HANDOVER_WAIT = 0.01            # s the spinning thread waits for a pool thread to take up (or finish) a callback
+LIVELINESS_LEASE = 1.0          # s after which a killed or frozen server's liveliness topic lapses
+ALIVE_TOPIC = "alive"           # under the serving node's name; std_msgs/Empty, never published
+
+
+def liveliness_qos() -> QoSProfile:
+    """Both ends of an ALIVE_TOPIC: liveliness asserted by DDS itself, lapsing after LIVELINESS_LEASE."""
+    return QoSProfile(depth=1, liveliness=QoSLivelinessPolicy.AUTOMATIC,
+                      liveliness_lease_duration=Duration(seconds=LIVELINESS_LEASE))
 
 
 class CallbackPool(Executor):

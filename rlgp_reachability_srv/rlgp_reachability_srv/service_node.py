@@ -3,7 +3,8 @@
 Services (under the node's name, default /reachability_service/...):
   heuristic_cost (rlgp_interfaces/HeuristicCost), heuristic_cost_batch (HeuristicCostBatch),
   get_waypoints (GetWaypoints), graph_stats (GraphStats), load_world (LoadWorld).
-Topic: ~/graph_markers (visualization_msgs/MarkerArray, transient local): nodes, edges, the last path.
+Topics: ~/graph_markers (visualization_msgs/MarkerArray, transient local): nodes, edges, the last path; ~/alive
+(std_msgs/Empty, never published; its DDS liveliness tells clients within a second that the node died or froze).
 Callbacks run in a reentrant group on a multi-threaded executor, so many clients are served at once; the graph's
 own lock keeps it consistent. Every failure becomes success=false with a message, never a crash.
 """
@@ -19,7 +20,7 @@ from geometry_msgs.msg import Point
 from rclpy.callback_groups import ReentrantCallbackGroup
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
-from std_msgs.msg import ColorRGBA
+from std_msgs.msg import ColorRGBA, Empty
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 from visualization_msgs.msg import Marker, MarkerArray
 
@@ -28,7 +29,7 @@ from rlgp_interfaces.srv import GetWaypoints, GraphStats, HeuristicCost, Heurist
 from .errors import RlgpError
 from .reachability_graph import GraphParams
 from .reachability_service import ReachabilityService, settings_from_parameters
-from .ros_node_runner import run_node
+from .ros_node_runner import ALIVE_TOPIC, liveliness_qos, run_node
 
 GRAPH_PARAMETERS = {name: field.default for name, field in GraphParams.__dataclass_fields__.items()}
 
@@ -70,6 +71,7 @@ class ReachabilityServiceNode(Node):
         self.create_service(LoadWorld, "~/load_world", self.on_load_world, callback_group=group)
         latched = QoSProfile(depth=1, durability=DurabilityPolicy.TRANSIENT_LOCAL, reliability=ReliabilityPolicy.RELIABLE)
         self.marker_publisher = self.create_publisher(MarkerArray, "~/graph_markers", latched)
+        self.alive_publisher = self.create_publisher(Empty, f"~/{ALIVE_TOPIC}", liveliness_qos())
         self._marker_lock = threading.Lock()
         if self.service.graph is not None:
             self.publish_markers()
