@@ -129,16 +129,19 @@ def bench_queries(graph: ReachabilityGraph, pairs: list[tuple]) -> tuple[list[fl
 
 
 def _answers_within(client, seconds: float) -> bool:
-    """True once the service answers graph_stats (a new node is discovered a moment after an old one was lost)."""
+    """True once the service answers graph_stats and its liveliness is seen (a new node is discovered a moment
+    after an old one was lost)."""
     from rlgp_reachability_srv.errors import ServiceUnavailable
 
     deadline = time.monotonic() + seconds
     while time.monotonic() < deadline:
         try:
             client.graph_stats()
-            return True
+            if client.liveliness():
+                return True
         except ServiceUnavailable:
-            time.sleep(0.2)
+            pass
+        time.sleep(0.2)
     return False
 
 

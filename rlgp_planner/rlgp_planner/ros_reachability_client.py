@@ -97,6 +97,10 @@ class RosReachabilityClient:
         if info.alive_count > 0 or info.alive_count_change < 0 or self._alive_count is not None:
             self._alive_count = info.alive_count
 
+    def liveliness(self) -> bool | None:
+        """Whether the service node is alive by its liveliness topic; None until that was first seen."""
+        return None if self._alive_count is None else self._alive_count > 0
+
     def _lost(self) -> bool:
         return self._alive_count == 0
 
