@@ -506,7 +506,8 @@ def test_an_infinite_transition_cost_prunes_the_branch(domain):
 
     searcher = search(domain, s, NothingReachable())
     assert searcher.next_plan() is None
-    assert searcher.status is SearchStatus.EXHAUSTED and searcher.nodes_expanded == 1
+    # the remaining-cost bound is already infinite at the root: nothing is expanded
+    assert searcher.status is SearchStatus.EXHAUSTED and searcher.nodes_expanded == 0
 
 
 def test_without_a_heuristic_plans_are_ordered_by_action_count(domain):
@@ -521,9 +522,11 @@ def test_one_batched_provider_call_per_expansion(domain):
     provider = CountingProvider(EuclideanHeuristic())
     searcher = search(domain, paper_pick_and_place(), provider)
     assert searcher.next_plan() is not None
-    assert len(provider.batches) == searcher.nodes_expanded > 1
+    # One batch first for the remaining-cost bound: each box's grasp -> the tray, from each of the 4 surfaces.
+    assert len(provider.batches) == searcher.nodes_expanded + 1 > 2
+    assert len(provider.batches[0]) == 3 * 4
     # The root offers the four picks in one batch, all starting at the robot's end effector.
-    assert len(provider.batches[0]) == 4 and all(np.array_equal(a, EE_START) for a, _ in provider.batches[0])
+    assert len(provider.batches[1]) == 4 and all(np.array_equal(a, EE_START) for a, _ in provider.batches[1])
 
 
 def test_reject_prunes_every_plan_with_that_prefix(domain):
@@ -596,7 +599,7 @@ def test_bad_provider_answers_and_settings_are_reported(domain):
 
     with pytest.raises(QueryError, match="NaNProvider returned cost nan"):
         search(domain, two_box_scene(), NaNProvider()).next_plan()
-    with pytest.raises(QueryError, match="ShortProvider returned 1 costs for 2 pairs"):
+    with pytest.raises(QueryError, match=r"ShortProvider returned 1 costs for \d+ pairs"):
         search(domain, two_box_scene(), ShortProvider()).next_plan()
     with pytest.raises(ConfigError, match="action_cost must be a finite number >= 0"):
         search(domain, two_box_scene(), NoHeuristic(), action_cost=-1.0)

@@ -14,8 +14,10 @@ Each next_plan() runs A* from the root against the current exclusions and so ret
 not returned or rejected yet. Every expansion asks the provider once, for all its successors; restarts ask the
 same pairs again, so wrap a provider that is slow or remote in heuristics.CachedProvider.
 
-Node cost: g = sum of provider transition costs + action_cost * number of actions; h = action_cost * the fewest
-actions that can still settle the open goal atoms (admissible and consistent). Goal nodes are not expanded.
+Node cost: g = sum of provider transition costs + action_cost * number of actions; h = RemainingCostBound, a lower
+bound of the remaining cost built from the provider's own costs (admissible and consistent for any provider with
+costs >= 0). Goal nodes are not expanded. With weight w > 1 the search orders nodes by g + w h (weighted A*): far
+fewer expansions, and each plan costs at most w times the cheapest plan not yet returned or rejected; w = 1 is exact.
 """
 from __future__ import annotations
 
@@ -31,7 +33,7 @@ import numpy as np
 from rlgp_reachability_srv.errors import ConfigError, QueryError
 
 from .heuristics import HeuristicProvider
-from .pddl_model import GroundAction, Problem, State, Switch, ground_actions
+from .pddl_model import Atom, GroundAction, Problem, State, Switch, ground_actions
 
 EeTarget = Callable[[GroundAction, State], np.ndarray]
 """End-effector position of an action, given the symbolic state the action is applied in."""
@@ -46,6 +48,7 @@ class CandidatePlan:
     ee_points: tuple[np.ndarray, ...]
     transition_costs: tuple[float, ...]
     estimated_cost: float
+    suboptimality_bound: float = 1.0   # estimated_cost <= this * the cheapest plan not returned or rejected before
 
     @property
     def switches(self) -> tuple[Switch, ...]:
@@ -112,6 +115,113 @@ class _Node:
         return nodes[::-1]
 
 
+class RemainingCostBound:
+    """h: a lower bound of the cost still to pay from a node, for any provider whose costs are >= 0.
+
+    It sums independent parts, each a cost that every completion of the plan pays, in distinct actions and moves:
+    - a goal (on o s) or (in o d) that is not met needs o's last grasp and then its placement. The hand holds one
+      object, so the placement's move starts at o's grasp point: from o's current support, or, after o is first
+      moved elsewhere (two more actions), from some other support. Not met and not held: the least of
+      cost(grasp on the current support -> target) + 2 actions and cost(grasp elsewhere -> target) + 4 actions.
+      Held: 1 action + the least of cost(hand -> target) and cost(grasp anywhere -> target) + 2 actions.
+    - a drawer that must still open (a drop into it is pending, or the goal says open) needs take_knob, then
+      open_drawer from the closed knob; one that must still close needs take_knob, then close_drawer from the open
+      knob: 2 actions + that knob move each (1 action + the move from the hand while it holds the knob).
+    Moves between objects (hand empty) are left out: each is >= 0. The grasp and placement points come from
+    ee_target applied in a state where only the object's own atoms are set, so they are exact for an ee_target
+    that, like lgp.EndEffectorTargets, looks only at the atoms of the action's own object.
+    """
+
+    def __init__(self, problem: Problem, actions: Sequence[GroundAction], ee_target: EeTarget, action_cost: float):
+        self.action_cost = action_cost
+        self._pair_cost: dict[tuple[bytes, bytes], float] = {}
+        init = problem.init
+
+        def point(action: GroundAction, extra: frozenset = frozenset()) -> np.ndarray:
+            own = action.switch.object
+            state = frozenset(a for a in init if own not in a[1:] and a != ("handempty",)) | action.pre_pos | extra
+            return SymbolicSearch._checked_point(ee_target(action, state), f"ee_target({action})")
+
+        grasps: dict[str, list[tuple[Atom, np.ndarray]]] = {}
+        for action in actions:
+            if action.switch.kind == "grasp":
+                grasps.setdefault(action.switch.object, []).extend(
+                    (atom, point(action)) for atom in action.pre_pos if atom[0] == "on")
+        # goal atom -> (held atom, finishing point, [(support atom, grasp point)])
+        self._moves: dict[Atom, tuple[Atom, np.ndarray, list[tuple[Atom, np.ndarray]]]] = {}
+        for atom in problem.goal_pos:
+            finishers = [a for a in actions if a.switch.kind in ("place", "drop") and atom in a.add]
+            if len(finishers) == 1 and finishers[0].switch.object in grasps:
+                obj = finishers[0].switch.object
+                self._moves[atom] = (("holding", obj), point(finishers[0]), grasps[obj])
+        # drawer -> (needs opening?, closed knob grasp, open_drawer point, open knob grasp, close_drawer point)
+        self._drawers: dict[str, tuple[bool, bool, np.ndarray, np.ndarray, np.ndarray, np.ndarray]] = {}
+        knob_kinds = ("grasp_knob", "open_drawer", "close_drawer")
+        by_kind = {(a.switch.kind, a.switch.object): a for a in actions if a.switch.kind in knob_kinds}
+        for drawer in {obj for kind, obj in by_kind}:
+            take, opening, closing = (by_kind.get((kind, drawer)) for kind in knob_kinds)
+            if take is None or opening is None or closing is None:
+                continue
+            wants_open = ("open", drawer) in problem.goal_pos or any(
+                atom[0] == "in" and atom[2] == drawer for atom in self._moves)
+            wants_closed = ("closed", drawer) in problem.goal_pos
+            self._drawers[drawer] = (wants_open, wants_closed,
+                                     point(take, frozenset({("closed", drawer)})), point(opening),
+                                     point(take, frozenset({("open", drawer)})), point(closing))
+
+    def table_pairs(self) -> list[tuple[np.ndarray, np.ndarray]]:
+        """The moves the bound prices for every node: ask them once, before the search."""
+        pairs = [(grasp, finish) for _, finish, grasps in self._moves.values() for _, grasp in grasps]
+        for _, _, closed_knob, opened, open_knob, closed in self._drawers.values():
+            pairs += [(closed_knob, opened), (open_knob, closed)]
+        return pairs
+
+    def hand_pairs(self, state: State, hand: np.ndarray) -> list[tuple[np.ndarray, np.ndarray]]:
+        """The node's own moves: from the hand holding an object or a knob to where it goes; unpriced ones only."""
+        pairs = [(hand, finish) for atom, (held, finish, _) in self._moves.items() if held in state]
+        for drawer, (_, _, _, opened, _, closed) in self._drawers.items():
+            if ("holding_knob", drawer) in state:
+                pairs.append((hand, closed if ("open", drawer) in state else opened))
+        return [pair for pair in pairs if _pair_key(pair) not in self._pair_cost]
+
+    def learn(self, pairs: Sequence[tuple[np.ndarray, np.ndarray]], costs: Sequence[float]) -> None:
+        self._pair_cost.update(zip(map(_pair_key, pairs), costs))
+
+    def __call__(self, state: State, hand: np.ndarray) -> float:
+        a = self.action_cost
+        total = 0.0
+        for atom, (held, finish, grasps) in self._moves.items():
+            if atom in state:
+                continue
+            from_grasp = [(support in state, self._cost(grasp, finish)) for support, grasp in grasps]
+            anywhere = min(cost for _, cost in from_grasp)
+            here = [cost for on_it, cost in from_grasp if on_it]
+            if held in state:
+                total += a + min(self._cost(hand, finish), anywhere + 2 * a)
+            elif here:
+                elsewhere = min([cost for on_it, cost in from_grasp if not on_it], default=math.inf)
+                total += min(min(here) + 2 * a, elsewhere + 4 * a)
+            else:   # on no support it can be grasped from (in a drawer): at least a last grasp and placement
+                total += anywhere + 2 * a
+        for drawer, (wants_open, wants_closed, closed_knob, opened, open_knob, closed) in self._drawers.items():
+            is_open, holds_knob = ("open", drawer) in state, ("holding_knob", drawer) in state
+            must_open = not is_open and (wants_open or any(
+                atom not in state and atom[0] == "in" and atom[2] == drawer for atom in self._moves))
+            if must_open:
+                total += a + (self._cost(hand, opened) if holds_knob else a + self._cost(closed_knob, opened))
+            if wants_closed and (is_open or must_open):
+                total += a + (self._cost(hand, closed) if holds_knob and is_open else
+                              a + self._cost(open_knob, closed))
+        return total
+
+    def _cost(self, start: np.ndarray, goal: np.ndarray) -> float:
+        return self._pair_cost[_pair_key((start, goal))]
+
+
+def _pair_key(pair: tuple[np.ndarray, np.ndarray]) -> tuple[bytes, bytes]:
+    return pair[0].tobytes(), pair[1].tobytes()
+
+
 class SymbolicSearch:
     """Yields distinct candidate plans, cheapest first; the caller prunes infeasible prefixes with reject().
 
@@ -119,9 +229,12 @@ class SymbolicSearch:
     """
 
     def __init__(self, problem: Problem, provider: HeuristicProvider, ee_target: EeTarget, ee_start: np.ndarray, *,
-                 action_cost: float = 0.1, node_budget: int | None = None, deadline: float | None = None) -> None:
+                 action_cost: float = 0.1, node_budget: int | None = None, deadline: float | None = None,
+                 weight: float = 1.0) -> None:
         if not (math.isfinite(action_cost) and action_cost >= 0.0):
             raise ConfigError(f"symbolic search: action_cost must be a finite number >= 0, got {action_cost}")
+        if not (math.isfinite(weight) and weight >= 1.0):
+            raise ConfigError(f"symbolic search: weight must be a finite number >= 1 (1 = exact A*), got {weight}")
         if node_budget is not None and node_budget < 1:
             raise ConfigError(f"symbolic search: node_budget must be at least 1 or None (unlimited), got {node_budget}")
         self.problem = problem
@@ -130,15 +243,15 @@ class SymbolicSearch:
         self.action_cost = action_cost
         self.node_budget = node_budget
         self.deadline = deadline
+        self.weight = weight
         self.actions = ground_actions(problem)
         self.nodes_expanded = 0
         self.status = SearchStatus.RUNNING
         self._ee_start = self._checked_point(ee_start, "the initial end-effector position")
         self._index_of = {action: index for index, action in enumerate(self.actions)}
         self._exclusions = _ExclusionTrie()
-        # The most goal atoms one action can settle; dividing by it keeps h admissible.
-        self._max_goal_progress = max([1, *(len(a.add & problem.goal_pos) + len(a.delete & problem.goal_neg)
-                                            for a in self.actions)])
+        self._bound = RemainingCostBound(problem, self.actions, ee_target, action_cost)
+        self._bound_priced = False
 
     def next_plan(self) -> CandidatePlan | None:
         """The cheapest goal-reaching sequence not returned or rejected yet; None when exhausted or out of budget."""
@@ -151,7 +264,7 @@ class SymbolicSearch:
                              states=tuple(n.state for n in nodes),
                              ee_points=tuple(n.ee_point for n in nodes),
                              transition_costs=tuple(n.transition_cost for n in nodes[1:]),
-                             estimated_cost=goal.g)
+                             estimated_cost=goal.g, suboptimality_bound=self.weight)
 
     def reject(self, prefix: Sequence[GroundAction]) -> None:
         """No plan starting with `prefix` will be returned (e.g. its switches have no feasible geometry)."""
@@ -170,12 +283,17 @@ class SymbolicSearch:
         open_list: list[tuple[float, float, int, _Node]] = []
         closed: set[tuple[State, State | None, bytes, int]] = set()
         pushes = 0
+        if not self._bound_priced:
+            self._price_for_bound(self._bound.table_pairs() + self._bound.hand_pairs(self.problem.init, self._ee_start))
+            self._bound_priced = True
 
         def push(node: _Node) -> None:
             nonlocal pushes
-            h = self._heuristic(node.state)
-            # Ties: fewer open goals first, then insertion order, so equal inputs give equal plans.
-            heapq.heappush(open_list, (node.g + h, h, pushes, node))
+            h = self._bound(node.state, node.ee_point)
+            if h == math.inf:
+                return    # even the bound's moves are unreachable: no plan through this node
+            # Ties: the smaller remaining bound first, then insertion order, so equal inputs give equal plans.
+            heapq.heappush(open_list, (node.g + self.weight * h, h, pushes, node))
             pushes += 1
 
         push(_Node(self.problem.init, None, -1, self._ee_start, 0.0, 0.0, 0))
@@ -214,12 +332,18 @@ class SymbolicSearch:
             candidates.append((index, next_state, trie_position, ee_point))
         if not candidates:
             return []
-        costs = self._costs([(node.ee_point, ee_point) for *_, ee_point in candidates])
+        pairs = [(node.ee_point, ee_point) for *_, ee_point in candidates]
+        # the children's bounds may need moves from their hand: asked in the same batch
+        bound_pairs = list({_pair_key(pair): pair for _, next_state, _, ee_point in candidates
+                            for pair in self._bound.hand_pairs(next_state, ee_point)}.values())
+        costs = self._costs(pairs + bound_pairs)
+        self._bound.learn(bound_pairs, costs[len(pairs):])
         return [_Node(next_state, node, index, ee_point, cost, node.g + cost + self.action_cost, trie_position)
                 for (index, next_state, trie_position, ee_point), cost in zip(candidates, costs) if cost != math.inf]
 
-    def _heuristic(self, state: State) -> float:
-        return self.action_cost * math.ceil(self.problem.unsatisfied_goals(state) / self._max_goal_progress)
+    def _price_for_bound(self, pairs: list[tuple[np.ndarray, np.ndarray]]) -> None:
+        if pairs:
+            self._bound.learn(pairs, self._costs(pairs))
 
     def _costs(self, pairs: list[tuple[np.ndarray, np.ndarray]]) -> list[float]:
         costs = [float(c) for c in self.provider.costs(pairs)]
