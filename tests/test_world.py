@@ -551,7 +551,7 @@ def test_100_sorting_scenes_are_valid_and_need_driving_around():
 
 def test_100_table_clearing_scenes_are_valid():
     for seed in range(100):
-        world = scenes.generate_table_clearing(seed, n_objects=1 + seed % 2)
+        world = scenes.generate_table_clearing(seed, n_objects=1 + seed % scenes.MAX_DRAWER_OBJECTS)
         _check_common_layout(world)
         _check_objects_apart(world)
         cabinet = next(b for b in world.to_dict()["bodies"] if b["kind"] == "cabinet")
@@ -582,8 +582,48 @@ def test_generate_dispatches_and_rejects_bad_requests():
         scenes.generate("sorting", 0, n_colours=5)
     with pytest.raises(ConfigError, match="n_objects"):
         scenes.generate("sorting", 0, n_colours=3, n_objects=2)
-    with pytest.raises(ConfigError, match="n_objects"):
-        scenes.generate("table_clearing", 0, n_objects=3)
+    with pytest.raises(ConfigError, match="n_objects must be an integer in 1..3"):
+        scenes.generate("table_clearing", 0, n_objects=4)
+    with pytest.raises(ConfigError, match="n_objects must be an integer in 2..8"):
+        scenes.generate("sorting", 0, n_colours=2, n_objects=9)
+    with pytest.raises(ConfigError, match="n_objects must be an integer in 1..8"):
+        scenes.generate("pick_and_place", 0, n_objects=9)
+
+
+def _grid_spots(tray) -> int:
+    """Objects a tray floor holds on a square grid OBJECT_SPACING apart, each footprint (any yaw) inside the walls."""
+    floor = tray.primitives[0].size[0] - 2 * scenes.TRAY_WALL
+    usable = floor - math.hypot(*scenes.OBJECT_BOX[:2])
+    return (math.floor(usable / scenes.OBJECT_SPACING + 1e-9) + 1) ** 2 if usable >= 0 else 0
+
+
+def _footprint(body) -> tuple[np.ndarray, np.ndarray]:
+    half = np.array(body.primitives[0].size[:2]) / 2
+    return body.X_WB[:2, 3] - half, body.X_WB[:2, 3] + half
+
+
+@pytest.mark.parametrize("n_objects", range(2, scenes.MAX_OBJECTS + 1))
+def test_sorting_and_pick_and_place_scale_to_eight_objects_on_trays_that_hold_them(n_objects):
+    for seed in range(10):
+        n_colours = min(2 + seed % 3, n_objects)
+        for world in (scenes.generate_sorting(seed, n_colours, n_objects),
+                      scenes.generate_pick_and_place(seed, n_objects)):
+            _check_common_layout(world)
+            _check_objects_apart(world)
+            assert len(world.objects()) == len(world.goal) == n_objects
+            table1, table2 = world.bodies["table1"], world.bodies["table2"]
+            assert all(scenes.reachable_sides(table1, b.X_WB[:3, 3]) for b in world.objects())
+            top_lo, top_hi = _footprint(table2)   # the generators' tables stand unrotated
+            bounds = [_footprint(tray) for tray in world.trays()]
+            for tray, (lo, hi) in zip(world.trays(), bounds):
+                wanted = sum(1 for _, _, target in world.goal if target == tray.name)
+                assert wanted >= 1 and _grid_spots(tray) >= wanted, (world.source, tray.name, wanted)
+                assert np.all(lo >= top_lo - 1e-9) and np.all(hi <= top_hi + 1e-9), (world.source, tray.name)
+                # the tray's near edge stays within the hand's reach from table2's edge facing the robot
+                assert min(lo[1] - top_lo[1], top_hi[1] - hi[1]) <= scenes.REACH_FROM_EDGE
+            for i, (lo_a, hi_a) in enumerate(bounds):
+                for lo_b, hi_b in bounds[i + 1:]:
+                    assert np.any(hi_a < lo_b) or np.any(hi_b < lo_a), world.source   # trays do not overlap
 
 
 # ----------------------------------------------------------------------------- plotting

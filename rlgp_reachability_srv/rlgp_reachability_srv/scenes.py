@@ -41,7 +41,13 @@ OBJECT_BOX = (0.05, 0.05, 0.10)
 OBJECT_CAN = (0.03, 0.10)  # radius, height
 OBJECT_SPACING = 0.12  # m: centre distance that leaves room for the fingers between objects
 TRAY_SIZE = (0.27, 0.27, 0.04)
+TRAY_HOLDS = 3   # objects on a TRAY_SIZE tray: the paper's pick-and-place puts 3 boxes on it
+# m a tray grows by this, both ways, per TRAY_HOLDS more objects: level 2 releases an object at least 0.08 m from
+# those already there, and the open fingers need room beside it
+TRAY_PITCH = 0.1
 TRAY_WALL = 0.01
+MAX_OBJECTS = 8           # pick-and-place and sorting
+MAX_DRAWER_OBJECTS = 3    # table clearing
 TRAY_FROM_EDGE = 0.2  # m: tray centre distance from the table edge facing the robot
 CABINET_DEPTH = 0.45
 DRAWER_WALL = 0.01
@@ -127,9 +133,15 @@ def _table(name: str, xy, size, yaw: float = 0.0) -> dict:
             "top_thickness": TABLE_TOP, "leg_size": TABLE_LEG, "colour": "grey"}
 
 
-def _tray(name: str, xyz, colour: str) -> dict:
-    return {"name": name, "kind": "tray", "pose": _pose(xyz), "size": list(TRAY_SIZE), "wall_thickness": TRAY_WALL,
-            "colour": colour}
+def tray_size(n_held: int) -> tuple[float, float, float]:
+    """A square tray big enough for n_held objects side by side."""
+    side = TRAY_SIZE[0] + TRAY_PITCH * math.ceil(max(n_held - TRAY_HOLDS, 0) / TRAY_HOLDS)
+    return side, side, TRAY_SIZE[2]
+
+
+def _tray(name: str, xyz, colour: str, n_held: int = 1) -> dict:
+    return {"name": name, "kind": "tray", "pose": _pose(xyz), "size": list(tray_size(n_held)),
+            "wall_thickness": TRAY_WALL, "colour": colour}
 
 
 def _box_object(name: str, xyz, yaw: float, colour: str) -> dict:
@@ -191,7 +203,7 @@ def generate_pick_and_place(seed: int, n_objects: int = 3) -> World:
     """The paper's PR2 pick-and-place scene scaled for the HSR: boxes on a table in front of the robot, all
     reachable from the side it faces, and a tray on a second table beside the robot; goal: every box on the tray."""
     source = f"generate_pick_and_place(seed={seed})"
-    n_objects = _check_count("generate_pick_and_place", "n_objects", n_objects, 1, 6)
+    n_objects = _check_count("generate_pick_and_place", "n_objects", n_objects, 1, MAX_OBJECTS)
     rng = np.random.default_rng(seed)
     size1 = (0.6, 1.2, _uniform(rng, 0.55, 0.75, 2))
     centre1 = (_uniform(rng, 0.6, 0.75) + size1[0] / 2, _uniform(rng, -0.1, 0.1))
@@ -200,10 +212,13 @@ def generate_pick_and_place(seed: int, n_objects: int = 3) -> World:
     centre2 = (_uniform(rng, -0.1, 0.3), side * (size1[1] / 2 + abs(centre1[1]) + CORRIDOR + size2[1] / 2 + 0.05))
     table1, table2 = _table("table1", centre1, size1), _table("table2", centre2, size2)
     half1, half2 = np.array(size1[:2]) / 2, np.array(size2[:2]) / 2
-    tray_xy = (centre2[0] + _uniform(rng, -half2[0] + TRAY_FROM_EDGE, half2[0] - TRAY_FROM_EDGE),
-               centre2[1] - side * (half2[1] - TRAY_FROM_EDGE))
+    tray_half = np.array(tray_size(n_objects)[:2]) / 2
+    # a tray bigger than the one-object tray keeps its near edge where that tray's edge was, still within reach
+    from_edge = TRAY_FROM_EDGE + tray_half[1] - TRAY_SIZE[1] / 2
+    tray_xy = (centre2[0] + _uniform(rng, -half2[0] + from_edge, half2[0] - from_edge),
+               centre2[1] - side * (half2[1] - from_edge))
     tray_colour = str(rng.choice(OBJECT_COLOURS))
-    bodies = [table1, table2, _tray("tray", (tray_xy[0], tray_xy[1], size2[2]), tray_colour)]
+    bodies = [table1, table2, _tray("tray", (tray_xy[0], tray_xy[1], size2[2]), tray_colour, n_objects)]
     placed: list[np.ndarray] = []
     colours = [c for c in OBJECT_COLOURS if c != tray_colour]
     for i in range(n_objects):
@@ -212,7 +227,7 @@ def generate_pick_and_place(seed: int, n_objects: int = 3) -> World:
         bodies.append(_box_object(f"box{i + 1}", xyz, _uniform(rng, -math.pi / 2, math.pi / 2),
                                   colours[i % len(colours)]))
     regions = [_region_above("table1", centre1, half1, size1[2]),
-               _region_above("tray", tray_xy, np.array(TRAY_SIZE[:2]) / 2, size2[2] + TRAY_WALL)]
+               _region_above("tray", tray_xy, tray_half, size2[2] + TRAY_WALL)]
     goal = [["on", f"box{i + 1}", "tray"] for i in range(n_objects)]
     corners = np.array([np.subtract(centre1, half1), np.add(centre1, half1),
                         np.subtract(centre2, half2), np.add(centre2, half2)])
@@ -221,28 +236,38 @@ def generate_pick_and_place(seed: int, n_objects: int = 3) -> World:
 
 def generate_sorting(seed: int, n_colours: int | None = None, n_objects: int | None = None) -> World:
     """Sorting after the paper: boxes of 2-4 colours on a large table, at least one of them out of reach from the
-    side the robot starts on (but reachable from another side), and trays of those colours on a second table."""
+    side the robot starts on (but reachable from another side), and trays of those colours on a second table, each
+    big enough for all the boxes of its colour (n_objects up to MAX_OBJECTS; each colour has at least one box)."""
     source = f"generate_sorting(seed={seed})"
     rng = np.random.default_rng(seed)
     n_colours = int(rng.integers(2, 5)) if n_colours is None else \
         _check_count("generate_sorting", "n_colours", n_colours, 2, len(SORTING_COLOURS))
     n_objects = n_colours if n_objects is None else \
-        _check_count("generate_sorting", "n_objects", n_objects, n_colours, len(SORTING_COLOURS))
+        _check_count("generate_sorting", "n_objects", n_objects, n_colours, MAX_OBJECTS)
     colours = [str(c) for c in rng.permutation(SORTING_COLOURS)[:n_colours]]
     size1 = (_uniform(rng, 1.1, 1.3, 2), _uniform(rng, 1.8, 2.2, 2), _uniform(rng, 0.55, 0.75, 2))
     centre1 = (_uniform(rng, 0.6, 0.75) + size1[0] / 2, _uniform(rng, -0.2, 0.2))
     half1 = np.array(size1[:2]) / 2
     side = 1.0 if rng.random() < 0.5 else -1.0
-    size2 = (max(0.9, 0.35 * n_colours + 0.1), 0.6, _uniform(rng, 0.55, 0.75, 2))
+    object_colours = colours + [str(rng.choice(colours)) for _ in range(n_objects - n_colours)]
+    tray_sizes = {c: tray_size(object_colours.count(c)) for c in colours}
+    # trays side by side along table2 with 0.08 m between them, as the 0.27 m trays had
+    size2 = (max(0.9, sum(size[0] + 0.08 for size in tray_sizes.values()) + 0.1), 0.6, _uniform(rng, 0.55, 0.75, 2))
     half2 = np.array(size2[:2]) / 2
     centre2 = (centre1[0] + _uniform(rng, -0.2, 0.2), centre1[1] + side * (half1[1] + CORRIDOR + half2[1] + 0.05))
     bodies = [_table("table1", centre1, size1), _table("table2", centre2, size2)]
     regions = [_region_above("table1", centre1, half1, size1[2])]
-    for i, colour in enumerate(rng.permutation(colours)):
-        tray_xy = (centre2[0] - half2[0] + (i + 0.5) * size2[0] / n_colours,
-                   centre2[1] - side * (half2[1] - TRAY_FROM_EDGE))
-        bodies.append(_tray(f"tray_{colour}", (tray_xy[0], tray_xy[1], size2[2]), str(colour)))
-        regions.append(_region_above(f"tray_{colour}", tray_xy, np.array(TRAY_SIZE[:2]) / 2, size2[2] + TRAY_WALL))
+    order = [str(c) for c in rng.permutation(colours)]
+    # each tray gets a share of table2's length in proportion to its size (equal shares when all hold one box)
+    shares = np.array([tray_sizes[c][0] + 0.08 for c in order])
+    starts = np.concatenate([[0.0], np.cumsum(shares)[:-1]]) * size2[0] / shares.sum()
+    for colour, start, share in zip(order, starts, shares * size2[0] / shares.sum()):
+        tray_half = np.array(tray_sizes[colour][:2]) / 2
+        from_edge = TRAY_FROM_EDGE + tray_half[1] - TRAY_SIZE[1] / 2
+        tray_xy = (centre2[0] - half2[0] + start + share / 2, centre2[1] - side * (half2[1] - from_edge))
+        bodies.append(_tray(f"tray_{colour}", (tray_xy[0], tray_xy[1], size2[2]), colour,
+                            object_colours.count(colour)))
+        regions.append(_region_above(f"tray_{colour}", tray_xy, tray_half, size2[2] + TRAY_WALL))
     # reach bands are weighted by their length so objects spread evenly over the reachable ring
     band_length = {s: 2 * (half1[1] if s[1] == "x" else half1[0]) for s in SIDES}
     start_side = "-x"  # the robot starts at the origin, in front of the table's -x edge
@@ -261,7 +286,6 @@ def generate_sorting(seed: int, n_colours: int | None = None, n_objects: int | N
         raise ConfigError(f"{source}: table too small to hold an object out of reach from the start side")
 
     placed: list[np.ndarray] = []
-    object_colours = colours + [str(rng.choice(colours)) for _ in range(n_objects - n_colours)]
     goal = []
     for i, colour in enumerate(object_colours):
         uv = _place_apart(rng, out_of_start_reach if i == 0 else anywhere, placed, f"object {i}")
@@ -277,10 +301,11 @@ def generate_sorting(seed: int, n_colours: int | None = None, n_objects: int | N
 def generate_table_clearing(seed: int, n_objects: int = 1) -> World:
     """Table clearing after the paper's real-robot trial: a stair-like cabinet (2-3 steps of 0.3-0.9 m) with
     objects on its steps and a drawer with a knob in its front; goal: objects in the drawer, drawer closed.
+    Objects go to distinct steps while there are steps left (up to MAX_DRAWER_OBJECTS objects).
 
     Cabinet steps[0] is the plinth under the drawer's housing; steps[1:] are the stairs objects stand on."""
     source = f"generate_table_clearing(seed={seed})"
-    n_objects = _check_count("generate_table_clearing", "n_objects", n_objects, 1, 2)
+    n_objects = _check_count("generate_table_clearing", "n_objects", n_objects, 1, MAX_DRAWER_OBJECTS)
     rng = np.random.default_rng(seed)
     width, depth, height = _uniform(rng, 0.3, 0.36, 2), 0.35, 0.15  # drawer; depth along its axis
     drawer_z = _uniform(rng, 0.25, 0.37, 2)  # drawer bottom: puts the knob at 0.33 .. 0.45 m
@@ -331,7 +356,11 @@ def generate_table_clearing(seed: int, n_objects: int = 1) -> World:
     placed: list[np.ndarray] = []
     goal: list[list[str]] = []
     drawer_side = drawer_v + direction * width / 2   # the open drawer's side towards the stairs
-    for i, step in enumerate(rng.choice(n_steps, size=n_objects, replace=False)):
+    if n_objects <= n_steps:
+        object_steps = rng.choice(n_steps, size=n_objects, replace=False)
+    else:   # every step gets one, the rest share steps (OBJECT_SPACING apart)
+        object_steps = np.concatenate([rng.permutation(n_steps), rng.choice(n_steps, size=n_objects - n_steps)])
+    for i, step in enumerate(object_steps):
         v, w, h = step_v[step], widths[step], heights[step]
 
         def on_step() -> np.ndarray:
