@@ -185,9 +185,9 @@ NODE_KEYS: dict[str, dict[str, Key]] = {
         "robot_config": Key("string", _existing_file),
         "domain_file": Key("string", _existing_file, required=False),
         "reachability_service": Key("string", _topic),
-        # heuristic's choices and time_budget's range are checked by PlannerParams itself
+        # heuristic's choices and the ranges of the others are checked by PlannerParams itself
         **_dataclass_keys(PlannerParams, required=("heuristic", "time_budget"),
-                          only=("heuristic", "time_budget", "seed")),
+                          only=("heuristic", "time_budget", "seed", "search_weight", "exact_search_goals")),
         "service_timeout": Key("double", _positive("s"), required=False),
         "load_timeout": Key("double", _positive("s"), required=False),
         "service_wait": Key("double", _non_negative("s"), required=False),
