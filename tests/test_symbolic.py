@@ -522,9 +522,12 @@ def test_one_batched_provider_call_per_expansion(domain):
     provider = CountingProvider(EuclideanHeuristic())
     searcher = search(domain, paper_pick_and_place(), provider)
     assert searcher.next_plan() is not None
-    # One batch first for the remaining-cost bound: each box's grasp -> the tray, from each of the 4 surfaces.
+    # One batch first for the remaining-cost bound of the root, each move once, among them each goal box -> tray.
     assert len(provider.batches) == searcher.nodes_expanded + 1 > 2
-    assert len(provider.batches[0]) == 3 * 4
+    asked = [(tuple(a), tuple(b)) for a, b in provider.batches[0]]
+    s = paper_pick_and_place()
+    assert len(set(asked)) == len(asked)
+    assert {(tuple(s.positions[f"box{i}"]), tuple(s.positions["tray"])) for i in (1, 2, 3)} <= set(asked)
     # The root offers the four picks in one batch, all starting at the robot's end effector.
     assert len(provider.batches[1]) == 4 and all(np.array_equal(a, EE_START) for a, _ in provider.batches[1])
 

@@ -85,11 +85,11 @@ class PlannerParams:
     node_budget: int = 50000         # symbolic expansions
     action_cost: float = 2.0         # per action, in heuristic-cost units: a grasp or release is not free
     max_candidates: int = 100
-    # Level 1 is exact A* for tasks of at most exact_search_goals goal atoms (up to 4 objects: at most ~100
-    # expansions) and weighted A* with search_weight beyond, where exact search grows ~4x per object (8 objects:
-    # 30,000-75,000 expansions); search_weight 1.5 expands about 2 nodes per object, plans measured within 0.5 % of
-    # the optimum, and each plan's cost is proven within that factor (PlanMetrics.suboptimality_bound).
-    search_weight: float = 1.5
+    # Level 1 is exact A* for tasks of at most exact_search_goals goal atoms (up to 4 objects: under 100 expansions)
+    # and weighted A* with search_weight beyond, where exact search grows ~3-4x per object (sorting, 8 objects:
+    # 12,000-25,000 expansions). With 1.25, 8 objects take under 200 expansions and the plans measured cost within
+    # 1.5 % of the optimum; each plan's cost is proven within that factor (PlanMetrics.suboptimality_bound).
+    search_weight: float = 1.25
     exact_search_goals: int = 4
     seed: int = 0
     keyframes: KeyframeParams = field(default_factory=KeyframeParams)

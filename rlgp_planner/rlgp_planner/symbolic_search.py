@@ -118,23 +118,30 @@ class _Node:
 class RemainingCostBound:
     """h: a lower bound of the cost still to pay from a node, for any provider whose costs are >= 0.
 
-    It sums independent parts, each a cost that every completion of the plan pays, in distinct actions and moves:
-    - a goal (on o s) or (in o d) that is not met needs o's last grasp and then its placement. The hand holds one
-      object, so the placement's move starts at o's grasp point: from o's current support, or, after o is first
-      moved elsewhere (two more actions), from some other support. Not met and not held: the least of
-      cost(grasp on the current support -> target) + 2 actions and cost(grasp elsewhere -> target) + 4 actions.
-      Held: 1 action + the least of cost(hand -> target) and cost(grasp anywhere -> target) + 2 actions.
+    It sums costs that every completion of the plan pays, each in its own actions and moves:
+    - a goal (on o t) or (in o d) not met needs o's last grasp and then that placement (the hand holds one object,
+      so the placement's move starts at o's grasp point), and, while o is not held, a move into o's next grasp,
+      which starts where some action left the hand empty (a placement, a knob release, the start). With o on s:
+        the least move into o's grasp on s  +  least of [ move(grasp on s -> target) + 2 actions,
+        move(grasp on s -> another support) + move(grasp on some other support -> target) + 4 actions ]
+      (a placement right after its pick cannot put o back where it was: the search never undoes an action).
+      Held, picked from s: 1 action + least of [ move(hand -> target), move(hand -> a support but s) + move(grasp
+      anywhere -> target) + 2 actions ]. On no support it can be grasped from (in a drawer): 2 actions + the least
+      move(grasp anywhere -> target).
     - a drawer that must still open (a drop into it is pending, or the goal says open) needs take_knob, then
       open_drawer from the closed knob; one that must still close needs take_knob, then close_drawer from the open
       knob: 2 actions + that knob move each (1 action + the move from the hand while it holds the knob).
-    Moves between objects (hand empty) are left out: each is >= 0. The grasp and placement points come from
-    ee_target applied in a state where only the object's own atoms are set, so they are exact for an ee_target
-    that, like lgp.EndEffectorTargets, looks only at the atoms of the action's own object.
+    Other moves are >= 0 and left out. All points come from ee_target applied in a state where only the action's own
+    object's atoms are set: exact for an ee_target that, like lgp.EndEffectorTargets, looks at no other atoms. The
+    moves into grasps assume an empty hand rests at one of those points or the start; a node whose empty hand is
+    elsewhere (another ee_target) gets no such term, so the bound stays a lower bound.
     """
 
-    def __init__(self, problem: Problem, actions: Sequence[GroundAction], ee_target: EeTarget, action_cost: float):
+    def __init__(self, problem: Problem, actions: Sequence[GroundAction], ee_target: EeTarget, ee_start: np.ndarray,
+                 action_cost: float):
         self.action_cost = action_cost
         self._pair_cost: dict[tuple[bytes, bytes], float] = {}
+        self._term: dict[tuple[Atom, Atom], float] = {}      # (goal, support) -> the goal's term, object not held
         init = problem.init
 
         def point(action: GroundAction, extra: frozenset = frozenset()) -> np.ndarray:
@@ -142,67 +149,83 @@ class RemainingCostBound:
             state = frozenset(a for a in init if own not in a[1:] and a != ("handempty",)) | action.pre_pos | extra
             return SymbolicSearch._checked_point(ee_target(action, state), f"ee_target({action})")
 
-        grasps: dict[str, list[tuple[Atom, np.ndarray]]] = {}
+        grasps: dict[str, dict[Atom, np.ndarray]] = {}
+        places: dict[str, dict[Atom, np.ndarray]] = {}     # object -> the atom a placement makes true -> its point
+        releases = {ee_start.tobytes(): ee_start}
         for action in actions:
+            obj = action.switch.object
             if action.switch.kind == "grasp":
-                grasps.setdefault(action.switch.object, []).extend(
-                    (atom, point(action)) for atom in action.pre_pos if atom[0] == "on")
-        # goal atom -> (held atom, finishing point, [(support atom, grasp point)])
-        self._moves: dict[Atom, tuple[Atom, np.ndarray, list[tuple[Atom, np.ndarray]]]] = {}
-        for atom in problem.goal_pos:
-            finishers = [a for a in actions if a.switch.kind in ("place", "drop") and atom in a.add]
-            if len(finishers) == 1 and finishers[0].switch.object in grasps:
-                obj = finishers[0].switch.object
-                self._moves[atom] = (("holding", obj), point(finishers[0]), grasps[obj])
-        # drawer -> (needs opening?, closed knob grasp, open_drawer point, open knob grasp, close_drawer point)
+                grasps.setdefault(obj, {}).update((atom, point(action)) for atom in action.pre_pos if atom[0] == "on")
+            elif action.switch.kind in ("place", "drop"):
+                places.setdefault(obj, {}).update((atom, point(action)) for atom in action.add if atom[1:2] == (obj,))
+            if ("handempty",) in action.add and action.switch.kind not in ("open_drawer", "close_drawer"):
+                releases[point(action).tobytes()] = point(action)
+        # goal -> (held atom, target point, support -> grasp point, placed atom -> placement point)
+        self._moves: dict[Atom, tuple[Atom, np.ndarray, dict[Atom, np.ndarray], dict[Atom, np.ndarray]]] = {
+            atom: (("holding", atom[1]), places[atom[1]][atom], grasps[atom[1]], places[atom[1]])
+            for atom in problem.goal_pos if atom[1:2] and atom in places.get(atom[1], {}) and atom[1] in grasps}
+        # drawer -> (needs opening?, needs closing?, closed knob grasp, open_drawer point, open knob grasp, close point)
         self._drawers: dict[str, tuple[bool, bool, np.ndarray, np.ndarray, np.ndarray, np.ndarray]] = {}
         knob_kinds = ("grasp_knob", "open_drawer", "close_drawer")
         by_kind = {(a.switch.kind, a.switch.object): a for a in actions if a.switch.kind in knob_kinds}
-        for drawer in {obj for kind, obj in by_kind}:
+        for drawer in sorted({obj for _, obj in by_kind}):
             take, opening, closing = (by_kind.get((kind, drawer)) for kind in knob_kinds)
             if take is None or opening is None or closing is None:
                 continue
-            wants_open = ("open", drawer) in problem.goal_pos or any(
-                atom[0] == "in" and atom[2] == drawer for atom in self._moves)
-            wants_closed = ("closed", drawer) in problem.goal_pos
-            self._drawers[drawer] = (wants_open, wants_closed,
+            wants_open = ("open", drawer) in problem.goal_pos or any(atom[0] == "in" and atom[2] == drawer
+                                                                     for atom in self._moves)
+            self._drawers[drawer] = (wants_open, ("closed", drawer) in problem.goal_pos,
                                      point(take, frozenset({("closed", drawer)})), point(opening),
                                      point(take, frozenset({("open", drawer)})), point(closing))
+            releases.update((p.tobytes(), p) for p in (point(opening), point(closing)))
+        self._releases = list(releases.values())
+        self._release_keys = frozenset(releases)
 
-    def table_pairs(self) -> list[tuple[np.ndarray, np.ndarray]]:
-        """The moves the bound prices for every node: ask them once, before the search."""
-        pairs = [(grasp, finish) for _, finish, grasps in self._moves.values() for _, grasp in grasps]
-        for _, _, closed_knob, opened, open_knob, closed in self._drawers.values():
+    def needs(self, state: State, hand: np.ndarray, previous: State | None) -> list[tuple[np.ndarray, np.ndarray]]:
+        """The moves the bound of this node prices that nobody has priced yet (ask them in one batch)."""
+        pairs: list[tuple[np.ndarray, np.ndarray]] = []
+        for atom, (held, finish, grasps, places) in self._moves.items():
+            if atom in state:
+                continue
+            pairs += [(grasp, finish) for grasp in grasps.values()]
+            if held in state:
+                pairs += [(hand, place) for place in places.values()]
+                continue
+            for support, grasp in grasps.items():
+                if support in state and (atom, support) not in self._term:
+                    pairs += [(grasp, place) for place in places.values()]
+                    pairs += [(release, grasp) for release in self._releases]
+        for drawer, (_, _, closed_knob, opened, open_knob, closed) in self._drawers.items():
             pairs += [(closed_knob, opened), (open_knob, closed)]
-        return pairs
-
-    def hand_pairs(self, state: State, hand: np.ndarray) -> list[tuple[np.ndarray, np.ndarray]]:
-        """The node's own moves: from the hand holding an object or a knob to where it goes; unpriced ones only."""
-        pairs = [(hand, finish) for atom, (held, finish, _) in self._moves.items() if held in state]
-        for drawer, (_, _, _, opened, _, closed) in self._drawers.items():
             if ("holding_knob", drawer) in state:
                 pairs.append((hand, closed if ("open", drawer) in state else opened))
-        return [pair for pair in pairs if _pair_key(pair) not in self._pair_cost]
+        return list({_pair_key(pair): pair for pair in pairs if _pair_key(pair) not in self._pair_cost}.values())
 
     def learn(self, pairs: Sequence[tuple[np.ndarray, np.ndarray]], costs: Sequence[float]) -> None:
         self._pair_cost.update(zip(map(_pair_key, pairs), costs))
 
-    def __call__(self, state: State, hand: np.ndarray) -> float:
+    def __call__(self, state: State, hand: np.ndarray, previous: State | None) -> float:
         a = self.action_cost
+        hand_at_rest = hand.tobytes() in self._release_keys
         total = 0.0
-        for atom, (held, finish, grasps) in self._moves.items():
+        for atom, (held, finish, grasps, places) in self._moves.items():
             if atom in state:
                 continue
-            from_grasp = [(support in state, self._cost(grasp, finish)) for support, grasp in grasps]
-            anywhere = min(cost for _, cost in from_grasp)
-            here = [cost for on_it, cost in from_grasp if on_it]
             if held in state:
-                total += a + min(self._cost(hand, finish), anywhere + 2 * a)
-            elif here:
-                elsewhere = min([cost for on_it, cost in from_grasp if not on_it], default=math.inf)
-                total += min(min(here) + 2 * a, elsewhere + 4 * a)
-            else:   # on no support it can be grasped from (in a drawer): at least a last grasp and placement
-                total += anywhere + 2 * a
+                last = min(self._cost(grasp, finish) for grasp in grasps.values())
+                away = min([self._cost(hand, place) for placed, place in places.items()
+                            if previous is None or placed not in previous], default=math.inf)
+                total += a + min(self._cost(hand, finish), away + last + 2 * a)
+                continue
+            support = next((s for s in grasps if s in state), None)
+            if support is None:
+                total += 2 * a + min(self._cost(grasp, finish) for grasp in grasps.values())
+                continue
+            if (atom, support) not in self._term:
+                self._term[atom, support] = self._object_term(atom, support)
+            into_grasp = (min(self._cost(release, grasps[support]) for release in self._releases)
+                          if hand_at_rest or ("handempty",) not in state else 0.0)
+            total += into_grasp + self._term[atom, support]
         for drawer, (wants_open, wants_closed, closed_knob, opened, open_knob, closed) in self._drawers.items():
             is_open, holds_knob = ("open", drawer) in state, ("holding_knob", drawer) in state
             must_open = not is_open and (wants_open or any(
@@ -213,6 +236,17 @@ class RemainingCostBound:
                 total += a + (self._cost(hand, closed) if holds_knob and is_open else
                               a + self._cost(open_knob, closed))
         return total
+
+    def _object_term(self, atom: Atom, support: Atom) -> float:
+        """The goal's last grasp and placement, directly from `support` or after a move elsewhere first."""
+        a = self.action_cost
+        _, finish, grasps, places = self._moves[atom]
+        direct = self._cost(grasps[support], finish) + 2 * a
+        first_move = min([self._cost(grasps[support], place) for placed, place in places.items()
+                          if placed != support], default=math.inf)
+        last_move = min([self._cost(grasp, finish) for other, grasp in grasps.items() if other != support],
+                        default=math.inf)
+        return min(direct, first_move + last_move + 4 * a)
 
     def _cost(self, start: np.ndarray, goal: np.ndarray) -> float:
         return self._pair_cost[_pair_key((start, goal))]
@@ -250,8 +284,7 @@ class SymbolicSearch:
         self._ee_start = self._checked_point(ee_start, "the initial end-effector position")
         self._index_of = {action: index for index, action in enumerate(self.actions)}
         self._exclusions = _ExclusionTrie()
-        self._bound = RemainingCostBound(problem, self.actions, ee_target, action_cost)
-        self._bound_priced = False
+        self._bound = RemainingCostBound(problem, self.actions, ee_target, self._ee_start, action_cost)
 
     def next_plan(self) -> CandidatePlan | None:
         """The cheapest goal-reaching sequence not returned or rejected yet; None when exhausted or out of budget."""
@@ -283,13 +316,13 @@ class SymbolicSearch:
         open_list: list[tuple[float, float, int, _Node]] = []
         closed: set[tuple[State, State | None, bytes, int]] = set()
         pushes = 0
-        if not self._bound_priced:
-            self._price_for_bound(self._bound.table_pairs() + self._bound.hand_pairs(self.problem.init, self._ee_start))
-            self._bound_priced = True
+        root_needs = self._bound.needs(self.problem.init, self._ee_start, None)
+        if root_needs:
+            self._bound.learn(root_needs, self._costs(root_needs))
 
         def push(node: _Node) -> None:
             nonlocal pushes
-            h = self._bound(node.state, node.ee_point)
+            h = self._bound(node.state, node.ee_point, node.parent.state if node.parent is not None else None)
             if h == math.inf:
                 return    # even the bound's moves are unreachable: no plan through this node
             # Ties: the smaller remaining bound first, then insertion order, so equal inputs give equal plans.
@@ -333,17 +366,13 @@ class SymbolicSearch:
         if not candidates:
             return []
         pairs = [(node.ee_point, ee_point) for *_, ee_point in candidates]
-        # the children's bounds may need moves from their hand: asked in the same batch
+        # the moves the children's bounds need are asked in the same batch
         bound_pairs = list({_pair_key(pair): pair for _, next_state, _, ee_point in candidates
-                            for pair in self._bound.hand_pairs(next_state, ee_point)}.values())
+                            for pair in self._bound.needs(next_state, ee_point, node.state)}.values())
         costs = self._costs(pairs + bound_pairs)
         self._bound.learn(bound_pairs, costs[len(pairs):])
         return [_Node(next_state, node, index, ee_point, cost, node.g + cost + self.action_cost, trie_position)
                 for (index, next_state, trie_position, ee_point), cost in zip(candidates, costs) if cost != math.inf]
-
-    def _price_for_bound(self, pairs: list[tuple[np.ndarray, np.ndarray]]) -> None:
-        if pairs:
-            self._bound.learn(pairs, self._costs(pairs))
 
     def _costs(self, pairs: list[tuple[np.ndarray, np.ndarray]]) -> list[float]:
         costs = [float(c) for c in self.provider.costs(pairs)]

@@ -25,7 +25,7 @@ planner:
     heuristic: reachability
     time_budget: 60.0          # s per plan
     seed: 0
-    search_weight: 1.5        # level 1: weighted A* (plans within 1.5x the cheapest) for tasks
+    search_weight: 1.25       # level 1: weighted A* (plans within 1.25x the cheapest) for tasks
     exact_search_goals: 4     # of more goal atoms than this; exact A* up to it
     service_timeout: 30.0      # s per reachability query
     service_wait: 5.0          # s to wait for the service to appear
