@@ -12,7 +12,7 @@ import pytest
 from rlgp_planner.heuristics import CachedProvider, EuclideanHeuristic, NoHeuristic
 from rlgp_planner.pddl_model import (SWITCH_OF_ACTION, GroundAction, Problem, ground_actions, load_domain,
                                      load_problem, parse_domain, parse_problem, problem_from_world)
-from rlgp_planner.symbolic_search import CandidatePlan, SearchStatus, SymbolicSearch
+from rlgp_planner.symbolic_search import CandidatePlan, RemainingCostBound, SearchStatus, SymbolicSearch
 from rlgp_reachability_srv.errors import ConfigError, QueryError
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -613,3 +613,99 @@ def test_bad_provider_answers_and_settings_are_reported(domain):
         SymbolicSearch(problem_of(domain, s), NoHeuristic(), s.ee_target, np.array([0.0, np.nan, 0.0]))
     with pytest.raises(QueryError, match=r"ee_target\(pick\(box_a, table1\)\) must be a finite"):
         SymbolicSearch(problem_of(domain, s), NoHeuristic(), lambda a, st: np.full(3, np.inf), EE_START).next_plan()
+
+
+# ------------------------------------------------------------------------------------- remaining-cost bound, weights
+
+
+class RandomCosts:
+    """Any non-negative provider: a random cost per ordered pair, some of them 0 and some unreachable, no metric."""
+
+    def __init__(self, seed: int):
+        self.rng = np.random.default_rng(seed)
+        self.memo: dict[tuple[bytes, bytes], float] = {}
+
+    def costs(self, pairs):
+        out = []
+        for a, b in pairs:
+            key = (np.asarray(a, float).tobytes(), np.asarray(b, float).tobytes())
+            if key not in self.memo:
+                draw = self.rng.random()
+                self.memo[key] = 0.0 if draw < 0.2 else math.inf if draw > 0.97 else float(self.rng.uniform(0, 1.5))
+            out.append(self.memo[key])
+        return out
+
+
+def two_trays_scene() -> Scene:
+    """Two boxes for two trays, a spare table: moves via a spare surface are possible, and with these costs may pay."""
+    objects = {"box_a": ("table1", [1.0, 0.0, 0.7]), "box_b": ("table1", [1.2, 0.3, 0.7])}
+    surfaces = {"table1": [1.1, 0.0, 0.6], "table2": [0.0, 2.0, 0.6], "tray_a": [3.0, 0.0, 0.7],
+                "tray_b": [3.0, 0.5, 0.7]}
+    return scene(objects, surfaces, [["on", "box_a", "tray_a"], ["on", "box_b", "tray_b"]], trays=("tray_a", "tray_b"))
+
+
+BOUND_LENGTH = 10    # actions searched below each node by the brute force; with action_cost 1 see the exactness check
+
+
+@pytest.mark.parametrize("make_scene", [two_box_scene, two_trays_scene, table_clearing])
+@pytest.mark.parametrize("provider_seed", range(4))
+def test_remaining_cost_bound_never_exceeds_the_cheapest_completion(domain, make_scene, provider_seed):
+    s = make_scene()
+    problem = problem_of(domain, s)
+    provider = RandomCosts(provider_seed)
+    action_cost = 1.0
+    bound = RemainingCostBound(problem, ground_actions(problem), s.ee_target, EE_START, action_cost)
+    actions = ground_actions(problem)
+    memo: dict = {}
+
+    def cheapest(state, previous, point, left) -> float:
+        """Brute force: the cheapest goal-reaching continuation of at most `left` actions, never undoing one."""
+        key = (state, previous, point.tobytes(), left)
+        if key not in memo:
+            best = 0.0 if problem.is_goal(state) else math.inf
+            if best and left:
+                for action in actions:
+                    if action.applicable(state) and (following := action.apply(state)) != previous:
+                        target = s.ee_target(action, state)
+                        step = provider.costs([(point, target)])[0]
+                        best = min(best, step + action_cost + cheapest(following, state, target, left - 1))
+            memo[key] = best
+        return memo[key]
+
+    checked = 0
+
+    def visit(state, previous, point, depth) -> None:
+        nonlocal checked
+        left = BOUND_LENGTH - depth
+        true_cost = cheapest(state, previous, point, left)
+        # a continuation longer than `left` costs more than left + 1 (action_cost 1): the capped minimum is exact
+        if true_cost <= left + 1:
+            needed = bound.needs(state, point, previous)
+            bound.learn(needed, provider.costs(needed))
+            assert bound(state, point, previous) <= true_cost + 1e-9, (state, depth)
+            checked += 1
+        if depth < 6 and not problem.is_goal(state):
+            for action in actions:
+                if action.applicable(state) and (following := action.apply(state)) != previous:
+                    visit(following, state, s.ee_target(action, state), depth + 1)
+
+    visit(problem.init, None, EE_START, 0)
+    assert checked >= 6     # table clearing has few states; the box scenes give dozens
+
+
+@pytest.mark.parametrize("make_scene", [ranked_scene, two_trays_scene])
+@pytest.mark.parametrize("provider_seed", range(3))
+def test_weighted_search_stays_within_its_weight_of_the_optimum(domain, make_scene, provider_seed):
+    s = make_scene()
+    problem = problem_of(domain, s)
+    provider = RandomCosts(provider_seed)
+    optimum = enumerate_plans(problem, s, provider, 1.0, max_length=8, allow_undo=False)[0][0]
+    assert optimum <= 9.0     # a plan of more than 8 actions costs more than 9: the enumeration holds the optimum
+    for weight in (1.0, 1.25, 2.0, 5.0):
+        plan = SymbolicSearch(problem, provider, s.ee_target, EE_START, action_cost=1.0, weight=weight).next_plan()
+        assert plan.suboptimality_bound == weight
+        assert optimum - 1e-9 <= plan.estimated_cost <= weight * optimum + 1e-9
+        if weight == 1.0:
+            assert plan.estimated_cost == pytest.approx(optimum, rel=1e-12)
+    with pytest.raises(ConfigError, match="weight must be a finite number >= 1"):
+        SymbolicSearch(problem, provider, s.ee_target, EE_START, weight=0.5)

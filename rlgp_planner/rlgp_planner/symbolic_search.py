@@ -164,7 +164,7 @@ class RemainingCostBound:
         self._moves: dict[Atom, tuple[Atom, np.ndarray, dict[Atom, np.ndarray], dict[Atom, np.ndarray]]] = {
             atom: (("holding", atom[1]), places[atom[1]][atom], grasps[atom[1]], places[atom[1]])
             for atom in problem.goal_pos if atom[1:2] and atom in places.get(atom[1], {}) and atom[1] in grasps}
-        # drawer -> (needs opening?, needs closing?, closed knob grasp, open_drawer point, open knob grasp, close point)
+        # drawer -> (goal open?, goal closed?, closed knob grasp, open_drawer point, open knob grasp, close point)
         self._drawers: dict[str, tuple[bool, bool, np.ndarray, np.ndarray, np.ndarray, np.ndarray]] = {}
         knob_kinds = ("grasp_knob", "open_drawer", "close_drawer")
         by_kind = {(a.switch.kind, a.switch.object): a for a in actions if a.switch.kind in knob_kinds}
@@ -172,9 +172,7 @@ class RemainingCostBound:
             take, opening, closing = (by_kind.get((kind, drawer)) for kind in knob_kinds)
             if take is None or opening is None or closing is None:
                 continue
-            wants_open = ("open", drawer) in problem.goal_pos or any(atom[0] == "in" and atom[2] == drawer
-                                                                     for atom in self._moves)
-            self._drawers[drawer] = (wants_open, ("closed", drawer) in problem.goal_pos,
+            self._drawers[drawer] = (("open", drawer) in problem.goal_pos, ("closed", drawer) in problem.goal_pos,
                                      point(take, frozenset({("closed", drawer)})), point(opening),
                                      point(take, frozenset({("open", drawer)})), point(closing))
             releases.update((p.tobytes(), p) for p in (point(opening), point(closing)))
