@@ -7,7 +7,7 @@ import subprocess
 import sys
 from pathlib import Path
 
-from rlgp_bringup_scripts import benchmark
+from rlgp_bringup_scripts import bench_scaling, benchmark
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -50,3 +50,39 @@ def test_runs_that_raise_or_time_out_are_recorded_as_failures(tmp_path):
     row = benchmark.run_one("no_such_task", 0, "LGP")
     assert not row["success"] and "no_such_task" in row["failure"]
     json.dumps(row)                                              # rows stay serialisable
+
+
+def test_the_scaling_benchmark_records_both_sweeps_and_rerenders_identically(tmp_path):
+    out = tmp_path / "scaling"
+    done = subprocess.run([sys.executable, "-m", "rlgp_bringup_scripts.bench_scaling", "--out", str(out),
+                           "--n-min", "2", "--n-max", "3", "--seeds", "1", "--budget", "5", "--workers", "1"],
+                          capture_output=True, text=True, timeout=600, cwd=REPO)
+    assert done.returncode == 0, done.stderr[-3000:]
+    rows = benchmark.load_results(out)
+    symbolic = [r for r in rows if r["sweep"] == "symbolic"]
+    full = [r for r in rows if r["sweep"] == "full"]
+    assert len(symbolic) == 2 * 2 * 2 and len(full) == 2                  # N x providers x modes; N x 1 variant
+    assert all(r["success"] or r["failure"] for r in rows)
+    assert all(r["minimal_steps"] == 2 * r["n_objects"] for r in rows)
+    for r in symbolic:
+        assert r["success"] and r["num_steps"] == r["minimal_steps"]
+        if r["variant"] == "none/default":
+            # with free moves the bound is exact: the search walks straight to the goal, one expansion per action
+            assert r["nodes_expanded"] == r["num_steps"]
+    summary = (out / "summary.md").read_text()
+    assert (out / "scaling.png").stat().st_size > 10_000
+    assert "| sorting | R-LGP | 2 | 1 |" in summary and "| sorting | euclidean/exact | 3 | 1 |" in summary
+    bench_scaling.render(out)
+    assert (out / "summary.md").read_text() == summary
+
+
+def test_minimal_action_counts_follow_the_goal():
+    from rlgp_planner.lgp import problem_for_world
+    from rlgp_planner.pddl_model import load_domain
+
+    domain = load_domain(REPO / "rlgp_bringup_scripts/config/tasks/domain.pddl")
+    for n in (1, 2, 3):   # take_knob, open_drawer, a pick and a drop per object, take_knob, close_drawer
+        world = bench_scaling.scaled_world("table_clearing", n, 4)
+        assert bench_scaling.minimal_actions(problem_for_world(world, domain)) == 2 * n + 4
+    world = bench_scaling.scaled_world("sorting", 7, 4)
+    assert len(world.trays()) == 4 and bench_scaling.minimal_actions(problem_for_world(world, domain)) == 14

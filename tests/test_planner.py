@@ -14,6 +14,7 @@ from rlgp_bringup_scripts.plan_check import check_plan
 from rlgp_planner.lgp import LgpPlanner, Plan, PlannerParams, problem_for_world
 from rlgp_planner.pddl_model import load_domain, load_problem
 from rlgp_reachability_srv.errors import ConfigError
+from rlgp_reachability_srv.scenes import generate
 
 from robot_helpers import HSRB_CONFIG, REPO
 
@@ -65,6 +66,18 @@ def test_each_task_is_planned_to_its_goal_within_limits_and_collision_free(servi
     if task == "table_clearing":
         kinds = [a.switch.kind for a in plan.actions]
         assert kinds[:2] == ["grasp_knob", "open_drawer"] and kinds[-2:] == ["grasp_knob", "close_drawer"]
+
+
+def test_six_object_sorting_is_planned_minimal_and_verified_by_the_weighted_search(service, tmp_path):
+    """Before the informed bound, 6 objects ran out of the 50,000-node budget (issue 10). Three colours, two boxes
+    each; more goal atoms than exact_search_goals, so level 1 searches with the default weight."""
+    world_file = tmp_path / "sorting6.yaml"
+    save_world(generate("sorting", 1, n_colours=3, n_objects=6), world_file)
+    world, plan = plan_in(service, world_file)
+    check(service, world, plan)
+    assert len(plan.actions) == 12                                   # a pick and a place per box, no detour
+    assert plan.metrics.suboptimality_bound == PlannerParams().search_weight > 1.0
+    assert plan.metrics.nodes_expanded < PlannerParams().node_budget / 100
 
 
 def detour_world(tmp_path: Path) -> Path:
