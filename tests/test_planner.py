@@ -73,7 +73,8 @@ def test_six_object_sorting_is_planned_minimal_and_verified_by_the_weighted_sear
     each; more goal atoms than exact_search_goals, so level 1 searches with the default weight."""
     world_file = tmp_path / "sorting6.yaml"
     save_world(generate("sorting", 1, n_colours=3, n_objects=6), world_file)
-    world, plan = plan_in(service, world_file)
+    # levels 2 and 3 take 30 s (quiet machine) to 120 s (loaded) on these 12 switches: a budget that does not flake
+    world, plan = plan_in(service, world_file, time_budget=600.0)
     check(service, world, plan)
     assert len(plan.actions) == 12                                   # a pick and a place per box, no detour
     assert plan.metrics.suboptimality_bound == PlannerParams().search_weight > 1.0

@@ -189,8 +189,7 @@ def task_sizes(task: str, args) -> list[int]:
 
 
 # ----- report ------------------------------------------------------------------------------------------------
-def _median(values: list[float]) -> float:
-    return statistics.median(values) if values else math.nan
+_median = benchmark._median
 
 
 def _mean(values: list[float]) -> float:

@@ -11,13 +11,15 @@ Alg. 1 consumes plans one after another and feeds back infeasible prefixes, so t
 *excluded* action sequences: every plan already returned and every rejected prefix. A node also carries its
 position in that trie; once a sequence leaves the trie it can never be excluded, so such nodes merge freely.
 Each next_plan() runs A* from the root against the current exclusions and so returns exactly the cheapest plan
-not returned or rejected yet. Every expansion asks the provider once, for all its successors; restarts ask the
-same pairs again, so wrap a provider that is slow or remote in heuristics.CachedProvider.
+not returned or rejected yet. Every expansion asks the provider once, for all its successors and the moves their
+bounds need (the first search asks the root's in one batch before); restarts ask the same pairs again, so wrap a
+provider that is slow or remote in heuristics.CachedProvider.
 
 Node cost: g = sum of provider transition costs + action_cost * number of actions; h = RemainingCostBound, a lower
-bound of the remaining cost built from the provider's own costs (admissible and consistent for any provider with
-costs >= 0). Goal nodes are not expanded. With weight w > 1 the search orders nodes by g + w h (weighted A*): far
-fewer expansions, and each plan costs at most w times the cheapest plan not yet returned or rejected; w = 1 is exact.
+bound of the remaining cost built from the provider's own costs: admissible for any provider with costs >= 0, and
+consistent, so exact A* needs no reopening. Goal nodes are not expanded. With weight w > 1 the search orders nodes
+by g + w h (weighted A*): far fewer expansions, and each plan costs at most w times the cheapest plan not returned
+or rejected yet (CandidatePlan.suboptimality_bound); w = 1 is exact.
 """
 from __future__ import annotations
 
