@@ -61,12 +61,12 @@ def test_the_scaling_benchmark_records_both_sweeps_and_rerenders_identically(tmp
     rows = benchmark.load_results(out)
     symbolic = [r for r in rows if r["sweep"] == "symbolic"]
     full = [r for r in rows if r["sweep"] == "full"]
-    assert len(symbolic) == 2 * 2 * 2 and len(full) == 2                  # N x providers x modes; N x 1 variant
+    assert len(symbolic) == 2 * 2 * 3 and len(full) == 2                  # N x providers x modes; N x 1 variant
     assert all(r["success"] or r["failure"] for r in rows)
     assert all(r["minimal_steps"] == 2 * r["n_objects"] for r in rows)
     for r in symbolic:
         assert r["success"] and r["num_steps"] == r["minimal_steps"]
-        if r["variant"] == "none/default":
+        if r["variant"].startswith("none/"):
             # with free moves the bound is exact: the search walks straight to the goal, one expansion per action
             assert r["nodes_expanded"] == r["num_steps"]
     summary = (out / "summary.md").read_text()

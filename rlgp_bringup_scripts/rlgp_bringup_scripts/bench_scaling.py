@@ -9,8 +9,8 @@ Two sweeps over N objects per generated world, same seeds:
   plan_check as in benchmark.py. Records success, planning time by level, expansions, actions against the minimal
   count and the base path.
 - symbolic: level 1 alone on the same worlds, no geometry: the NoHeuristic and EuclideanHeuristic providers, in the
-  planner's default mode (weighted beyond PlannerParams.exact_search_goals) and exact (weight 1), each with the
-  planner's node budget. Shows how expansions grow with N, at no geometric cost.
+  planner's default mode (weighted beyond PlannerParams.exact_search_goals), exact (weight 1) and with each
+  --weights value, each with the planner's node budget. Shows how expansions grow with N, at no geometric cost.
 Sorting worlds get ceil(N / 2) colours (2 to 4), so that colours have several boxes each.
 """
 from __future__ import annotations
@@ -161,8 +161,9 @@ def symbolic_sweep(args, emit) -> None:
                 q_start[:3] = world.robot_start           # where LgpPlanner starts the robot
                 goals = len(problem.goal_pos) + len(problem.goal_neg)
                 default_weight = 1.0 if goals <= defaults.exact_search_goals else defaults.search_weight
+                modes = [("default", default_weight), ("exact", 1.0)] + [(f"w{w:g}", w) for w in args.weights]
                 for provider_name in SYMBOLIC_PROVIDERS:
-                    for mode, weight in (("default", default_weight), ("exact", 1.0)):
+                    for mode, weight in modes:
                         row = ScalingRow("symbolic", task, n, seed, f"{provider_name}/{mode}",
                                          minimal_steps=minimal_actions(problem), suboptimality_bound=weight)
                         provider = EuclideanHeuristic() if provider_name == "euclidean" else NoHeuristic()
@@ -304,6 +305,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--hard-limit", type=float, default=0.0,
                         help="seconds to wait for one full run before recording a timeout (0: 2 x budget + 120)")
     parser.add_argument("--symbolic-budget", type=int, default=50000, help="node budget of each level-1-only run")
+    parser.add_argument("--weights", type=float, nargs="*", default=[1.5],
+                        help="search weights the level-1-only sweep runs besides the default and exact modes")
     parser.add_argument("--robot", default=str(config_dir() / "robots" / "hsrb.yaml"))
     parser.add_argument("--out", default="out/bench_scaling")
     parser.add_argument("--render", metavar="DIR", help="only re-render the report from DIR/results.jsonl")
