@@ -709,3 +709,22 @@ def test_weighted_search_stays_within_its_weight_of_the_optimum(domain, make_sce
             assert plan.estimated_cost == pytest.approx(optimum, rel=1e-12)
     with pytest.raises(ConfigError, match="weight must be a finite number >= 1"):
         SymbolicSearch(problem, provider, s.ee_target, EE_START, weight=0.5)
+
+
+def test_an_impatient_weighted_search_raises_its_weight_and_reports_it(domain):
+    s = paper_pick_and_place()
+    problem = problem_of(domain, s)
+    provider = RandomCosts(7)
+    optimum = SymbolicSearch(problem, provider, s.ee_target, EE_START, action_cost=1.0).next_plan().estimated_cost
+    patient = SymbolicSearch(problem, provider, s.ee_target, EE_START, action_cost=1.0, weight=1.1)
+    assert patient.next_plan().suboptimality_bound == 1.1 and patient.nodes_expanded > 3
+    impatient = SymbolicSearch(problem, provider, s.ee_target, EE_START, action_cost=1.0, weight=1.1, patience=3)
+    plan = impatient.next_plan()
+    assert plan.suboptimality_bound > 1.1 and plan.suboptimality_bound == impatient.weight
+    # 1.1 -> 1.2 -> 1.4 ...: the excess over 1 doubles per rise (and the patience with it: 3, 6, 12 ...)
+    assert round(math.log2((plan.suboptimality_bound - 1.0) / 0.1), 9).is_integer()
+    assert optimum - 1e-9 <= plan.estimated_cost <= plan.suboptimality_bound * optimum + 1e-9
+    exact = SymbolicSearch(problem, provider, s.ee_target, EE_START, action_cost=1.0, patience=3)
+    assert exact.next_plan().estimated_cost == pytest.approx(optimum) and exact.weight == 1.0   # exact stays exact
+    with pytest.raises(ConfigError, match="patience must be at least 1"):
+        SymbolicSearch(problem, provider, s.ee_target, EE_START, patience=0)

@@ -187,7 +187,8 @@ NODE_KEYS: dict[str, dict[str, Key]] = {
         "reachability_service": Key("string", _topic),
         # heuristic's choices and the ranges of the others are checked by PlannerParams itself
         **_dataclass_keys(PlannerParams, required=("heuristic", "time_budget"),
-                          only=("heuristic", "time_budget", "seed", "search_weight", "exact_search_goals")),
+                          only=("heuristic", "time_budget", "seed", "search_weight", "exact_search_goals",
+                                "search_patience")),
         "service_timeout": Key("double", _positive("s"), required=False),
         "load_timeout": Key("double", _positive("s"), required=False),
         "service_wait": Key("double", _non_negative("s"), required=False),

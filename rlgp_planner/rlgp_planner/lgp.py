@@ -91,6 +91,9 @@ class PlannerParams:
     # 1.5 % of the optimum; each plan's cost is proven within that factor (PlanMetrics.suboptimality_bound).
     search_weight: float = 1.25
     exact_search_goals: int = 4
+    # expansions one weighted candidate may take before the weight rises (1.25 -> 1.5 -> 2 ...): 8 sorted objects
+    # need under 350 at 1.25; where near-equal orderings abound (cheap re-picks from trays) 30,000 did not suffice
+    search_patience: int = 500
     seed: int = 0
     keyframes: KeyframeParams = field(default_factory=KeyframeParams)
     path: PathParams = field(default_factory=PathParams)
@@ -109,6 +112,8 @@ class PlannerParams:
                               f"got {self.search_weight}")
         if self.exact_search_goals < 0:
             raise ConfigError(f"planner: exact_search_goals must be >= 0, got {self.exact_search_goals}")
+        if self.search_patience < 1:
+            raise ConfigError(f"planner: search_patience must be at least 1, got {self.search_patience}")
 
     @property
     def path_init(self) -> str:
@@ -127,6 +132,7 @@ class PlanMetrics:
     nodes_expanded: int = 0
     replans: int = 0
     suboptimality_bound: float = 1.0   # the plan's symbolic cost is at most this times the cheapest candidate's
+    # (the search weight in use at the end)
 
 
 @dataclass(frozen=True, eq=False)
@@ -265,7 +271,7 @@ class LgpPlanner:
         exact = len(problem.goal_pos) + len(problem.goal_neg) <= params.exact_search_goals
         search = SymbolicSearch(problem, self._provider(world), ee_targets, self.robot.ee_position(q_start),
                                 action_cost=params.action_cost, node_budget=params.node_budget, deadline=deadline,
-                                weight=1.0 if exact else params.search_weight)
+                                weight=1.0 if exact else params.search_weight, patience=params.search_patience)
         rng = np.random.default_rng(params.seed)
         # candidates share prefixes: a switch or phase solved (or failed) for one is not solved again for the next
         keyframe_cache: dict = {}

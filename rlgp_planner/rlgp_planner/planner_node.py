@@ -18,9 +18,9 @@ another is planning is rejected. Planning runs in the action's execute callback 
 (reentrant group), so service answers, feedback and cancel requests are handled meanwhile.
 
 Parameters: robot_config, domain_file (defaults: the HSR config and the domain.pddl of rlgp_bringup_scripts),
-reachability_service (prefix), heuristic, time_budget, seed, search_weight and exact_search_goals (level 1: weighted
-A* beyond that many goal atoms, see PlannerParams), service_timeout (s per query), load_timeout (s for a world load),
-service_wait (s to wait for the service to appear), frame_id (of the trajectory and markers).
+reachability_service (prefix), heuristic, time_budget, seed, search_weight, exact_search_goals and search_patience
+(level 1: weighted A* beyond that many goal atoms, see PlannerParams), service_timeout (s per query), load_timeout (s
+for a world load), service_wait (s to wait for the service to appear), frame_id (of the trajectory and markers).
 """
 from __future__ import annotations
 
@@ -83,7 +83,7 @@ def checked_goal(goal: PlanTask.Goal, defaults: PlannerParams) -> PlanGoal:
     params = PlannerParams(heuristic=goal.heuristic or defaults.heuristic,
                            time_budget=goal.time_budget if goal.time_budget != 0.0 else defaults.time_budget,
                            seed=goal.seed or defaults.seed, search_weight=defaults.search_weight,
-                           exact_search_goals=defaults.exact_search_goals)
+                           exact_search_goals=defaults.exact_search_goals, search_patience=defaults.search_patience)
     # the service node runs elsewhere: it must get the same file whatever its working directory
     return PlanGoal(Path(goal.world_file).expanduser().resolve(),
                     Path(goal.task_file).expanduser().resolve() if goal.task_file else None, params)
@@ -151,6 +151,7 @@ class PlannerNode(Node):
         declare("seed", 0)
         declare("search_weight", PlannerParams().search_weight)
         declare("exact_search_goals", PlannerParams().exact_search_goals)
+        declare("search_patience", PlannerParams().search_patience)
         declare("service_timeout", 30.0)
         declare("load_timeout", 300.0)
         declare("service_wait", 5.0)
@@ -162,7 +163,8 @@ class PlannerNode(Node):
         self.domain = load_domain(domain_file)
         self.defaults = PlannerParams(heuristic=get("heuristic"), time_budget=float(get("time_budget")),
                                       seed=int(get("seed")), search_weight=float(get("search_weight")),
-                                      exact_search_goals=int(get("exact_search_goals")))
+                                      exact_search_goals=int(get("exact_search_goals")),
+                                      search_patience=int(get("search_patience")))
         self.frame_id = get("frame_id")
         self.service_wait = float(get("service_wait"))
         self._stopping = threading.Event()

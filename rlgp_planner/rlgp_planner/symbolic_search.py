@@ -19,7 +19,9 @@ Node cost: g = sum of provider transition costs + action_cost * number of action
 bound of the remaining cost built from the provider's own costs: admissible for any provider with costs >= 0, and
 consistent, so exact A* needs no reopening. Goal nodes are not expanded. With weight w > 1 the search orders nodes
 by g + w h (weighted A*): far fewer expansions, and each plan costs at most w times the cheapest plan not returned
-or rejected yet (CandidatePlan.suboptimality_bound); w = 1 is exact.
+or rejected yet (CandidatePlan.suboptimality_bound); w = 1 is exact. A weighted search that spends `patience`
+expansions on one plan raises its weight to 1 + 2 (w - 1) and starts that plan over (1.25 -> 1.5 -> 2 -> 3 ...):
+where many orderings cost nearly the same, a greedier search still finds one soon, and says how far it may be off.
 """
 from __future__ import annotations
 
@@ -65,6 +67,7 @@ class SearchStatus(enum.Enum):
 
 
 _OFF_TRIE = -1  # the sequence has left every excluded sequence behind
+_IMPATIENT = object()   # a weighted attempt used up its patience
 
 
 class _ExclusionTrie:
@@ -144,6 +147,8 @@ class RemainingCostBound:
         self.action_cost = action_cost
         self._pair_cost: dict[tuple[bytes, bytes], float] = {}
         self._term: dict[tuple[Atom, Atom], float] = {}      # (goal, support) -> the goal's term, object not held
+        self._into: dict[tuple[Atom, Atom], float] = {}      # (goal, support) -> least move into that grasp
+        self._asked: set = set()                              # groups of moves needs() handed out
         init = problem.init
 
         def point(action: GroundAction, extra: frozenset = frozenset()) -> np.ndarray:
@@ -182,23 +187,32 @@ class RemainingCostBound:
         self._release_keys = frozenset(releases)
 
     def needs(self, state: State, hand: np.ndarray, previous: State | None) -> list[tuple[np.ndarray, np.ndarray]]:
-        """The moves the bound of this node prices that nobody has priced yet (ask them in one batch)."""
+        """The moves the bound of this node prices that were not asked for before: learn() them before evaluating.
+
+        Each group of moves is handed out once (nodes by the thousand share them), so this stays cheap."""
         pairs: list[tuple[np.ndarray, np.ndarray]] = []
+
+        def ask(key, moves) -> None:
+            if key not in self._asked:
+                self._asked.add(key)
+                pairs.extend(moves)
+
+        ask("every node", [(grasp, finish) for _, finish, grasps, _ in self._moves.values() for grasp in grasps.values()]
+            + [pair for _, _, closed_knob, opened, open_knob, closed in self._drawers.values()
+               for pair in ((closed_knob, opened), (open_knob, closed))])
         for atom, (held, finish, grasps, places) in self._moves.items():
             if atom in state:
                 continue
-            pairs += [(grasp, finish) for grasp in grasps.values()]
             if held in state:
-                pairs += [(hand, place) for place in places.values()]
+                ask((atom, hand.tobytes()), [(hand, place) for place in places.values()])
                 continue
             for support, grasp in grasps.items():
-                if support in state and (atom, support) not in self._term:
-                    pairs += [(grasp, place) for place in places.values()]
-                    pairs += [(release, grasp) for release in self._releases]
-        for drawer, (_, _, closed_knob, opened, open_knob, closed) in self._drawers.items():
-            pairs += [(closed_knob, opened), (open_knob, closed)]
+                if support in state:
+                    ask((atom, support), [(grasp, place) for place in places.values()]
+                        + [(release, grasp) for release in self._releases])
+        for drawer, (_, _, _, opened, _, closed) in self._drawers.items():
             if ("holding_knob", drawer) in state:
-                pairs.append((hand, closed if ("open", drawer) in state else opened))
+                ask((drawer, hand.tobytes()), [(hand, closed if ("open", drawer) in state else opened)])
         return list({_pair_key(pair): pair for pair in pairs if _pair_key(pair) not in self._pair_cost}.values())
 
     def learn(self, pairs: Sequence[tuple[np.ndarray, np.ndarray]], costs: Sequence[float]) -> None:
@@ -223,8 +237,8 @@ class RemainingCostBound:
                 continue
             if (atom, support) not in self._term:
                 self._term[atom, support] = self._object_term(atom, support)
-            into_grasp = (min(self._cost(release, grasps[support]) for release in self._releases)
-                          if hand_at_rest or ("handempty",) not in state else 0.0)
+                self._into[atom, support] = min(self._cost(release, grasps[support]) for release in self._releases)
+            into_grasp = self._into[atom, support] if hand_at_rest or ("handempty",) not in state else 0.0
             total += into_grasp + self._term[atom, support]
         for drawer, (wants_open, wants_closed, closed_knob, opened, open_knob, closed) in self._drawers.items():
             is_open, holds_knob = ("open", drawer) in state, ("holding_knob", drawer) in state
@@ -264,13 +278,16 @@ class SymbolicSearch:
 
     def __init__(self, problem: Problem, provider: HeuristicProvider, ee_target: EeTarget, ee_start: np.ndarray, *,
                  action_cost: float = 0.1, node_budget: int | None = None, deadline: float | None = None,
-                 weight: float = 1.0) -> None:
+                 weight: float = 1.0, patience: int | None = None) -> None:
         if not (math.isfinite(action_cost) and action_cost >= 0.0):
             raise ConfigError(f"symbolic search: action_cost must be a finite number >= 0, got {action_cost}")
         if not (math.isfinite(weight) and weight >= 1.0):
             raise ConfigError(f"symbolic search: weight must be a finite number >= 1 (1 = exact A*), got {weight}")
         if node_budget is not None and node_budget < 1:
             raise ConfigError(f"symbolic search: node_budget must be at least 1 or None (unlimited), got {node_budget}")
+        if patience is not None and patience < 1:
+            raise ConfigError(f"symbolic search: patience must be at least 1 or None (never raise the weight), "
+                              f"got {patience}")
         self.problem = problem
         self.provider = provider
         self.ee_target = ee_target
@@ -278,6 +295,7 @@ class SymbolicSearch:
         self.node_budget = node_budget
         self.deadline = deadline
         self.weight = weight
+        self.patience = patience
         self.actions = ground_actions(problem)
         self.nodes_expanded = 0
         self.status = SearchStatus.RUNNING
@@ -313,9 +331,21 @@ class SymbolicSearch:
         if self._exclusions.excludes_everything():
             self.status = SearchStatus.EXHAUSTED
             return None
+        patience = self.patience
+        while True:
+            goal = self._attempt(patience)
+            if goal is not _IMPATIENT:
+                return goal
+            # each rise also doubles the patience, so that a plan deeper than the patience is still reached
+            self.weight = 1.0 + 2.0 * (self.weight - 1.0)
+            patience *= 2
+
+    def _attempt(self, patience: int | None) -> "_Node | None | object":
+        """One A* run at the current weight; _IMPATIENT after `patience` expansions at a weight above 1."""
         open_list: list[tuple[float, float, int, _Node]] = []
         closed: set[tuple[State, State | None, bytes, int]] = set()
         pushes = 0
+        impatient_at = self.nodes_expanded + patience if self.weight > 1.0 and patience is not None else math.inf
         root_needs = self._bound.needs(self.problem.init, self._ee_start, None)
         if root_needs:
             self._bound.learn(root_needs, self._costs(root_needs))
@@ -344,6 +374,8 @@ class SymbolicSearch:
             if self.node_budget is not None and self.nodes_expanded >= self.node_budget:
                 self.status = SearchStatus.NODE_BUDGET
                 return None
+            if self.nodes_expanded >= impatient_at:
+                return _IMPATIENT
             closed.add(key)
             for child in self._expand(node, previous):
                 push(child)

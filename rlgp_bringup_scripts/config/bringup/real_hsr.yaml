@@ -29,6 +29,7 @@ planner:
     seed: 0
     search_weight: 1.25       # level 1: weighted A* (plans within 1.25x the cheapest) for tasks
     exact_search_goals: 4     # of more goal atoms than this; exact A* up to it
+    search_patience: 500      # expansions per candidate before the weight rises (1.25 -> 1.5 -> 2 ...)
     service_timeout: 30.0      # s per reachability query
     service_wait: 5.0          # s to wait for the service to appear
     frame_id: odom             # of the plan's trajectory and markers
