@@ -584,6 +584,20 @@ def test_node_budget_and_deadline_stop_the_search(domain):
     assert searcher.status is SearchStatus.DEADLINE and searcher.nodes_expanded == 0
 
 
+def test_actions_the_ee_target_has_no_point_for_are_left_out_of_the_bound(domain):
+    """lgp.EndEffectorTargets has no placement point on a cabinet; the search never asks for one (putting the can
+    back is an undo), and the bound must not either."""
+    s = table_clearing()
+
+    def ee_target(action, state):
+        if action.switch.kind == "place" and action.switch.target == "cabinet":
+            raise KeyError("cabinet")
+        return s.ee_target(action, state)
+
+    plan = SymbolicSearch(problem_of(domain, s), EuclideanHeuristic(), ee_target, EE_START).next_plan()
+    assert names(plan) == names(search(domain, s, EuclideanHeuristic()).next_plan())
+
+
 def test_a_goal_that_already_holds_gives_the_empty_plan(domain):
     s = table_clearing()
     s.world["goal"] = [["on", "can1", "cabinet"]]

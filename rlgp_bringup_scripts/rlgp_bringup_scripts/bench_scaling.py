@@ -9,8 +9,9 @@ Two sweeps over N objects per generated world, same seeds:
   plan_check as in benchmark.py. Records success, planning time by level, expansions, actions against the minimal
   count and the base path.
 - symbolic: level 1 alone on the same worlds, no geometry: the NoHeuristic and EuclideanHeuristic providers, in the
-  planner's default mode (weighted beyond PlannerParams.exact_search_goals), exact (weight 1) and with each
-  --weights value, each with the planner's node budget. Shows how expansions grow with N, at no geometric cost.
+  planner's default mode (weight and patience of PlannerParams beyond its exact_search_goals), exact (weight 1) and
+  with each fixed --weights value, each with the planner's node budget. Shows how expansions grow with N, at no
+  geometric cost.
 Sorting worlds get ceil(N / 2) colours (2 to 4), so that colours have several boxes each.
 """
 from __future__ import annotations
@@ -169,12 +170,13 @@ def symbolic_sweep(args, emit) -> None:
                         provider = EuclideanHeuristic() if provider_name == "euclidean" else NoHeuristic()
                         search = SymbolicSearch(problem, CachedProvider(provider), EndEffectorTargets(world),
                                                 robot.ee_position(q_start), action_cost=defaults.action_cost,
-                                                node_budget=args.symbolic_budget, weight=weight)
+                                                node_budget=args.symbolic_budget, weight=weight,
+                                                patience=defaults.search_patience if mode == "default" else None)
                         started = time.perf_counter()
                         plan = search.next_plan()
                         row.planning_time = row.symbolic_time = time.perf_counter() - started
                         row.wall_time = row.planning_time
-                        row.nodes_expanded = search.nodes_expanded
+                        row.nodes_expanded, row.suboptimality_bound = search.nodes_expanded, search.weight
                         if plan is None:
                             row.failure = f"no action sequence ({search.status.value})"
                         else:

@@ -151,22 +151,30 @@ class RemainingCostBound:
         self._asked: set = set()                              # groups of moves needs() handed out
         init = problem.init
 
-        def point(action: GroundAction, extra: frozenset = frozenset()) -> np.ndarray:
+        def point(action: GroundAction, extra: frozenset = frozenset()) -> np.ndarray | None:
+            """None where ee_target has no point for the action (EndEffectorTargets: a placement on a cabinet):
+            the search cannot take that action either, so the bound may leave it out."""
             own = action.switch.object
             state = frozenset(a for a in init if own not in a[1:] and a != ("handempty",)) | action.pre_pos | extra
-            return SymbolicSearch._checked_point(ee_target(action, state), f"ee_target({action})")
+            try:
+                target = ee_target(action, state)
+            except LookupError:
+                return None
+            return SymbolicSearch._checked_point(target, f"ee_target({action})")
 
         grasps: dict[str, dict[Atom, np.ndarray]] = {}
         places: dict[str, dict[Atom, np.ndarray]] = {}     # object -> the atom a placement makes true -> its point
         releases = {ee_start.tobytes(): ee_start}
         for action in actions:
-            obj = action.switch.object
+            obj, at = action.switch.object, point(action)
+            if at is None:
+                continue
             if action.switch.kind == "grasp":
-                grasps.setdefault(obj, {}).update((atom, point(action)) for atom in action.pre_pos if atom[0] == "on")
+                grasps.setdefault(obj, {}).update((atom, at) for atom in action.pre_pos if atom[0] == "on")
             elif action.switch.kind in ("place", "drop"):
-                places.setdefault(obj, {}).update((atom, point(action)) for atom in action.add if atom[1:2] == (obj,))
+                places.setdefault(obj, {}).update((atom, at) for atom in action.add if atom[1:2] == (obj,))
             if ("handempty",) in action.add and action.switch.kind not in ("open_drawer", "close_drawer"):
-                releases[point(action).tobytes()] = point(action)
+                releases[at.tobytes()] = at
         # goal -> (held atom, target point, support -> grasp point, placed atom -> placement point)
         self._moves: dict[Atom, tuple[Atom, np.ndarray, dict[Atom, np.ndarray], dict[Atom, np.ndarray]]] = {
             atom: (("holding", atom[1]), places[atom[1]][atom], grasps[atom[1]], places[atom[1]])
@@ -179,10 +187,13 @@ class RemainingCostBound:
             take, opening, closing = (by_kind.get((kind, drawer)) for kind in knob_kinds)
             if take is None or opening is None or closing is None:
                 continue
+            knob_points = (point(take, frozenset({("closed", drawer)})), point(opening),
+                           point(take, frozenset({("open", drawer)})), point(closing))
+            if any(p is None for p in knob_points):
+                continue
             self._drawers[drawer] = (("open", drawer) in problem.goal_pos, ("closed", drawer) in problem.goal_pos,
-                                     point(take, frozenset({("closed", drawer)})), point(opening),
-                                     point(take, frozenset({("open", drawer)})), point(closing))
-            releases.update((p.tobytes(), p) for p in (point(opening), point(closing)))
+                                     *knob_points)
+            releases.update((p.tobytes(), p) for p in (knob_points[1], knob_points[3]))
         self._releases = list(releases.values())
         self._release_keys = frozenset(releases)
 
