@@ -86,13 +86,13 @@ class PlannerParams:
     action_cost: float = 2.0         # per action, in heuristic-cost units: a grasp or release is not free
     max_candidates: int = 100
     # Level 1 is exact A* for tasks of at most exact_search_goals goal atoms (up to 4 objects: under 100 expansions)
-    # and weighted A* with search_weight beyond, where exact search grows ~3-4x per object (sorting, 8 objects:
-    # 12,000-25,000 expansions). With 1.25, 8 objects take under 200 expansions and the plans measured cost within
-    # 1.5 % of the optimum; each plan's cost is proven within that factor (PlanMetrics.suboptimality_bound).
+    # and weighted A* with search_weight beyond, where exact search grows 4-5x per object (sorting, 8 objects: about
+    # 22,000 expansions). With 1.25, 8 objects took at most 328 and their plans cost 1 % more than the optimum on
+    # average (3 % at most); each plan's cost is proven within the weight (PlanMetrics.suboptimality_bound).
     search_weight: float = 1.25
     exact_search_goals: int = 4
-    # expansions one weighted candidate may take before the weight rises (1.25 -> 1.5 -> 2 ...): 8 sorted objects
-    # need under 350 at 1.25; where near-equal orderings abound (cheap re-picks from trays) 30,000 did not suffice
+    # expansions one weighted candidate may take before the weight rises (1.25 -> 1.5 -> 2 ...): where near-equal
+    # orderings abound (cheap re-picks from trays) 30,000 expansions at 1.25 found no plan
     search_patience: int = 500
     seed: int = 0
     keyframes: KeyframeParams = field(default_factory=KeyframeParams)
@@ -131,8 +131,8 @@ class PlanMetrics:
     cost: float = math.inf
     nodes_expanded: int = 0
     replans: int = 0
-    suboptimality_bound: float = 1.0   # the plan's symbolic cost is at most this times the cheapest candidate's
-    # (the search weight in use at the end)
+    # the search weight in use at the end: the plan's symbolic cost is at most this times the cheapest candidate's
+    suboptimality_bound: float = 1.0
 
 
 @dataclass(frozen=True, eq=False)
