@@ -16,6 +16,7 @@ from rlgp_planner.lgp import EndEffectorTargets, LgpPlanner, Plan, PlannerParams
 from rlgp_planner.symbolic_search import SymbolicSearch
 from rlgp_planner.pddl_model import load_domain, load_problem
 from rlgp_reachability_srv.errors import ConfigError
+from rlgp_reachability_srv.scenes import generate
 
 from robot_helpers import HSRB_CONFIG, REPO
 
@@ -87,6 +88,19 @@ def test_the_sorting_world_gets_the_minimal_eight_actions_whatever_the_graph_see
                             service.robot.ee_position(q_start), action_cost=PlannerParams().action_cost)
     first = search.next_plan()
     assert problem.is_goal(first.states[-1]) and len(first.actions) == 8, [str(a) for a in first.actions]
+
+
+def test_six_object_sorting_is_planned_minimal_and_verified_by_the_weighted_search(service, tmp_path):
+    """Before the informed bound, 6 objects ran out of the 50,000-node budget (issue 10). Three colours, two boxes
+    each; more goal atoms than exact_search_goals, so level 1 searches with the default weight."""
+    world_file = tmp_path / "sorting6.yaml"
+    save_world(generate("sorting", 1, n_colours=3, n_objects=6), world_file)
+    # levels 2 and 3 take 30 s (quiet machine) to 120 s (loaded) on these 12 switches: a budget that does not flake
+    world, plan = plan_in(service, world_file, time_budget=600.0)
+    check(service, world, plan)
+    assert len(plan.actions) == 12                                   # a pick and a place per box, no detour
+    assert plan.metrics.suboptimality_bound == PlannerParams().search_weight > 1.0
+    assert plan.metrics.nodes_expanded < PlannerParams().node_budget / 100
 
 
 def detour_world(tmp_path: Path) -> Path:

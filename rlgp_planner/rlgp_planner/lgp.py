@@ -85,6 +85,15 @@ class PlannerParams:
     node_budget: int = 50000         # symbolic expansions
     action_cost: float = 2.0         # per action, in heuristic-cost units: a grasp or release is not free
     max_candidates: int = 100
+    # Level 1 is exact A* for tasks of at most exact_search_goals goal atoms (up to 4 objects: under 100 expansions)
+    # and weighted A* with search_weight beyond, where exact search grows 4-5x per object (sorting, 8 objects: about
+    # 22,000 expansions). With 1.25, 8 objects took at most 328 and their plans cost 1 % more than the optimum on
+    # average (3 % at most); each plan's cost is proven within the weight (PlanMetrics.suboptimality_bound).
+    search_weight: float = 1.25
+    exact_search_goals: int = 4
+    # expansions one weighted candidate may take before the weight rises (1.25 -> 1.5 -> 2 ...): where near-equal
+    # orderings abound (cheap re-picks from trays) 30,000 expansions at 1.25 found no plan
+    search_patience: int = 500
     seed: int = 0
     keyframes: KeyframeParams = field(default_factory=KeyframeParams)
     path: PathParams = field(default_factory=PathParams)
@@ -98,6 +107,13 @@ class PlannerParams:
             raise ConfigError(f"planner: time_budget must be a positive number of seconds, got {self.time_budget}")
         if self.max_candidates < 1 or self.node_budget < 1:
             raise ConfigError("planner: max_candidates and node_budget must be at least 1")
+        if not (math.isfinite(self.search_weight) and self.search_weight >= 1.0):
+            raise ConfigError(f"planner: search_weight must be a finite number >= 1 (1 = exact search), "
+                              f"got {self.search_weight}")
+        if self.exact_search_goals < 0:
+            raise ConfigError(f"planner: exact_search_goals must be >= 0, got {self.exact_search_goals}")
+        if self.search_patience < 1:
+            raise ConfigError(f"planner: search_patience must be at least 1, got {self.search_patience}")
 
     @property
     def path_init(self) -> str:
@@ -115,6 +131,8 @@ class PlanMetrics:
     cost: float = math.inf
     nodes_expanded: int = 0
     replans: int = 0
+    # the search weight in use at the end: the plan's symbolic cost is at most this times the cheapest candidate's
+    suboptimality_bound: float = 1.0
 
 
 @dataclass(frozen=True, eq=False)
@@ -267,8 +285,10 @@ class LgpPlanner:
             return Plan(False, f"task not understood: {error}", world.name)
         q_start = self.start_configuration(world) if q_start is None else np.asarray(q_start, float)
         ee_targets = EndEffectorTargets(world)
+        exact = len(problem.goal_pos) + len(problem.goal_neg) <= params.exact_search_goals
         search = SymbolicSearch(problem, self._provider(world), ee_targets, self.robot.ee_position(q_start),
-                                action_cost=params.action_cost, node_budget=params.node_budget, deadline=deadline)
+                                action_cost=params.action_cost, node_budget=params.node_budget, deadline=deadline,
+                                weight=1.0 if exact else params.search_weight, patience=params.search_patience)
         rng = np.random.default_rng(params.seed)
         # candidates share prefixes: a switch or phase solved (or failed) for one is not solved again for the next
         keyframe_cache: dict = {}
@@ -281,7 +301,8 @@ class LgpPlanner:
         def metrics(**extra) -> PlanMetrics:
             return PlanMetrics(planning_time=time.perf_counter() - started, symbolic_time=times["symbolic"],
                                switch_time=times["switch"], path_time=times["path"],
-                               nodes_expanded=search.nodes_expanded, replans=replans, **extra)
+                               nodes_expanded=search.nodes_expanded, replans=replans,
+                               suboptimality_bound=search.weight, **extra)
 
         for _ in range(params.max_candidates):
             if should_cancel is not None and should_cancel():
