@@ -13,6 +13,7 @@ import coal
 import numpy as np
 import pytest
 
+from rlgp_planner.clearance import Margins
 from rlgp_planner.keyframes import FloorMap, KeyframeParams, PhaseScene, SwitchOptimiser, \
     displaced_configuration, phase_scenes
 from rlgp_planner.path_optimisation import PathOptimiser, PathParams, verify_trajectory
@@ -91,7 +92,7 @@ def test_waypoint_initialisation_goes_around_the_table_where_the_straight_line_f
     guided = results["waypoints"]
     assert guided.success, guided.reason
     # an independent check at half the optimiser's resolution
-    assert verify_trajectory(robot, scenes, guided.trajectory, 0.005, 0.01).ok
+    assert verify_trajectory(robot, scenes, guided.trajectory).ok
     base = guided.trajectory.q[:, :2]
     assert np.min(base[:, 1]) < -(TABLE_HALF[1] + 0.2)   # it went round the corner, not under the table
     print(f"base path {guided.trajectory.base_path_length():.2f} m, duration {guided.trajectory.duration:.1f} s")
@@ -133,12 +134,15 @@ def test_verify_catches_a_base_driving_through_the_table(robot, around_table):
     result = verify_trajectory(robot, scenes, through)
     assert not result.ok
     assert any(name.startswith("world/table/") for pair in result.pairs for name in pair)
-    # the reported time is the first collision at the checking resolution (base step 0.01 m = 0.05 s here)
-    checker = robot.collision_checker(world.collision_geometries())
+    # the reported time is the first check nearer than the base margin, one sweep step (0.02 m = 0.1 s here) after
+    # a check that kept every margin: coal's own distances (no padding) say so
+    margins = Margins()
+    checker = robot.collision_checker(world.collision_geometries(), self_collision=False)
     at = q_a + (q_b - q_a) * result.time / 10.0
-    before = q_a + (q_b - q_a) * (result.time - 0.05) / 10.0
-    assert checker.in_collision(at) and not checker.in_collision(before)
-    # the same drive stopping short of the table is fine
+    before = q_a + (q_b - q_a) * (result.time - margins.sweep_step / 0.2) / 10.0
+    assert checker.min_distance(at)[0] < margins.base
+    assert checker.min_distance(before)[0] >= min(margins.base, margins.arm)
+    # the same drive stopping short of the table by more than the margin is fine
     q_short = q_a.copy()
     q_short[0] = -0.8
     short = Trajectory(np.array([0.0, 1.0]), np.vstack([q_a, q_short]), np.full(2, 1.2), np.zeros(2, int))
@@ -165,7 +169,7 @@ def test_pick_and_place_trajectory_carries_the_box_and_commands_the_gripper(robo
     assert result.success, result.reason
     trajectory = result.trajectory
     scenes = phase_scenes(world, keyframes.keyframes)
-    assert verify_trajectory(robot, scenes, trajectory, 0.005, 0.01).ok
+    assert verify_trajectory(robot, scenes, trajectory).ok
     phases = trajectory.phase_index
     assert list(np.unique(phases)) == [0, 1, 2]
     open_, closed = robot.config.gripper_open, robot.config.gripper_closed
@@ -199,13 +203,15 @@ def test_verify_uses_the_held_object_and_where_objects_are_in_each_phase(robot, 
     result = verify_trajectory(robot, [scenes[0], PhaseScene(scenes[1].world, stick)], standing(grasp.q, 1))
     assert not result.ok and ("attached/box1", "world/table/top") in result.pairs
     # after the place the box stands on the tray: lowering the open hand onto it collides there, but not while
-    # the box is still held (the hand holds it, it is not an obstacle then)
+    # the box is still held (the hand holds it, it is not an obstacle then); with 1 mm margins the box, not the
+    # tray under it, is what the fingers meet first
     lowered = displaced_configuration(robot, place.q, np.array([0.0, 0.0, -0.06]))
     down = Trajectory(np.array([0.0, 1.0]), np.vstack([place.q, lowered]), np.zeros(2), np.full(2, 2))
-    result = verify_trajectory(robot, scenes, down)
+    thin = Margins(base=1e-3, arm=1e-3)
+    result = verify_trajectory(robot, scenes, down, thin)
     assert not result.ok and any("world/box1/shape" in pair for pair in result.pairs)
     held_down = Trajectory(down.times, down.q, down.gripper, np.full(2, 1))
-    held_result = verify_trajectory(robot, scenes, held_down)
+    held_result = verify_trajectory(robot, scenes, held_down, thin)
     assert not any("world/box1/shape" in pair for pair in held_result.pairs)
 
 
@@ -329,7 +335,7 @@ def test_without_guess_acceptance_every_phase_is_optimised_and_still_verified(ro
     result = optimiser.solve(world, q_start, keyframes.keyframes)
     assert result.success, result.reason
     assert all(report.status == "Solve_Succeeded" and report.rounds >= 1 for report in result.phases)
-    assert verify_trajectory(robot, phase_scenes(world, keyframes.keyframes), result.trajectory, 0.005, 0.01).ok
+    assert verify_trajectory(robot, phase_scenes(world, keyframes.keyframes), result.trajectory).ok
 
 
 def test_a_drawer_is_pulled_with_the_palm_on_its_axis(robot, collision_model):
@@ -354,4 +360,4 @@ def test_a_drawer_is_pulled_with_the_palm_on_its_axis(robot, collision_model):
         assert np.linalg.norm(offset - (offset @ axis) * axis) <= params.drawer_line_tolerance + 1e-4
         assert np.arccos(np.clip((np.trace(start[:3, :3].T @ X[:3, :3]) - 1) / 2, -1, 1)) <= \
             0.1 * params.orientation_tolerance * math.sqrt(3) + 1e-4
-    assert verify_trajectory(robot, phase_scenes(world, keyframes.keyframes), trajectory, 0.005, 0.01).ok
+    assert verify_trajectory(robot, phase_scenes(world, keyframes.keyframes), trajectory).ok

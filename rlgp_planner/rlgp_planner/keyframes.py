@@ -5,13 +5,14 @@ per switch is found by a small NLP in CasADi/IPOPT:
 
     min_q  sum_i w_i (q_i - q_seed,i)^2 + w_posture |q_arm - q_home,arm|^2
     s.t.   joint limits, the switch's pose constraints, sd(sphere centre, obstacle) - radius >= margin
+           (clearance.Margins: the base margin for the planar discs, the arm margin for the arm and hand)
 
 The robot is its collision model (CollisionModel): the parts only the base moves in the plane (base, column,
 shoulder, torso, head) as upright cylinders kept off each obstacle's upright prism (exact for the base cylinder,
 so the base gets as close to a table as it really can), the arm and hand (finely) and a held object as spheres
 (sphere_model). Pairs far from the initial guess are left out (an active set); after IPOPT the keyframe is checked
-exactly with coal (world + held object attached): the models are conservative, coal is the judge, and a coal
-collision adds the pairs near the solution and solves again.
+exactly with coal (world + held object attached, each pair padded by its margin: FurnitureClearance): the models
+are conservative, coal is the judge, and a coal collision adds the pairs near the solution and solves again.
 
 Starts: whole-body position IK (Eq. 2) at the palm target from the previous keyframe and from base placements
 around it, the solutions that move least first, each also moved onto the switch's ideal palm poses (palm down or
@@ -44,6 +45,7 @@ from rlgp_reachability_srv.robot_model import MimicRule, RobotModel
 from rlgp_reachability_srv.world import Body, Drawer, World, WorldGeometry
 
 from .casadi_kinematics import SymbolicKinematics
+from .clearance import Margins, is_prismatic, lever_arms, sweep_checks
 from .pddl_model import Switch
 from .sphere_model import SphereModel, cover_geometry, sd_point_box, sd_point_cylinder
 
@@ -70,8 +72,7 @@ class KeyframeParams:
     place_lift: float = 0.005          # m, object bottom above the surface when it is released
     support_margin: float = 0.01       # m, object footprint inside the support's inner region
     drop_height: tuple[float, float] = (0.02, 0.15)  # m, object bottom above the drawer floor
-    collision_margin: float = 0.005    # m, sphere surface to obstacle
-    contact_tolerance: float = 1e-3    # m, interpenetration coal accepts as touching (as the world's layout check)
+    margins: Margins = field(default_factory=Margins)  # robot to furniture, kept by the NLP and checked by coal
     pre_distance: float = 0.1          # m, IK seeds also try the palm this far back along the approach
     ik_candidates: int = 2             # IK solutions (distinct base positions) per IK target that seed the NLP
     reach_radius: float = 1.5          # m, obstacles farther than this from the seed's base are left out
@@ -95,8 +96,7 @@ class KeyframeParams:
             if not (math.isfinite(value) and value > 0):
                 raise QueryError(f"KeyframeParams.{name} must be a finite number > 0, got {value!r}")
         for name in ("palm_clearance", "finger_clearance", "knob_standoff", "side_grasp_from_top", "place_lift",
-                     "support_margin", "collision_margin",
-                     "contact_tolerance", "pre_distance",
+                     "support_margin", "pre_distance",
                      "base_weight", "yaw_weight", "arm_weight", "posture_weight"):
             value = getattr(self, name)
             if not (math.isfinite(value) and value >= 0):
@@ -113,6 +113,8 @@ class KeyframeParams:
                              f"got {self.grasp_approaches!r}")
         if self.hessian not in ("exact", "limited-memory"):
             raise QueryError(f"KeyframeParams.hessian must be 'exact' or 'limited-memory', got {self.hessian!r}")
+        if not isinstance(self.margins, Margins):
+            raise QueryError(f"KeyframeParams.margins must be a clearance.Margins, got {self.margins!r}")
 
 
 # ----------------------------------------------------------------------------------------------- obstacles
@@ -203,29 +205,17 @@ class Held:
 
 @dataclass(frozen=True, eq=False)
 class PhaseScene:
-    """The world during one phase (objects where they are then) and what the hand holds."""
+    """The world during one phase (objects where they are then), what the hand holds, and the drawers whose knob the
+    hand takes or lets go of in this phase (the hand may touch them)."""
     world: World
     held: Held | None
-
-    def checker(self, robot: RobotModel, contact_tolerance: float):
-        """coal checker of this scene; touching contact up to `contact_tolerance` (m) is no collision: a grasped
-        object still stands on its support."""
-        exclude = self.held.bodies if self.held is not None else ()
-        attached = self.held.parts if self.held is not None else ()
-        return robot.collision_checker(self.world.collision_geometries(exclude=exclude), attached=attached,
-                                       padding=-contact_tolerance)
+    contact: frozenset[str] = frozenset()
 
     def gripper(self, robot: RobotModel) -> float:
         return self.held.gripper if self.held is not None else robot.config.gripper_open
 
 
 # ----------------------------------------------------------------------------------------------- gripper geometry
-
-def is_prismatic(robot: RobotModel, joint: str) -> bool:
-    model = robot.model
-    kind = model.joints[model.getJointId(joint)].shortname()
-    return kind in ("JointModelPX", "JointModelPY", "JointModelPZ", "JointModelPrismaticUnaligned")
-
 
 def _finger_rules(robot: RobotModel) -> list[MimicRule]:
     return [rule for rule in robot.structure.mimics
@@ -347,6 +337,7 @@ class CollisionModel:
                  planar_overshoot: float = 0.03):
         self.robot = robot
         self.planar, planar_geometries = planar_discs(robot, planar_overshoot)
+        self.planar_geometries = planar_geometries
         hand = hand_links(robot)
         links = {robot.model.frames[o.parentFrame].name for o in robot.geometry_model.geometryObjects
                  if o.name not in planar_geometries}
@@ -437,15 +428,57 @@ class CollisionModel:
         return result
 
 
+class FurnitureClearance:
+    """The exact (coal) side of the margins: a checker per phase scene whose robot-furniture pairs collide below
+    their margin (planar parts: base; arm and hand: arm), and how many checks a motion needs so nothing passes
+    between them (clearance.sweep_checks). Contact by design keeps -contact_tolerance: a held part against
+    anything (it stands on its support at the switch; the NLP keeps its spheres off furniture by the arm margin),
+    the hand against movable objects and against the drawers of the scene's `contact`; self-collision too.
+    The rest of the robot against a movable object: 0 (no contact)."""
+
+    def __init__(self, robot: RobotModel, margins: Margins, planar_geometries: frozenset[str]):
+        self.robot, self.margins = robot, margins
+        self._planar = planar_geometries
+        self._link = {o.name: robot.model.frames[o.parentFrame].name for o in robot.geometry_model.geometryObjects}
+        self._hand = hand_links(robot)
+        self._lever: dict[Held | None, np.ndarray] = {}
+
+    def padding(self, world: World, contact: frozenset[str], robot_geometry: str, other: str) -> float | None:
+        """Security margin of a checked pair (None: the checker's default, -contact_tolerance)."""
+        if robot_geometry not in self._link or not other.startswith("world/"):
+            return None                          # self-collision or a held part
+        body = other[len("world/"):].split("/")[0]
+        hand = self._link[robot_geometry] in self._hand
+        if body in world.bodies and world.bodies[body].movable:
+            return None if hand else 0.0
+        if hand and body in contact:
+            return None
+        return self.margins.base if robot_geometry in self._planar else self.margins.arm
+
+    def checker(self, scene: PhaseScene):
+        held = scene.held
+        checker = self.robot.collision_checker(
+            scene.world.collision_geometries(exclude=held.bodies if held is not None else ()),
+            attached=held.parts if held is not None else (), padding=-self.margins.contact_tolerance)
+        checker.pad_pairs(lambda first, second: self.padding(scene.world, scene.contact, first, second))
+        return checker
+
+    def checks(self, scene: PhaseScene, q_a: np.ndarray, q_b: np.ndarray) -> int:
+        """Sub-steps of the joint-space segment q_a -> q_b in this scene (its held part moves with the hand)."""
+        if scene.held not in self._lever:
+            self._lever[scene.held] = lever_arms(self.robot, scene.held.parts if scene.held is not None else ())
+        return sweep_checks(self._lever[scene.held], self.robot.difference(q_a, q_b), self.margins.sweep_step)
+
+
 class FloorMap:
     """The obstacles' outlines seen from above against the robot's planar discs (base, column, shoulder, torso,
     head at the home posture's heights): a quick test of whether the base can drive straight from one configuration
     to another, the arm aside (the path NLP moves it), and a grid search for a way around furniture when it
-    cannot."""
+    cannot; both keep the discs `margin` (m) off the outlines."""
 
-    def __init__(self, model: CollisionModel, world: World, exclude: Sequence[str] = ()):
+    def __init__(self, model: CollisionModel, world: World, exclude: Sequence[str] = (), margin: float = 0.0):
         robot = model.robot
-        self.robot, self.world = robot, world
+        self.robot, self.world, self.margin = robot, world, margin
         q = robot.home.copy()
         q[:3] = 0.0
         planar = model.is_planar
@@ -480,7 +513,7 @@ class FloorMap:
                 u, v = np.abs(R_WF[0, 0] * px + R_WF[1, 0] * py) - half_xy[0], \
                     np.abs(R_WF[0, 1] * px + R_WF[1, 1] * py) - half_xy[1]
                 distance = np.hypot(np.maximum(u, 0.0), np.maximum(v, 0.0)) + np.minimum(np.maximum(u, v), 0.0)
-            if np.any(distance < self._radii[overlap]):
+            if np.any(distance < self._radii[overlap] + self.margin):
                 return False
         return True
 
@@ -510,7 +543,7 @@ class FloorMap:
         centres = lo + (np.column_stack([u.ravel(), v.ravel()]) + 0.5) * cell
         start, goal = (np.clip(((np.asarray(q[:2]) - lo) / cell).astype(int), 0, shape - 1) for q in (q_from, q_to))
         near_end = np.minimum(np.linalg.norm(centres - q_from[:2], axis=1), np.linalg.norm(centres - q_to[:2], axis=1))
-        free = ((self._outline_distance(centres) >= reach) | (near_end <= exit_radius)).reshape(shape)
+        free = ((self._outline_distance(centres) >= reach + self.margin) | (near_end <= exit_radius)).reshape(shape)
         cells = _grid_path(free, tuple(start), tuple(goal))
         if cells is None:
             return None
@@ -634,9 +667,21 @@ def active_pairs(spheres: SphereSet, obstacles: Sequence[Obstacle], guesses: Seq
     return {(int(j), int(i)) for j, i in zip(*np.nonzero(near & allowed))}
 
 
-def collision_rows(spheres: SphereSet, obstacles: Sequence[Obstacle], centres, pairs: set[tuple[int, int]]):
-    """sd - radius (planar discs: the separation) for the given pairs, as one column, grouped by obstacle so each
-    sd function maps once. `centres`: spheres.centres of a symbolic q."""
+def pair_margins(spheres: SphereSet, obstacles: Sequence[Obstacle], world: World, margins: Margins) -> np.ndarray:
+    """obstacles x spheres: the clearance each pair keeps (furniture: Margins.of the sphere; a movable object:
+    Margins.objects)."""
+    result = np.tile(margins.of(spheres.is_planar), (len(obstacles), 1))
+    for j, obstacle in enumerate(obstacles):
+        if obstacle.body in world.bodies and world.bodies[obstacle.body].movable:
+            result[j] = margins.objects
+    return result
+
+
+def collision_rows(spheres: SphereSet, obstacles: Sequence[Obstacle], centres, pairs: set[tuple[int, int]],
+                   margins: np.ndarray):
+    """sd - radius - margin (planar discs: the separation - margin) for the given pairs, as one column that must be
+    >= 0, grouped by obstacle so each sd function maps once. `centres`: spheres.centres of a symbolic q; `margins`:
+    obstacles x spheres (pair_margins)."""
     radii, planar, half_heights = spheres.radii, spheres.is_planar, spheres.half_heights
     rows = []
     for j, obstacle in enumerate(obstacles):
@@ -644,9 +689,10 @@ def collision_rows(spheres: SphereSet, obstacles: Sequence[Obstacle], centres, p
         spatial = [i for i in indices if not planar[i]]
         flat = [i for i in indices if planar[i]]
         if spatial:
-            rows.append(ca.vec(obstacle.sd(centres[:, spatial])) - ca.DM(radii[spatial]))
+            rows.append(ca.vec(obstacle.sd(centres[:, spatial])) - ca.DM(radii[spatial] + margins[j, spatial]))
         if flat:
-            rows.append(_separation(obstacle, centres[:, flat], radii[flat], half_heights[flat]))
+            rows.append(_separation(obstacle, centres[:, flat], radii[flat], half_heights[flat])
+                        - ca.DM(margins[j, flat]))
     return ca.vertcat(*rows) if rows else type(centres)(0, 1)
 
 
@@ -793,10 +839,24 @@ class SwitchResult:
     seconds: float
 
 
+KNOB_TAKING = ("grasp_knob",)                    # the hand comes to a knob at this switch
+KNOB_RELEASING = ("open_drawer", "close_drawer")  # ... and leaves it after this one
+
+
 def phase_scenes(world: World, keyframes: Sequence[Keyframe], held: Held | None = None) -> list[PhaseScene]:
     """Scene of each phase: phase k ends at keyframe k (phase 0 starts in `world` holding `held`); one more scene
-    follows the last switch."""
-    return [PhaseScene(world, held)] + [PhaseScene(k.world_after, k.held) for k in keyframes]
+    follows the last switch. A phase that ends at a knob grasp or starts at a drawer release lets the hand touch
+    that drawer."""
+    worlds = [world] + [k.world_after for k in keyframes]
+    helds = [held] + [k.held for k in keyframes]
+    scenes = []
+    for index in range(len(worlds)):
+        ending = keyframes[index].switch if index < len(keyframes) else None
+        starting = keyframes[index - 1].switch if index > 0 else None
+        contact = {s.object for s, kinds in ((ending, KNOB_TAKING), (starting, KNOB_RELEASING))
+                   if s is not None and s.kind in kinds}
+        scenes.append(PhaseScene(worlds[index], helds[index], frozenset(contact)))
+    return scenes
 
 
 # ----------------------------------------------------------------------------------------------- switch problems
@@ -829,6 +889,7 @@ class SwitchOptimiser:
                  collision_model: CollisionModel | None = None, ik_params: IkParams = IkParams()):
         self.robot, self.params = robot, params
         self.model = collision_model if collision_model is not None else CollisionModel(robot)
+        self.clearance = FurnitureClearance(robot, params.margins, self.model.planar_geometries)
         self.ik_params = ik_params
         self._gap_open = finger_gap(robot, robot.config.gripper_open)
         self._arm = slice(3, robot.nq)
@@ -947,7 +1008,6 @@ class SwitchOptimiser:
         """Palm z along the approach (top: down; side: horizontal, away from the robot), the object centre `depth`
         along it (between the fingers), the fingers closing across a face that fits the open gripper."""
         params, robot = self.params, self.robot
-        tolerance = params.contact_tolerance
         item = next(g for g in world.collision_geometries() if g.body == body.name)
         geometry, R_WO, c_WO = item.geometry, body.X_WB[:3, :3], body.X_WB[:3, 3]
         up_index = int(np.argmax(np.abs(R_WO[2])))  # the object axis nearest to vertical
@@ -1019,8 +1079,8 @@ class SwitchOptimiser:
 
         def check(q):
             held = finish(q)[0]
-            free = PhaseScene(world, None).checker(robot, tolerance).colliding_pairs(q, robot.config.gripper_open)
-            return free + PhaseScene(world, held).checker(robot, tolerance).colliding_pairs(q, held.gripper)
+            free = self.clearance.checker(PhaseScene(world, None)).colliding_pairs(q, robot.config.gripper_open)
+            return free + self.clearance.checker(PhaseScene(world, held)).colliding_pairs(q, held.gripper)
 
         return _SwitchProblem(f"{label}, {approach} grasp", world, (), PairRules(all_spheres=frozenset({body.name})),
                               robot.config.gripper_open, None, pose_constraints, grasp_point - depth * direction,
@@ -1032,7 +1092,6 @@ class SwitchOptimiser:
         """The held object (X_WO = X_WE(q) X_EO) upright on the target surface (place) or over the drawer floor
         (drop), its footprint inside the region; the target itself is not an obstacle of the held object."""
         params, robot = self.params, self.robot
-        tolerance = params.contact_tolerance
         X_WS, half = support_region(world, target)
         half_inner = half - params.support_margin - held.footprint_radius
         if np.any(half_inner <= 0):
@@ -1067,8 +1126,8 @@ class SwitchOptimiser:
             return None, world_after, None, None, -E_Z.copy(), -X_WE[:3, 2]
 
         def check(q):
-            holding = PhaseScene(world, held).checker(robot, tolerance).colliding_pairs(q, held.gripper)
-            released = PhaseScene(finish(q)[1], None).checker(robot, tolerance).colliding_pairs(
+            holding = self.clearance.checker(PhaseScene(world, held)).colliding_pairs(q, held.gripper)
+            released = self.clearance.checker(PhaseScene(finish(q)[1], None)).colliding_pairs(
                 q, robot.config.gripper_open)
             return holding + released
 
@@ -1095,7 +1154,6 @@ class SwitchOptimiser:
         """Palm z against the drawer axis, the knob on it between the fingers, the fingertips knob_standoff short of
         the drawer front."""
         params, robot = self.params, self.robot
-        tolerance = params.contact_tolerance
         knob = drawer.primitives[-1]
         radius, length = knob.size
         knob_W = world.knob_position(drawer.name)
@@ -1125,9 +1183,11 @@ class SwitchOptimiser:
             return held, world, "knob", held.X_EO, X_WE[:3, 2].copy(), axis.copy()
 
         def check(q):
-            free = PhaseScene(world, None).checker(robot, tolerance).colliding_pairs(q, robot.config.gripper_open)
+            touching = frozenset({drawer.name})      # the fingers close around its knob
+            free = self.clearance.checker(PhaseScene(world, None, touching)).colliding_pairs(
+                q, robot.config.gripper_open)
             held = finish(q)[0]
-            return free + PhaseScene(world, held).checker(robot, tolerance).colliding_pairs(q, held.gripper)
+            return free + self.clearance.checker(PhaseScene(world, held, touching)).colliding_pairs(q, held.gripper)
 
         knob_geometry = f"{drawer.name}/{knob.name}"
         return _SwitchProblem(label, world, (), PairRules(hand=frozenset({knob_geometry})), robot.config.gripper_open,
@@ -1147,7 +1207,7 @@ class SwitchOptimiser:
 
     def _drawer_problem(self, world: World, held: Held, drawer: Drawer, opening: float, label: str) -> _SwitchProblem:
         """The hand where the knob is at the new opening, in the same orientation (the drawer moved with it)."""
-        robot, tolerance = self.robot, self.params.contact_tolerance
+        robot = self.robot
         world_after = world.with_drawer_opening(drawer.name, opening)
         X_WE_target = world_after.drawers[drawer.name].X_WD @ np.linalg.inv(held.X_EO)
 
@@ -1164,8 +1224,8 @@ class SwitchOptimiser:
         def check(q):
             X_WE = robot.frame_pose(q)
             moved = self._held_drawer(world_after, drawer.name, X_WE, held.gripper)
-            holding = PhaseScene(world_after, moved).checker(robot, tolerance).colliding_pairs(q, held.gripper)
-            released = PhaseScene(world_after, None).checker(robot, tolerance).colliding_pairs(
+            holding = self.clearance.checker(PhaseScene(world_after, moved)).colliding_pairs(q, held.gripper)
+            released = self.clearance.checker(PhaseScene(world_after, None, frozenset({drawer.name}))).colliding_pairs(
                 q, robot.config.gripper_open)
             return holding + released
 
@@ -1281,6 +1341,7 @@ class SwitchOptimiser:
         objective = ca.sum1(weights * (q - ca.DM(reference)) ** 2) \
             + params.posture_weight * ca.sumsqr(q[self._arm] - home_arm)
         lbx, ubx = robot.lower.copy(), robot.upper.copy()
+        margins = pair_margins(spheres, obstacles, problem.world, params.margins)
         failures = []
         for guess in guesses:
             guess = _unwrapped_near(robot, guess, reference)
@@ -1290,7 +1351,7 @@ class SwitchOptimiser:
                 program = NlpProgram(q)
                 for expression, lower, upper in pose_rows:
                     program.constrain(expression, lower, upper)
-                program.constrain(collision_rows(spheres, obstacles, centres, pairs), params.collision_margin, np.inf)
+                program.constrain(collision_rows(spheres, obstacles, centres, pairs, margins), 0.0, np.inf)
                 solution = program.solve(objective, x0, lbx, ubx, max_cpu_time=params.max_cpu_time,
                                          hessian=params.hessian, tolerance=params.constraint_tolerance,
                                          max_iter=params.max_iterations)

@@ -6,15 +6,17 @@ constraints hold there). Each phase is one CasADi/IPOPT NLP over q_1 .. q_{T-1} 
     min  sum_t |q_{t+1} - q_t|_W^2 / dt + w_acc sum_t |q_{t+1} - 2 q_t + q_{t-1}|_W^2 / dt^3   (W: base weighted)
     s.t. joint limits, |q_{t+1} - q_t| <= v_max dt,
          sd(sphere centre, obstacle) - radius >= margin for the active sphere-obstacle pairs (planar discs of the
-         base: their separation from the obstacle's upright prism), at the steps and at the points between steps
-         where an earlier round collided,
+         base: their separation from the obstacle's upright prism; clearance.Margins: the base margin for the
+         discs, the arm margin for the arm and hand, the same as level 2's), at the steps and at the points
+         between steps where an earlier round collided,
          near a switch the palm on its approach / retreat line (a grasp is entered along the palm axis, a placed
          object is lowered onto its support, a released hand backs out); a held drawer keeps the palm on its axis.
 
 T follows from the length of the initial guess (about one step per step_translation of a prismatic joint or
 step_rotation of a revolute one, between `steps` and `max_steps`), so a long drive gets more steps than a lift.
 The active set holds the pairs nearer than `activation_distance` somewhere along the initial guess; when the exact
-coal check of the solution finds a collision, the pairs near the solution are added, at the steps and at the
+coal check of the solution (each pair padded by its margin, every sweep_step of motion: FurnitureClearance)
+finds a collision, the pairs near the solution are added, at the steps and at the
 colliding points between them (the motion between two steps is the straight line in joint space, which is what
 coal checks), and the phase is solved again from the last answer within a trust region.
 The initial guess is either the reachability graph's joint-space path ('waypoints', the paper's getWaypoints)
@@ -33,7 +35,7 @@ from __future__ import annotations
 import dataclasses
 import math
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import NamedTuple, Sequence
 
 import casadi as ca
@@ -44,9 +46,10 @@ from rlgp_reachability_srv.errors import QueryError
 from rlgp_reachability_srv.robot_model import RobotModel
 from rlgp_reachability_srv.world import World
 
-from .keyframes import (CollisionModel, Held, Keyframe, NlpProgram, Obstacle, PairRules, PhaseScene, SphereSet,
-                        FloorMap, active_pairs, clearances, collision_rows, displaced_configuration, is_prismatic,
-                        phase_scenes, pose_configuration)
+from .clearance import Margins, is_prismatic
+from .keyframes import (CollisionModel, FloorMap, FurnitureClearance, Held, Keyframe, NlpProgram, Obstacle, PairRules,
+                        PhaseScene, SphereSet, active_pairs, clearances, collision_rows, displaced_configuration,
+                        pair_margins, phase_scenes, planar_discs, pose_configuration)
 from .trajectory import Trajectory
 
 INITIALISATIONS = ("waypoints", "linear")
@@ -63,7 +66,7 @@ class PathParams:
     line_tolerance: float = 0.005      # m, palm distance from the line
     drawer_line_tolerance: float = 0.002  # m, palm distance from the drawer axis (the drawer has 5 mm play)
     orientation_tolerance: float = 0.1    # rad, palm z on an approach line; 0.1 x this for a held drawer
-    collision_margin: float = 0.01     # m, sphere surface to obstacle
+    margins: Margins = field(default_factory=Margins)  # robot to furniture, as level 2 (KeyframeParams.margins)
     activation_distance: float = 0.1   # m; a pair the trust region lets a round come nearer than this is added
                                        # by the next round when coal finds the collision
     trust_translation: float = 0.15    # m a prismatic joint may move away from the guess (or the last round's answer)
@@ -82,13 +85,8 @@ class PathParams:
     max_iterations: int = 300          # IPOPT iterations per call
     max_rounds: int = 4
     accept_valid_guess: bool = True    # a guess that already meets the phase's constraints is kept as it is
-    guess_margin: float = 0.005        # m, sphere clearance such a guess keeps at every step (the keyframes' margin:
-                                       # the base stays by a table while the hand lifts off)
     constraint_tolerance: float = 1e-4
     hessian: str = "exact"
-    position_resolution: float = 0.01  # m, verification step of prismatic joints
-    angle_resolution: float = 0.02     # rad, verification step of revolute joints
-    contact_tolerance: float = 1e-3    # m, interpenetration coal accepts as touching
 
     def __post_init__(self) -> None:
         if not (isinstance(self.steps, int) and self.steps >= 4):
@@ -101,12 +99,11 @@ class PathParams:
         for name in ("step_translation", "step_rotation", "approach_distance", "line_tolerance",
                      "drawer_line_tolerance", "orientation_tolerance", "activation_distance", "trust_translation",
                      "trust_rotation", "linear_trust_factor", "reach_radius", "time_slack", "min_step_time",
-                     "max_cpu_time", "constraint_tolerance", "position_resolution", "angle_resolution"):
+                     "max_cpu_time", "constraint_tolerance"):
             value = getattr(self, name)
             if not (math.isfinite(value) and value > 0):
                 raise QueryError(f"PathParams.{name} must be a finite number > 0, got {value!r}")
-        for name in ("collision_margin", "guess_margin", "base_weight", "yaw_weight", "acceleration_weight", "switch_duration",
-                     "contact_tolerance"):
+        for name in ("base_weight", "yaw_weight", "acceleration_weight", "switch_duration"):
             value = getattr(self, name)
             if not (math.isfinite(value) and value >= 0):
                 raise QueryError(f"PathParams.{name} must be a finite number >= 0, got {value!r}")
@@ -118,6 +115,8 @@ class PathParams:
                              f"{self.max_iterations}")
         if self.hessian not in ("exact", "limited-memory"):
             raise QueryError(f"PathParams.hessian must be 'exact' or 'limited-memory', got {self.hessian!r}")
+        if not isinstance(self.margins, Margins):
+            raise QueryError(f"PathParams.margins must be a clearance.Margins, got {self.margins!r}")
 
 
 class Verification(NamedTuple):
@@ -162,16 +161,18 @@ def prismatic_mask(robot: RobotModel) -> np.ndarray:
     return np.array([is_prismatic(robot, name) for name in robot.joint_names])
 
 
-def _colliding_points(robot: RobotModel, checker, gripper: float, path: np.ndarray, resolution: np.ndarray,
+def _colliding_points(clearance: FurnitureClearance, scene: PhaseScene, checker, path: np.ndarray,
                       every: bool) -> list[tuple[int, float]]:
-    """(k, s): configurations path[k] + s (path[k+1] - path[k]) that collide, checked every `resolution` per joint;
-    the first collision of each segment when `every`, else only the first of all. (0, 0.0) is path[0] itself."""
+    """(k, s): configurations path[k] + s (path[k+1] - path[k]) that collide, checked every sweep_step of motion
+    (clearance.sweep_checks); the first collision of each segment when `every`, else only the first of all.
+    (0, 0.0) is path[0] itself."""
+    robot, gripper = clearance.robot, scene.gripper(clearance.robot)
     if checker.in_collision(path[0], gripper):
         return [(0, 0.0)]
     hits = []
     for k in range(len(path) - 1):
         delta = robot.difference(path[k], path[k + 1])
-        count = max(1, int(math.ceil(float(np.max(np.abs(delta) / resolution)))))
+        count = clearance.checks(scene, path[k], path[k + 1])
         for j in range(1, count + 1):
             if checker.in_collision(path[k] + (j / count) * delta, gripper):
                 hits.append((k, j / count))
@@ -182,27 +183,24 @@ def _colliding_points(robot: RobotModel, checker, gripper: float, path: np.ndarr
 
 
 def verify_trajectory(robot: RobotModel, scenes: Sequence[PhaseScene], trajectory: Trajectory,
-                      position_resolution: float = 0.01, angle_resolution: float = 0.02,
-                      contact_tolerance: float = 1e-3) -> Verification:
-    """Exact coal check of the whole motion: between samples, configurations are interpolated so that no prismatic
-    joint moves more than position_resolution (m) and no revolute joint more than angle_resolution (rad) between
-    checks. The motion into sample k is checked in scenes[phase_index[k]]: that phase's world (objects where they
-    are then) with its held object attached and the fingers at its gripper value."""
+                      margins: Margins = Margins()) -> Verification:
+    """Exact coal check of the whole motion against the margins (FurnitureClearance): between samples,
+    configurations are interpolated so that no point of the robot moves more than margins.sweep_step between
+    checks, so the motion keeps at least half of each margin everywhere. The motion into sample k is checked in
+    scenes[phase_index[k]]: that phase's world (objects where they are then) with its held object attached and the
+    fingers at its gripper value."""
     if trajectory.q.shape[1] != robot.nq:
         raise QueryError(f"verify_trajectory: the trajectory has {trajectory.q.shape[1]} joints, robot "
                          f"{robot.config.name} has {robot.nq}")
     if trajectory.num_phases > len(scenes):
         raise QueryError(f"verify_trajectory: the trajectory has phases 0 .. {trajectory.num_phases - 1} but only "
                          f"{len(scenes)} scenes were given (one per phase)")
-    for name, value in (("position_resolution", position_resolution), ("angle_resolution", angle_resolution)):
-        if not (math.isfinite(value) and value > 0):
-            raise QueryError(f"verify_trajectory: {name} must be a number > 0, got {value!r}")
-    resolution = np.where(prismatic_mask(robot), position_resolution, angle_resolution)
+    clearance = FurnitureClearance(robot, margins, planar_discs(robot, 0.03)[1])
     checkers: dict[int, object] = {}
 
     def colliding(phase: int, q: np.ndarray) -> bool:
         if phase not in checkers:
-            checkers[phase] = scenes[phase].checker(robot, contact_tolerance)
+            checkers[phase] = clearance.checker(scenes[phase])
         return checkers[phase].in_collision(q, scenes[phase].gripper(robot))
 
     def found(phase: int, q: np.ndarray, when: float) -> Verification:
@@ -214,7 +212,7 @@ def verify_trajectory(robot: RobotModel, scenes: Sequence[PhaseScene], trajector
     for k in range(len(times) - 1):
         phase = int(phases[k + 1])
         delta = robot.difference(q[k], q[k + 1])
-        count = max(1, int(math.ceil(float(np.max(np.abs(delta) / resolution)))))
+        count = clearance.checks(scenes[phase], q[k], q[k + 1])
         for j in range(1, count + 1):
             s = j / count
             if colliding(phase, q[k] + s * delta):
@@ -274,7 +272,8 @@ class _DrawerMotion:
 @dataclass
 class _Phase:
     """One phase's NLP data: the fixed ends, step count and time, sphere set and obstacles, the active pairs at each
-    step and at points between steps (segment k, fraction s), the lines and the drawer motion."""
+    step and at points between steps (segment k, fraction s), the lines and the drawer motion, and the clearance
+    each obstacle-sphere pair keeps (pair_margins)."""
     q_from: np.ndarray
     q_to: np.ndarray
     steps: int
@@ -285,6 +284,7 @@ class _Phase:
     between: dict[tuple[int, float], set[tuple[int, int]]]
     lines: list[_Line]
     drawer: _DrawerMotion | None
+    margins: np.ndarray
 
 
 class PathOptimiser:
@@ -300,7 +300,7 @@ class PathOptimiser:
         self._prismatic = prismatic_mask(robot)
         self._trust = np.where(self._prismatic, params.trust_translation, params.trust_rotation)
         self._step_length = np.where(self._prismatic, params.step_translation, params.step_rotation)
-        self._resolution = np.where(self._prismatic, params.position_resolution, params.angle_resolution)
+        self.clearance = FurnitureClearance(robot, params.margins, self.model.planar_geometries)
 
     def solve(self, world: World, q_start: np.ndarray, keyframes: Sequence[Keyframe],
               guidance: Sequence[np.ndarray | None] | None = None, init: str = "waypoints",
@@ -397,7 +397,8 @@ class PathOptimiser:
                  params.min_step_time)
         obstacles = self.model.obstacles_near(scene.world, guess[:, :2], params.reach_radius,
                                               held.bodies if held is not None else ())
-        lines = self._lines(spheres, obstacles, q_from, q_to, retreat, approach, T)
+        margins = pair_margins(spheres, obstacles, scene.world, params.margins)
+        lines = self._lines(spheres, obstacles, margins, q_from, q_to, retreat, approach, T)
         drawer = None
         if drawer_phase:
             X_from, X_to = robot.frame_pose(q_from), robot.frame_pose(q_to)
@@ -405,11 +406,11 @@ class PathOptimiser:
                                    0.1 * params.orientation_tolerance)
         phase = _Phase(q_from, q_to, T, dt, spheres, obstacles,
                        [self._near_pairs(spheres, obstacles, guess[t], t, lines) for t in range(T + 1)], {}, lines,
-                       drawer)
-        checker = scene.checker(robot, params.contact_tolerance)
+                       drawer, margins)
+        checker = self.clearance.checker(scene)
         gripper = scene.gripper(robot)
         where = f"phase {index} (-> {_describe(keyframe)})"
-        if params.accept_valid_guess and self._acceptable(phase, guess, checker, gripper):
+        if params.accept_valid_guess and self._acceptable(phase, guess, scene, checker):
             return guess, dt, PhaseReport(index, dt, 0.0, 0, 0, "guess accepted", T), ""
         trust_region = self._trust * (params.linear_trust_factor if init == "linear" else 1.0)
         lower, upper, trust = (np.tile(v, T - 1) for v in (robot.lower, robot.upper, trust_region))
@@ -432,7 +433,7 @@ class PathOptimiser:
             if not solution.success:
                 return path, dt, report, (f"{where}: IPOPT {solution.status}, constraint violation "
                                           f"{solution.violation:.2g}")
-            hits = _colliding_points(robot, checker, gripper, path, self._resolution, every=True)
+            hits = _colliding_points(self.clearance, scene, checker, path, every=True)
             if not hits:
                 return path, dt, report, ""
             if not self._refine(phase, path, hits):
@@ -446,9 +447,9 @@ class PathOptimiser:
         return path, dt, report, (f"{where}: still colliding after {params.max_rounds} active-set rounds "
                                   f"({pairs[:3]} at t = {(k + s) * dt:.2f} s)")
 
-    def _acceptable(self, phase: _Phase, path: np.ndarray, checker, gripper: float) -> bool:
+    def _acceptable(self, phase: _Phase, path: np.ndarray, scene: PhaseScene, checker) -> bool:
         """Whether a path already meets the constraints of the phase NLP: joint limits, every sphere-obstacle pair
-        (not only the active ones) at least guess_margin apart at every step, the palm on its approach and
+        (not only the active ones) at least its margin apart at every step, the palm on its approach and
         retreat lines and on the drawer's axis (the velocity limits hold by the choice of dt); and coal finds it
         free between the steps too."""
         robot, params = self.robot, self.params
@@ -456,7 +457,7 @@ class PathOptimiser:
         if np.any(path[:, finite] < robot.lower[finite] - 1e-9) or np.any(path[:, finite] > robot.upper[finite] + 1e-9):
             return False
         for t in range(1, phase.steps):
-            apart = clearances(phase.spheres, phase.obstacles, path[t]) >= params.guess_margin
+            apart = clearances(phase.spheres, phase.obstacles, path[t]) >= phase.margins
             for line in phase.lines:
                 if t in line.steps:
                     for j, i in line.excluded:
@@ -486,7 +487,7 @@ class PathOptimiser:
                 if off_axis > drawer.tolerance or not -1e-9 <= along <= length + 1e-9 \
                         or np.linalg.norm(pin_log3(drawer.R_WE.T @ X[:3, :3])) > drawer.angle:
                     return False
-        return not _colliding_points(robot, checker, gripper, path, self._resolution, every=False)
+        return not _colliding_points(self.clearance, scene, checker, path, every=False)
 
     def _repaired(self, scene: PhaseScene, q_from: np.ndarray, via: list[np.ndarray], q_to: np.ndarray
                   ) -> list[np.ndarray]:
@@ -495,7 +496,8 @@ class PathOptimiser:
         detour to the graph's ends and the graph's zig-zags but keeps its way around furniture); where the base
         still cannot drive straight from one row to the next (the graph's path ends on another side of the
         furniture than the keyframe), a grid route around the furniture instead, if there is one."""
-        floor = FloorMap(self.model, scene.world, scene.held.bodies if scene.held is not None else ())
+        floor = FloorMap(self.model, scene.world, scene.held.bodies if scene.held is not None else (),
+                         self.params.margins.base)
         via = floor.shortcut(q_from, via, q_to)
         rows = [q_from] + via + [q_to]
         if all(floor.free(a, b) for a, b in zip(rows[:-1], rows[1:])):
@@ -575,12 +577,12 @@ class PathOptimiser:
         length = np.sum(np.abs(np.diff(polyline, axis=0)), axis=0)
         return int(np.clip(math.ceil(float(np.max(length / self._step_length))), fewest, most))
 
-    def _lines(self, spheres: SphereSet, obstacles: Sequence[Obstacle], q_from: np.ndarray, q_to: np.ndarray,
-               retreat: np.ndarray | None, approach: np.ndarray | None, T: int) -> list[_Line]:
-        """The retreat window after the start switch and the approach window before the end switch. Pairs in
-        contact at a switch (fingers around the object, the object on its support) are free in its window: the
-        line keeps that motion straight instead; the keyframe keeps every other pair apart by its own (smaller)
-        margin, which the first steps of the window then widen."""
+    def _lines(self, spheres: SphereSet, obstacles: Sequence[Obstacle], margins: np.ndarray, q_from: np.ndarray,
+               q_to: np.ndarray, retreat: np.ndarray | None, approach: np.ndarray | None, T: int) -> list[_Line]:
+        """The retreat window after the start switch and the approach window before the end switch. Hand and held
+        pairs nearer than their margin at a switch (fingers around the object, the object on its support, the
+        fingers at a knob) are free in its window: the line keeps that motion straight instead; the keyframe keeps
+        every other pair apart by the same margins."""
         params = self.params
         window = params.window_steps
         lines = []
@@ -588,9 +590,8 @@ class PathOptimiser:
         for steps, far, q_end, direction in ((range(1, window + 1), window, q_from, retreat),
                                              (range(T - window, T), T - window, q_to,
                                               None if approach is None else -approach)):
-            # contact by design: only the hand and what it holds touch things at a switch (the keyframe kept the
-            # rest off by its own margin)
-            touching = (clearances(spheres, obstacles, q_end) < 0.0) & np.isin(spheres.kinds, ("hand", "held"))
+            # contact by design: only the hand and what it holds come near things at a switch
+            touching = (clearances(spheres, obstacles, q_end) < margins) & np.isin(spheres.kinds, ("hand", "held"))
             in_contact = np.nonzero(touching)
             X_end = self.robot.frame_pose(q_end)
             lines.append(_Line(tuple(steps), far, X_end[:3, 3],
@@ -628,8 +629,8 @@ class PathOptimiser:
         spheres, obstacles = phase.spheres, phase.obstacles
         for t in range(1, T):
             q = Q[:, t]
-            program.constrain(collision_rows(spheres, obstacles, spheres.centres(q), phase.step_pairs[t]),
-                              params.collision_margin, np.inf)
+            program.constrain(collision_rows(spheres, obstacles, spheres.centres(q), phase.step_pairs[t],
+                                             phase.margins), 0.0, np.inf)
             for line in phase.lines:
                 if line.distance and t in line.steps:
                     self._line_rows(program, q, line, t)
@@ -637,8 +638,8 @@ class PathOptimiser:
                 self._drawer_rows(program, q, phase.drawer)
         for (k, s), pairs in sorted(phase.between.items()):
             q = (1 - s) * Q[:, k] + s * Q[:, k + 1]
-            program.constrain(collision_rows(spheres, obstacles, spheres.centres(q), pairs),
-                              params.collision_margin, np.inf)
+            program.constrain(collision_rows(spheres, obstacles, spheres.centres(q), pairs, phase.margins),
+                              0.0, np.inf)
         return X, program, self._smoothness(Q, phase.dt)
 
     def _line_rows(self, rows: NlpProgram, q: ca.MX, line: _Line, t: int) -> None:

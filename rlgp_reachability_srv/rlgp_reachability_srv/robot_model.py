@@ -10,7 +10,7 @@ import math
 import xml.etree.ElementTree as ET
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Iterable, Protocol, Sequence
+from typing import Callable, Iterable, Protocol, Sequence
 
 import numpy as np
 import pinocchio as pin
@@ -450,6 +450,15 @@ class CollisionChecker:
             request.security_margin = padding
         self.num_world = len(world_ids)
         self._names = [o.name for o in geometry_model.geometryObjects]
+
+    def pad_pairs(self, padding_of: Callable[[str, str], float | None]) -> None:
+        """Per-pair security margins: padding_of(first, second geometry name) for each checked pair (robot
+        geometries by name, 'attached/<name>', 'world/<name>'); None keeps the checker's padding. A pair collides
+        when its distance is below its margin."""
+        for k, pair in enumerate(self.geometry_model.collisionPairs):
+            value = padding_of(self._names[pair.first], self._names[pair.second])
+            if value is not None:
+                self.geometry_data.collisionRequests[k].security_margin = value
 
     @staticmethod
     def _hand_links(robot: RobotModel) -> set[str]:
