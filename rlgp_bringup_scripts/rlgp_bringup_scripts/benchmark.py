@@ -2,11 +2,14 @@
 
     python -m rlgp_bringup_scripts.benchmark --runs 100 --out out/benchmark          # run, then write the report
     python -m rlgp_bringup_scripts.benchmark --render out/benchmark                   # re-render from saved results
+    python -m rlgp_bringup_scripts.benchmark --execute --runs 10 --variants R-LGP     # also run each plan in pybullet
 
 Variants: R-LGP (reachability heuristic + waypoint-guided full path), RHH-LGP-style (Euclidean heuristic, linear
 initialisation) and LGP without heuristic (linear initialisation). A run succeeds only if the planner returns a plan
-that reaches the goal (effects replayed), keeps the limits and is collision-free under pybullet at 1 cm / 0.02 rad
-(plan_check.py). A run that raises, crashes its worker or overruns its budget is recorded as a failure, never dropped.
+that reaches the goal (effects replayed), keeps the limits and keeps at least half of each robot-furniture margin
+under pybullet (plan_check.py). With --execute each verified plan is also run on the pybullet simulator core as the
+executor streams it (sim_execute.py): the run then succeeds only if every goal holds in the simulation and the robot
+makes no furniture contact; the least clearance seen in the simulation is recorded. A run that raises, crashes its worker or overruns its budget is recorded as a failure, never dropped.
 Planning time excludes building the reachability graph (built once per world, as in the paper); the build time is
 recorded per run.
 """
@@ -42,7 +45,8 @@ PAPER = {  # published figures (paper Sec. V) shown next to ours
 }
 RESULT_FIELDS = ("task", "seed", "variant", "success", "failure", "planning_time", "symbolic_time", "switch_time",
                  "path_time", "base_path_length", "num_steps", "nodes_expanded", "replans", "graph_build_time",
-                 "wall_time")
+                 "wall_time", "plan_min_clearance", "plan_min_clearance_where", "executed", "sim_goal_met",
+                 "contact_events", "sim_min_clearance", "sim_min_clearance_where")
 
 
 @dataclass
@@ -62,13 +66,20 @@ class RunResult:
     replans: int = 0
     graph_build_time: float = math.nan
     wall_time: float = math.nan
+    plan_min_clearance: float = math.nan     # m, pybullet's least robot-furniture distance along the plan
+    plan_min_clearance_where: str = ""       # "t = .. s, <robot link> - <furniture body>"
+    executed: bool = False                   # run on the simulator core (--execute)
+    sim_goal_met: bool = False
+    contact_events: int = 0
+    sim_min_clearance: float = math.nan      # m, least robot-furniture distance in the simulation
+    sim_min_clearance_where: str = ""
 
 
 # ----- worker side ----------------------------------------------------------------------------------------
 _WORKER: dict = {}
 
 
-def _worker_init(robot_config: str, cache_dir: str, budget: float) -> None:
+def _worker_init(robot_config: str, cache_dir: str, budget: float, execute: bool = False) -> None:
     from rlgp_planner.pddl_model import load_domain
     from rlgp_reachability_srv.reachability_graph import GraphParams
     from rlgp_reachability_srv.reachability_service import ReachabilityService, ServiceSettings
@@ -78,7 +89,7 @@ def _worker_init(robot_config: str, cache_dir: str, budget: float) -> None:
     service = ReachabilityService(ServiceSettings(Path(robot_config), None, Path(cache_dir), GraphParams()),
                                   log=lambda text: None)
     _WORKER.update(service=service, domain=load_domain(config_dir() / "tasks" / "domain.pddl"), budget=budget,
-                   planners={}, cache_dir=Path(cache_dir))
+                   planners={}, cache_dir=Path(cache_dir), execute=execute)
 
 
 def _planner(variant: str):
@@ -97,6 +108,7 @@ def run_one(task: str, seed: int, variant: str) -> dict:
     from rlgp_reachability_srv.world import save_world
 
     from .plan_check import check_plan
+    from .sim_execute import execute_in_sim
 
     result = RunResult(task, seed, variant)
     started = time.perf_counter()
@@ -120,6 +132,20 @@ def run_one(task: str, seed: int, variant: str) -> dict:
             result.base_path_length, result.num_steps = metrics.base_path_length, metrics.num_steps
             result.success = check.ok
             result.failure = "; ".join(check.problems)
+            least = check.clearance
+            result.plan_min_clearance = least.distance
+            result.plan_min_clearance_where = f"t = {least.time:.2f} s, {least.link} - {least.body}"
+            if check.ok and _WORKER["execute"]:
+                run = execute_in_sim(service.robot, world, plan.trajectory)
+                result.executed, result.sim_goal_met, result.contact_events = True, run.goal_met, run.contact_events
+                result.sim_min_clearance = run.min_clearance
+                result.sim_min_clearance_where = (f"t = {run.min_clearance_time:.2f} s, {run.min_clearance_link} - "
+                                                  f"{run.min_clearance_body}")
+                result.success = run.ok
+                missed = [what for what, met, _ in run.goals if not met]
+                result.failure = "; ".join(
+                    ([f"{run.contact_events} furniture contact events in simulation"] if run.contact_events else [])
+                    + ([f"goal not met in simulation: {', '.join(missed)}"] if missed else []))
     except Exception as error:                       # recorded, never dropped
         result.failure = f"{type(error).__name__}: {error} | {traceback.format_exc(limit=3)}"
     result.wall_time = time.perf_counter() - started
@@ -139,7 +165,8 @@ def run_suite(args) -> list[dict]:
     context = multiprocessing.get_context("spawn")
     hard_limit = args.hard_limit or args.budget * 2 + 120     # a run past this is recorded as a timeout
     rows: list[dict] = []
-    pool = context.Pool(args.workers, initializer=_worker_init, initargs=(args.robot, str(cache), args.budget),
+    pool = context.Pool(args.workers, initializer=_worker_init,
+                        initargs=(args.robot, str(cache), args.budget, args.execute),
                         maxtasksperchild=None)
     try:
         pending = [(job, pool.apply_async(run_one, job)) for job in jobs]
@@ -170,10 +197,16 @@ def _median(values: list[float]) -> float:
     return statistics.median(values) if values else math.nan
 
 
+def _least(rows: list[dict], key: str) -> float:
+    values = [r[key] for r in rows if isinstance(r.get(key), (int, float)) and not math.isnan(r[key])]
+    return min(values) if values else math.nan
+
+
 def summary_table(rows: list[dict]) -> str:
     lines = ["| task | planner | runs | success | planning time median / mean (s) | base path (m) | steps | "
-             "nodes expanded | graph build (s) | paper |",
-             "|---|---|---|---|---|---|---|---|---|---|"]
+             "nodes expanded | graph build (s) | least plan clearance (m) | executed | goal met in sim | "
+             "contact events | least sim clearance (m) | paper |",
+             "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
     tasks = list(dict.fromkeys(r["task"] for r in rows))
     variants = list(dict.fromkeys(r["variant"] for r in rows))
     for task in tasks:
@@ -186,12 +219,16 @@ def summary_table(rows: list[dict]) -> str:
             paths = [r["base_path_length"] for r in ok]
             steps = [r["num_steps"] for r in ok]
             builds = [r["graph_build_time"] for r in group if not math.isnan(r["graph_build_time"])]
+            executed = [r for r in group if r.get("executed")]
             lines.append(
                 f"| {task} | {variant} | {len(group)} | {100 * len(ok) / len(group):.0f}% | "
                 f"{_median(times):.2f} / {statistics.fmean(times) if times else math.nan:.2f} | "
                 f"{statistics.fmean(paths) if paths else math.nan:.2f} | "
                 f"{statistics.fmean(steps) if steps else math.nan:.1f} | "
                 f"{_median([r['nodes_expanded'] for r in group]):.0f} | {_median(builds):.2f} | "
+                f"{_least(group, 'plan_min_clearance'):.4f} | {len(executed)} | "
+                f"{sum(bool(r.get('sim_goal_met')) for r in executed)} | "
+                f"{sum(r.get('contact_events', 0) for r in executed)} | {_least(executed, 'sim_min_clearance'):.4f} | "
                 f"{PAPER.get((task, variant), '')} |")
     return "\n".join(lines)
 
@@ -238,7 +275,8 @@ def render(directory: Path) -> str:
     figure.savefig(directory / "benchmark.png", dpi=120)
     plt.close(figure)
     text = (f"# Benchmark results\n\n{len(rows)} runs; success = verified plan (goal replayed, limits, pybullet "
-            f"clearance).\n\n{summary_table(rows)}\n\n![bar plots](benchmark.png)\n\n## Failed runs\n\n"
+            f"clearance of at least half the margin) and, for executed runs, every goal met in the simulation with no "
+            f"furniture contact.\n\n{summary_table(rows)}\n\n![bar plots](benchmark.png)\n\n## Failed runs\n\n"
             f"{failure_table(rows)}\n")
     (directory / "summary.md").write_text(text)
     return text
@@ -259,6 +297,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--robot", default=str(config_dir() / "robots" / "hsrb.yaml"))
     parser.add_argument("--out", default="out/benchmark")
     parser.add_argument("--render", metavar="DIR", help="only re-render the report from DIR/results.jsonl")
+    parser.add_argument("--execute", action="store_true",
+                        help="run each verified plan on the pybullet simulator core as the executor streams it; a "
+                             "furniture contact or a goal not met there fails the run")
     args = parser.parse_args(argv)
     if args.render:
         print(render(Path(args.render)))

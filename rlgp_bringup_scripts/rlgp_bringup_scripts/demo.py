@@ -20,6 +20,7 @@ from rlgp_reachability_srv.world import load_world
 
 from .bringup import Bringup
 from .paths import config_dir, default_output_dir
+from .sim_execute import goal_report
 
 SPINNER = "|/-\\"
 
@@ -111,24 +112,6 @@ class SimObserver:
             return {}
         return {name: np.array([pose.position.x, pose.position.y, pose.position.z])
                 for name, pose in zip(self.state.object_names, self.state.object_poses)}
-
-
-def goal_report(world, positions: dict[str, np.ndarray]) -> list[tuple[str, bool, str]]:
-    """Each 'on object tray' goal checked against where the simulator says the object is."""
-    report = []
-    for fact in world.goal:
-        if fact[0] != "on" or fact[2] not in world.bodies:
-            continue
-        name, target = fact[1], world.bodies[fact[2]]
-        position = positions.get(name)
-        if position is None:
-            report.append((f"{name} on {target.name}", False, "no ground truth"))
-            continue
-        half = np.array(target.primitives[0].size[:2]) / 2
-        local = np.linalg.inv(target.X_WB) @ np.r_[position, 1.0]
-        inside = bool(np.all(np.abs(local[:2]) <= half) and -0.02 <= local[2] <= 0.15)
-        report.append((f"{name} on {target.name}", inside, f"at {np.round(position, 3).tolist()}"))
-    return report
 
 
 def save_picture(world, trajectory_xy: np.ndarray, markers, path: Path) -> None:

@@ -1,0 +1,92 @@
+"""A planned trajectory run on the pybullet simulator core (SimHsr) as the executor node streams it, without ROS:
+the same checked plan (execution.build_execution_plan), started from the measured state after the executor's
+start delay, split into the base, arm and gripper streams on one stamp. Records whether the goal holds in the
+simulation (objects where the goal says), the robot-furniture contact events and the least clearance seen."""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+import pybullet as p
+
+from rlgp_planner.execution import RobotState, build_execution_plan, split_plan
+from rlgp_reachability_srv.robot_model import RobotModel
+from rlgp_reachability_srv.world import World
+
+from .sim_hsr import SimHsr
+
+START_DELAY = 0.5         # s, the executor node's default start_delay
+SETTLE_TIME = 1.0         # s simulated after the last point (objects come to rest)
+SAMPLE_PERIOD = 0.05      # s between clearance measurements (physics steps are counted for contacts anyway)
+CLEARANCE_REACH = 0.1     # m, farther furniture is not measured
+
+
+@dataclass(frozen=True)
+class SimExecution:
+    goal_met: bool
+    goals: tuple[tuple[str, bool, str], ...]   # (what, met, where the object is)
+    contact_events: int                        # robot-furniture contact episodes (SimHsr's count)
+    min_clearance: float                       # m, least robot-furniture distance measured (inf: none within reach)
+    min_clearance_time: float                  # s after the plan's start
+    min_clearance_link: str
+    min_clearance_body: str
+
+    @property
+    def ok(self) -> bool:
+        return self.goal_met and self.contact_events == 0
+
+
+def goal_report(world: World, positions: dict[str, np.ndarray]) -> list[tuple[str, bool, str]]:
+    """Each 'on object tray' goal checked against where the simulator says the object is."""
+    report = []
+    for fact in world.goal:
+        if fact[0] != "on" or fact[2] not in world.bodies:
+            continue
+        name, target = fact[1], world.bodies[fact[2]]
+        position = positions.get(name)
+        if position is None:
+            report.append((f"{name} on {target.name}", False, "no ground truth"))
+            continue
+        half = np.array(target.primitives[0].size[:2]) / 2
+        local = np.linalg.inv(target.X_WB) @ np.r_[position, 1.0]
+        inside = bool(np.all(np.abs(local[:2]) <= half) and -0.02 <= local[2] <= 0.15)
+        report.append((f"{name} on {target.name}", inside, f"at {np.round(position, 3).tolist()}"))
+    return report
+
+
+def _measured(sim: SimHsr, robot: RobotModel) -> RobotState:
+    q = sim.planning_configuration()
+    gripper = sim.state().joint_positions[robot.config.gripper_joint]
+    return RobotState(q[:3], q[3:], gripper)
+
+
+def execute_in_sim(robot: RobotModel, world: World, trajectory) -> SimExecution:
+    names = list(robot.joint_names) + [robot.config.gripper_joint]
+    plan = build_execution_plan(names, trajectory.times, np.column_stack([trajectory.q, trajectory.gripper]))
+    with SimHsr(robot, world) as sim:
+        plan = plan.starting_from(_measured(sim, robot))
+        start = sim.time + START_DELAY
+        for stream in split_plan(plan):
+            sim.command(stream.group, stream.joint_names, stream.times, stream.positions, start_time=start)
+        link_names = {j: p.getJointInfo(sim.body, j, physicsClientId=sim.client)[12].decode()
+                      for j in range(p.getNumJoints(sim.body, physicsClientId=sim.client))}
+        link_names[-1] = p.getBodyInfo(sim.body, physicsClientId=sim.client)[0].decode()
+        furniture = {body_id: name for name, body_id in sim.scene.body_ids.items() if not world.bodies[name].movable}
+        drawer_of = {key: name for name, key in sim.scene.drawer_joint.items()}
+        least = (math.inf, 0.0, "", "")
+        steps = max(1, int(round(SAMPLE_PERIOD / sim.dt)))
+        while sim.time < start + plan.duration + SETTLE_TIME:
+            sim.step(steps)
+            state = sim.state()
+            for body_id, name in furniture.items():
+                for point in p.getClosestPoints(sim.body, body_id, CLEARANCE_REACH, physicsClientId=sim.client):
+                    link = drawer_of.get((body_id, point[4]))
+                    # the hand holds a knob by design: the drawer it holds is not furniture to keep off
+                    if link is not None and world.drawers[link].knob_name == state.held_object:
+                        continue
+                    if point[8] < least[0]:
+                        least = (point[8], sim.time - start, link_names[point[3]], link or name)
+        final = sim.state()
+        goals = goal_report(world, {name: X[:3, 3] for name, X in final.object_poses.items()})
+        return SimExecution(all(met for _, met, _ in goals), tuple(goals), final.contact_events, *least)

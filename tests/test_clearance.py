@@ -1,0 +1,159 @@
+"""Clearance as a requirement: the margins' per-link policy in coal, the sweep bound that sets how finely a motion
+is checked, and the pybullet plan check that requires half the margin and accepts no penetration."""
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pinocchio as pin
+import pytest
+
+from rlgp_bringup_scripts.plan_check import check_plan, pybullet_clearance
+from rlgp_planner.clearance import Margins, lever_arms
+from rlgp_planner.keyframes import FurnitureClearance, PhaseScene, planar_discs
+from rlgp_planner.lgp import Plan, problem_for_world
+from rlgp_planner.pddl_model import load_domain
+from rlgp_planner.trajectory import Trajectory
+from rlgp_reachability_srv.errors import QueryError
+from rlgp_reachability_srv.world import load_world, world_from_dict
+from robot_helpers import REPO
+
+DOMAIN = load_domain(REPO / "rlgp_bringup_scripts/config/tasks/domain.pddl")
+
+
+@pytest.fixture(scope="module")
+def table_world():
+    """A table whose -x edge (x = -0.35) the robot drives at from x = -1.5, along y = 0 (no legs there); the goal,
+    a box on the table, holds from the start."""
+    return world_from_dict({
+        "name": "one_table", "workspace": {"min": [-2.5, -2.5, 0], "max": [2.5, 2.5, 2]},
+        "robot_start": {"x": -1.5, "y": 0.0, "yaw": 0.0},
+        "regions": [{"name": "above", "min": [-0.3, -0.7, 0.75], "max": [0.3, 0.7, 1.0]}],
+        "bodies": [{"name": "table", "kind": "table", "pose": {"xyz": [0.0, 0.0, 0.0], "rpy": [0, 0, 0]},
+                    "size": [0.7, 1.6, 0.7], "top_thickness": 0.05, "leg_size": 0.05, "colour": "grey"},
+                   {"name": "box1", "kind": "object", "shape": "box", "pose": {"xyz": [0.2, 0.6, 0.75], "rpy": [0, 0, 0]},
+                    "size": [0.05, 0.05, 0.1], "colour": "red"}],
+        "goal": [["on", "box1", "table"]]}, "one_table")
+
+
+def coal_distance(robot, world, q) -> float:
+    """Robot-world signed distance by coal, no padding (self-collision aside)."""
+    return robot.collision_checker(world.collision_geometries(), self_collision=False).min_distance(q)[0]
+
+
+def base_at_distance(robot, world, distance: float) -> np.ndarray:
+    """The home posture facing away from the table (the base's back leads, the arm trails) with the base on y = 0
+    where coal puts the robot `distance` from the table (bisection)."""
+    far, near = -1.5, 0.0
+    q = robot.home.copy()
+    q[2] = np.pi
+    for _ in range(60):
+        q[0] = 0.5 * (far + near)
+        far, near = (q[0], near) if coal_distance(robot, world, q) > distance else (far, q[0])
+    q[0] = 0.5 * (far + near)
+    return q
+
+
+def drive(robot, q_to: np.ndarray) -> Trajectory:
+    q_from = q_to.copy()
+    q_from[0] = -1.5
+    return Trajectory(np.array([0.0, 10.0]), np.vstack([q_from, q_to]), np.full(2, 1.2), np.zeros(2, int))
+
+
+def clearance_problems(check) -> list[str]:
+    return [problem for problem in check.problems if "half its margin" in problem]
+
+
+def test_plan_check_fails_a_drive_that_penetrates_the_table_by_1_mm_and_passes_one_that_keeps_the_margin(
+        robot, table_world):
+    problem = problem_for_world(table_world, DOMAIN)
+    margins = Margins()
+    touching = base_at_distance(robot, table_world, -1e-3)
+    check = check_plan(robot, table_world, problem, Plan(True, "", "drive", trajectory=drive(robot, touching)))
+    assert clearance_problems(check), check.problems
+    # pybullet (the check) and coal (the bisection) agree on the penetration, and the check says where it is
+    assert check.clearance.distance == pytest.approx(-1e-3, abs=3e-4)
+    assert check.clearance.body == "table" and check.clearance.link == check.clearance.shortfall_link == "base_link"
+    assert check.clearance.time == pytest.approx(10.0, abs=0.05)
+    # the same drive stopping where the base keeps its margin passes; stopping short of half the margin fails
+    kept = base_at_distance(robot, table_world, margins.base)
+    check = check_plan(robot, table_world, problem, Plan(True, "", "drive", trajectory=drive(robot, kept)))
+    assert not clearance_problems(check), check.problems
+    assert check.clearance.distance == pytest.approx(margins.base, abs=3e-4)
+    short = base_at_distance(robot, table_world, 0.4 * margins.base)
+    check = check_plan(robot, table_world, problem, Plan(True, "", "drive", trajectory=drive(robot, short)))
+    assert clearance_problems(check)
+
+
+def test_coal_checks_the_base_against_the_base_margin_and_the_arm_against_the_arm_margin(robot, table_world):
+    margins = Margins()
+    checker = FurnitureClearance(robot, margins, planar_discs(robot, 0.03)[1]).checker(PhaseScene(table_world, None))
+    # the base 3 cm from the table: free for plain coal, inside the 4 cm base margin; 4.1 cm: free
+    q = base_at_distance(robot, table_world, 0.03)
+    assert coal_distance(robot, table_world, q) > 0 and checker.in_collision(q)
+    assert not checker.in_collision(base_at_distance(robot, table_world, margins.base + 1e-3))
+    # the arm reaching forward over the table top, the base 28 cm off the edge: 3 cm above the top is outside the
+    # 2 cm arm margin (free), 1 cm above is inside it
+    for height, colliding in ((0.03, False), (0.01, True)):
+        q = robot.home.copy()
+        q[0], q[4], q[5], q[6] = -0.85, -np.pi / 2, 0.0, 0.0      # the hand points forward, level
+        for _ in range(40):     # the lift moves the hand 1:1 towards the top
+            gap = coal_distance(robot, table_world, q)
+            if abs(gap - height) < 1e-5:
+                break
+            q[3] = np.clip(q[3] + (height - gap), robot.lower[3], robot.upper[3])
+        assert abs(coal_distance(robot, table_world, q) - height) < 1e-4, "the lift did not reach the height"
+        assert checker.in_collision(q) is colliding
+
+
+def test_the_sweep_bound_holds_for_every_geometry_point_of_the_robot(robot):
+    """No corner of any robot collision box (nor a geometry's origin) moves more than lever_arms . |dq| for a
+    joint-space step: pinocchio's placements, random pairs of configurations."""
+    lever = lever_arms(robot)
+    rng = np.random.default_rng(3)
+    data = pin.GeometryData(robot.geometry_model)
+    low = np.where(np.isfinite(robot.lower), robot.lower, -np.pi)
+    high = np.where(np.isfinite(robot.upper), robot.upper, np.pi)
+
+    def points(q):
+        pin.updateGeometryPlacements(robot.model, robot.data, robot.geometry_model, data, robot.full_configuration(q))
+        result = []
+        for k, item in enumerate(robot.geometry_model.geometryObjects):
+            X = data.oMg[k]
+            half = getattr(item.geometry, "halfSide", None)
+            corners = [np.zeros(3)] if half is None else \
+                [np.array(half) * np.array(s) for s in np.ndindex(2, 2, 2) for s in [np.array(s) * 2 - 1]]
+            result += [X.act(c) for c in corners]
+        return np.array(result)
+
+    worst = 0.0
+    for _ in range(200):
+        q_a = rng.uniform(low, high)
+        q_b = q_a + rng.normal(0.0, 0.05, robot.nq)
+        q_b = np.clip(q_b, low, high)
+        moved = float(np.max(np.linalg.norm(points(q_b) - points(q_a), axis=1)))
+        bound = float(lever @ np.abs(robot.difference(q_a, q_b)))
+        assert moved <= bound + 1e-9
+        worst = max(worst, moved / bound)
+    assert worst > 0.2          # the bound is not vacuous
+
+
+def test_margins_refuse_values_that_are_not_positive_lengths():
+    for field, value in (("base", 0.0), ("arm", -0.01), ("base", float("nan")), ("objects", -1.0)):
+        with pytest.raises(QueryError, match=f"Margins.{field}"):
+            Margins(**{field: value})
+    with pytest.raises(QueryError, match="contact_tolerance"):
+        Margins(contact_tolerance=-1e-3)
+
+
+def test_the_old_grazing_trajectory_of_the_demo_fails_the_plan_check(robot):
+    """tests/data/demo_grazing_contact.json: the phase of the demo's plan before margins whose base touched
+    table1 in the simulator; pybullet finds 1.1 mm there, less than half the base margin."""
+    saved = json.loads((REPO / "tests/data/demo_grazing_contact.json").read_text())
+    world = load_world(REPO / "rlgp_bringup_scripts/config/worlds/sorting.yaml")
+    trajectory = Trajectory(np.array(saved["times"]), np.array(saved["q"]), np.array(saved["gripper"]),
+                            np.array(saved["phase_index"]))
+    least = pybullet_clearance(robot, world, trajectory, [a.split("(")[0] for a in saved["actions"]])
+    assert least.shortfall > 0 and (least.shortfall_link, least.shortfall_body) == ("base_link", "table1")
+    assert 0.0 < least.distance < Margins().base / 2
+    assert least.time == pytest.approx(24.85, abs=0.2)
