@@ -9,14 +9,17 @@ import pinocchio as pin
 import pytest
 
 from rlgp_bringup_scripts.plan_check import check_plan, pybullet_clearance
+from rlgp_bringup_scripts.sim_execute import execute_in_sim
 from rlgp_planner.clearance import Margins, lever_arms
 from rlgp_planner.keyframes import FurnitureClearance, PhaseScene, planar_discs
-from rlgp_planner.lgp import Plan, problem_for_world
+from rlgp_planner.lgp import LgpPlanner, Plan, PlannerParams, problem_for_world
 from rlgp_planner.pddl_model import load_domain
 from rlgp_planner.trajectory import Trajectory
 from rlgp_reachability_srv.errors import QueryError
+from rlgp_reachability_srv.reachability_graph import GraphParams
+from rlgp_reachability_srv.reachability_service import ReachabilityService, ServiceSettings
 from rlgp_reachability_srv.world import load_world, world_from_dict
-from robot_helpers import REPO
+from robot_helpers import HSRB_CONFIG, REPO
 
 DOMAIN = load_domain(REPO / "rlgp_bringup_scripts/config/tasks/domain.pddl")
 
@@ -157,3 +160,20 @@ def test_the_old_grazing_trajectory_of_the_demo_fails_the_plan_check(robot):
     assert least.shortfall > 0 and (least.shortfall_link, least.shortfall_body) == ("base_link", "table1")
     assert 0.0 < least.distance < Margins().base / 2
     assert least.time == pytest.approx(24.85, abs=0.2)
+
+
+def test_the_demo_world_is_planned_with_its_margins_and_executes_without_furniture_contact(robot, tmp_path):
+    """The regression of the demo's grazing contact (config/worlds/sorting.yaml, the README's main job): the plan
+    keeps half of every margin under pybullet, and run on the simulator core as the executor streams it, it meets
+    the goal with no furniture contact (before margins: 1 contact event, base against table1)."""
+    service = ReachabilityService(ServiceSettings(HSRB_CONFIG, None, tmp_path, GraphParams()), log=lambda text: None)
+    service.load_world(REPO / "rlgp_bringup_scripts/config/worlds/sorting.yaml")
+    world = service.world
+    plan = LgpPlanner(service.robot, DOMAIN, PlannerParams(time_budget=120.0), service).plan(world)
+    assert plan.success, plan.message
+    check = check_plan(service.robot, world, problem_for_world(world, DOMAIN), plan)
+    assert check.ok, check.problems
+    assert check.clearance.distance >= min(Margins().base, Margins().arm) / 2
+    run = execute_in_sim(service.robot, world, plan.trajectory)
+    assert run.contact_events == 0 and run.goal_met, run
+    assert run.min_clearance > 0

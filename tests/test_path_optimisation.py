@@ -361,3 +361,25 @@ def test_a_drawer_is_pulled_with_the_palm_on_its_axis(robot, collision_model):
         assert np.arccos(np.clip((np.trace(start[:3, :3].T @ X[:3, :3]) - 1) / 2, -1, 1)) <= \
             0.1 * params.orientation_tolerance * math.sqrt(3) + 1e-4
     assert verify_trajectory(robot, phase_scenes(world, keyframes.keyframes), trajectory).ok
+
+
+def test_a_passage_too_narrow_for_the_base_margin_has_no_floor_route_and_is_named(robot, collision_model):
+    """Two walls leave a 0.62 m gap: the base's outline (radius 0.265 m at the home posture) fits through, with the
+    4 cm base margin on both sides it does not. The floor map finds no route keeping the margin and names the
+    walls; without the margin it finds one."""
+    def wall(name, y):
+        return {"name": name, "kind": "wall", "pose": {"xyz": [0.0, y, 0.0], "rpy": [0, 0, 0]},
+                "size": [0.4, 0.94, 1.0], "colour": "white"}
+    world = world_from_dict({
+        "name": "passage", "workspace": {"min": [-2.0, -1.25, 0.0], "max": [2.0, 1.25, 2.0]},
+        "robot_start": {"x": -1.5, "y": 0.0, "yaw": 0.0},
+        "regions": [{"name": "above", "min": [1.4, -0.3, 0.75], "max": [1.8, 0.3, 1.0]}],
+        "bodies": [wall("wall1", 0.78), wall("wall2", -0.78), table("table", (1.6, 0.0), (0.4, 0.6, 0.7)),
+                   box("box1", (1.6, 0.0, 0.75))],
+        "goal": [["on", "box1", "table"]]}, "passage")
+    q_a, q_b = robot.home.copy(), robot.home.copy()
+    q_a[:2], q_b[:2] = (-1.5, 0.0), (1.0, 0.0)
+    kept = FloorMap(collision_model, world, margin=Margins().base)
+    assert kept.route(q_a, q_b) is None
+    assert kept.narrow_passage(q_a, q_b) == ["wall1", "wall2"]
+    assert FloorMap(collision_model, world).route(q_a, q_b) is not None

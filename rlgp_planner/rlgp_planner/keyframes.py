@@ -486,13 +486,14 @@ class FloorMap:
         self._centres_B = centres[:2].T
         self._radii = model.radii[planar]
         z_low, z_high = centres[2] - model.half_heights[planar], centres[2] + model.half_heights[planar]
-        self._outlines = []
+        self._outlines, self._bodies = [], []
         for item in world.collision_geometries(exclude=exclude):
             X_WF, half_xy, radius = _footprint(item.geometry, np.asarray(item.X_WG, float))
             vertical = _half_extent(item.geometry, item.X_WG[:3, :3], E_Z)
             overlap = (z_low < item.X_WG[2, 3] + vertical) & (z_high > item.X_WG[2, 3] - vertical)
             if overlap.any():
                 self._outlines.append((X_WF[:2, :2], X_WF[:2, 3], half_xy, radius, overlap))
+                self._bodies.append(item.body)
 
     def free(self, q_a: np.ndarray, q_b: np.ndarray, step: float = 0.05, turn: float = 0.1) -> bool:
         """True when every planar disc stays off every outline it shares heights with while the base moves on the
@@ -517,9 +518,9 @@ class FloorMap:
                 return False
         return True
 
-    def _outline_distance(self, points: np.ndarray) -> np.ndarray:
-        """Distance in the plane from each point (n x 2) to the nearest outline any planar disc shares heights with."""
-        nearest = np.full(len(points), np.inf)
+    def _outline_distances(self, points: np.ndarray) -> np.ndarray:
+        """Distance in the plane from each point (n x 2) to each outline any planar disc shares heights with."""
+        columns = [np.full(len(points), np.inf)]
         for R_WF, centre, half_xy, radius, _ in self._outlines:
             offset = points - centre
             if radius is not None:
@@ -527,27 +528,53 @@ class FloorMap:
             else:
                 local = np.abs(offset @ R_WF) - half_xy
                 distance = np.linalg.norm(np.maximum(local, 0.0), axis=1) + np.minimum(local.max(axis=1), 0.0)
-            nearest = np.minimum(nearest, distance)
-        return nearest
+            columns.append(distance)
+        return np.column_stack(columns)[:, 1:]
 
-    def route(self, q_from: np.ndarray, q_to: np.ndarray, cell: float = 0.05, exit_radius: float = 0.2,
-              posture: np.ndarray | None = None) -> list[np.ndarray] | None:
-        """Configurations (the arm in `posture`, default the home posture; yaw blended from q_from's to q_to's)
-        along a shortest 8-connected grid path between the two base positions that keeps the base's outline radius
-        off every outline, except within exit_radius of either end (keyframes stand close to furniture);
-        simplified to the rows the base cannot drive straight between. None when the grid has no such path."""
-        reach = float(np.max(np.linalg.norm(self._centres_B, axis=1) + self._radii))
+    @property
+    def _reach(self) -> float:
+        """The base's outline radius: the farthest any planar disc reaches from the base axis."""
+        return float(np.max(np.linalg.norm(self._centres_B, axis=1) + self._radii))
+
+    def _grid_route(self, q_from: np.ndarray, q_to: np.ndarray, cell: float, exit_radius: float,
+                    margin: float) -> np.ndarray | None:
+        """Cell centres (n x 2) of a shortest 8-connected grid path whose cells keep the outline radius plus
+        `margin` off every outline, except within exit_radius of either end; None when there is none."""
         lo, hi = self.world.workspace_lo[:2], self.world.workspace_hi[:2]
         shape = np.maximum(np.ceil((hi - lo) / cell).astype(int), 1)
         u, v = np.meshgrid(np.arange(shape[0]), np.arange(shape[1]), indexing="ij")
         centres = lo + (np.column_stack([u.ravel(), v.ravel()]) + 0.5) * cell
         start, goal = (np.clip(((np.asarray(q[:2]) - lo) / cell).astype(int), 0, shape - 1) for q in (q_from, q_to))
         near_end = np.minimum(np.linalg.norm(centres - q_from[:2], axis=1), np.linalg.norm(centres - q_to[:2], axis=1))
-        free = ((self._outline_distance(centres) >= reach + self.margin) | (near_end <= exit_radius)).reshape(shape)
+        nearest = self._outline_distances(centres).min(axis=1, initial=np.inf)
+        free = ((nearest >= self._reach + margin) | (near_end <= exit_radius)).reshape(shape)
         cells = _grid_path(free, tuple(start), tuple(goal))
-        if cells is None:
+        return None if cells is None else lo + (np.array(cells, float) + 0.5) * cell
+
+    def narrow_passage(self, q_from: np.ndarray, q_to: np.ndarray, cell: float = 0.05,
+                       exit_radius: float = 0.2) -> list[str]:
+        """When no grid route keeps the margin: the bodies the shortest route without the margin passes nearer than
+        the margin (plus a cell) to, away from the ends: what the passage is between; empty when the base cannot
+        get through even touching."""
+        points = self._grid_route(q_from, q_to, cell, exit_radius, 0.0)
+        if points is None:
+            return []
+        away = np.minimum(np.linalg.norm(points - q_from[:2], axis=1),
+                          np.linalg.norm(points - q_to[:2], axis=1)) > exit_radius
+        # a cell's width of slack: the grid route may run a cell off the passage's middle
+        tight = self._outline_distances(points[away]) < self._reach + self.margin + cell
+        return sorted({self._bodies[j] for j in np.flatnonzero(tight.any(axis=0))})
+
+    def route(self, q_from: np.ndarray, q_to: np.ndarray, cell: float = 0.05, exit_radius: float = 0.2,
+              posture: np.ndarray | None = None) -> list[np.ndarray] | None:
+        """Configurations (the arm in `posture`, default the home posture; yaw blended from q_from's to q_to's)
+        along a shortest 8-connected grid path between the two base positions that keeps the base's outline radius
+        plus the margin off every outline, except within exit_radius of either end (keyframes stand close to
+        furniture); simplified to the rows the base cannot drive straight between. None when the grid has no such
+        path."""
+        points = self._grid_route(q_from, q_to, cell, exit_radius, self.margin)
+        if points is None:
             return None
-        points = lo + (np.array(cells, float) + 0.5) * cell
         arc = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(points, axis=0), axis=1))])
         turn = self.robot.difference(q_from, q_to)[2]
         rows = []

@@ -381,8 +381,9 @@ class PathOptimiser:
         held = scene.held
         drawer_phase = held is not None and held.kind == "drawer"
         via = [] if guidance is None or drawer_phase else list(guidance)
+        passage = ""
         if init == "waypoints" and not drawer_phase:
-            via = self._repaired(scene, q_from, via, keyframe.q)
+            via, passage = self._repaired(scene, q_from, via, keyframe.q)
         q_to = unwrap_path(robot, [q_from] + via + [keyframe.q])[-1]  # the guidance decides which way the yaw turns
         spheres = self.model.sphere_set(scene.gripper(robot), None if drawer_phase else held)
         # a held drawer moves on its axis instead: no approach or retreat lines
@@ -409,7 +410,7 @@ class PathOptimiser:
                        drawer, margins)
         checker = self.clearance.checker(scene)
         gripper = scene.gripper(robot)
-        where = f"phase {index} (-> {_describe(keyframe)})"
+        where = f"phase {index} (-> {_describe(keyframe)})" + (f" [{passage}]" if passage else "")
         if params.accept_valid_guess and self._acceptable(phase, guess, scene, checker):
             return guess, dt, PhaseReport(index, dt, 0.0, 0, 0, "guess accepted", T), ""
         trust_region = self._trust * (params.linear_trust_factor if init == "linear" else 1.0)
@@ -490,20 +491,28 @@ class PathOptimiser:
         return not _colliding_points(self.clearance, scene, checker, path, every=False)
 
     def _repaired(self, scene: PhaseScene, q_from: np.ndarray, via: list[np.ndarray], q_to: np.ndarray
-                  ) -> list[np.ndarray]:
+                  ) -> tuple[list[np.ndarray], str]:
         """The guidance shortcut (FloorMap.shortcut: the graph's path runs between IK solutions for the bare
         end-effector points, which may stand on another side of a table than the keyframes do, so this drops the
         detour to the graph's ends and the graph's zig-zags but keeps its way around furniture); where the base
         still cannot drive straight from one row to the next (the graph's path ends on another side of the
-        furniture than the keyframe), a grid route around the furniture instead, if there is one."""
+        furniture than the keyframe), a grid route around the furniture instead, if there is one. Also a note
+        naming the passage when no grid route keeps the base margin (for the failure message, should the NLP not
+        find a way either)."""
         floor = FloorMap(self.model, scene.world, scene.held.bodies if scene.held is not None else (),
                          self.params.margins.base)
         via = floor.shortcut(q_from, via, q_to)
         rows = [q_from] + via + [q_to]
         if all(floor.free(a, b) for a, b in zip(rows[:-1], rows[1:])):
-            return via
+            return via, ""
         route = floor.route(q_from, q_to)
-        return via if route is None else route
+        if route is not None:
+            return route, ""
+        bodies = floor.narrow_passage(q_from, q_to)
+        where = f"between {', '.join(repr(b) for b in bodies)}" if bodies else "(the base does not fit through at all)"
+        return via, (f"the floor map has no route from base {np.round(q_from[:2], 2).tolist()} to "
+                     f"{np.round(q_to[:2], 2).tolist()} that keeps the base margin {self.params.margins.base} m: "
+                     f"the passage {where} is too narrow")
 
     def _refine(self, phase: _Phase, path: np.ndarray, hits: list[tuple[int, float]]) -> bool:
         """Adds the pairs near the solution at every step and at the colliding points between steps; False when
