@@ -11,11 +11,11 @@ import pytest
 from rlgp_bringup_scripts.plan_check import check_plan, pybullet_clearance
 from rlgp_bringup_scripts.sim_execute import execute_in_sim
 from rlgp_planner.clearance import Margins, lever_arms
-from rlgp_planner.keyframes import FurnitureClearance, PhaseScene, planar_discs
+from rlgp_planner.keyframes import FurnitureClearance, KeyframeParams, PhaseScene, planar_discs
 from rlgp_planner.lgp import LgpPlanner, Plan, PlannerParams, problem_for_world
 from rlgp_planner.pddl_model import load_domain
 from rlgp_planner.trajectory import Trajectory
-from rlgp_reachability_srv.errors import QueryError
+from rlgp_reachability_srv.errors import ConfigError, QueryError
 from rlgp_reachability_srv.reachability_graph import GraphParams
 from rlgp_reachability_srv.reachability_service import ReachabilityService, ServiceSettings
 from rlgp_reachability_srv.world import load_world, world_from_dict
@@ -147,6 +147,9 @@ def test_margins_refuse_values_that_are_not_positive_lengths():
             Margins(**{field: value})
     with pytest.raises(QueryError, match="contact_tolerance"):
         Margins(contact_tolerance=-1e-3)
+    # levels 2 and 3 share one set: level 3 starts and ends at level 2's keyframes
+    with pytest.raises(ConfigError, match="keyframes.margins"):
+        PlannerParams(keyframes=KeyframeParams(margins=Margins(base=0.05)))
 
 
 def test_the_old_grazing_trajectory_of_the_demo_fails_the_plan_check(robot):

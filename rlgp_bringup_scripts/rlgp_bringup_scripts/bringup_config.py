@@ -188,6 +188,9 @@ NODE_KEYS: dict[str, dict[str, Key]] = {
         # heuristic's choices and time_budget's range are checked by PlannerParams itself
         **_dataclass_keys(PlannerParams, required=("heuristic", "time_budget"),
                           only=("heuristic", "time_budget", "seed")),
+        # robot-furniture margins (clearance.Margins checks them)
+        "base_margin": Key("double", _positive("m"), required=False),
+        "arm_margin": Key("double", _positive("m"), required=False),
         "service_timeout": Key("double", _positive("s"), required=False),
         "load_timeout": Key("double", _positive("s"), required=False),
         "service_wait": Key("double", _non_negative("s"), required=False),

@@ -98,6 +98,10 @@ class PlannerParams:
             raise ConfigError(f"planner: time_budget must be a positive number of seconds, got {self.time_budget}")
         if self.max_candidates < 1 or self.node_budget < 1:
             raise ConfigError("planner: max_candidates and node_budget must be at least 1")
+        if self.keyframes.margins != self.path.margins:
+            # level 3 starts and ends at level 2's keyframes: with other margins they would violate its constraints
+            raise ConfigError(f"planner: keyframes.margins ({self.keyframes.margins}) and path.margins "
+                              f"({self.path.margins}) must be the same")
 
     @property
     def path_init(self) -> str:

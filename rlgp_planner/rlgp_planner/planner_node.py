@@ -48,7 +48,10 @@ from rlgp_reachability_srv.robot_model import RobotConfig, RobotModel
 from rlgp_reachability_srv.ros_node_runner import run_node
 from rlgp_reachability_srv.world import World, load_world
 
+from .clearance import Margins
+from .keyframes import KeyframeParams
 from .lgp import LgpPlanner, Plan, PlannerParams
+from .path_optimisation import PathParams
 from .pddl_model import Problem, load_domain, load_problem
 from .ros_reachability_client import RosReachabilityClient
 
@@ -81,7 +84,7 @@ def checked_goal(goal: PlanTask.Goal, defaults: PlannerParams) -> PlanGoal:
     # PlannerParams checks the heuristic's name and the budget's value, and says what is valid
     params = PlannerParams(heuristic=goal.heuristic or defaults.heuristic,
                            time_budget=goal.time_budget if goal.time_budget != 0.0 else defaults.time_budget,
-                           seed=goal.seed or defaults.seed)
+                           seed=goal.seed or defaults.seed, keyframes=defaults.keyframes, path=defaults.path)
     # the service node runs elsewhere: it must get the same file whatever its working directory
     return PlanGoal(Path(goal.world_file).expanduser().resolve(),
                     Path(goal.task_file).expanduser().resolve() if goal.task_file else None, params)
@@ -147,6 +150,8 @@ class PlannerNode(Node):
         declare("heuristic", PlannerParams().heuristic)
         declare("time_budget", PlannerParams().time_budget)
         declare("seed", 0)
+        declare("base_margin", Margins().base)
+        declare("arm_margin", Margins().arm)
         declare("service_timeout", 30.0)
         declare("load_timeout", 300.0)
         declare("service_wait", 5.0)
@@ -156,8 +161,10 @@ class PlannerNode(Node):
         domain_file = get("domain_file") or default_config_file("tasks", "domain.pddl")
         self.robot = RobotModel(RobotConfig.from_yaml(robot_config))
         self.domain = load_domain(domain_file)
+        margins = Margins(base=float(get("base_margin")), arm=float(get("arm_margin")))
         self.defaults = PlannerParams(heuristic=get("heuristic"), time_budget=float(get("time_budget")),
-                                      seed=int(get("seed")))
+                                      seed=int(get("seed")), keyframes=KeyframeParams(margins=margins),
+                                      path=PathParams(margins=margins))
         self.frame_id = get("frame_id")
         self.service_wait = float(get("service_wait"))
         self._stopping = threading.Event()
