@@ -70,7 +70,7 @@ def _prismatic_kind(shortname: str) -> bool:
     return shortname in ("JointModelPX", "JointModelPY", "JointModelPZ", "JointModelPrismaticUnaligned")
 
 
-def _bounding_radius(geometry) -> float:
+def bounding_radius(geometry) -> float:
     """Radius of a ball about the geometry's own origin that holds it."""
     if isinstance(geometry, coal.Box):
         return float(np.linalg.norm(geometry.halfSide))
@@ -88,12 +88,12 @@ def lever_arms(robot: RobotModel, attached: Iterable[tuple[str, object, np.ndarr
     any point it carries, the sum of the joint offsets down the chain (plus the travel of prismatic joints on it)
     and the geometry's bounding radius (triangle inequality)."""
     model = robot.model
-    carried = [(o.parentJoint, float(np.linalg.norm(o.placement.translation)) + _bounding_radius(o.geometry))
+    carried = [(o.parentJoint, float(np.linalg.norm(o.placement.translation)) + bounding_radius(o.geometry))
                for o in robot.geometry_model.geometryObjects]
     ee = model.frames[robot.ee_frame_id]
     for _, geometry, X_EG in attached:
         offset = (ee.placement * pin.SE3(np.asarray(X_EG, float))).translation
-        carried.append((ee.parentJoint, float(np.linalg.norm(offset)) + _bounding_radius(geometry)))
+        carried.append((ee.parentJoint, float(np.linalg.norm(offset)) + bounding_radius(geometry)))
 
     def travel(joint: int) -> float:
         if not _prismatic_kind(model.joints[joint].shortname()):

@@ -45,7 +45,7 @@ from rlgp_reachability_srv.robot_model import MimicRule, RobotModel
 from rlgp_reachability_srv.world import Body, Drawer, World, WorldGeometry
 
 from .casadi_kinematics import SymbolicKinematics
-from .clearance import Margins, is_prismatic, lever_arms, sweep_checks
+from .clearance import Margins, bounding_radius, is_prismatic, lever_arms, sweep_checks
 from .pddl_model import Switch
 from .sphere_model import SphereModel, cover_geometry, sd_point_box, sd_point_cylinder
 
@@ -172,10 +172,8 @@ class Obstacle:
 
 def _bounding_radius(item: WorldGeometry) -> float:
     geometry = item.geometry
-    if isinstance(geometry, coal.Box):
-        return float(np.linalg.norm(geometry.halfSide))
-    if isinstance(geometry, coal.Cylinder):
-        return math.hypot(float(geometry.radius), float(geometry.halfLength))
+    if isinstance(geometry, (coal.Box, coal.Cylinder)):
+        return bounding_radius(geometry)
     raise QueryError(f"obstacle '{item.name}': only coal Box and Cylinder world geometries are supported, got "
                      f"{type(geometry).__name__}")
 
