@@ -692,10 +692,11 @@ def active_pairs(spheres: SphereSet, obstacles: Sequence[Obstacle], guesses: Seq
     return {(int(j), int(i)) for j, i in zip(*np.nonzero(near & allowed))}
 
 
-def pair_margins(spheres: SphereSet, obstacles: Sequence[Obstacle], world: World, margins: Margins) -> np.ndarray:
-    """obstacles x spheres: the clearance each pair keeps (furniture: Margins.of the sphere; a movable object:
-    Margins.objects)."""
-    result = np.tile(margins.of(spheres.is_planar), (len(obstacles), 1))
+def pair_margins(spheres: SphereSet, obstacles: Sequence[Obstacle], world: World, margins: Margins,
+                 slack: float = 0.0) -> np.ndarray:
+    """obstacles x spheres: the clearance each pair keeps (furniture: Margins.of the sphere plus `slack`; a movable
+    object: Margins.objects)."""
+    result = np.tile(margins.of(spheres.is_planar) + slack, (len(obstacles), 1))
     for j, obstacle in enumerate(obstacles):
         if obstacle.body in world.bodies and world.bodies[obstacle.body].movable:
             result[j] = margins.objects

@@ -67,6 +67,8 @@ class PathParams:
     drawer_line_tolerance: float = 0.002  # m, palm distance from the drawer axis (the drawer has 5 mm play)
     orientation_tolerance: float = 0.1    # rad, palm z on an approach line; 0.1 x this for a held drawer
     margins: Margins = field(default_factory=Margins)  # robot to furniture, as level 2 (KeyframeParams.margins)
+    step_slack: float = 0.01           # m the NLP keeps beyond each furniture margin at its steps: the motion between
+                                       # steps, which coal checks finely, passes nearer (it cuts corners)
     activation_distance: float = 0.1   # m; a pair the trust region lets a round come nearer than this is added
                                        # by the next round when coal finds the collision
     trust_translation: float = 0.15    # m a prismatic joint may move away from the guess (or the last round's answer)
@@ -103,7 +105,7 @@ class PathParams:
             value = getattr(self, name)
             if not (math.isfinite(value) and value > 0):
                 raise QueryError(f"PathParams.{name} must be a finite number > 0, got {value!r}")
-        for name in ("base_weight", "yaw_weight", "acceleration_weight", "switch_duration"):
+        for name in ("base_weight", "yaw_weight", "acceleration_weight", "switch_duration", "step_slack"):
             value = getattr(self, name)
             if not (math.isfinite(value) and value >= 0):
                 raise QueryError(f"PathParams.{name} must be a finite number >= 0, got {value!r}")
@@ -273,7 +275,8 @@ class _DrawerMotion:
 class _Phase:
     """One phase's NLP data: the fixed ends, step count and time, sphere set and obstacles, the active pairs at each
     step and at points between steps (segment k, fraction s), the lines and the drawer motion, and the clearance
-    each obstacle-sphere pair keeps (pair_margins)."""
+    each obstacle-sphere pair keeps in the NLP (pair_margins, with the step slack) and in a guess kept as it is
+    (without)."""
     q_from: np.ndarray
     q_to: np.ndarray
     steps: int
@@ -285,6 +288,7 @@ class _Phase:
     lines: list[_Line]
     drawer: _DrawerMotion | None
     margins: np.ndarray
+    kept: np.ndarray
 
 
 class PathOptimiser:
@@ -398,7 +402,7 @@ class PathOptimiser:
                  params.min_step_time)
         obstacles = self.model.obstacles_near(scene.world, guess[:, :2], params.reach_radius,
                                               held.bodies if held is not None else ())
-        margins = pair_margins(spheres, obstacles, scene.world, params.margins)
+        margins = pair_margins(spheres, obstacles, scene.world, params.margins, params.step_slack)
         lines = self._lines(spheres, obstacles, margins, q_from, q_to, retreat, approach, T)
         drawer = None
         if drawer_phase:
@@ -407,7 +411,7 @@ class PathOptimiser:
                                    0.1 * params.orientation_tolerance)
         phase = _Phase(q_from, q_to, T, dt, spheres, obstacles,
                        [self._near_pairs(spheres, obstacles, guess[t], t, lines) for t in range(T + 1)], {}, lines,
-                       drawer, margins)
+                       drawer, margins, pair_margins(spheres, obstacles, scene.world, params.margins))
         checker = self.clearance.checker(scene)
         gripper = scene.gripper(robot)
         where = f"phase {index} (-> {_describe(keyframe)})" + (f" [{passage}]" if passage else "")
@@ -458,7 +462,7 @@ class PathOptimiser:
         if np.any(path[:, finite] < robot.lower[finite] - 1e-9) or np.any(path[:, finite] > robot.upper[finite] + 1e-9):
             return False
         for t in range(1, phase.steps):
-            apart = clearances(phase.spheres, phase.obstacles, path[t]) >= phase.margins
+            apart = clearances(phase.spheres, phase.obstacles, path[t]) >= phase.kept
             for line in phase.lines:
                 if t in line.steps:
                     for j, i in line.excluded:
