@@ -9,9 +9,9 @@ import pinocchio as pin
 import pytest
 
 from rlgp_bringup_scripts.plan_check import check_plan, pybullet_clearance
-from rlgp_bringup_scripts.sim_execute import execute_in_sim
+from rlgp_bringup_scripts.sim_execute import execute_in_sim, goal_report
 from rlgp_planner.clearance import Margins, lever_arms
-from rlgp_planner.keyframes import FurnitureClearance, KeyframeParams, PhaseScene, planar_discs
+from rlgp_planner.keyframes import FurnitureClearance, KeyframeParams, PhaseScene, planar_discs, support_region
 from rlgp_planner.lgp import LgpPlanner, Plan, PlannerParams, problem_for_world
 from rlgp_planner.pddl_model import load_domain
 from rlgp_planner.trajectory import Trajectory
@@ -44,12 +44,12 @@ def coal_distance(robot, world, q) -> float:
     return robot.collision_checker(world.collision_geometries(), self_collision=False).min_distance(q)[0]
 
 
-def base_at_distance(robot, world, distance: float) -> np.ndarray:
-    """The home posture facing away from the table (the base's back leads, the arm trails) with the base on y = 0
-    where coal puts the robot `distance` from the table (bisection)."""
+def base_at_distance(robot, world, distance: float, yaw: float = np.pi) -> np.ndarray:
+    """The home posture, facing away from the table by default (the base's back leads, the arm trails), with the
+    base on y = 0 where coal puts the robot `distance` from the table (bisection)."""
     far, near = -1.5, 0.0
     q = robot.home.copy()
-    q[2] = np.pi
+    q[2] = yaw
     for _ in range(60):
         q[0] = 0.5 * (far + near)
         far, near = (q[0], near) if coal_distance(robot, world, q) > distance else (far, q[0])
@@ -141,6 +141,19 @@ def test_the_sweep_bound_holds_for_every_geometry_point_of_the_robot(robot):
     assert worst > 0.2          # the bound is not vacuous
 
 
+def test_execution_on_the_simulator_counts_a_1_mm_contact_and_measures_the_clearance_of_one_that_keeps_it(
+        robot, table_world):
+    """The hand leading (facing the table from the start pose), driven to 1 mm inside the table edge by coal:
+    pybullet's simulator core records a contact event; driven to the arm margin: none, and the least clearance it
+    measures is the margin coal put it at."""
+    margins = Margins()
+    into = execute_in_sim(robot, table_world, drive(robot, base_at_distance(robot, table_world, -1e-3, yaw=0.0)))
+    assert into.contact_events >= 1 and into.min_clearance <= 0.0 and into.min_clearance_body == "table"
+    kept = execute_in_sim(robot, table_world, drive(robot, base_at_distance(robot, table_world, margins.arm, yaw=0.0)))
+    assert kept.contact_events == 0 and kept.goal_met
+    assert kept.min_clearance == pytest.approx(margins.arm, abs=2e-3)
+
+
 def test_margins_refuse_values_that_are_not_positive_lengths():
     for field, value in (("base", 0.0), ("arm", -0.01), ("base", float("nan")), ("objects", -1.0)):
         with pytest.raises(QueryError, match=f"Margins.{field}"):
@@ -180,3 +193,20 @@ def test_the_demo_world_is_planned_with_its_margins_and_executes_without_furnitu
     run = execute_in_sim(service.robot, world, plan.trajectory)
     assert run.contact_events == 0 and run.goal_met, run
     assert run.min_clearance > 0
+
+
+def test_goals_in_simulation_are_judged_from_object_positions_and_drawer_openings():
+    """table_clearing.yaml: the can starts outside the drawer, which is closed; a can standing on the drawer's floor
+    meets 'in', wherever the drawer is; a drawer left open misses 'closed'."""
+    world = load_world(REPO / "rlgp_bringup_scripts/config/worlds/table_clearing.yaml")
+    drawer = world.drawers["drawer"]
+    start = {body.name: body.X_WB[:3, 3] for body in world.objects()}
+    report = dict((what, met) for what, met, _ in goal_report(world, start, {"drawer": 0.0}))
+    assert report == {"can1 in drawer": False, "drawer closed": True}
+    for opening in (0.0, drawer.max_opening):
+        X_WS, _ = support_region(world.with_drawer_opening("drawer", opening), "drawer")
+        inside = {"can1": X_WS[:3, 3] + np.array([0.0, 0.0, 0.06])}
+        report = dict((what, met) for what, met, _ in goal_report(world, inside, {"drawer": opening}))
+        assert report == {"can1 in drawer": True, "drawer closed": opening == 0.0}
+    above = {"can1": X_WS[:3, 3] + np.array([0.0, 0.0, 0.4])}
+    assert not goal_report(world, above, {"drawer": drawer.max_opening})[0][1]

@@ -11,6 +11,7 @@ import numpy as np
 import pybullet as p
 
 from rlgp_planner.execution import RobotState, build_execution_plan, split_plan
+from rlgp_planner.keyframes import support_region
 from rlgp_reachability_srv.robot_model import RobotModel
 from rlgp_reachability_srv.world import World
 
@@ -20,6 +21,8 @@ START_DELAY = 0.5         # s, the executor node's default start_delay
 SETTLE_TIME = 1.0         # s simulated after the last point (objects come to rest)
 SAMPLE_PERIOD = 0.05      # s between clearance measurements (physics steps are counted for contacts anyway)
 CLEARANCE_REACH = 0.1     # m, farther furniture is not measured
+GOAL_HEIGHT = 0.15        # m, an object's centre at most this far above its support's surface (the tallest is 0.2 m)
+CLOSED_OPENING = 0.01     # m, a drawer counts as closed up to this opening
 
 
 @dataclass(frozen=True)
@@ -37,21 +40,35 @@ class SimExecution:
         return self.goal_met and self.contact_events == 0
 
 
-def goal_report(world: World, positions: dict[str, np.ndarray]) -> list[tuple[str, bool, str]]:
-    """Each 'on object tray' goal checked against where the simulator says the object is."""
+def goal_report(world: World, positions: dict[str, np.ndarray],
+                openings: dict[str, float] | None = None) -> list[tuple[str, bool, str]]:
+    """Each goal fact against the simulator's ground truth: 'on' / 'in' when the object's centre lies over the
+    target's support region (a drawer's where the simulator left it) and 0 .. GOAL_HEIGHT above its surface;
+    'open' / 'closed' from the drawer openings, when given."""
+    openings = openings or {}
+    current = world
+    for name, opening in openings.items():
+        current = current.with_drawer_opening(name, float(np.clip(opening, 0.0, world.drawers[name].max_opening)))
     report = []
     for fact in world.goal:
-        if fact[0] != "on" or fact[2] not in world.bodies:
+        if fact[0] in ("open", "closed"):
+            if fact[1] not in openings:
+                continue
+            opening = openings[fact[1]]
+            met = opening <= CLOSED_OPENING if fact[0] == "closed" else opening >= world.drawers[fact[1]].max_opening / 2
+            report.append((f"{fact[1]} {fact[0]}", bool(met), f"opening {opening:.3f} m"))
             continue
-        name, target = fact[1], world.bodies[fact[2]]
+        if fact[0] not in ("on", "in"):
+            continue
+        name, target = fact[1], fact[2]
         position = positions.get(name)
         if position is None:
-            report.append((f"{name} on {target.name}", False, "no ground truth"))
+            report.append((f"{name} {fact[0]} {target}", False, "no ground truth"))
             continue
-        half = np.array(target.primitives[0].size[:2]) / 2
-        local = np.linalg.inv(target.X_WB) @ np.r_[position, 1.0]
-        inside = bool(np.all(np.abs(local[:2]) <= half) and -0.02 <= local[2] <= 0.15)
-        report.append((f"{name} on {target.name}", inside, f"at {np.round(position, 3).tolist()}"))
+        X_WS, half = support_region(current, target)
+        local = np.linalg.inv(X_WS) @ np.r_[position, 1.0]
+        inside = bool(np.all(np.abs(local[:2]) <= half) and 0.0 <= local[2] <= GOAL_HEIGHT)
+        report.append((f"{name} {fact[0]} {target}", inside, f"at {np.round(position, 3).tolist()}"))
     return report
 
 
@@ -88,5 +105,5 @@ def execute_in_sim(robot: RobotModel, world: World, trajectory) -> SimExecution:
                     if point[8] < least[0]:
                         least = (point[8], sim.time - start, link_names[point[3]], link or name)
         final = sim.state()
-        goals = goal_report(world, {name: X[:3, 3] for name, X in final.object_poses.items()})
+        goals = goal_report(world, {name: X[:3, 3] for name, X in final.object_poses.items()}, final.drawer_openings)
         return SimExecution(all(met for _, met, _ in goals), tuple(goals), final.contact_events, *least)
