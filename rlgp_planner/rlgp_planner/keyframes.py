@@ -203,8 +203,8 @@ class Held:
 
 @dataclass(frozen=True, eq=False)
 class PhaseScene:
-    """The world during one phase (objects where they are then), what the hand holds, and the drawers whose knob the
-    hand takes or lets go of in this phase (the hand may touch them)."""
+    """The world during one phase (objects where they are then), what the hand holds, and the geometries the hand
+    may touch in it: the knob it takes or lets go of (knob_geometry)."""
     world: World
     held: Held | None
     contact: frozenset[str] = frozenset()
@@ -431,7 +431,7 @@ class FurnitureClearance:
     their margin (planar parts: base; arm and hand: arm), and how many checks a motion needs so nothing passes
     between them (clearance.sweep_checks). Contact by design keeps -contact_tolerance: a held part against
     anything (it stands on its support at the switch; the NLP keeps its spheres off furniture by the arm margin),
-    the hand against movable objects and against the drawers of the scene's `contact`; self-collision too.
+    the hand against movable objects and against the scene's `contact` geometries (a knob); self-collision too.
     The rest of the robot against a movable object: 0 (no contact)."""
 
     def __init__(self, robot: RobotModel, margins: Margins, planar_geometries: frozenset[str]):
@@ -445,11 +445,12 @@ class FurnitureClearance:
         """Security margin of a checked pair (None: the checker's default, -contact_tolerance)."""
         if robot_geometry not in self._link or not other.startswith("world/"):
             return None                          # self-collision or a held part
-        body = other[len("world/"):].split("/")[0]
+        name = other[len("world/"):]
+        body = name.split("/")[0]
         hand = self._link[robot_geometry] in self._hand
         if body in world.bodies and world.bodies[body].movable:
             return None if hand else 0.0
-        if hand and body in contact:
+        if hand and name in contact:
             return None
         return self.margins.base if robot_geometry in self._planar else self.margins.arm
 
@@ -869,18 +870,23 @@ KNOB_TAKING = ("grasp_knob",)                    # the hand comes to a knob at t
 KNOB_RELEASING = ("open_drawer", "close_drawer")  # ... and leaves it after this one
 
 
+def knob_geometry(drawer: Drawer) -> str:
+    """World geometry name of a drawer's knob (world.py puts the knob last)."""
+    return f"{drawer.name}/{drawer.primitives[-1].name}"
+
+
 def phase_scenes(world: World, keyframes: Sequence[Keyframe], held: Held | None = None) -> list[PhaseScene]:
     """Scene of each phase: phase k ends at keyframe k (phase 0 starts in `world` holding `held`); one more scene
     follows the last switch. A phase that ends at a knob grasp or starts at a drawer release lets the hand touch
-    that drawer."""
+    that drawer's knob."""
     worlds = [world] + [k.world_after for k in keyframes]
     helds = [held] + [k.held for k in keyframes]
     scenes = []
     for index in range(len(worlds)):
         ending = keyframes[index].switch if index < len(keyframes) else None
         starting = keyframes[index - 1].switch if index > 0 else None
-        contact = {s.object for s, kinds in ((ending, KNOB_TAKING), (starting, KNOB_RELEASING))
-                   if s is not None and s.kind in kinds}
+        contact = {knob_geometry(worlds[index].drawers[s.object])
+                   for s, kinds in ((ending, KNOB_TAKING), (starting, KNOB_RELEASING)) if s is not None and s.kind in kinds}
         scenes.append(PhaseScene(worlds[index], helds[index], frozenset(contact)))
     return scenes
 
@@ -1209,14 +1215,14 @@ class SwitchOptimiser:
             return held, world, "knob", held.X_EO, X_WE[:3, 2].copy(), axis.copy()
 
         def check(q):
-            touching = frozenset({drawer.name})      # the fingers close around its knob
+            touching = frozenset({knob_geometry(drawer)})      # the fingers close around it
             free = self.clearance.checker(PhaseScene(world, None, touching)).colliding_pairs(
                 q, robot.config.gripper_open)
             held = finish(q)[0]
             return free + self.clearance.checker(PhaseScene(world, held, touching)).colliding_pairs(q, held.gripper)
 
-        knob_geometry = f"{drawer.name}/{knob.name}"
-        return _SwitchProblem(label, world, (), PairRules(hand=frozenset({knob_geometry})), robot.config.gripper_open,
+        return _SwitchProblem(label, world, (), PairRules(hand=frozenset({knob_geometry(drawer)})),
+                              robot.config.gripper_open,
                               None, pose_constraints, knob_W + depth * axis, -axis, check, finish,
                               palm_poses=palm_poses)
 
@@ -1251,7 +1257,8 @@ class SwitchOptimiser:
             X_WE = robot.frame_pose(q)
             moved = self._held_drawer(world_after, drawer.name, X_WE, held.gripper)
             holding = self.clearance.checker(PhaseScene(world_after, moved)).colliding_pairs(q, held.gripper)
-            released = self.clearance.checker(PhaseScene(world_after, None, frozenset({drawer.name}))).colliding_pairs(
+            released = self.clearance.checker(PhaseScene(world_after, None, frozenset({knob_geometry(drawer)}))
+                                              ).colliding_pairs(
                 q, robot.config.gripper_open)
             return holding + released
 
