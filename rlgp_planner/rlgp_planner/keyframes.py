@@ -203,8 +203,9 @@ class Held:
 
 @dataclass(frozen=True, eq=False)
 class PhaseScene:
-    """The world during one phase (objects where they are then), what the hand holds, and the geometries the hand
-    may touch in it: the knob it takes or lets go of (knob_geometry)."""
+    """The world during one phase (objects where they are then), what the hand holds, and the geometries (or
+    bodies) the hand may touch in it: in a path phase the knob it takes or lets go of (knob_geometry); at a knob
+    switch itself, the drawer."""
     world: World
     held: Held | None
     contact: frozenset[str] = frozenset()
@@ -450,7 +451,7 @@ class FurnitureClearance:
         hand = self._link[robot_geometry] in self._hand
         if body in world.bodies and world.bodies[body].movable:
             return None if hand else 0.0
-        if hand and name in contact:
+        if hand and (name in contact or body in contact):
             return None
         return self.margins.base if robot_geometry in self._planar else self.margins.arm
 
@@ -1215,7 +1216,9 @@ class SwitchOptimiser:
             return held, world, "knob", held.X_EO, X_WE[:3, 2].copy(), axis.copy()
 
         def check(q):
-            touching = frozenset({knob_geometry(drawer)})      # the fingers close around it
+            # the fingers close around the knob, knob_standoff short of the front: the hand may come nearer the
+            # drawer than the arm margin at this switch (the path's windows around it keep the motion straight)
+            touching = frozenset({drawer.name})
             free = self.clearance.checker(PhaseScene(world, None, touching)).colliding_pairs(
                 q, robot.config.gripper_open)
             held = finish(q)[0]
@@ -1257,8 +1260,7 @@ class SwitchOptimiser:
             X_WE = robot.frame_pose(q)
             moved = self._held_drawer(world_after, drawer.name, X_WE, held.gripper)
             holding = self.clearance.checker(PhaseScene(world_after, moved)).colliding_pairs(q, held.gripper)
-            released = self.clearance.checker(PhaseScene(world_after, None, frozenset({knob_geometry(drawer)}))
-                                              ).colliding_pairs(
+            released = self.clearance.checker(PhaseScene(world_after, None, frozenset({drawer.name}))).colliding_pairs(
                 q, robot.config.gripper_open)
             return holding + released
 

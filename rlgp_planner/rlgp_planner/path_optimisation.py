@@ -368,7 +368,8 @@ class PathOptimiser:
                 failed = index
                 break
             q_from = Q[-1]
-        trajectory = self._assemble(blocks, scenes)
+        # the budget may run out before the first phase: then there is nothing to show
+        trajectory = self._assemble(blocks, scenes) if blocks else None
         if failure:
             return PathResult(False, failure, trajectory, tuple(reports), None, time.perf_counter() - start_time,
                               failed)
