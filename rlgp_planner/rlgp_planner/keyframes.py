@@ -432,7 +432,8 @@ class FurnitureClearance:
     their margin (planar parts: base; arm and hand: arm), and how many checks a motion needs so nothing passes
     between them (clearance.sweep_checks). Contact by design keeps -contact_tolerance: a held part against
     anything (it stands on its support at the switch; the NLP keeps its spheres off furniture by the arm margin),
-    the hand against movable objects and against the scene's `contact` geometries (a knob); self-collision too.
+    the hand against movable objects and against the scene's `contact` (a knob; at a knob switch, its drawer);
+    self-collision too.
     The rest of the robot against a movable object: 0 (no contact)."""
 
     def __init__(self, robot: RobotModel, margins: Margins, planar_geometries: frozenset[str]):
