@@ -114,6 +114,10 @@ class PlannerParams:
             raise ConfigError(f"planner: exact_search_goals must be >= 0, got {self.exact_search_goals}")
         if self.search_patience < 1:
             raise ConfigError(f"planner: search_patience must be at least 1, got {self.search_patience}")
+        if self.keyframes.margins != self.path.margins:
+            # level 3 starts and ends at level 2's keyframes: with other margins they would violate its constraints
+            raise ConfigError(f"planner: keyframes.margins ({self.keyframes.margins}) and path.margins "
+                              f"({self.path.margins}) must be the same")
 
     @property
     def path_init(self) -> str:

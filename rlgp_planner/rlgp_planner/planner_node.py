@@ -27,7 +27,7 @@ from __future__ import annotations
 import sys
 import threading
 import traceback
-from dataclasses import dataclass, fields
+from dataclasses import dataclass, fields, replace
 from pathlib import Path
 
 import numpy as np
@@ -49,7 +49,10 @@ from rlgp_reachability_srv.robot_model import RobotConfig, RobotModel
 from rlgp_reachability_srv.ros_node_runner import run_node
 from rlgp_reachability_srv.world import World, load_world
 
+from .clearance import Margins
+from .keyframes import KeyframeParams
 from .lgp import LgpPlanner, Plan, PlannerParams
+from .path_optimisation import PathParams
 from .pddl_model import Problem, load_domain, load_problem
 from .ros_reachability_client import RosReachabilityClient
 
@@ -80,10 +83,9 @@ def checked_goal(goal: PlanTask.Goal, defaults: PlannerParams) -> PlanGoal:
         raise ConfigError("goal: world_file is empty; give the path of a world YAML file "
                           "(e.g. rlgp_bringup_scripts/config/worlds/pick_and_place.yaml)")
     # PlannerParams checks the heuristic's name and the budget's value, and says what is valid
-    params = PlannerParams(heuristic=goal.heuristic or defaults.heuristic,
-                           time_budget=goal.time_budget if goal.time_budget != 0.0 else defaults.time_budget,
-                           seed=goal.seed or defaults.seed, search_weight=defaults.search_weight,
-                           exact_search_goals=defaults.exact_search_goals, search_patience=defaults.search_patience)
+    params = replace(defaults, heuristic=goal.heuristic or defaults.heuristic,
+                     time_budget=goal.time_budget if goal.time_budget != 0.0 else defaults.time_budget,
+                     seed=goal.seed or defaults.seed)
     # the service node runs elsewhere: it must get the same file whatever its working directory
     return PlanGoal(Path(goal.world_file).expanduser().resolve(),
                     Path(goal.task_file).expanduser().resolve() if goal.task_file else None, params)
@@ -152,6 +154,8 @@ class PlannerNode(Node):
         declare("search_weight", PlannerParams().search_weight)
         declare("exact_search_goals", PlannerParams().exact_search_goals)
         declare("search_patience", PlannerParams().search_patience)
+        declare("base_margin", Margins().base)
+        declare("arm_margin", Margins().arm)
         declare("service_timeout", 30.0)
         declare("load_timeout", 300.0)
         declare("service_wait", 5.0)
@@ -161,10 +165,12 @@ class PlannerNode(Node):
         domain_file = get("domain_file") or default_config_file("tasks", "domain.pddl")
         self.robot = RobotModel(RobotConfig.from_yaml(robot_config))
         self.domain = load_domain(domain_file)
+        margins = Margins(base=float(get("base_margin")), arm=float(get("arm_margin")))
         self.defaults = PlannerParams(heuristic=get("heuristic"), time_budget=float(get("time_budget")),
                                       seed=int(get("seed")), search_weight=float(get("search_weight")),
                                       exact_search_goals=int(get("exact_search_goals")),
-                                      search_patience=int(get("search_patience")))
+                                      search_patience=int(get("search_patience")),
+                                      keyframes=KeyframeParams(margins=margins), path=PathParams(margins=margins))
         self.frame_id = get("frame_id")
         self.service_wait = float(get("service_wait"))
         self._stopping = threading.Event()
