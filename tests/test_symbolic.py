@@ -331,7 +331,7 @@ def test_an_action_without_a_kinematic_switch_is_rejected_when_grounding():
 
 
 def test_a_missing_file_is_a_config_error_naming_it(domain, tmp_path):
-    with pytest.raises(ConfigError, match=r"PDDL problem file .*nowhere.pddl: cannot be read"):
+    with pytest.raises(ConfigError, match=r"PDDL problem file .*nowhere.pddl: cannot read"):
         load_problem(tmp_path / "nowhere.pddl", domain)
 
 

@@ -35,6 +35,7 @@ import yaml
 
 from rlgp_planner.lgp import PlannerParams
 from rlgp_reachability_srv.errors import ConfigError
+from rlgp_reachability_srv.input_files import read_yaml
 from rlgp_reachability_srv.reachability_graph import GraphParams
 from rlgp_reachability_srv.robot_model import RobotConfig
 
@@ -267,7 +268,7 @@ class BringupConfig:
 
     def robot_with_limits(self) -> dict[str, Any]:
         """The robot config's content with the planner section's limits and its own paths made absolute."""
-        data = yaml.safe_load(self.robot_path.read_text())
+        data = read_yaml(self.robot_path, "robot config")
         data["urdf"] = _absolute_from(self.robot_path, data["urdf"])
         if "package_dirs" in data:
             data["package_dirs"] = [_absolute_from(self.robot_path, entry) for entry in data["package_dirs"]]
@@ -410,13 +411,7 @@ def _check_agreement(config: BringupConfig, problems: _Problems) -> None:
 
 
 def _read_sections(path: Path) -> dict[str, dict[str, Any]]:
-    try:
-        with path.open() as stream:
-            document = yaml.safe_load(stream)
-    except FileNotFoundError as error:
-        raise ConfigError(f"bringup file {path}: file not found") from error
-    except yaml.YAMLError as error:
-        raise ConfigError(f"bringup file {path}: not valid YAML: {error}") from error
+    document = read_yaml(path, "bringup file")
     valid_nodes = [*REQUIRED_NODES, *OPTIONAL_NODES]
     if not isinstance(document, dict):
         raise ConfigError(f"bringup file {path}: expected node sections {valid_nodes} at the top level")

@@ -18,6 +18,7 @@ from pathlib import Path
 from typing import Any, Iterable, Literal, Mapping, Sequence
 
 from rlgp_reachability_srv.errors import ConfigError, QueryError
+from rlgp_reachability_srv.input_files import read_text
 
 Atom = tuple[str, ...]
 State = frozenset[Atom]
@@ -409,14 +410,7 @@ def _parse_action(section: _List, source: str, requirements: set[str], type_pare
 
 
 def load_domain(path: str | Path) -> Domain:
-    return parse_domain(_read_file(path, "domain"), str(path))
-
-
-def _read_file(path: str | Path, what: str) -> str:
-    try:
-        return Path(path).read_text()
-    except OSError as exc:
-        raise ConfigError(f"PDDL {what} file {path}: cannot be read ({exc.strerror})") from exc
+    return parse_domain(read_text(path, "PDDL domain file"), str(path))
 
 
 # --------------------------------------------------------------------------------------------------- problem
@@ -481,7 +475,7 @@ def parse_problem(text: str, domain: Domain, source: str = "<problem>") -> Probl
 
 
 def load_problem(path: str | Path, domain: Domain) -> Problem:
-    return parse_problem(_read_file(path, "problem"), domain, str(path))
+    return parse_problem(read_text(path, "PDDL problem file"), domain, str(path))
 
 
 def with_capacities(problem: Problem, capacities: Mapping[str, int]) -> Problem:

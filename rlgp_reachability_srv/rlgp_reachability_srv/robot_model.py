@@ -14,9 +14,9 @@ from typing import Iterable, Protocol, Sequence
 
 import numpy as np
 import pinocchio as pin
-import yaml
 
 from .errors import ConfigError
+from .input_files import MAX_URDF_BYTES, read_text, read_yaml
 
 
 @dataclass(frozen=True)
@@ -44,12 +44,7 @@ class RobotConfig:
     @classmethod
     def from_yaml(cls, path: str | Path) -> "RobotConfig":
         path = Path(path)
-        try:
-            data = yaml.safe_load(path.read_text())
-        except FileNotFoundError as exc:
-            raise ConfigError(f"robot config {path}: file not found") from exc
-        except yaml.YAMLError as exc:
-            raise ConfigError(f"robot config {path}: not valid YAML: {exc}") from exc
+        data = read_yaml(path, "robot config")
         if not isinstance(data, dict):
             raise ConfigError(f"robot config {path}: expected a mapping at the top level")
         return cls.from_dict(data, path)
@@ -191,10 +186,7 @@ class RobotModel:
 
     def __init__(self, config: RobotConfig):
         self.config = config
-        try:
-            urdf_text = config.urdf_path.read_text()
-        except FileNotFoundError as exc:
-            raise ConfigError(f"robot config {config.source}: URDF {config.urdf_path} not found") from exc
+        urdf_text = read_text(config.urdf_path, f"robot config {config.source}: URDF", MAX_URDF_BYTES)
         if config.add_planar_base:
             urdf_text = add_planar_base(urdf_text, config.base_link, config.base_joints, config.base_limits[1])
         self.urdf_text = urdf_text

@@ -54,6 +54,7 @@ import yaml
 from scipy.spatial.transform import Rotation
 
 from .errors import ConfigError, QueryError, RlgpError
+from .input_files import NoAliasLoader, bounded, parse_yaml, read_text, shown_path
 
 PALETTE: Mapping[str, tuple[float, float, float, float]] = MappingProxyType({
     "red": (0.85, 0.15, 0.15, 1.0),
@@ -898,8 +899,8 @@ def _check_layout(world: World) -> None:
 
 # ----------------------------------------------------------------------------- files
 
-class _SceneLoader(yaml.SafeLoader):
-    """SafeLoader with YAML 1.2 booleans: on/off/yes/no stay strings, so a goal fact [on, box1, tray] reads as written."""
+class _SceneLoader(NoAliasLoader):
+    """The shared alias-refusing SafeLoader with YAML 1.2 booleans: on/off/yes/no stay strings, so a goal fact [on, box1, tray] reads as written."""
 
 
 _SceneLoader.yaml_implicit_resolvers = {
@@ -918,15 +919,15 @@ def world_from_dict(data: dict, source: str) -> World:
 
 def load_world(path: str | Path) -> World:
     source = str(path)
+    data = parse_yaml(read_text(path, "world file"), f"world file {source}", _SceneLoader)
+    if not isinstance(data, Mapping):
+        # the type only: a text file read as YAML is one string, and a message must not carry a file's content
+        raise ConfigError(f"world file {shown_path(source)}: expected a mapping of the world's fields at the top "
+                          f"level, got {type(data).__name__}")
     try:
-        text = Path(path).read_text()
-    except OSError as error:
-        raise ConfigError(f"{source}: cannot read world file: {error.strerror}") from error
-    try:
-        data = yaml.load(text, Loader=_SceneLoader)
-    except yaml.YAMLError as error:
-        raise ConfigError(f"{source}: not valid YAML: {error}") from error
-    return world_from_dict(data, source)
+        return world_from_dict(data, source)
+    except ConfigError as error:
+        raise ConfigError(bounded(str(error))) from None
 
 
 def save_world(world: World, path: str | Path) -> None:
