@@ -178,6 +178,9 @@ NODE_KEYS: dict[str, dict[str, Key]] = {
         "cache_dir": Key("string", _directory),
         "frame_id": Key("string", _frame),
         "waypoint_period": Key("double", _positive("s"), required=False),
+        "world_dirs": Key("string_array", required=False),
+        "max_batch_pairs": Key("integer", required=False),
+        "build_timeout": Key("double", _positive("s"), required=False),
         # ranges of the graph's parameters are checked by GraphParams itself
         **_dataclass_keys(GraphParams, required=("n_nodes", "k", "w_x", "w_q", "w_c", "interpolation_steps", "seed")),
         **_COMMON,

@@ -11,6 +11,8 @@ states and odometry (a timer on the executor would compete with the callbacks fo
 messages would be late exactly when the physics is). Stamps and trajectory start times map sim time to wall time
 through one clock origin, so a simulation that falls behind (a loaded machine) shows up as older stamps, not as
 tracking error. A malformed trajectory is rejected with a warning and changes nothing.
+Without robot_config or world_file (started bare, as `ros2 run` does) it simulates the packaged HSR in the packaged
+pick_and_place world.
 """
 from __future__ import annotations
 
@@ -41,6 +43,7 @@ from rlgp_reachability_srv.robot_model import load_robot
 from rlgp_reachability_srv.ros_node_runner import run_node
 from rlgp_reachability_srv.world import load_world
 
+from .paths import config_dir
 from .sim_hsr import Camera, SimHsr, SimState
 
 MAX_LAG = 2.0  # s the simulation may fall behind the wall clock (and catch up) before it skips ahead
@@ -74,14 +77,14 @@ class SimHsrNode(Node):
                               ("snapshot_dir", str(Path(tempfile.gettempdir()) / "sim_hsr_snapshots"))):
             declare(name, default)
         get = lambda name: self.get_parameter(name).value  # noqa: E731
-        for name in ("robot_config", "world_file"):
-            if not get(name):
-                raise ConfigError(f"sim_hsr: parameter '{name}' is required (a path to a YAML file)")
+        # started bare (as `ros2 run` does): the packaged HSR in the packaged world, as the reachability service
+        robot_config = get("robot_config") or str(config_dir() / "robots" / "hsrb.yaml")
+        world_file = get("world_file") or str(config_dir() / "worlds" / "pick_and_place.yaml")
         rates = {name: float(get(name)) for name in ("publish_rate", "state_rate", "real_time_factor")}
         bad = {name: value for name, value in rates.items() if not (math.isfinite(value) and value > 0)}
         if bad:
             raise ConfigError(f"sim_hsr: parameters {bad} must be finite and > 0")
-        robot, world = load_robot(get("robot_config")), load_world(get("world_file"))
+        robot, world = load_robot(robot_config), load_world(world_file)
         overview = Camera.overlooking(world)
         # dynamic typing: [1, 2, 3] (integers) is as good a position as [1.0, 2.0, 3.0]
         any_numbers = ParameterDescriptor(dynamic_typing=True)

@@ -169,11 +169,12 @@ def load(path: str | os.PathLike[str], geometry: GraphGeometry, params: GraphPar
 
 
 def load_or_build(path: str | os.PathLike[str], geometry: GraphGeometry, params: GraphParams, fingerprint: str,
-                  log: Callable[[str], None]) -> tuple[ReachabilityGraph, bool, str]:
+                  log: Callable[[str], None], warn: Callable[[str], None] | None = None
+                  ) -> tuple[ReachabilityGraph, bool, str]:
     """(graph, from_cache, message): the stored graph if valid, else a freshly built one, saved to path.
 
     A missing, corrupt or mismatched file is reported through log and replaced, never used.
-    A failure to save the new graph is reported too; the built graph is returned anyway.
+    A failure to save the new graph is reported through warn (default: log); the built graph is returned anyway.
     """
     try:
         graph = load(path, geometry, params, fingerprint)
@@ -189,9 +190,27 @@ def load_or_build(path: str | os.PathLike[str], geometry: GraphGeometry, params:
     report = graph.build()
     try:
         save(path, graph, fingerprint)
-        saved = f"saved it to {path}"
+        saved, report_to = f"saved it to {path}", log
     except OSError as exc:
-        saved = f"could not save it to {path} ({exc})"
+        saved, report_to = f"could not save it to {path} ({exc.strerror})", warn or log
     message = f"{reason}; built a new graph ({params.n_nodes} nodes in {report.build_time_s:.2f} s) and {saved}"
-    log(message)
+    report_to(message)
     return graph, False, message
+
+
+ORPHAN_AGE = 60.0   # s since a temporary was last written: a save takes well under a second, so older ones are orphans
+
+
+def remove_orphan_temporaries(directory: str | os.PathLike[str]) -> list[Path]:
+    """Removes the temporaries of saves that were killed before their rename (`.<name>.npz.<random>.tmp`), left
+    alone for ORPHAN_AGE s: another process sharing the directory may be writing one. Returns what was removed."""
+    removed = []
+    now = time.time()
+    for temporary in Path(directory).glob(".*.npz.*.tmp"):
+        try:
+            if now - temporary.stat().st_mtime > ORPHAN_AGE:
+                temporary.unlink()
+                removed.append(temporary)
+        except OSError:
+            continue    # gone already, or a read-only directory: nothing to clean there
+    return removed

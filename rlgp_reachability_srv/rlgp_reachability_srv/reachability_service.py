@@ -9,6 +9,7 @@ from __future__ import annotations
 import hashlib
 import json
 import math
+import os
 import threading
 import time
 from dataclasses import asdict, dataclass, field
@@ -18,12 +19,13 @@ from typing import Callable, Sequence
 import numpy as np
 
 from .errors import ConfigError, QueryError, RlgpError
-from .graph_store import load_or_build
+from .graph_store import load_or_build, remove_orphan_temporaries
 from .ik import IkParams
 from .reachability_graph import GraphParams, ReachabilityGraph
 from .robot_geometry import RobotGraphGeometry
 from .robot_model import RobotConfig, RobotModel
 from .solution_library import PathResult
+from .input_files import inside_directories, shown_path
 from .world import World, load_world
 
 GRAPH_FORMAT_TAG = "rlgp-graph-v1"
@@ -58,16 +60,29 @@ class ServiceSettings:
     graph: GraphParams = field(default_factory=GraphParams)
     ik: IkParams = field(default_factory=IkParams)
     padding: float = 0.0
+    world_dirs: tuple[Path, ...] | None = None     # load_world reads only below these; None: anywhere
+    build_timeout: float = math.inf                 # s a graph build may take before it is given up
+
+
+class BuildStopped(ConfigError):
+    """A graph build passed its deadline or was stopped for a shutdown."""
 
 
 class ReachabilityService:
-    def __init__(self, settings: ServiceSettings, log: Callable[[str], None] = print):
+    def __init__(self, settings: ServiceSettings, log: Callable[[str], None] = print,
+                 warn: Callable[[str], None] | None = None):
         settings.graph.validate()
         settings.ik.validate()
+        if not (isinstance(settings.build_timeout, (int, float)) and settings.build_timeout > 0):   # NaN fails too
+            raise ConfigError(f"build_timeout must be a positive number of seconds; got {settings.build_timeout!r}")
         self.settings = settings
         self.log = log
+        self.warn = warn or log
         self.robot = RobotModel(RobotConfig.from_yaml(settings.robot_config))
         self._lock = threading.RLock()
+        self._loading = threading.Lock()
+        self._stopping = threading.Event()
+        self.cache_dir = self._usable_cache_dir(settings.cache_dir)
         self.world: World | None = None
         self.graph: ReachabilityGraph | None = None
         self.geometry: RobotGraphGeometry | None = None
@@ -92,24 +107,74 @@ class ReachabilityService:
         }
         return hashlib.sha256(json.dumps(content, sort_keys=True).encode()).hexdigest()
 
+    def _usable_cache_dir(self, cache_dir: Path | None) -> Path | None:
+        """cache_dir created if need be, cleared of temporaries a killed save left; None (and a warning) when it
+        cannot be created: the service then serves without persistence rather than not at all."""
+        if cache_dir is None:
+            return None
+        try:
+            cache_dir.mkdir(parents=True, exist_ok=True)
+        except OSError as error:
+            self.warn(f"cache_dir {shown_path(cache_dir)} cannot be created ({error.strerror}); serving without "
+                      "persistence: graphs are built at every load and not saved")
+            return None
+        removed = remove_orphan_temporaries(cache_dir)
+        if removed:
+            self.log(f"removed {len(removed)} temporary file(s) an interrupted save left in {cache_dir}")
+        if not os.access(cache_dir, os.W_OK):
+            self.warn(f"cache_dir {cache_dir} is not writable; stored graphs are read from it, new ones not saved")
+        return cache_dir
+
+    def stop(self) -> None:
+        """Ends a running graph build (it fails with a message) and refuses new ones: the node is shutting down."""
+        self._stopping.set()
+
+    def _build_guard(self, world: World) -> Callable[[], None]:
+        deadline = time.monotonic() + self.settings.build_timeout
+
+        def check() -> None:
+            if self._stopping.is_set():
+                raise BuildStopped(f"graph build for world '{world.name}' stopped: the service is shutting down")
+            if time.monotonic() > deadline:
+                raise BuildStopped(
+                    f"graph build for world '{world.name}' passed its deadline (build_timeout "
+                    f"{self.settings.build_timeout:g} s) before n_nodes={self.settings.graph.n_nodes} samples "
+                    "validated: the sampling regions may be mostly unreachable or blocked; enlarge them, lower "
+                    "n_nodes or raise build_timeout")
+        return check
+
     def load_world(self, world_file: str | Path, rebuild: bool = False) -> LoadReport:
-        """Loads a world and builds its graph (or loads it from the cache). On error the old world stays."""
+        """Loads a world and builds its graph (or loads it from the cache). On error the old world stays.
+
+        One load at a time: a second one while a build runs is refused at once rather than queued, so loads never
+        hold more than one of the threads that answer queries."""
+        if not self._loading.acquire(blocking=False):
+            raise QueryError(f"world {shown_path(world_file)} not loaded: another world is being loaded; try again "
+                             "when it is done")
+        try:
+            return self._load_world(world_file, rebuild)
+        finally:
+            self._loading.release()
+
+    def _load_world(self, world_file: str | Path, rebuild: bool) -> LoadReport:
+        if self.settings.world_dirs is not None:
+            world_file = inside_directories(world_file, self.settings.world_dirs, "world file")
         world = load_world(world_file)
-        geometry = RobotGraphGeometry(self.robot, world, self.settings.ik, self.settings.padding)
+        geometry = RobotGraphGeometry(self.robot, world, self.settings.ik, self.settings.padding,
+                                      before_sample=self._build_guard(world))
         fingerprint = self.fingerprint(world)
         cache_file = None
         started = time.perf_counter()
-        if self.settings.cache_dir is not None:
-            cache_dir = Path(self.settings.cache_dir)
-            cache_dir.mkdir(parents=True, exist_ok=True)
-            cache_file = cache_dir / f"{self.robot.config.name}-{world.name}-{fingerprint[:16]}.npz"
+        if self.cache_dir is not None:
+            cache_file = self.cache_dir / f"{self.robot.config.name}-{world.name}-{fingerprint[:16]}.npz"
             if rebuild and cache_file.exists():
                 cache_file.unlink()
-            graph, from_cache, message = load_or_build(cache_file, geometry, self.settings.graph, fingerprint, self.log)
+            graph, from_cache, message = load_or_build(cache_file, geometry, self.settings.graph, fingerprint, self.log,
+                                                       self.warn)
         else:
             graph = ReachabilityGraph(geometry, self.settings.graph)
             graph.build()
-            from_cache, message = False, "built (no cache directory set)"
+            from_cache, message = False, "built (no cache directory in use)"
         elapsed = time.perf_counter() - started
         with self._lock:
             self.world, self.geometry, self.graph, self.cache_file = world, geometry, graph, cache_file
@@ -132,7 +197,11 @@ class ReachabilityService:
 
         with self._lock:
             if self.graph is not None and self.cache_file is not None and self.world is not None:
-                save(self.cache_file, self.graph, self.fingerprint(self.world))
+                try:
+                    save(self.cache_file, self.graph, self.fingerprint(self.world))
+                except OSError as error:
+                    self.warn(f"could not save the graph to {self.cache_file} ({error.strerror}); what the queries "
+                              "added since the load is lost")
 
     # ----- queries -----------------------------------------------------------------------------------------
     def path(self, start: Sequence[float], goal: Sequence[float]) -> PathResult:
@@ -169,15 +238,21 @@ def _geometry_digest(world: World) -> str:
 
 
 def settings_from_parameters(robot_config: str, world_file: str, cache_dir: str, graph: dict, ik: dict | None = None,
-                             padding: float = 0.0) -> ServiceSettings:
-    """Settings from plain values (ROS parameters, CLI flags); unknown or bad graph parameters raise ConfigError."""
+                             padding: float = 0.0, world_dirs: Sequence[str] | None = None,
+                             build_timeout: float = math.inf) -> ServiceSettings:
+    """Settings from plain values (ROS parameters, CLI flags); unknown or bad graph parameters raise ConfigError.
+
+    world_dirs (None: anywhere) gets the start-up world's directory added: the operator named it."""
     graph_params = GraphParams.from_mapping(graph, "reachability parameters")
     try:
         ik_params = IkParams(**(ik or {}))
     except TypeError as exc:
         raise ConfigError(f"IK parameters: {exc}") from exc
+    if world_dirs is not None and world_file:
+        world_dirs = [*world_dirs, str(Path(world_file).parent)]
     return ServiceSettings(Path(robot_config), Path(world_file) if world_file else None,
-                           Path(cache_dir) if cache_dir else None, graph_params, ik_params, padding)
+                           Path(cache_dir) if cache_dir else None, graph_params, ik_params, padding,
+                           tuple(Path(d) for d in world_dirs) if world_dirs is not None else None, build_timeout)
 
 
 __all__ = ["ReachabilityService", "ServiceSettings", "LoadReport", "PairAnswer", "settings_from_parameters", "RlgpError"]

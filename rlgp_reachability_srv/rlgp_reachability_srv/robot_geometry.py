@@ -6,6 +6,8 @@ switch and path optimisation handle it).
 """
 from __future__ import annotations
 
+from typing import Callable
+
 import numpy as np
 
 from .errors import QueryError
@@ -18,8 +20,11 @@ from .world import World
 class RobotGraphGeometry:
     """Implements reachability_graph.GraphGeometry for a RobotModel in a World."""
 
-    def __init__(self, robot: RobotModel, world: World, ik_params: IkParams = IkParams(), padding: float = 0.0):
+    def __init__(self, robot: RobotModel, world: World, ik_params: IkParams = IkParams(), padding: float = 0.0,
+                 before_sample: Callable[[], None] | None = None):
+        """before_sample runs before each of the build's samples: it may raise to end a build (deadline, shutdown)."""
         self.robot, self.world = robot, world
+        self._before_sample = before_sample
         self.checker = robot.collision_checker(world.collision_geometries(include_objects=False), padding=padding)
         self.ik = WholeBodyIk(robot, self.checker, self._static_obstacle_at, ik_params)
         if not world.regions:
@@ -34,6 +39,8 @@ class RobotGraphGeometry:
 
     def sample_point(self, rng: np.random.Generator) -> np.ndarray:
         """Uniform over the union of the world's sampling regions (a region drawn by volume, then a point in it)."""
+        if self._before_sample is not None:
+            self._before_sample()
         k = rng.choice(len(self._region_weights), p=self._region_weights)
         return rng.uniform(self._region_lo[k], self._region_hi[k])
 

@@ -16,12 +16,14 @@ from concurrent.futures import ThreadPoolExecutor
 from typing import Callable
 
 import rclpy
+from rclpy.exceptions import InvalidParameterTypeException, InvalidParameterValueException
 from rclpy.executors import (ConditionReachedException, Executor, ExternalShutdownException, ShutdownException,
                              SingleThreadedExecutor, TimeoutException)
 from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
 
 from .errors import RlgpError
+from .input_files import bounded
 
 EXECUTOR_SHUTDOWN_WAIT = 15.0   # s for callbacks still running when the node stops
 HANDOVER_WAIT = 0.01            # s the spinning thread waits for a pool thread to take up (or finish) a callback
@@ -85,7 +87,7 @@ class CallbackPool(Executor):
 
 
 def run_node(make_node: Callable[[], Node], name: str, args: list[str] | None = None, threads: int = 4) -> int:
-    """Exit code: 0 after a clean stop, 2 when the node refused its start-up parameters (message on stderr)."""
+    """Exit code: 0 after a clean stop, 2 when the node refused its start-up parameters (one line on stderr)."""
     rclpy.init(args=args if args is not None else sys.argv, signal_handler_options=SignalHandlerOptions.NO)
     for stop_signal in (signal.SIGINT, signal.SIGTERM):
         signal.signal(stop_signal, signal.default_int_handler)
@@ -98,8 +100,9 @@ def run_node(make_node: Callable[[], Node], name: str, args: list[str] | None = 
             executor.spin_once(timeout_sec=0.1)     # returns often, so a KeyboardInterrupt gets through
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
-    except RlgpError as error:
-        print(f"{name}: {error}", file=sys.stderr)
+    except (RlgpError, InvalidParameterTypeException, InvalidParameterValueException) as error:
+        # one line: a parameter given with the wrong type (-p period:=abc) is refused by rclpy while declaring it
+        print(bounded(f"{name}: {' '.join(str(error).split())}"), file=sys.stderr)
         return 2
     finally:
         if node is not None and hasattr(node, "stop"):

@@ -6,18 +6,25 @@ Services (under the node's name, default /reachability_service/...):
 Topic: ~/graph_markers (visualization_msgs/MarkerArray, transient local): nodes, edges, the last path.
 Callbacks run in a reentrant group on a multi-threaded executor, so many clients are served at once; the graph's
 own lock keeps it consistent. Every failure becomes success=false with a message, never a crash.
+
+Started bare (as `ros2 run` does), the node serves the packaged HSR config and pick_and_place world of
+rlgp_bringup_scripts, found through the ament index (this package sits below that one and imports nothing from it).
+load_world reads only below world_dirs: by default the packaged worlds and the start-up world's directory.
 """
 from __future__ import annotations
 
 import math
 import sys
 import threading
+from pathlib import Path
 
 import numpy as np
+from ament_index_python.packages import PackageNotFoundError, get_package_share_directory
 from builtin_interfaces.msg import Duration
 from geometry_msgs.msg import Point
 from rclpy.callback_groups import ReentrantCallbackGroup
 from rclpy.node import Node
+from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from std_msgs.msg import ColorRGBA
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
@@ -25,12 +32,46 @@ from visualization_msgs.msg import Marker, MarkerArray
 
 from rlgp_interfaces.srv import GetWaypoints, GraphStats, HeuristicCost, HeuristicCostBatch, LoadWorld
 
-from .errors import RlgpError
+from .errors import ConfigError, RlgpError
+from .input_files import bounded
 from .reachability_graph import GraphParams
 from .reachability_service import ReachabilityService, settings_from_parameters
 from .ros_node_runner import run_node
 
 GRAPH_PARAMETERS = {name: field.default for name, field in GraphParams.__dataclass_fields__.items()}
+DEFAULT_ROBOT = ("robots", "hsrb.yaml")
+DEFAULT_WORLD = ("worlds", "pick_and_place.yaml")
+MAX_WAYPOINT_PERIOD = 3600.0    # s; bounds the trajectory's times (a Duration's seconds are an int32)
+
+
+def packaged_config(*parts: str) -> Path | None:
+    """A path in rlgp_bringup_scripts' installed config folder; None when that package is not installed."""
+    try:
+        return Path(get_package_share_directory("rlgp_bringup_scripts"), "config", *parts)
+    except PackageNotFoundError:
+        return None
+
+
+def default_file(parameter: str, parts: tuple[str, ...]) -> str:
+    path = packaged_config(*parts)
+    if path is None or not path.is_file():
+        raise ConfigError(f"parameter '{parameter}' is not set and its packaged default {'/'.join(parts)} was not "
+                          "found (rlgp_bringup_scripts is not installed): give it, e.g. -p "
+                          f"{parameter}:=/path/to/{parts[-1]}")
+    return str(path)
+
+
+def checked_waypoint_period(value: float) -> float:
+    if not (isinstance(value, (int, float)) and 0.0 < value <= MAX_WAYPOINT_PERIOD):   # NaN fails too
+        raise ConfigError(f"parameter 'waypoint_period' must be a number of seconds in (0, {MAX_WAYPOINT_PERIOD:g}]; "
+                          f"got {value!r}")
+    return float(value)
+
+
+def checked_batch_limit(value: int) -> int:
+    if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+        raise ConfigError(f"parameter 'max_batch_pairs' must be an integer >= 1; got {value!r}")
+    return value
 
 
 def point_to_array(point: Point) -> np.ndarray:
@@ -54,14 +95,24 @@ class ReachabilityServiceNode(Node):
         self.declare_parameter("cache_dir", "")
         self.declare_parameter("frame_id", "odom")
         self.declare_parameter("waypoint_period", 0.5)     # seconds between waypoints in the returned trajectory
+        self.declare_parameter("world_dirs", Parameter.Type.STRING_ARRAY)   # besides the packaged worlds
+        self.declare_parameter("max_batch_pairs", 1000)    # a heuristic_cost_batch request's most pairs
+        self.declare_parameter("build_timeout", 300.0)     # s a graph build may take
         for name, default in GRAPH_PARAMETERS.items():
             self.declare_parameter(name, default)
         get = lambda name: self.get_parameter(name).value  # noqa: E731
-        settings = settings_from_parameters(get("robot_config"), get("world_file"), get("cache_dir"),
-                                            {name: get(name) for name in GRAPH_PARAMETERS})
-        self.service = ReachabilityService(settings, log=self.get_logger().info)
+        self.waypoint_period = checked_waypoint_period(get("waypoint_period"))
+        self.max_batch_pairs = checked_batch_limit(get("max_batch_pairs"))
+        robot_config = get("robot_config") or default_file("robot_config", DEFAULT_ROBOT)
+        world_file = get("world_file") or default_file("world_file", DEFAULT_WORLD)
+        packaged_worlds = packaged_config(DEFAULT_WORLD[0])
+        world_dirs = [*([str(packaged_worlds)] if packaged_worlds else []),
+                      *self.get_parameter_or("world_dirs", Parameter("world_dirs", value=[])).value]
+        settings = settings_from_parameters(robot_config, world_file, get("cache_dir"),
+                                            {name: get(name) for name in GRAPH_PARAMETERS},
+                                            world_dirs=world_dirs, build_timeout=get("build_timeout"))
+        self.service = ReachabilityService(settings, log=self.get_logger().info, warn=self.get_logger().warning)
         self.frame_id = get("frame_id")
-        self.waypoint_period = float(get("waypoint_period"))
         group = ReentrantCallbackGroup()
         self.create_service(HeuristicCost, "~/heuristic_cost", self.on_heuristic_cost, callback_group=group)
         self.create_service(HeuristicCostBatch, "~/heuristic_cost_batch", self.on_heuristic_cost_batch, callback_group=group)
@@ -86,6 +137,11 @@ class ReachabilityServiceNode(Node):
         if len(request.starts) != len(request.goals):
             response.success = False
             response.message = f"starts and goals differ in length ({len(request.starts)} vs {len(request.goals)})"
+            return response
+        if len(request.starts) > self.max_batch_pairs:
+            response.success = False
+            response.message = (f"batch of {len(request.starts)} pairs; the limit is {self.max_batch_pairs} "
+                                "(parameter max_batch_pairs): split it")
             return response
         answers = self.service.heuristic_costs(
             [(point_to_array(a), point_to_array(b)) for a, b in zip(request.starts, request.goals)])
@@ -135,7 +191,8 @@ class ReachabilityServiceNode(Node):
         try:
             report = self.service.load_world(request.world_file, rebuild=request.rebuild)
         except (RlgpError, OSError) as error:
-            response.success, response.message = False, f"world not loaded, the previous one stays: {error}"
+            response.success = False
+            response.message = bounded(f"world not loaded, the previous one stays: {error}")
             return response
         response.success, response.message = True, report.message
         response.num_nodes, response.build_time, response.from_cache = report.num_nodes, report.build_time, report.from_cache
@@ -143,7 +200,9 @@ class ReachabilityServiceNode(Node):
         return response
 
     def stop(self) -> None:
-        """Persists what the queries taught the graph (enhanced nodes, removed edges, library) before exiting."""
+        """Ends a running build, then persists what the queries taught the graph (enhanced nodes, removed edges,
+        library) before exiting."""
+        self.service.stop()
         self.service.save()
 
     # ----- RViz --------------------------------------------------------------------------------------------
