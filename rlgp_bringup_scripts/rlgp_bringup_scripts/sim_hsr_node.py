@@ -111,7 +111,7 @@ class SimHsrNode(Node):
         self.state_publisher = self.create_publisher(SimStateMsg, get("sim_state_topic"), 10)
         # snapshots render in a process of their own (TinyRenderer holds the GIL for a good part of a second), and
         # the service waits for it in a callback group of its own, so commands keep arriving meanwhile
-        self._renderer = SnapshotRenderer(get("robot_config"), get("world_file"), camera)
+        self._renderer = SnapshotRenderer(robot_config, world_file, camera)
         self.create_service(Trigger, "/sim/save_snapshot", self.on_save_snapshot,
                             callback_group=MutuallyExclusiveCallbackGroup())
         self.create_timer(1.0 / rates["state_rate"], self.publish_sim_state)

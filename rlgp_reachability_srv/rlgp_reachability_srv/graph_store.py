@@ -188,13 +188,16 @@ def load_or_build(path: str | os.PathLike[str], geometry: GraphGeometry, params:
         return graph, True, message
     graph = ReachabilityGraph(geometry, params)
     report = graph.build()
+    built = f"{reason}; built a new graph ({params.n_nodes} nodes in {report.build_time_s:.2f} s)"
     try:
         save(path, graph, fingerprint)
-        saved, report_to = f"saved it to {path}", log
     except OSError as exc:
-        saved, report_to = f"could not save it to {path} ({exc.strerror})", warn or log
-    message = f"{reason}; built a new graph ({params.n_nodes} nodes in {report.build_time_s:.2f} s) and {saved}"
-    report_to(message)
+        message = f"{built} and could not save it to {path} ({exc.strerror})"
+        # a call site of its own: rclpy refuses one call site logging at two severities
+        (warn or log)(message)
+    else:
+        message = f"{built} and saved it to {path}"
+        log(message)
     return graph, False, message
 
 
