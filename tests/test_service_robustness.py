@@ -284,6 +284,30 @@ def test_ctrl_c_during_a_build_stops_the_node(tmp_path, caller, unreachable_worl
     stop_cleanly(process)
 
 
+# ----------------------------------------------------------------------------- the planner's file reading
+
+def test_a_binary_world_or_task_file_fails_the_plan_goal_with_a_message(tmp_path, caller):
+    """Old: UnicodeDecodeError is no RlgpError, so it escaped the goal's checks; the goal aborted with an EMPTY
+    message ("Error raised in execute callback" in the log; defect 7)."""
+    from rlgp_planner.ros_commander import PlannerCommander
+
+    binary = tmp_path / "binary.yaml"
+    binary.write_bytes(bytes(range(256)) * 16)
+    planner = ServiceProcess("rlgp_planner.planner_node", {}, tmp_path / "planner.log", "/")
+    commander = PlannerCommander(f"test_robustness_commander_{os.getpid()}")
+    try:
+        assert commander.wait_until_ready(timeout=START), f"no planner:\n{planner.output()}"
+        for goal in (dict(world_file=str(binary)), dict(world_file=str(WORLD), heuristic="none",
+                                                         task_file=str(binary))):
+            result = commander.plan(**goal, timeout=60.0)
+            assert not result.success and "binary.yaml" in result.message and "UTF-8" in result.message, \
+                (goal, result.message)
+        assert planner.alive()
+    finally:
+        commander.destroy()
+        stop_cleanly(planner)
+
+
 # ----------------------------------------------------------------------------- the fuzzer
 
 def test_the_short_fuzz_finds_no_crash_hang_or_wrong_answer():
