@@ -1,12 +1,13 @@
 """Fuzzer of the reachability service over DDS: malformed and valid requests mixed, from a client in this process.
 
-    python -m rlgp_bringup_scripts.fuzz_services --requests 10000 [--seed 0] [--n-nodes 60]
+    python -m rlgp_bringup_scripts.fuzz_services --requests 10000 [--seed 0] [--n-nodes 60] [--planner]
 
 It starts the service node as a process of its own (under a namespace of its own, in the caller's ROS_DOMAIN_ID),
 asks every valid request of its set once for a baseline, then sends --requests requests drawn at random: NaN, inf,
 huge and out-of-workspace points; empty, mismatched and oversize batches; world files that are missing, a directory,
 a FIFO, binary, not UTF-8, oversize, an alias bomb, nested without end, plain text, outside the allow-list; and the
-valid requests again. Reported, and a non-zero exit on any: crashes (the process ended), hangs (no answer in 10 s),
+valid requests again. With --planner, a planner node joins (it uses the fuzzed service) and gets malformed plan
+goals too: the bad world files, binary task files, NaN, negative and infinite budgets, unknown heuristics. Reported, and a non-zero exit on any: crashes (the process ended), hangs (no answer in 10 s),
 wrong answers (a valid request answered otherwise than at the start), success=true on invalid input, failures
 without a message.
 """
@@ -33,6 +34,7 @@ from geometry_msgs.msg import Point
 from rclpy.executors import SingleThreadedExecutor
 
 from rlgp_interfaces.srv import GetWaypoints, GraphStats, HeuristicCost, HeuristicCostBatch, LoadWorld
+from rlgp_planner.ros_commander import PlannerCommander
 from rlgp_reachability_srv.world import World, load_world
 
 from .paths import config_dir
@@ -166,6 +168,12 @@ class Tally:
     accepted_invalid: list[str] = field(default_factory=list)
     no_message: list[str] = field(default_factory=list)
     slowest: float = 0.0
+    slowest_kind: str = ""
+
+    def answered(self, label: str, seconds: float) -> None:
+        self.sent[label] += 1
+        if seconds > self.slowest:
+            self.slowest, self.slowest_kind = seconds, label
 
     def faults(self) -> int:
         return self.crashes + len(self.hangs) + len(self.wrong) + len(self.accepted_invalid) + len(self.no_message)
@@ -174,13 +182,19 @@ class Tally:
         return {"requests": sum(self.sent.values()), "by_kind": dict(sorted(self.sent.items())),
                 "crashes": self.crashes, "hangs": len(self.hangs), "wrong_answers": len(self.wrong),
                 "success_on_invalid": len(self.accepted_invalid), "failures_without_message": len(self.no_message),
-                "slowest_answer_s": round(self.slowest, 3),
+                "slowest_answer_s": round(self.slowest, 3), "slowest_kind": self.slowest_kind,
                 "examples": (self.hangs + self.wrong + self.accepted_invalid + self.no_message)[:10]}
 
 
+BAD_GOALS = {"nan_budget": dict(time_budget=math.nan), "negative_budget": dict(time_budget=-1.0),
+             "infinite_budget": dict(time_budget=math.inf), "unknown_heuristic": dict(heuristic="dijkstra")}
+
+
 class Fuzzer:
-    def __init__(self, caller: Caller, prefix: str, world: World, bad_files: dict[str, str], seed: int):
+    def __init__(self, caller: Caller, prefix: str, world: World, bad_files: dict[str, str], seed: int,
+                 commander: PlannerCommander | None = None, world_file: str = ""):
         self.caller, self.prefix, self.rng = caller, prefix, np.random.default_rng(seed)
+        self.commander, self.world_file = commander, world_file
         self.pairs, self.bad_files, self.world_name = valid_pairs(world), bad_files, world.name
         self.tally = Tally()
         self.baseline: dict[str, Any] = {}
@@ -188,8 +202,7 @@ class Fuzzer:
     def ask(self, label: str, kind, name: str, request):
         started = time.perf_counter()
         answer = self.caller.call(kind, f"{self.prefix}/{name}", request)
-        self.tally.slowest = max(self.tally.slowest, time.perf_counter() - started)
-        self.tally.sent[label] += 1
+        self.tally.answered(label, time.perf_counter() - started)
         if answer is None:
             self.tally.hangs.append(f"{label}: no answer in {ANSWER_TIMEOUT:g} s")
         return answer
@@ -296,9 +309,34 @@ class Fuzzer:
         if answer is not None and "fuzz-secret" in answer.message:
             self.tally.wrong.append(f"load_world_{name}: the message carries the file's content")
 
+    def bad_goal(self) -> None:
+        """A plan goal the planner must refuse: a bad world or task file, or a bad budget or heuristic."""
+        files = list(self.bad_files)
+        choice = list(BAD_GOALS) + [f"world_{name}" for name in files] + [f"task_{name}" for name in files]
+        name = choice[self.rng.integers(len(choice))]
+        if name in BAD_GOALS:
+            goal = {"world_file": self.world_file, "heuristic": "none", **BAD_GOALS[name]}
+        elif name.startswith("world_"):
+            goal = dict(world_file=self.bad_files[name[len("world_"):]], heuristic="none")
+        else:
+            goal = dict(world_file=self.world_file, heuristic="none", task_file=self.bad_files[name[len("task_"):]])
+        if name == "task_empty":
+            return      # an empty task_file means the world's own goal: a valid goal
+        label = f"plan_goal_{name}"
+        started = time.perf_counter()
+        answer = self.commander.plan(**goal, timeout=ANSWER_TIMEOUT)
+        elapsed = time.perf_counter() - started
+        self.tally.answered(label, elapsed)
+        if elapsed >= ANSWER_TIMEOUT:       # the commander fabricates a failed result when none came
+            self.tally.hangs.append(f"{label}: no result in {ANSWER_TIMEOUT:g} s")
+        else:
+            self.refused(label, answer, f"plan goal {name}")
+
     def run(self, requests: int, alive: Callable[[], bool]) -> Tally:
         kinds = [(self.check_valid, 0.3), (self.bad_single, 0.2), (self.bad_waypoints, 0.1), (self.bad_batch, 0.1),
                  (self.empty_batch, 0.05), (self.bad_world, 0.25)]
+        if self.commander is not None:
+            kinds.append((self.bad_goal, 0.1))
         actions, weights = zip(*kinds)
         while sum(self.tally.sent.values()) < requests:
             actions[self.rng.choice(len(actions), p=np.asarray(weights) / sum(weights))]()
@@ -316,7 +354,7 @@ class Fuzzer:
             self.tally.wrong.append(f"{name} at the end: {str(answer)[:200]}")
 
 
-def fuzz(requests: int, seed: int, n_nodes: int, work_dir: Path, log: Callable[[str], None] = print) -> dict:
+def fuzz(requests: int, seed: int, n_nodes: int, work_dir: Path, with_planner: bool = False) -> dict:
     world_file = config_dir() / "worlds" / "pick_and_place.yaml"
     world = load_world(world_file)
     bad_dir = work_dir / "worlds"
@@ -326,26 +364,36 @@ def fuzz(requests: int, seed: int, n_nodes: int, work_dir: Path, log: Callable[[
         "robot_config": config_dir() / "robots" / "hsrb.yaml", "world_file": world_file,
         "cache_dir": work_dir / "cache", "n_nodes": n_nodes, "max_batch_pairs": MAX_BATCH_PAIRS,
         "world_dirs": f"[{bad_dir}]"}, work_dir / "service.log", namespace)
+    nodes = {"service": service}
+    if with_planner:
+        nodes["planner"] = ServiceProcess("rlgp_planner.planner_node", {}, work_dir / "planner.log", namespace)
     caller = Caller(f"fuzz_client_{os.getpid()}")
+    commander = PlannerCommander(f"fuzz_commander_{os.getpid()}", plan_action=f"{namespace}/planner/plan_task") \
+        if with_planner else None
     prefix = f"{namespace}/reachability_service"
     try:
         if not caller.wait_for(GraphStats, f"{prefix}/graph_stats", START_TIMEOUT):
             raise SystemExit(f"fuzz_services: the service did not come up:\n{service.output()[-3000:]}")
-        fuzzer = Fuzzer(caller, prefix, world, bad_files, seed)
+        if commander is not None and not commander.wait_until_ready(START_TIMEOUT):
+            raise SystemExit(f"fuzz_services: the planner did not come up:\n{nodes['planner'].output()[-3000:]}")
+        fuzzer = Fuzzer(caller, prefix, world, bad_files, seed, commander, str(world_file))
         fuzzer.take_baseline()
         started = time.perf_counter()
-        tally = fuzzer.run(requests, service.alive)
+        tally = fuzzer.run(requests, lambda: all(node.alive() for node in nodes.values()))
         elapsed = time.perf_counter() - started
     finally:
+        if commander is not None:
+            commander.destroy()
         caller.close()
-        code = service.stop()
+        codes = {name: node.stop() for name, node in reversed(nodes.items())}
     summary = tally.summary()
-    output = service.output()
-    # one process: it crashed during the run, or its stop was not the clean Ctrl-C exit
-    crashed = tally.crashes > 0 or code != 0 or "Traceback" in output
-    summary.update(crashes=int(crashed), seconds=round(elapsed, 1), service_exit_code=code)
+    summary.update(seconds=round(elapsed, 1), exit_codes=codes)
+    # a node crashed during the run, or its stop was not the clean Ctrl-C exit
+    crashed = {name: node.output()[-2000:] for name, node in nodes.items()
+               if codes[name] != 0 or "Traceback" in node.output()}
+    summary["crashes"] = max(tally.crashes, len(crashed))
     if crashed:
-        summary["service_log_tail"] = output[-2000:]
+        summary["log_tails"] = crashed
     return summary
 
 
@@ -354,11 +402,12 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--requests", type=int, default=1000)
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--n-nodes", type=int, default=60, help="graph size of the fuzzed service")
-    parser.add_argument("--keep", action="store_true", help="keep the working folder (service log, files)")
+    parser.add_argument("--planner", action="store_true", help="fuzz a planner node's plan goals too")
+    parser.add_argument("--keep", action="store_true", help="keep the working folder (node logs, files)")
     args = parser.parse_args(argv)
     work_dir = Path(tempfile.mkdtemp(prefix="rlgp_fuzz_"))
     try:
-        summary = fuzz(args.requests, args.seed, args.n_nodes, work_dir)
+        summary = fuzz(args.requests, args.seed, args.n_nodes, work_dir, args.planner)
     finally:
         if not args.keep:
             shutil.rmtree(work_dir, ignore_errors=True)
