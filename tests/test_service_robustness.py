@@ -311,8 +311,10 @@ def test_a_binary_world_or_task_file_fails_the_plan_goal_with_a_message(tmp_path
 # ----------------------------------------------------------------------------- the fuzzer
 
 def test_the_short_fuzz_finds_no_crash_hang_or_wrong_answer():
+    """The short form of the fuzzer (docs/BENCHMARKS.md has the 10,000-request run), plan goals included."""
     done = subprocess.run([sys.executable, "-m", "rlgp_bringup_scripts.fuzz_services", "--requests", "300",
-                           "--seed", "1"], env=node_env(), capture_output=True, text=True, timeout=600)
+                           "--seed", "1", "--planner"], env=node_env(), capture_output=True, text=True, timeout=600)
     summary = json.loads(done.stdout[done.stdout.index("{"):])
     assert done.returncode == 0, summary
     assert summary["requests"] >= 300 and summary["crashes"] == summary["hangs"] == summary["wrong_answers"] == 0
+    assert any(kind.startswith("plan_goal_") for kind in summary["by_kind"])
