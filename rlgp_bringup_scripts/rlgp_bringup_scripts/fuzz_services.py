@@ -42,6 +42,7 @@ from .paths import config_dir
 ANSWER_TIMEOUT = 10.0      # s: a request unanswered for longer is a hang
 START_TIMEOUT = 120.0      # s for the service to build its graph and come up
 MAX_BATCH_PAIRS = 200      # the service's max_batch_pairs in the fuzz run
+MAX_HANGS = 20             # a node this stuck answers nothing more: the run ends instead of waiting out every request
 
 
 class ServiceProcess:
@@ -342,6 +343,8 @@ class Fuzzer:
             actions[self.rng.choice(len(actions), p=np.asarray(weights) / sum(weights))]()
             if not alive():
                 self.tally.crashes += 1
+                break
+            if len(self.tally.hangs) >= MAX_HANGS:
                 break
         if alive():
             for name in self.baseline:      # every valid request once more at the end
