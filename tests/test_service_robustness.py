@@ -31,12 +31,24 @@ START = 120.0       # s for a node to come up (it builds its graph first)
 HANG = 10.0         # s: an answer later than this is a hang
 
 
+STARTED: list[ServiceProcess] = []
+
+
+def node(module: str, parameters: dict, log_file: Path, namespace: str) -> ServiceProcess:
+    process = ServiceProcess(module, parameters, log_file, namespace)
+    STARTED.append(process)
+    return process
+
+
 @pytest.fixture(scope="module", autouse=True)
 def source_tree_packages():
-    """The nodes started here import this worktree's packages."""
+    """The nodes started here import this worktree's packages; a node a failed test left running is stopped."""
     saved = dict(os.environ)
     os.environ.update(node_env())
     yield
+    for process in STARTED:
+        if process.alive():
+            process.stop(timeout=10.0)
     os.environ.clear()
     os.environ.update(saved)
 
@@ -50,8 +62,8 @@ def caller():
 
 def start(tmp_path: Path, name: str, **parameters) -> tuple[ServiceProcess, str]:
     """A service under namespace /<name>; (process, its service prefix)."""
-    process = ServiceProcess(SERVICE, {"robot_config": ROBOT, "world_file": WORLD, "n_nodes": 40, **parameters},
-                             tmp_path / f"{name}.log", f"/{name}")
+    process = node(SERVICE, {"robot_config": ROBOT, "world_file": WORLD, "n_nodes": 40, **parameters},
+                   tmp_path / f"{name}.log", f"/{name}")
     return process, f"/{name}/reachability_service"
 
 
@@ -189,7 +201,7 @@ def test_without_the_packaged_defaults_a_bare_start_names_the_missing_parameter(
 
 def test_a_bare_service_serves_the_packaged_hsr_and_world(tmp_path, caller):
     """Old: started with no parameters (as `ros2 run` does) it died with IsADirectoryError: '.' (defect 14)."""
-    process = ServiceProcess(SERVICE, {}, tmp_path / "bare.log", "/bare")
+    process = node(SERVICE, {}, tmp_path / "bare.log", "/bare")
     wait_ready(caller, "/bare/reachability_service", process)
     answer = stats(caller, "/bare/reachability_service")
     assert answer.robot == "hsrb" and answer.world == "pick_and_place"
@@ -202,8 +214,8 @@ def test_a_bare_sim_hsr_simulates_the_packaged_hsr(tmp_path, caller):
 
     received = []
     subscription = caller.node.create_subscription(JointState, "/bare_sim/joint_states", received.append, 10)
-    process = ServiceProcess("rlgp_bringup_scripts.sim_hsr_node", {"joint_states_topic": "/bare_sim/joint_states"},
-                             tmp_path / "sim.log", "/bare_sim")
+    process = node("rlgp_bringup_scripts.sim_hsr_node", {"joint_states_topic": "/bare_sim/joint_states"},
+                   tmp_path / "sim.log", "/bare_sim")
     try:
         deadline = time.monotonic() + START
         while not received and process.alive() and time.monotonic() < deadline:
@@ -293,7 +305,7 @@ def test_a_binary_world_or_task_file_fails_the_plan_goal_with_a_message(tmp_path
 
     binary = tmp_path / "binary.yaml"
     binary.write_bytes(bytes(range(256)) * 16)
-    planner = ServiceProcess("rlgp_planner.planner_node", {}, tmp_path / "planner.log", "/")
+    planner = node("rlgp_planner.planner_node", {}, tmp_path / "planner.log", "/")
     commander = PlannerCommander(f"test_robustness_commander_{os.getpid()}")
     try:
         assert commander.wait_until_ready(timeout=START), f"no planner:\n{planner.output()}"
