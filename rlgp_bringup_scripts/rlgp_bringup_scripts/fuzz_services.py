@@ -42,6 +42,7 @@ from .paths import config_dir
 ANSWER_TIMEOUT = 10.0      # s: a request unanswered for longer is a hang
 START_TIMEOUT = 120.0      # s for the service to build its graph and come up
 MAX_BATCH_PAIRS = 200      # the service's max_batch_pairs in the fuzz run
+PROGRESS_EVERY = 1000     # requests between progress lines on stderr
 MAX_HANGS = 20             # a node this stuck answers nothing more: the run ends instead of waiting out every request
 
 
@@ -110,7 +111,7 @@ class Caller:
     def close(self) -> None:
         self.executor.shutdown()
         self.node.destroy_node()
-        if self._owns_context:
+        if self._owns_context and rclpy.ok():     # Ctrl-C may have shut the context down already
             rclpy.shutdown()
 
 
@@ -333,13 +334,18 @@ class Fuzzer:
         else:
             self.refused(label, answer, f"plan goal {name}")
 
-    def run(self, requests: int, alive: Callable[[], bool]) -> Tally:
+    def run(self, requests: int, alive: Callable[[], bool]) -> None:
         kinds = [(self.check_valid, 0.3), (self.bad_single, 0.2), (self.bad_waypoints, 0.1), (self.bad_batch, 0.1),
                  (self.empty_batch, 0.05), (self.bad_world, 0.25)]
         if self.commander is not None:
             kinds.append((self.bad_goal, 0.1))
         actions, weights = zip(*kinds)
-        while sum(self.tally.sent.values()) < requests:
+        started, reported = time.perf_counter(), 0
+        while (sent := sum(self.tally.sent.values())) < requests:
+            if sent >= reported + PROGRESS_EVERY:
+                reported = sent
+                print(f"fuzz_services: {sent} requests, {self.tally.faults()} faults, "
+                      f"{time.perf_counter() - started:.0f} s", file=sys.stderr, flush=True)
             actions[self.rng.choice(len(actions), p=np.asarray(weights) / sum(weights))]()
             if not alive():
                 self.tally.crashes += 1
@@ -349,7 +355,6 @@ class Fuzzer:
         if alive():
             for name in self.baseline:      # every valid request once more at the end
                 self.check_valid_named(name)
-        return self.tally
 
     def check_valid_named(self, name: str) -> None:
         answer = self.valid()[name]()
@@ -382,15 +387,19 @@ def fuzz(requests: int, seed: int, n_nodes: int, work_dir: Path, with_planner: b
         fuzzer = Fuzzer(caller, prefix, world, bad_files, seed, commander, str(world_file))
         fuzzer.take_baseline()
         started = time.perf_counter()
-        tally = fuzzer.run(requests, lambda: all(node.alive() for node in nodes.values()))
+        interrupted = False
+        try:
+            fuzzer.run(requests, lambda: all(node.alive() for node in nodes.values()))
+        except KeyboardInterrupt:       # Ctrl-C: the figures so far
+            interrupted = True
         elapsed = time.perf_counter() - started
     finally:
+        codes = {name: node.stop() for name, node in reversed(nodes.items())}
         if commander is not None:
             commander.destroy()
         caller.close()
-        codes = {name: node.stop() for name, node in reversed(nodes.items())}
-    summary = tally.summary()
-    summary.update(seconds=round(elapsed, 1), exit_codes=codes)
+    summary = fuzzer.tally.summary()
+    summary.update(seconds=round(elapsed, 1), exit_codes=codes, interrupted=interrupted)
     # a node crashed during the run, or its stop was not the clean Ctrl-C exit
     crashed = {name: node.output()[-2000:] for name, node in nodes.items()
                if codes[name] != 0 or "Traceback" in node.output()}
