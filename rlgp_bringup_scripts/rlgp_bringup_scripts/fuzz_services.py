@@ -403,7 +403,7 @@ def fuzz(requests: int, seed: int, n_nodes: int, work_dir: Path, with_planner: b
     # a node crashed during the run, or its stop was not the clean Ctrl-C exit
     crashed = {name: node.output()[-2000:] for name, node in nodes.items()
                if codes[name] != 0 or "Traceback" in node.output()}
-    summary["crashes"] = max(tally.crashes, len(crashed))
+    summary["crashes"] = max(fuzzer.tally.crashes, len(crashed))
     if crashed:
         summary["log_tails"] = crashed
     return summary
