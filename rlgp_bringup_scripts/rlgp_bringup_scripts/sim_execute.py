@@ -10,7 +10,7 @@ from dataclasses import dataclass
 import numpy as np
 import pybullet as p
 
-from rlgp_planner.execution import RobotState, build_execution_plan, split_plan
+from rlgp_planner.execution import RobotState, StartSpeeds, Tolerances, build_execution_plan, split_plan
 from rlgp_planner.keyframes import support_region
 from rlgp_reachability_srv.robot_model import RobotModel
 from rlgp_reachability_srv.world import World
@@ -82,7 +82,8 @@ def execute_in_sim(robot: RobotModel, world: World, trajectory) -> SimExecution:
     names = list(robot.joint_names) + [robot.config.gripper_joint]
     plan = build_execution_plan(names, trajectory.times, np.column_stack([trajectory.q, trajectory.gripper]))
     with SimHsr(robot, world) as sim:
-        plan = plan.starting_from(_measured(sim, robot))
+        # the executor node's default start check and start speeds
+        plan = plan.starting_from(_measured(sim, robot), Tolerances(), StartSpeeds())
         start = sim.time + START_DELAY
         for stream in split_plan(plan):
             sim.command(stream.group, stream.joint_names, stream.times, stream.positions, start_time=start)
