@@ -12,5 +12,5 @@ def robot():
 
 @pytest.fixture(scope="module")
 def collision_model(robot):
-    from rlgp_planner.keyframes import CollisionModel
+    from rlgp_planner.collision_model import CollisionModel
     return CollisionModel(robot)

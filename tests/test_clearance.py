@@ -11,9 +11,11 @@ import pytest
 from rlgp_bringup_scripts.plan_check import check_plan, pybullet_clearance
 from rlgp_bringup_scripts.sim_execute import execute_in_sim, goal_report
 from rlgp_planner.clearance import Margins, lever_arms
-from rlgp_planner.keyframes import FurnitureClearance, KeyframeParams, PhaseScene, planar_discs, support_region
+from rlgp_planner.collision_model import FurnitureClearance, PhaseScene, planar_discs
+from rlgp_planner.grasp_geometry import support_region
 from rlgp_planner.lgp import LgpPlanner, Plan, PlannerParams, problem_for_world
 from rlgp_planner.pddl_model import load_domain
+from rlgp_planner.switch_optimiser import KeyframeParams
 from rlgp_planner.trajectory import Trajectory
 from rlgp_reachability_srv.errors import ConfigError, QueryError
 from rlgp_reachability_srv.reachability_graph import GraphParams

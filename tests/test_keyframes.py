@@ -13,9 +13,10 @@ import pytest
 
 import pinocchio as pin
 
-from rlgp_planner.keyframes import KeyframeParams, SwitchOptimiser, clearances, finger_gap, \
-    pose_configuration
+from rlgp_planner.collision_model import clearances
+from rlgp_planner.grasp_geometry import finger_gap, pose_configuration
 from rlgp_planner.pddl_model import Switch
+from rlgp_planner.switch_optimiser import KeyframeParams, SwitchOptimiser
 from rlgp_reachability_srv.errors import QueryError
 from rlgp_reachability_srv.scenes import generate_table_clearing
 from rlgp_reachability_srv.world import world_from_dict

@@ -14,11 +14,13 @@ import numpy as np
 import pytest
 
 from rlgp_planner.clearance import Margins
-from rlgp_planner.keyframes import FloorMap, KeyframeParams, PhaseScene, SwitchOptimiser, \
-    displaced_configuration, phase_scenes
+from rlgp_planner.collision_model import PhaseScene
+from rlgp_planner.floor_map import FloorMap
+from rlgp_planner.grasp_geometry import displaced_configuration
 from rlgp_planner.path_optimisation import PathOptimiser, PathParams, verify_trajectory
 from rlgp_reachability_srv.scenes import generate_table_clearing
 from rlgp_planner.pddl_model import Switch
+from rlgp_planner.switch_optimiser import KeyframeParams, SwitchOptimiser, phase_scenes
 from rlgp_planner.trajectory import Trajectory
 from rlgp_reachability_srv.errors import QueryError
 from rlgp_reachability_srv.world import world_from_dict

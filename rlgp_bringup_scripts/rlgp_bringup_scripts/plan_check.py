@@ -13,7 +13,7 @@ import numpy as np
 import pybullet as p
 
 from rlgp_planner.clearance import Margins, lever_arms, sweep_checks
-from rlgp_planner.keyframes import planar_discs
+from rlgp_planner.collision_model import planar_discs
 from rlgp_reachability_srv.robot_model import RobotModel
 from rlgp_reachability_srv.world import World, load_into_pybullet
 

@@ -11,7 +11,7 @@ import numpy as np
 import pybullet as p
 
 from rlgp_planner.execution import RobotState, build_execution_plan, split_plan
-from rlgp_planner.keyframes import support_region
+from rlgp_planner.grasp_geometry import support_region
 from rlgp_reachability_srv.robot_model import RobotModel
 from rlgp_reachability_srv.world import World
 

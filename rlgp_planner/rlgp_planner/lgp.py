@@ -24,7 +24,7 @@ from rlgp_reachability_srv.robot_model import RobotModel
 from rlgp_reachability_srv.world import World
 
 from .heuristics import CachedProvider, EuclideanHeuristic, HeuristicProvider, NoHeuristic
-from .keyframes import KeyframeParams, SwitchOptimiser
+from .switch_optimiser import KeyframeParams, SwitchOptimiser
 from .path_optimisation import PathOptimiser, PathParams
 from .pddl_model import Domain, GroundAction, Problem, State, parse_problem, problem_from_world, with_capacities
 from .symbolic_search import SymbolicSearch

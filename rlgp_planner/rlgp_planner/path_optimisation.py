@@ -47,9 +47,12 @@ from rlgp_reachability_srv.robot_model import RobotModel
 from rlgp_reachability_srv.world import World
 
 from .clearance import Margins, is_prismatic
-from .keyframes import (CollisionModel, FloorMap, FurnitureClearance, Held, Keyframe, NlpProgram, Obstacle, PairRules,
-                        PhaseScene, SphereSet, active_pairs, clearances, collision_rows, displaced_configuration,
-                        pair_margins, phase_scenes, planar_discs, pose_configuration)
+from .collision_model import (CollisionModel, FurnitureClearance, Held, Obstacle, PairRules, PhaseScene, SphereSet,
+                              active_pairs, clearances, collision_rows, pair_margins, planar_discs)
+from .floor_map import FloorMap
+from .grasp_geometry import displaced_configuration, pose_configuration
+from .nlp import NlpProgram
+from .switch_optimiser import Keyframe, phase_scenes
 from .trajectory import Trajectory
 
 INITIALISATIONS = ("waypoints", "linear")
@@ -312,7 +315,7 @@ class PathOptimiser:
               deadline: float | None = None) -> PathResult:
         """Optimise every phase of a plan; `guidance[k]` holds configurations between the ends of phase k (the
         reachability graph's path; None: straight line); `held` is carried from the start. Every phase is verified
-        with coal in its scene of keyframes.phase_scenes. `cache` (see PhaseCache) reuses phases solved before;
+        with coal in its scene of switch_optimiser.phase_scenes. `cache` (see PhaseCache) reuses phases solved before;
         `deadline` (time.monotonic()) stops before a phase or round that would start after it."""
         start_time = time.perf_counter()
         robot = self.robot

@@ -50,7 +50,7 @@ from rlgp_reachability_srv.ros_node_runner import run_node
 from rlgp_reachability_srv.world import World, load_world
 
 from .clearance import Margins
-from .keyframes import KeyframeParams
+from .switch_optimiser import KeyframeParams
 from .lgp import LgpPlanner, Plan, PlannerParams
 from .path_optimisation import PathParams
 from .pddl_model import Problem, load_domain, load_problem
