@@ -53,6 +53,7 @@ JOINTS = ["odom_x", "odom_y", "odom_t", "arm_lift_joint", "arm_flex_joint", "arm
 LATCHED = QoSProfile(depth=1, durability=DurabilityPolicy.TRANSIENT_LOCAL, reliability=ReliabilityPolicy.RELIABLE)
 PLAN_BUDGET = 150.0          # s: generous, the planner takes ~10-30 s for pick-and-place on these machines
 NO_TIME = 1e-6               # s: a budget used up before the first candidate, so the goal ends right after its checks
+CANCEL_BOUND = 3.0           # s from a cancel request to the goal's end; bench_cancel measures the 0.5 s target
 
 
 
@@ -270,7 +271,10 @@ def test_cancel_mid_planning_and_a_second_goal_is_rejected(commander):
     finally:
         other.destroy()
     assert not rejected.success and "one goal at a time" in rejected.message
+    cancelled_at = time.monotonic()
     assert commander.cancel(timeout=120.0)
+    # IPOPT stops at its next iteration: before, the goal ended only after the solve under way (7-9 s measured)
+    assert time.monotonic() - cancelled_at < CANCEL_BOUND, "the goal took too long to end after the cancel"
     assert commander.is_task_complete()
     result = commander.result()
     assert not result.success and "cancel" in result.message.lower(), result.message

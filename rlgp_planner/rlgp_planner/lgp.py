@@ -19,7 +19,7 @@ from typing import Callable, Protocol, Sequence
 
 import numpy as np
 
-from rlgp_reachability_srv.errors import ConfigError, QueryError, RlgpError, ServiceUnavailable
+from rlgp_reachability_srv.errors import Cancelled, ConfigError, QueryError, RlgpError, ServiceUnavailable
 from rlgp_reachability_srv.robot_model import RobotModel
 from rlgp_reachability_srv.world import World
 
@@ -292,7 +292,8 @@ class LgpPlanner:
         exact = len(problem.goal_pos) + len(problem.goal_neg) <= params.exact_search_goals
         search = SymbolicSearch(problem, self._provider(world), ee_targets, self.robot.ee_position(q_start),
                                 action_cost=params.action_cost, node_budget=params.node_budget, deadline=deadline,
-                                weight=1.0 if exact else params.search_weight, patience=params.search_patience)
+                                weight=1.0 if exact else params.search_weight, patience=params.search_patience,
+                                should_stop=should_cancel)
         rng = np.random.default_rng(params.seed)
         # candidates share prefixes: a switch or phase solved (or failed) for one is not solved again for the next
         keyframe_cache: dict = {}
@@ -308,66 +309,78 @@ class LgpPlanner:
                                nodes_expanded=search.nodes_expanded, replans=replans,
                                suboptimality_bound=search.weight, **extra)
 
-        for _ in range(params.max_candidates):
-            if should_cancel is not None and should_cancel():
-                return Plan(False, "cancelled", world.name, metrics=metrics())
-            if time.monotonic() > deadline:
-                return Plan(False, f"time budget of {params.time_budget:.1f} s used up after {replans} replans; "
-                            f"last failure: {last_failure}", world.name, metrics=metrics())
-            report("symbolic", search.nodes_expanded, math.inf, time.perf_counter() - started)
-            t0 = time.perf_counter()
-            try:
-                candidate = search.next_plan()
-            except RlgpError as error:
-                return Plan(False, f"symbolic search failed: {error}", world.name, metrics=metrics())
-            times["symbolic"] += time.perf_counter() - t0
-            if candidate is None:
-                return Plan(False, f"no feasible action sequence ({search.status.value}) after {replans} replans; "
-                            f"last failure: {last_failure}", world.name, metrics=metrics())
-            if not math.isfinite(candidate.estimated_cost):
-                return Plan(False, "every action sequence has an unreachable step (infinite heuristic cost)",
-                            world.name, metrics=metrics())
-            loop = _first_repeat(candidate.states)
-            if loop is not None:
-                # the actions between two visits of one symbolic state undo each other (take the knob, open the
-                # drawer, take it, close it): every plan through that prefix has a shorter twin
-                search.reject(candidate.actions[:loop])
-                continue
-            report("switch", search.nodes_expanded, candidate.estimated_cost, time.perf_counter() - started)
-            t0 = time.perf_counter()
-            # level 2 seeds itself by IK at each grasp/placement pose; the graph's node reaches the bare EE point
-            # (palm at the object centre), a poorer start for the pose-constrained NLP
-            switch_result = self.switches.solve(world, candidate.switches, q_start, rng, cache=keyframe_cache)
-            times["switch"] += time.perf_counter() - t0
-            if not switch_result.success:
-                search.reject(candidate.actions[:switch_result.failed_index + 1])
-                replans += 1
-                last_failure = switch_result.reason
-                say(f"candidate {[str(a) for a in candidate.actions]} pruned: {last_failure}")
-                continue
-            report("path", search.nodes_expanded, candidate.estimated_cost, time.perf_counter() - started)
-            try:
-                guidance_paths = self._waypoints(candidate.ee_points) if params.path_init == "waypoints" else None
-            except ServiceUnavailable as error:     # not an unreachable pair: planning on without the graph would hide it
-                return Plan(False, f"getWaypoints failed: {error}", world.name, metrics=metrics())
-            guidance = [path[1:-1] if path is not None and len(path) > 2 else None
-                        for path in guidance_paths] if guidance_paths else None
-            t0 = time.perf_counter()
-            path_result = self.paths.solve(world, q_start, switch_result.keyframes, guidance=guidance,
-                                           init=params.path_init, cache=phase_cache, deadline=deadline)
-            times["path"] += time.perf_counter() - t0
-            if not path_result.success:
-                replans += 1
-                last_failure = f"full-path optimisation: {path_result.reason}"
-                if path_result.failed_phase is not None and time.monotonic() <= deadline:
-                    # the same prefix gives the same keyframes, guidance and so the same failing phase
-                    search.reject(candidate.actions[:path_result.failed_phase + 1])
-                say(f"candidate {[str(a) for a in candidate.actions]} replanned: {last_failure}")
-                continue
-            trajectory = path_result.trajectory
-            return Plan(True, "", world.name, candidate.actions, candidate.states, trajectory,
-                        metrics(base_path_length=trajectory.base_path_length(), num_steps=len(candidate.actions),
-                                cost=candidate.estimated_cost))
+        level = "symbolic"
+        try:
+            for _ in range(params.max_candidates):
+                if should_cancel is not None and should_cancel():
+                    return Plan(False, "cancelled", world.name, metrics=metrics())
+                if time.monotonic() > deadline:
+                    return Plan(False, f"time budget of {params.time_budget:.1f} s used up after {replans} replans; "
+                                f"last failure: {last_failure}", world.name, metrics=metrics())
+                level = "symbolic"
+                report(level, search.nodes_expanded, math.inf, time.perf_counter() - started)
+                t0 = time.perf_counter()
+                try:
+                    candidate = search.next_plan()
+                except Cancelled:
+                    raise
+                except RlgpError as error:
+                    return Plan(False, f"symbolic search failed: {error}", world.name, metrics=metrics())
+                times["symbolic"] += time.perf_counter() - t0
+                if candidate is None:
+                    return Plan(False, f"no feasible action sequence ({search.status.value}) after {replans} replans; "
+                                f"last failure: {last_failure}", world.name, metrics=metrics())
+                if not math.isfinite(candidate.estimated_cost):
+                    return Plan(False, "every action sequence has an unreachable step (infinite heuristic cost)",
+                                world.name, metrics=metrics())
+                loop = _first_repeat(candidate.states)
+                if loop is not None:
+                    # the actions between two visits of one symbolic state undo each other (take the knob, open the
+                    # drawer, take it, close it): every plan through that prefix has a shorter twin
+                    search.reject(candidate.actions[:loop])
+                    continue
+                level = "switch"
+                report(level, search.nodes_expanded, candidate.estimated_cost, time.perf_counter() - started)
+                t0 = time.perf_counter()
+                # level 2 seeds itself by IK at each grasp/placement pose; the graph's node reaches the bare EE point
+                # (palm at the object centre), a poorer start for the pose-constrained NLP
+                switch_result = self.switches.solve(world, candidate.switches, q_start, rng, cache=keyframe_cache,
+                                                    should_stop=should_cancel)
+                times["switch"] += time.perf_counter() - t0
+                if not switch_result.success:
+                    search.reject(candidate.actions[:switch_result.failed_index + 1])
+                    replans += 1
+                    last_failure = switch_result.reason
+                    say(f"candidate {[str(a) for a in candidate.actions]} pruned: {last_failure}")
+                    continue
+                level = "path"
+                report(level, search.nodes_expanded, candidate.estimated_cost, time.perf_counter() - started)
+                try:
+                    guidance_paths = self._waypoints(candidate.ee_points) if params.path_init == "waypoints" else None
+                except ServiceUnavailable as error:
+                    # not an unreachable pair: planning on without the graph would hide it
+                    return Plan(False, f"getWaypoints failed: {error}", world.name, metrics=metrics())
+                guidance = [path[1:-1] if path is not None and len(path) > 2 else None
+                            for path in guidance_paths] if guidance_paths else None
+                t0 = time.perf_counter()
+                path_result = self.paths.solve(world, q_start, switch_result.keyframes, guidance=guidance,
+                                               init=params.path_init, cache=phase_cache, deadline=deadline,
+                                               should_stop=should_cancel)
+                times["path"] += time.perf_counter() - t0
+                if not path_result.success:
+                    replans += 1
+                    last_failure = f"full-path optimisation: {path_result.reason}"
+                    if path_result.failed_phase is not None and time.monotonic() <= deadline:
+                        # the same prefix gives the same keyframes, guidance and so the same failing phase
+                        search.reject(candidate.actions[:path_result.failed_phase + 1])
+                    say(f"candidate {[str(a) for a in candidate.actions]} replanned: {last_failure}")
+                    continue
+                trajectory = path_result.trajectory
+                return Plan(True, "", world.name, candidate.actions, candidate.states, trajectory,
+                            metrics(base_path_length=trajectory.base_path_length(), num_steps=len(candidate.actions),
+                                    cost=candidate.estimated_cost))
+        except Cancelled as stopped:     # a cancel seen inside a level's work (IPOPT, search, a service call)
+            return Plan(False, f"cancelled in the {level} level ({stopped})", world.name, metrics=metrics())
         return Plan(False, f"gave up after {params.max_candidates} candidates; last failure: {last_failure}",
                     world.name, metrics=metrics())
 

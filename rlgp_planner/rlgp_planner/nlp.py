@@ -7,10 +7,16 @@ Kept apart from the switch (switch_optimiser) and path (path_optimisation) probl
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import casadi as ca
 import numpy as np
+
+from rlgp_reachability_srv.errors import Cancelled
+
+StopCondition = Callable[[], bool]
+USER_STOP = "User_Requested_Stop"       # IPOPT's status when its intermediate callback asks it to stop
 
 
 @dataclass
@@ -22,6 +28,36 @@ class NlpSolution:
     violation: float
     cost: float
     iterations: int
+
+
+class _StopCallback(ca.Callback):
+    """IPOPT's intermediate callback (CasADi's iteration_callback, called once per iteration with the iterate):
+    answering 1 makes IPOPT return at once with User_Requested_Stop, so a cancel does not wait for the solve."""
+
+    def __init__(self, nx: int, ng: int, should_stop: StopCondition):
+        ca.Callback.__init__(self)
+        self._sizes = {"x": nx, "lam_x": nx, "g": ng, "lam_g": ng, "f": 1}
+        self.should_stop = should_stop
+        self.construct("stop_check", {})
+
+    def get_n_in(self) -> int:
+        return ca.nlpsol_n_out()
+
+    def get_n_out(self) -> int:
+        return 1
+
+    def get_name_in(self, index: int) -> str:
+        return ca.nlpsol_out(index)
+
+    def get_name_out(self, index: int) -> str:
+        return "stop"
+
+    def get_sparsity_in(self, index: int) -> ca.Sparsity:
+        size = self._sizes.get(ca.nlpsol_out(index), 0)
+        return ca.Sparsity.dense(size) if size else ca.Sparsity(0, 0)
+
+    def eval(self, arguments):
+        return [1 if self.should_stop() else 0]
 
 
 class NlpProgram:
@@ -55,9 +91,13 @@ class NlpProgram:
         return g, lbg, ubg
 
     def solve(self, objective, x0: np.ndarray, lbx: np.ndarray, ubx: np.ndarray, *, max_cpu_time: float,
-              hessian: str, tolerance: float, max_iter: int = 500, warm: bool = False) -> NlpSolution:
+              hessian: str, tolerance: float, max_iter: int = 500, warm: bool = False,
+              should_stop: StopCondition | None = None) -> NlpSolution:
         """`warm`: x0 is nearly the answer (a feasible-looking path): start IPOPT's barrier small and x0 close to
-        the bounds it sits at, which saves about a third of the iterations."""
+        the bounds it sits at, which saves about a third of the iterations. `should_stop` is asked before the solve
+        and at every IPOPT iteration; once it is true the solve raises Cancelled."""
+        if should_stop is not None and should_stop():
+            raise Cancelled("optimisation stopped before IPOPT started")
         g, lbg, ubg = self.stacked()
         ipopt = {"print_level": 0, "sb": "yes", "max_cpu_time": max_cpu_time, "max_iter": max_iter,
                  "hessian_approximation": hessian, "tol": 1e-6, "constr_viol_tol": tolerance / 10}
@@ -65,6 +105,9 @@ class NlpProgram:
             ipopt.update(mu_init=1e-4, warm_start_init_point="yes", warm_start_bound_push=1e-6,
                          warm_start_mult_bound_push=1e-6)
         options = {"print_time": False, "ipopt": ipopt}
+        if should_stop is not None:
+            # `options` holds the callback for as long as the solver lives: CasADi keeps no Python reference
+            options["iteration_callback"] = _StopCallback(self.x.numel(), g.numel(), should_stop)
         solver = ca.nlpsol("nlp", "ipopt", {"x": self.x, "f": objective, "g": g}, options)
         start = time.perf_counter()
         result = solver(x0=np.clip(x0, lbx, ubx), lbx=lbx, ubx=ubx, lbg=lbg, ubg=ubg)
@@ -75,5 +118,7 @@ class NlpProgram:
                               np.max(lbx - x, initial=0.0), np.max(x - ubx, initial=0.0)))
         stats = solver.stats()
         status = str(stats["return_status"])
+        if status == USER_STOP:
+            raise Cancelled(f"IPOPT stopped after {int(stats['iter_count'])} iterations ({seconds:.2f} s)")
         success = status in ("Solve_Succeeded", "Solved_To_Acceptable_Level") and violation <= tolerance
         return NlpSolution(x, success, status, seconds, violation, float(result["f"]), int(stats["iter_count"]))

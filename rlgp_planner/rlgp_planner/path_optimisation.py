@@ -51,7 +51,7 @@ from .collision_model import (CollisionModel, FurnitureClearance, Held, Obstacle
                               active_pairs, clearances, collision_rows, pair_margins, planar_discs)
 from .floor_map import FloorMap
 from .grasp_geometry import displaced_configuration, pose_configuration
-from .nlp import NlpProgram
+from .nlp import NlpProgram, StopCondition
 from .switch_optimiser import Keyframe, phase_scenes
 from .trajectory import Trajectory
 
@@ -312,11 +312,12 @@ class PathOptimiser:
     def solve(self, world: World, q_start: np.ndarray, keyframes: Sequence[Keyframe],
               guidance: Sequence[np.ndarray | None] | None = None, init: str = "waypoints",
               held: Held | None = None, cache: PhaseCache | None = None,
-              deadline: float | None = None) -> PathResult:
+              deadline: float | None = None, should_stop: StopCondition | None = None) -> PathResult:
         """Optimise every phase of a plan; `guidance[k]` holds configurations between the ends of phase k (the
         reachability graph's path; None: straight line); `held` is carried from the start. Every phase is verified
         with coal in its scene of switch_optimiser.phase_scenes. `cache` (see PhaseCache) reuses phases solved before;
-        `deadline` (time.monotonic()) stops before a phase or round that would start after it."""
+        `deadline` (time.monotonic()) stops before a phase or round that would start after it; `should_stop` is asked
+        at every IPOPT iteration and raises Cancelled once true (caching nothing)."""
         start_time = time.perf_counter()
         robot = self.robot
         if init not in INITIALISATIONS:
@@ -354,12 +355,12 @@ class PathOptimiser:
                     failed = index
                     break
                 Q, dt, report, failure = self._solve_phase(index, scenes[index], q_from, previous, keyframe,
-                                                          checked[index], init, deadline)
+                                                          checked[index], init, deadline, should_stop)
                 if failure and init == "waypoints" and (deadline is None or time.monotonic() < deadline):
                     # the graph's guidance can lead IPOPT into a corner a straight start avoids (measured: the drop
                     # into an open drawer in 5 of 100 generated table-clearing worlds); only this phase starts over
                     Q_line, dt_line, report_line, failure_line = self._solve_phase(
-                        index, scenes[index], q_from, previous, keyframe, None, "linear", deadline)
+                        index, scenes[index], q_from, previous, keyframe, None, "linear", deadline, should_stop)
                     if not failure_line:
                         status = f"{report_line.status} (straight start after: {failure})"
                         Q, dt, report, failure = Q_line, dt_line, dataclasses.replace(report_line, status=status), ""
@@ -383,7 +384,8 @@ class PathOptimiser:
 
     # ----- one phase --------------------------------------------------------------------------------------
     def _solve_phase(self, index: int, scene: PhaseScene, q_from: np.ndarray, previous: Keyframe | None,
-                     keyframe: Keyframe, guidance: np.ndarray | None, init: str, deadline: float | None):
+                     keyframe: Keyframe, guidance: np.ndarray | None, init: str, deadline: float | None,
+                     should_stop: StopCondition | None):
         """(path (T+1) x nq, dt, report, failure reason or "")."""
         robot, params = self.robot, self.params
         held = scene.held
@@ -435,7 +437,7 @@ class PathOptimiser:
             solution = program.solve(objective, x0, np.maximum(lower, x0 - trust), np.minimum(upper, x0 + trust),
                                      max_cpu_time=budget, hessian=params.hessian,
                                      tolerance=params.constraint_tolerance, max_iter=params.max_iterations,
-                                     warm=init == "waypoints")
+                                     warm=init == "waypoints", should_stop=should_stop)
             seconds += solution.seconds
             path = np.vstack([q_from, solution.x.reshape(T - 1, robot.nq), q_to])
             report = PhaseReport(index, dt, seconds, round_index + 1, program.num_constraints, solution.status, T)

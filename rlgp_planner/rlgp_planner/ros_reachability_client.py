@@ -27,7 +27,7 @@ from rclpy.node import Node
 from std_msgs.msg import Empty
 
 from rlgp_interfaces.srv import GetWaypoints, GraphStats, HeuristicCostBatch, LoadWorld
-from rlgp_reachability_srv.errors import QueryError, ServiceUnavailable
+from rlgp_reachability_srv.errors import Cancelled, QueryError, ServiceUnavailable
 from rlgp_reachability_srv.reachability_service import PairAnswer
 from rlgp_reachability_srv.ros_node_runner import ALIVE_TOPIC, LIVELINESS_LEASE, liveliness_qos
 
@@ -169,7 +169,7 @@ class RosReachabilityClient:
         while not answered.wait(POLL_PERIOD):
             if self.interrupted():
                 client.remove_pending_request(future)
-                raise QueryError(f"{self._name(kind)}: call cancelled while waiting for the answer")
+                raise Cancelled(f"{self._name(kind)}: call cancelled while waiting for the answer")
             if self._lost():
                 client.remove_pending_request(future)
                 raise ServiceUnavailable(lost)

@@ -49,7 +49,7 @@ from .collision_model import (E_Z, CollisionModel, FurnitureClearance, Held, Pai
 from .grasp_geometry import (alignment, displaced_configuration, finger_gap, gripper_for_gap, knob_geometry,
                              palm_poses_nearest_first, palm_to_object, pose_configuration, release_poses,
                              settled_pose, support_region, unwrapped_near)
-from .nlp import NlpProgram
+from .nlp import NlpProgram, StopCondition
 from .pddl_model import Switch
 
 
@@ -215,12 +215,13 @@ class SwitchOptimiser:
     # ----- public -----------------------------------------------------------------------------------------
     def solve(self, world: World, switches: Sequence[Switch], q_start: np.ndarray, rng: np.random.Generator,
               seeds: Sequence[np.ndarray | None] | None = None, held: Held | None = None,
-              cache: KeyframeCache | None = None) -> SwitchResult:
+              cache: KeyframeCache | None = None, should_stop: StopCondition | None = None) -> SwitchResult:
         """One keyframe per switch, in order; stops at the first infeasible switch (failed_index names it).
 
         seeds[k] (optional) is a configuration near switch k's end-effector point (the reachability graph's node);
         without one, WholeBodyIk provides it. `held` is what the hand carries before the first switch. `cache`
         (see KeyframeCache) returns the answer of an earlier call for the same switch in the same situation.
+        `should_stop` is asked at every IPOPT iteration: once true, solve raises Cancelled and caches nothing.
         """
         start = time.perf_counter()
         q_start = self._checked_q(q_start, "q_start")
@@ -241,7 +242,7 @@ class SwitchOptimiser:
                 try:
                     problems = self._problems(world, switch, held, label, seed if seed is not None else q_previous,
                                               rng)
-                    outcome = self._solve_best(switch, problems, seed, q_previous, rng)
+                    outcome = self._solve_best(switch, problems, seed, q_previous, rng, should_stop)
                 except _Infeasible as failure:
                     outcome = str(failure)
                 if cache is not None:
@@ -562,7 +563,8 @@ class SwitchOptimiser:
         return WholeBodyIk(self.robot, checker, static_obstacle, self.ik_params)
 
     def _solve_best(self, switch: Switch, problems: list[Callable[[], _SwitchProblem]], seed: np.ndarray | None,
-                    q_previous: np.ndarray, rng: np.random.Generator) -> Keyframe | str:
+                    q_previous: np.ndarray, rng: np.random.Generator,
+                    should_stop: StopCondition | None) -> Keyframe | str:
         """The keyframe of the first feasible problem variant (e.g. top, then side grasp), or why none is."""
         best: Keyframe | None = None
         reasons = []
@@ -573,7 +575,7 @@ class SwitchOptimiser:
             except _Infeasible as failure:
                 reasons.append(str(failure))
                 continue
-            outcome = self._solve_problem(problem, seed, q_previous, rng)
+            outcome = self._solve_problem(problem, seed, q_previous, rng, should_stop)
             if isinstance(outcome, str):
                 reasons.append(f"{problem.label}: {outcome}")
                 continue
@@ -640,7 +642,7 @@ class SwitchOptimiser:
         return reference, guesses, "; ".join(r for r in reasons if r)
 
     def _solve_problem(self, problem: _SwitchProblem, seed: np.ndarray | None, q_previous: np.ndarray,
-                       rng: np.random.Generator):
+                       rng: np.random.Generator, should_stop: StopCondition | None):
         params, robot = self.params, self.robot
         reference, guesses, ik_reason = self._guesses(problem, seed, q_previous, rng)
         if reference is None:
@@ -671,7 +673,7 @@ class SwitchOptimiser:
                 program.constrain(collision_rows(spheres, obstacles, centres, pairs, margins), 0.0, np.inf)
                 solution = program.solve(objective, x0, lbx, ubx, max_cpu_time=params.max_cpu_time,
                                          hessian=params.hessian, tolerance=params.constraint_tolerance,
-                                         max_iter=params.max_iterations)
+                                         max_iter=params.max_iterations, should_stop=should_stop)
                 if not solution.success:
                     failures.append(f"IPOPT {solution.status} (constraint violation {solution.violation:.2g})")
                     break

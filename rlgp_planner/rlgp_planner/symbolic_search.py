@@ -34,7 +34,7 @@ from typing import Callable, Sequence
 
 import numpy as np
 
-from rlgp_reachability_srv.errors import ConfigError, QueryError
+from rlgp_reachability_srv.errors import Cancelled, ConfigError, QueryError
 
 from .heuristics import HeuristicProvider
 from .pddl_model import Atom, GroundAction, Problem, State, Switch, ground_actions
@@ -284,12 +284,14 @@ def _pair_key(pair: tuple[np.ndarray, np.ndarray]) -> tuple[bytes, bytes]:
 class SymbolicSearch:
     """Yields distinct candidate plans, cheapest first; the caller prunes infeasible prefixes with reject().
 
-    `deadline` is a time.monotonic() value; `node_budget` caps expansions over the search's whole life.
+    `deadline` is a time.monotonic() value; `node_budget` caps expansions over the search's whole life;
+    `should_stop` is asked before each expansion, and once true next_plan() raises Cancelled.
     """
 
     def __init__(self, problem: Problem, provider: HeuristicProvider, ee_target: EeTarget, ee_start: np.ndarray, *,
                  action_cost: float = 0.1, node_budget: int | None = None, deadline: float | None = None,
-                 weight: float = 1.0, patience: int | None = None) -> None:
+                 weight: float = 1.0, patience: int | None = None,
+                 should_stop: Callable[[], bool] | None = None) -> None:
         if not (math.isfinite(action_cost) and action_cost >= 0.0):
             raise ConfigError(f"symbolic search: action_cost must be a finite number >= 0, got {action_cost}")
         if not (math.isfinite(weight) and weight >= 1.0):
@@ -305,6 +307,7 @@ class SymbolicSearch:
         self.action_cost = action_cost
         self.node_budget = node_budget
         self.deadline = deadline
+        self.should_stop = should_stop
         self.weight = weight
         self.patience = patience
         self.actions = ground_actions(problem)
@@ -372,6 +375,8 @@ class SymbolicSearch:
 
         push(_Node(self.problem.init, None, -1, self._ee_start, 0.0, 0.0, 0))
         while open_list:
+            if self.should_stop is not None and self.should_stop():
+                raise Cancelled(f"symbolic search stopped after {self.nodes_expanded} expansions")
             if self.deadline is not None and time.monotonic() >= self.deadline:
                 self.status = SearchStatus.DEADLINE
                 return None

@@ -16,3 +16,8 @@ class QueryError(RlgpError):
 class ServiceUnavailable(RlgpError):
     """A service the answer depends on is absent, was lost while answering, or did not answer in time: no statement
     about the request itself (unlike QueryError, which says the request has no answer)."""
+
+
+class Cancelled(RlgpError):
+    """The caller stopped the work under way (a cancelled goal, a node shutting down): its partial result means
+    nothing, and nothing about the request itself is known."""
