@@ -8,12 +8,13 @@ from __future__ import annotations
 import math
 import time
 
+import coal
 import numpy as np
 import pytest
 
 import pinocchio as pin
 
-from rlgp_planner.collision_model import clearances
+from rlgp_planner.collision_model import clearances, clearances_along
 from rlgp_planner.grasp_geometry import finger_gap, pose_configuration
 from rlgp_planner.pddl_model import Switch
 from rlgp_planner.switch_optimiser import KeyframeParams, SwitchOptimiser
@@ -317,3 +318,38 @@ def test_a_shared_cache_returns_the_same_keyframes_and_failures_at_once(robot, c
                          cache=cache)
     assert time.perf_counter() - start < 0.05
     assert not repeated.success and repeated.reason == failed.reason and repeated.failed_index == 0
+
+
+def test_clearances_along_a_path_equal_each_pair_evaluated_alone_and_coal_distances(robot, collision_model,
+                                                                                      pick_world):
+    """The batched evaluation (one mapped centres call, one call per obstacle over every configuration) against an
+    evaluation per configuration, obstacle and sphere, and, for spheres clear of a box or cylinder, against coal's
+    distance between that sphere and the world geometry."""
+    spheres = collision_model.sphere_set(robot.config.gripper_open, None)
+    obstacles = collision_model.obstacles_near(pick_world, np.zeros((1, 2)), 3.0)
+    geometries = {item.name: item for item in pick_world.collision_geometries()}
+    rng = np.random.default_rng(4)
+    qs = np.array([robot.home + np.r_[rng.uniform([0.0, -0.4, -0.5], [0.5, 0.4, 0.5]),
+                                      rng.uniform(-0.3, 0.3, robot.nq - 3)] for _ in range(6)])
+    qs[:, 3] = np.clip(qs[:, 3], 0.0, 0.69)
+    batched = clearances_along(spheres, obstacles, qs)
+    assert batched.shape == (len(qs), len(obstacles), len(spheres.radii))
+    compared_with_coal = 0
+    for k, q in enumerate(qs):
+        np.testing.assert_allclose(batched[k], clearances(spheres, obstacles, q), atol=1e-12)
+        centres = np.asarray(spheres.centres(q))
+        for j, obstacle in enumerate(obstacles):
+            item = geometries[obstacle.name]
+            for i, radius in enumerate(spheres.radii):
+                if spheres.is_planar[i]:
+                    continue
+                alone = float(obstacle.sd(centres[:, i])) - radius
+                assert batched[k, j, i] == pytest.approx(alone, abs=1e-12)
+                if alone > 1e-3:
+                    request, result = coal.DistanceRequest(), coal.DistanceResult()
+                    distance = coal.distance(coal.Sphere(float(radius)), coal.Transform3s(np.eye(3), centres[:, i]),
+                                             item.geometry, coal.Transform3s(item.X_WG[:3, :3], item.X_WG[:3, 3]),
+                                             request, result)
+                    assert batched[k, j, i] == pytest.approx(distance, abs=1e-6)
+                    compared_with_coal += 1
+    assert compared_with_coal > 100

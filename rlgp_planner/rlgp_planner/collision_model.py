@@ -415,13 +415,22 @@ def _separation(obstacle: Obstacle, centres, radii, half_heights):
 def clearances(spheres: SphereSet, obstacles: Sequence[Obstacle], q: np.ndarray) -> np.ndarray:
     """(obstacles x spheres) matrix of sd(centre, obstacle) - radius at a numeric q (planar discs: their
     separation from the obstacle's upright prism)."""
-    radii = spheres.radii
-    if not obstacles:
-        return np.zeros((0, len(radii)))
-    centres = spheres.centres(q)
-    planar, half_heights = spheres.is_planar, spheres.half_heights
-    return np.array([np.where(planar, _separation(o, centres, radii, half_heights),
-                              np.asarray(o.sd(centres)).ravel() - radii) for o in obstacles])
+    return clearances_along(spheres, obstacles, np.atleast_2d(q))[0]
+
+
+def clearances_along(spheres: SphereSet, obstacles: Sequence[Obstacle], qs: np.ndarray) -> np.ndarray:
+    """clearances at each row of qs (k x nq): k x obstacles x spheres. One call of the centres function mapped over
+    the k configurations and one call per obstacle over all k x spheres centres, instead of a call per
+    configuration and obstacle (the per-call overhead, not the arithmetic, was the cost)."""
+    qs = np.asarray(qs, float)
+    count, radii = len(qs), spheres.radii
+    if not obstacles or count == 0:
+        return np.zeros((count, len(obstacles), len(radii)))
+    centres = spheres.centres.map(count)(qs.T) if count > 1 else spheres.centres(qs[0])   # 3 x (k * spheres)
+    tiled = [np.tile(values, count) for values in (radii, spheres.is_planar, spheres.half_heights)]
+    rows = np.array([np.where(tiled[1], _separation(o, centres, tiled[0], tiled[2]),
+                              np.asarray(o.sd(centres)).ravel() - tiled[0]) for o in obstacles])
+    return rows.reshape(len(obstacles), count, len(radii)).transpose(1, 0, 2)
 
 
 def active_pairs(spheres: SphereSet, obstacles: Sequence[Obstacle], guesses: Sequence[np.ndarray],
@@ -433,9 +442,7 @@ def active_pairs(spheres: SphereSet, obstacles: Sequence[Obstacle], guesses: Seq
         for kind in ("hand", "body", "held"):
             if not rules.allowed(kind, obstacle):
                 allowed[j, kinds == kind] = False
-    near = np.zeros_like(allowed)
-    for q in guesses:
-        near |= clearances(spheres, obstacles, q) < activation
+    near = np.any(clearances_along(spheres, obstacles, np.asarray(guesses, float)) < activation, axis=0)
     return {(int(j), int(i)) for j, i in zip(*np.nonzero(near & allowed))}
 
 

@@ -47,8 +47,8 @@ from rlgp_reachability_srv.robot_model import RobotModel
 from rlgp_reachability_srv.world import World
 
 from .clearance import Margins, is_prismatic
-from .collision_model import (CollisionModel, FurnitureClearance, Held, Obstacle, PairRules, PhaseScene, SphereSet,
-                              active_pairs, clearances, collision_rows, pair_margins, planar_discs)
+from .collision_model import (CollisionModel, FurnitureClearance, Held, Obstacle, PhaseScene, SphereSet,
+                              clearances, clearances_along, collision_rows, pair_margins, planar_discs)
 from .floor_map import FloorMap
 from .grasp_geometry import displaced_configuration, pose_configuration
 from .nlp import NlpProgram, StopCondition
@@ -415,9 +415,8 @@ class PathOptimiser:
             X_from, X_to = robot.frame_pose(q_from), robot.frame_pose(q_to)
             drawer = _DrawerMotion(X_from[:3, 3], X_to[:3, 3], X_from[:3, :3], params.drawer_line_tolerance,
                                    0.1 * params.orientation_tolerance)
-        phase = _Phase(q_from, q_to, T, dt, spheres, obstacles,
-                       [self._near_pairs(spheres, obstacles, guess[t], t, lines) for t in range(T + 1)], {}, lines,
-                       drawer, margins, pair_margins(spheres, obstacles, scene.world, params.margins))
+        phase = _Phase(q_from, q_to, T, dt, spheres, obstacles, self._near_pairs(spheres, obstacles, guess, range(T + 1), lines),
+                       {}, lines, drawer, margins, pair_margins(spheres, obstacles, scene.world, params.margins))
         checker = self.clearance.checker(scene)
         gripper = scene.gripper(robot)
         where = f"phase {index} (-> {_describe(keyframe)})" + (f" [{passage}]" if passage else "")
@@ -467,8 +466,9 @@ class PathOptimiser:
         finite = np.isfinite(robot.lower)
         if np.any(path[:, finite] < robot.lower[finite] - 1e-9) or np.any(path[:, finite] > robot.upper[finite] + 1e-9):
             return False
+        along = clearances_along(phase.spheres, phase.obstacles, path)
         for t in range(1, phase.steps):
-            apart = clearances(phase.spheres, phase.obstacles, path[t]) >= phase.kept
+            apart = along[t] >= phase.kept
             for line in phase.lines:
                 if t in line.steps:
                     for j, i in line.excluded:
@@ -529,8 +529,8 @@ class PathOptimiser:
         nothing new was added (coal sees a collision the spheres cannot)."""
         added = False
         T = phase.steps
-        for t in range(1, T):
-            more = self._near_pairs(phase.spheres, phase.obstacles, path[t], t, phase.lines)
+        inner = range(1, T)
+        for t, more in zip(inner, self._near_pairs(phase.spheres, phase.obstacles, path[1:T], inner, phase.lines)):
             if not more <= phase.step_pairs[t]:
                 phase.step_pairs[t] |= more
                 added = True
@@ -542,10 +542,12 @@ class PathOptimiser:
             # neighbouring segments' midpoints are held too
             points.add((k, s))
             points.update((j, 0.5) for j in range(max(k - 2, 0), min(k + 3, T)))
-        for k, s in sorted(points):
-            at = path[k] + s * (path[k + 1] - path[k])
-            # a point inside a switch's window keeps the window's allowed contacts
-            more = self._near_pairs(phase.spheres, phase.obstacles, at, k if s < 0.5 else k + 1, phase.lines)
+        points = sorted(points)
+        between = np.array([path[k] + s * (path[k + 1] - path[k]) for k, s in points]).reshape(-1, self.robot.nq)
+        # a point inside a switch's window keeps the window's allowed contacts
+        nearest_steps = [k if s < 0.5 else k + 1 for k, s in points]
+        for (k, s), more in zip(points, self._near_pairs(phase.spheres, phase.obstacles, between, nearest_steps,
+                                                        phase.lines)):
             known = phase.between.setdefault((k, s), set())
             if not more <= known:
                 known |= more
@@ -620,13 +622,19 @@ class PathOptimiser:
                                frozenset((int(j), int(i)) for j, i in zip(*in_contact))))
         return lines
 
-    def _near_pairs(self, spheres: SphereSet, obstacles: Sequence[Obstacle], q: np.ndarray, step: int,
-                    lines: list[_Line]) -> set[tuple[int, int]]:
-        pairs = active_pairs(spheres, obstacles, [q], self.params.activation_distance, PairRules())
-        for line in lines:
-            if step in line.steps:
-                pairs -= line.excluded
-        return pairs
+    def _near_pairs(self, spheres: SphereSet, obstacles: Sequence[Obstacle], configurations: np.ndarray,
+                    steps: Sequence[int], lines: list[_Line]) -> list[set[tuple[int, int]]]:
+        """For each configuration, the pairs nearer than the activation distance, less those the lines of its step
+        exempt."""
+        near = clearances_along(spheres, obstacles, configurations) < self.params.activation_distance
+        found = []
+        for step, close in zip(steps, near):
+            pairs = {(int(j), int(i)) for j, i in zip(*np.nonzero(close))}
+            for line in lines:
+                if step in line.steps:
+                    pairs -= line.excluded
+            found.append(pairs)
+        return found
 
     def _smoothness(self, Q: ca.MX, dt: float) -> ca.MX:
         weights = ca.DM(self._weights)
