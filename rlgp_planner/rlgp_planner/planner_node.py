@@ -14,7 +14,7 @@ local) and drawn on /planner/markers (base path LINE_STRIP, a sphere at the hand
 
 Every bad goal (missing or malformed world or PDDL file, unknown heuristic, non-finite or negative budget, service
 down) ends with success=false and a message; the node keeps serving. One goal at a time: a goal that arrives while
-another is planning is rejected. Planning runs in the action's execute callback on a MultiThreadedExecutor thread
+another is planning is rejected. Planning runs in the action's execute callback on a CallbackPool thread
 (reentrant group), so service answers, feedback and cancel requests are handled meanwhile.
 
 Parameters: robot_config, domain_file (defaults: the HSR config and the domain.pddl of rlgp_bringup_scripts),
