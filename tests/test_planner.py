@@ -2,6 +2,9 @@
 effects of the reachability graph the paper claims: a better action order and a trajectory that gets around furniture."""
 from __future__ import annotations
 
+import os
+import subprocess
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -210,3 +213,43 @@ def test_a_task_the_planner_cannot_read_is_rejected_with_a_message(service, tmp_
                        "  (:goal (on box9 table1)))\n")
     with pytest.raises(ConfigError, match="box9"):
         load_problem(problem, DOMAIN)
+
+
+_FIRST_CANDIDATE = """
+import sys, tempfile
+from pathlib import Path
+sys.path[:0] = sys.argv[2].split(":")
+from rlgp_reachability_srv.reachability_graph import GraphParams
+from rlgp_reachability_srv.reachability_service import ReachabilityService, ServiceSettings
+from rlgp_reachability_srv.scenes import generate
+from rlgp_reachability_srv.world import save_world
+from rlgp_planner.lgp import EndEffectorTargets, LgpPlanner, PlannerParams, problem_for_world
+from rlgp_planner.pddl_model import load_domain
+from rlgp_planner.symbolic_search import SymbolicSearch
+config = Path(sys.argv[1])
+folder = Path(tempfile.mkdtemp())
+save_world(generate("pick_and_place", 10), folder / "world.yaml")
+service = ReachabilityService(ServiceSettings(config / "robots/hsrb.yaml", None, folder, GraphParams()),
+                              log=lambda text: None)
+service.load_world(folder / "world.yaml")
+planner = LgpPlanner(service.robot, load_domain(config / "tasks/domain.pddl"), PlannerParams(), service)
+world = service.world
+search = SymbolicSearch(problem_for_world(world, planner.domain), planner._provider(world), EndEffectorTargets(world),
+                        service.robot.ee_position(planner.start_configuration(world)))
+candidate = search.next_plan()
+print([str(a) for a in candidate.actions], repr(candidate.estimated_cost), search.nodes_expanded)
+"""
+
+
+def test_the_first_candidate_does_not_depend_on_python_hash_seeds():
+    """Goal atoms are a frozenset, whose order follows PYTHONHASHSEED: the remaining-cost bound once summed and
+    queried the graph in that order, and since the graph learns from its queries, the plan for pick-and-place seed
+    10 came out as box3, box2, box1 in one process and box3, box1, box2 in another (costs 37.52 / 37.44 / 37.49)."""
+    paths = ":".join(str(REPO / package) for package in ("rlgp_reachability_srv", "rlgp_planner", "rlgp_bringup_scripts"))
+    answers = set()
+    for hash_seed in ("1", "2", "4"):
+        done = subprocess.run([sys.executable, "-c", _FIRST_CANDIDATE, str(CONFIG), paths], capture_output=True,
+                              text=True, timeout=300, env=dict(os.environ, PYTHONHASHSEED=hash_seed))
+        assert done.returncode == 0, done.stderr[-2000:]
+        answers.add(done.stdout.strip().splitlines()[-1])
+    assert len(answers) == 1, answers

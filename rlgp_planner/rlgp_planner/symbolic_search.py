@@ -178,7 +178,9 @@ class RemainingCostBound:
         # goal -> (held atom, target point, support -> grasp point, placed atom -> placement point)
         self._moves: dict[Atom, tuple[Atom, np.ndarray, dict[Atom, np.ndarray], dict[Atom, np.ndarray]]] = {
             atom: (("holding", atom[1]), places[atom[1]][atom], grasps[atom[1]], places[atom[1]])
-            for atom in problem.goal_pos if atom[1:2] and atom in places.get(atom[1], {}) and atom[1] in grasps}
+            # sorted: the bound sums its terms in this order, and a set's order changes with PYTHONHASHSEED (equal-cost
+            # orders of boxes onto one tray then tied differently from run to run)
+            for atom in sorted(problem.goal_pos) if atom[1:2] and atom in places.get(atom[1], {}) and atom[1] in grasps}
         # drawer -> (goal open?, goal closed?, closed knob grasp, open_drawer point, open knob grasp, close point)
         self._drawers: dict[str, tuple[bool, bool, np.ndarray, np.ndarray, np.ndarray, np.ndarray]] = {}
         knob_kinds = ("grasp_knob", "open_drawer", "close_drawer")
