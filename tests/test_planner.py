@@ -245,7 +245,8 @@ def test_the_first_candidate_does_not_depend_on_python_hash_seeds():
     """Goal atoms are a frozenset, whose order follows PYTHONHASHSEED: the remaining-cost bound once summed and
     queried the graph in that order, and since the graph learns from its queries, the plan for pick-and-place seed
     10 came out as box3, box2, box1 in one process and box3, box1, box2 in another (costs 37.52 / 37.44 / 37.49)."""
-    paths = ":".join(str(REPO / package) for package in ("rlgp_reachability_srv", "rlgp_planner", "rlgp_bringup_scripts"))
+    packages = ("rlgp_reachability_srv", "rlgp_planner", "rlgp_bringup_scripts")
+    paths = ":".join(str(REPO / package) for package in packages)
     answers = set()
     for hash_seed in ("1", "2", "4"):
         done = subprocess.run([sys.executable, "-c", _FIRST_CANDIDATE, str(CONFIG), paths], capture_output=True,
