@@ -212,3 +212,50 @@ def test_goals_in_simulation_are_judged_from_object_positions_and_drawer_opening
         assert report == {"can1 in drawer": True, "drawer closed": opening == 0.0}
     above = {"can1": X_WS[:3, 3] + np.array([0.0, 0.0, 0.4])}
     assert not goal_report(world, above, {"drawer": drawer.max_opening})[0][1]
+
+
+def test_a_carried_box_keeps_the_carried_margin_from_a_box_it_passes(robot, collision_model):
+    """Old: what the hand held kept only Margins.objects (5 mm) from other movable objects, and in simulation a
+    carried box grazed and tipped the box beside its path (pick-and-place seed 10, 5 mm into it). The distance is measured with
+    coal between the held box (placed by forward kinematics and the keyframe's grasp) and the post, densely along
+    the carrying phase."""
+    from rlgp_planner.path_optimisation import PathOptimiser
+    from rlgp_planner.pddl_model import Switch
+    from rlgp_planner.switch_optimiser import SwitchOptimiser
+    import coal
+
+    def body(name, kind, xyz, size, **extra):
+        return {"name": name, "kind": kind, "pose": {"xyz": list(xyz), "rpy": [0, 0, 0]}, "size": list(size),
+                "colour": "red", **extra}
+
+    world = world_from_dict({
+        "name": "carry_past_a_post", "workspace": {"min": [-2, -2, 0], "max": [2.5, 2, 2]},
+        "robot_start": {"x": 0.2, "y": 0.0, "yaw": 0.0},
+        "regions": [{"name": "above", "min": [0.6, -0.5, 0.72], "max": [1.1, 0.5, 1.0]}],
+        "bodies": [body("table", "table", (0.95, 0.0, 0.0), (0.5, 1.2, 0.7), top_thickness=0.05, leg_size=0.05),
+                   body("box1", "object", (0.8, -0.25, 0.75), (0.05, 0.05, 0.1), shape="box"),
+                   body("post", "object", (0.8, 0.0, 0.76), (0.05, 0.05, 0.12), shape="box"),
+                   body("tray", "tray", (0.8, 0.3, 0.7), (0.2, 0.2, 0.04), wall_thickness=0.01)],
+        "goal": []}, "carry_past_a_post")
+    q_start = robot.home.copy()
+    q_start[:3] = world.robot_start
+    switches = SwitchOptimiser(robot, collision_model=collision_model).solve(
+        world, [Switch("grasp", "box1", None), Switch("place", "box1", "tray")], q_start, np.random.default_rng(0))
+    assert switches.success, switches.reason
+    result = PathOptimiser(robot, collision_model=collision_model).solve(world, q_start, switches.keyframes)
+    assert result.success, result.reason
+    held = switches.keyframes[0].held
+    (_, held_geometry, X_EG), = held.parts
+    post = next(item for item in world.collision_geometries() if item.body == "post")
+    trajectory = result.trajectory
+    carrying = np.flatnonzero(trajectory.phase_index == 1)
+    least = np.inf
+    for k in carrying[:-1]:
+        for s in np.linspace(0.0, 1.0, 5):
+            q = trajectory.q[k] + s * robot.difference(trajectory.q[k], trajectory.q[k + 1])
+            X_WG = robot.frame_pose(q) @ X_EG
+            least = min(least, coal.distance(held_geometry, coal.Transform3s(X_WG[:3, :3], X_WG[:3, 3]),
+                                             post.geometry, coal.Transform3s(post.X_WG[:3, :3], post.X_WG[:3, 3]),
+                                             coal.DistanceRequest(), coal.DistanceResult()))
+    # measured: 11.1 mm with the old 5 mm margin, 26.9 mm now (the NLP keeps the margin plus its step slack)
+    assert least >= Margins().carried, f"the carried box came within {least * 1000:.1f} mm of the post"

@@ -9,8 +9,10 @@ Margins (defaults chosen for a real HSR, not the simulator):
   included: a top grasp ends with the fingertips above the support, a side grasp holds the palm axis near the
   object's top, so the hand keeps this margin at every switch of the task worlds. The arm's joint encoders
   track within 1 mm; 2 cm leaves room for a table whose real position is off by a centimetre.
-- movable objects are not furniture: the NLPs keep `objects` off them, coal requires no contact (the hand: the
-  contact tolerance, its open fingers stand around what it grasps).
+- movable objects are not furniture: the NLPs keep `objects` off them, and `carried` between what the hand holds
+  and the others (it is carried past them; near a pick or a place the switch's straight line keeps the motion
+  instead), coal requires no contact (the hand: the contact tolerance, its open fingers stand around what it
+  grasps).
 - contact by design keeps `contact_tolerance` only: what the hand holds against its support at the switch, the
   fingers around the knob of the drawer being opened or closed, the hand next to movable objects.
 
@@ -40,10 +42,12 @@ class Margins:
     arm: float = 0.02                  # m, arm and hand to furniture
     objects: float = 0.005             # m, robot spheres to movable objects in the NLPs (objects stand close
                                        # together on a tray; coal only requires no contact)
+    carried: float = 0.015             # m, what the hand holds to the other movable objects in the NLPs (with 5 mm, a
+                                       # carried box grazed and tipped a box beside it in simulation)
     contact_tolerance: float = 1e-3    # m, interpenetration accepted only where contact is by design
 
     def __post_init__(self) -> None:
-        for name in ("base", "arm", "objects"):
+        for name in ("base", "arm", "objects", "carried"):
             value = getattr(self, name)
             if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
                 raise QueryError(f"Margins.{name} must be a finite number > 0 (metres), got {value!r}")

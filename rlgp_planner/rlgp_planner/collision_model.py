@@ -449,11 +449,12 @@ def active_pairs(spheres: SphereSet, obstacles: Sequence[Obstacle], guesses: Seq
 def pair_margins(spheres: SphereSet, obstacles: Sequence[Obstacle], world: World, margins: Margins,
                  slack: float = 0.0) -> np.ndarray:
     """obstacles x spheres: the clearance each pair keeps (furniture: Margins.of the sphere plus `slack`; a movable
-    object: Margins.objects)."""
+    object: Margins.objects from the robot, Margins.carried plus `slack` from what the hand holds)."""
     result = np.tile(margins.of(spheres.is_planar) + slack, (len(obstacles), 1))
+    held = spheres.kinds == "held"
     for j, obstacle in enumerate(obstacles):
         if obstacle.body in world.bodies and world.bodies[obstacle.body].movable:
-            result[j] = margins.objects
+            result[j] = np.where(held, margins.carried + slack, margins.objects)
     return result
 
 
