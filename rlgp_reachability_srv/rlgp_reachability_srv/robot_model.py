@@ -1,7 +1,9 @@
 """Robot model of a mobile manipulator on pinocchio + coal (paper Eq. 1: q = [x, y, yaw, q_1 .. q_m]).
 
 Robot-specific facts (which joints form the planar base, the arm, the end-effector frame, collision pairs to
-ignore) come from a YAML robot config, so another robot loads without code changes. The planning state `q` holds
+ignore) come from a YAML robot config, so another robot loads without code changes. The pairs to ignore may come
+from an SRDF (MoveIt's `<disable_collisions>` entries, the config's `srdf` key) and the config's own
+`ignore_collision_pairs` list, which adds to them. The planning state `q` holds
 only the base and arm joints; every other URDF joint is held at a fixed value or follows a mimic rule.
 """
 from __future__ import annotations
@@ -16,7 +18,7 @@ import numpy as np
 import pinocchio as pin
 
 from .errors import ConfigError
-from .input_files import MAX_URDF_BYTES, read_text, read_yaml
+from .input_files import MAX_URDF_BYTES, bounded, read_text, read_yaml, shown_path
 
 
 @dataclass(frozen=True)
@@ -40,6 +42,7 @@ class RobotConfig:
     acceleration_limits: dict[str, float]
     base_limits: tuple[float, float]
     source: str = ""
+    srdf_path: Path | None = None      # MoveIt SRDF whose <disable_collisions> pairs are never checked
 
     @classmethod
     def from_yaml(cls, path: str | Path) -> "RobotConfig":
@@ -70,6 +73,9 @@ class RobotConfig:
                 raise ConfigError(f"robot config {path}: field 'ignore_collision_pairs': each entry needs 2 link names, got {pair}")
         gripper = data.get("gripper") or {}
         base_limits = tuple(base.get("xy_limits", (-10.0, 10.0)))
+        srdf = data.get("srdf")
+        if srdf is not None and not isinstance(srdf, str):
+            raise ConfigError(f"robot config {path}: field 'srdf' must be a path (a string), got {srdf!r}")
         return cls(
             name=need("name", str),
             urdf_path=_resolve(path, _expand_package_dir(need("urdf", str))),
@@ -91,6 +97,7 @@ class RobotConfig:
             acceleration_limits={str(k): float(v) for k, v in (data.get("acceleration_limits") or {}).items()},
             base_limits=(float(base_limits[0]), float(base_limits[1])),
             source=str(path),
+            srdf_path=_resolve(path, _expand_package_dir(srdf)) if srdf else None,
         )
 
 
@@ -142,6 +149,35 @@ def add_planar_base(urdf_text: str, base_link: str, joint_names: Sequence[str], 
             limits.update(lower=str(-xy_limit), upper=str(xy_limit))
         ET.SubElement(joint, "limit", **limits)
     return ET.tostring(root, encoding="unicode")
+
+
+def read_srdf_disabled_pairs(srdf_path: Path, links: set[str], config_source: str) -> tuple[tuple[str, str], ...]:
+    """The link pairs of an SRDF's `<disable_collisions link1=.. link2=..>` entries (MoveIt's format; the same
+    entries pinocchio's removeCollisionPairs reads). ConfigError naming the file and the problem for a file that
+    cannot be read, is not XML, is not an SRDF (`<robot>` root), has an entry without both links, or names links
+    the URDF does not have."""
+    what = f"robot config {config_source}: SRDF"
+    text = read_text(srdf_path, what)
+    name = f"{what} {shown_path(srdf_path)}"
+    try:
+        root = ET.fromstring(text)
+    except ET.ParseError as error:
+        line, column = error.position
+        raise ConfigError(f"{name}: not valid XML: line {line}, column {column + 1}") from None
+    if root.tag != "robot":
+        raise ConfigError(f"{name}: not an SRDF: the root element is <{bounded(root.tag, 40)}>, expected <robot>")
+    pairs, unknown = [], set()
+    for index, entry in enumerate(root.iter("disable_collisions")):
+        pair = (entry.get("link1"), entry.get("link2"))
+        if None in pair or "" in pair:
+            raise ConfigError(f"{name}: <disable_collisions> entry {index + 1} needs both link1 and link2")
+        unknown.update(link for link in pair if link not in links)
+        pairs.append(pair)
+    if unknown:
+        listed = sorted(unknown)
+        raise ConfigError(bounded(f"{name}: <disable_collisions> names {len(listed)} links the URDF does not have: "
+                                  f"{listed[:5]}{' ...' if len(listed) > 5 else ''}"))
+    return tuple(pairs)  # type: ignore[return-value]
 
 
 @dataclass(frozen=True)
@@ -197,6 +233,10 @@ class RobotModel:
         self.geometry_model = pin.buildGeomFromUrdfString(self.model, urdf_text, pin.GeometryType.COLLISION,
                                                           package_dirs=package_dirs)
         self._index_joints()
+        self.srdf_pairs: tuple[tuple[str, str], ...] = ()
+        if config.srdf_path is not None:
+            links = {f.name for f in self.model.frames if f.type == pin.FrameType.BODY}
+            self.srdf_pairs = read_srdf_disabled_pairs(config.srdf_path, links, config.source)
         self._q_default_full = self._default_full_configuration()
 
     # ----- joints and limits -------------------------------------------------------------------------------
@@ -369,7 +409,8 @@ class RobotModel:
 
     # ----- collision ---------------------------------------------------------------------------------------
     def allowed_link_pairs(self) -> set[frozenset[str]]:
-        """Link pairs never checked: parent-child links (through geometry-less links) and the config's list."""
+        """Link pairs never checked: parent-child links (through geometry-less links), the SRDF's disabled pairs
+        and the config's list."""
         links_with_geometry = {self.model.frames[g.parentFrame].name for g in self.geometry_model.geometryObjects}
         parent = self.structure.link_parent
 
@@ -381,7 +422,7 @@ class RobotModel:
 
         allowed = {frozenset((link, ancestor)) for link in links_with_geometry
                    if (ancestor := nearest_geometry_ancestor(link)) is not None}
-        for a, b in self.config.ignore_pairs:
+        for a, b in self.srdf_pairs + self.config.ignore_pairs:
             allowed.add(frozenset((a, b)))
         return allowed
 

@@ -1,0 +1,123 @@
+"""The PR2 from its configuration alone: self-collision from its SRDF, the reachability graph and grasp points in
+front of it, and the pybullet stand-in loading its meshes through the config's package search path."""
+from __future__ import annotations
+
+import xml.etree.ElementTree as ET
+from pathlib import Path
+
+import numpy as np
+import pinocchio as pin
+import pytest
+import yaml
+
+from rlgp_reachability_srv.errors import ConfigError
+from rlgp_reachability_srv.robot_model import RobotModel, load_robot
+from robot_helpers import PR2_CONFIG, geometry_links, random_configuration
+
+
+@pytest.fixture(scope="module")
+def pr2() -> RobotModel:
+    return load_robot(PR2_CONFIG)
+
+
+def srdf_entries(path: Path) -> set[frozenset[str]]:
+    """The SRDF's <disable_collisions> link pairs, parsed here independently of the robot model."""
+    return {frozenset((entry.attrib["link1"], entry.attrib["link2"]))
+            for entry in ET.parse(path).getroot().findall("disable_collisions")}
+
+
+def write_pr2_config(directory: Path, **changes) -> Path:
+    """pr2.yaml with some fields replaced (None deletes one)."""
+    data = yaml.safe_load(PR2_CONFIG.read_text())
+    for key, value in changes.items():
+        if value is None:
+            data.pop(key)
+        else:
+            data[key] = value
+    path = directory / "pr2.yaml"
+    path.write_text(yaml.safe_dump(data))
+    return path
+
+
+# ----- self-collision from the SRDF --------------------------------------------------------------------------------
+def test_pr2_reads_every_disable_collisions_entry_of_its_srdf(pr2):
+    assert pr2.config.srdf_path is not None and pr2.config.srdf_path.name == "pr2.srdf"
+    entries = srdf_entries(pr2.config.srdf_path)
+    assert len(entries) > 1000
+    assert {frozenset(pair) for pair in pr2.srdf_pairs} == entries
+    assert entries <= pr2.allowed_link_pairs()
+
+
+def test_pr2_start_pose_is_collision_free_and_random_poses_mostly_are(pr2):
+    checker = pr2.collision_checker()
+    assert checker.colliding_pairs(pr2.home) == []
+    assert checker.min_distance(pr2.home)[0] > 0.05
+    rng = np.random.default_rng(5)
+    free = np.mean([not checker.in_collision(random_configuration(pr2, rng)) for _ in range(200)])
+    print(f"PR2: {free:.0%} of 200 random poses collision-free")
+    assert free > 0.7       # the rest are the arm really touching the base or the other shoulder
+
+
+def test_pr2_checked_pairs_are_those_pinocchio_keeps_after_remove_collision_pairs(pr2):
+    """pinocchio's own SRDF reader as the independent implementation."""
+    geometry_model = pr2.geometry_model.copy()
+    geometry_model.addAllCollisionPairs()
+    pin.removeCollisionPairs(pr2.model, geometry_model, str(pr2.config.srdf_path))
+    names = [obj.name for obj in geometry_model.geometryObjects]
+    expected = {frozenset((names[p.first], names[p.second])) for p in geometry_model.collisionPairs}
+    checker = pr2.collision_checker()
+    ours = {frozenset((checker._names[p.first], checker._names[p.second])) for p in checker.geometry_model.collisionPairs}
+    assert ours == expected
+
+
+def test_ignore_collision_pairs_add_to_the_srdf(tmp_path):
+    """An SRDF without the shoulder/upper-arm and finger-tip entries: the start pose collides on exactly those
+    pairs, and naming them in ignore_collision_pairs makes it free again."""
+    removed = [("l_shoulder_pan_link", "l_upper_arm_link"), ("r_shoulder_pan_link", "r_upper_arm_link"),
+               ("l_gripper_l_finger_tip_link", "l_gripper_r_finger_tip_link"),
+               ("r_gripper_l_finger_tip_link", "r_gripper_r_finger_tip_link")]
+    source = load_robot(PR2_CONFIG).config.srdf_path
+    tree = ET.parse(source)
+    for entry in list(tree.getroot().findall("disable_collisions")):
+        if frozenset((entry.get("link1"), entry.get("link2"))) in {frozenset(p) for p in removed}:
+            tree.getroot().remove(entry)
+    tree.write(tmp_path / "partial.srdf")
+    partial = load_robot(write_pr2_config(tmp_path, srdf=str(tmp_path / "partial.srdf")))
+    links = geometry_links(partial)
+    colliding = {frozenset(links[g] for g in pair) for pair in partial.collision_checker().colliding_pairs(partial.home)}
+    assert colliding == {frozenset(p) for p in removed}
+    fixed = load_robot(write_pr2_config(tmp_path, srdf=str(tmp_path / "partial.srdf"),
+                                        ignore_collision_pairs=[list(p) for p in removed]))
+    assert not fixed.collision_checker().in_collision(fixed.home)
+
+
+def test_without_an_srdf_the_pr2_start_pose_collides(tmp_path):
+    bare = load_robot(write_pr2_config(tmp_path, srdf=None))
+    assert bare.srdf_pairs == ()
+    assert bare.collision_checker().in_collision(bare.home)
+
+
+@pytest.mark.parametrize("content, named", [
+    pytest.param(None, "file not found", id="missing-file"),
+    pytest.param("<robot name='pr2'><disable_collisions link1='a'", "not valid XML: line 1", id="malformed-xml"),
+    pytest.param("<robot name='pr2'><disable_collisions link1='base_link' link2='wing_link' reason='x'/></robot>",
+                 "wing_link", id="unknown-link"),
+    pytest.param("<robot name='pr2'><disable_collisions link1='base_link'/></robot>", "needs both link1 and link2",
+                 id="entry-without-link2"),
+    pytest.param("<urdf name='pr2'/>", "not an SRDF", id="wrong-root"),
+    pytest.param("<robot>\x00</robot>", "NUL", id="binary"),
+])
+def test_bad_srdf_raises_config_error_naming_file_and_problem(tmp_path, content, named):
+    srdf = tmp_path / "bad.srdf"
+    if content is not None:
+        srdf.write_text(content)
+    config = write_pr2_config(tmp_path, srdf=str(srdf))
+    with pytest.raises(ConfigError, match=named) as error:
+        load_robot(config)
+    assert str(srdf) in str(error.value) and str(config) in str(error.value)
+    assert len(str(error.value)) <= 500
+
+
+def test_srdf_must_be_a_path(tmp_path):
+    with pytest.raises(ConfigError, match="field 'srdf'"):
+        load_robot(write_pr2_config(tmp_path, srdf=["pr2.srdf"]))
