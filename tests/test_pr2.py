@@ -71,8 +71,9 @@ def test_pr2_checked_pairs_are_those_pinocchio_keeps_after_remove_collision_pair
 
 
 def test_ignore_collision_pairs_add_to_the_srdf(tmp_path):
-    """An SRDF without the shoulder/upper-arm and finger-tip entries: the start pose collides on exactly those
-    pairs, and naming them in ignore_collision_pairs makes it free again."""
+    """An SRDF without the shoulder/upper-arm and finger-tip entries: the start pose collides on those pairs only
+    (the right arm's at least; the tucked left arm's shoulder clears), and naming them in ignore_collision_pairs
+    makes it free again."""
     removed = [("l_shoulder_pan_link", "l_upper_arm_link"), ("r_shoulder_pan_link", "r_upper_arm_link"),
                ("l_gripper_l_finger_tip_link", "l_gripper_r_finger_tip_link"),
                ("r_gripper_l_finger_tip_link", "r_gripper_r_finger_tip_link")]
@@ -85,7 +86,7 @@ def test_ignore_collision_pairs_add_to_the_srdf(tmp_path):
     partial = load_robot(write_pr2_config(tmp_path, srdf=str(tmp_path / "partial.srdf")))
     links = geometry_links(partial)
     colliding = {frozenset(links[g] for g in pair) for pair in partial.collision_checker().colliding_pairs(partial.home)}
-    assert colliding == {frozenset(p) for p in removed}
+    assert frozenset(removed[1]) in colliding and colliding <= {frozenset(p) for p in removed}
     fixed = load_robot(write_pr2_config(tmp_path, srdf=str(tmp_path / "partial.srdf"),
                                         ignore_collision_pairs=[list(p) for p in removed]))
     assert not fixed.collision_checker().in_collision(fixed.home)
@@ -121,3 +122,63 @@ def test_bad_srdf_raises_config_error_naming_file_and_problem(tmp_path, content,
 def test_srdf_must_be_a_path(tmp_path):
     with pytest.raises(ConfigError, match="field 'srdf'"):
         load_robot(write_pr2_config(tmp_path, srdf=["pr2.srdf"]))
+
+
+# ----- reachability ------------------------------------------------------------------------------------------------
+WORLD = Path(__file__).resolve().parents[1] / "rlgp_bringup_scripts/config/worlds/pick_and_place.yaml"
+
+
+def test_ik_descent_does_not_stall_on_a_joint_at_its_limit(pr2):
+    """From the home posture a point at table height pushes the torso onto its lower stop; the descent then goes
+    on with the other joints (it used to stop 3-6 cm short, the torso's clipped steps lost each iteration)."""
+    from rlgp_reachability_srv.ik import WholeBodyIk
+    ik = WholeBodyIk(pr2, pr2.collision_checker(), lambda x: None)
+    torso = pr2.joint_names.index("torso_lift_joint")
+    for target in ([0.55, -0.19, 0.86], [0.6, -0.3, 0.8], [0.5, -0.1, 0.9]):
+        q, error = ik.descend(pr2.home.copy(), np.array(target))
+        assert error < ik.params.position_tolerance, target
+        assert q[torso] == pytest.approx(pr2.lower[torso])
+        assert pr2.within_limits(q)
+
+
+@pytest.fixture(scope="module")
+def pr2_graph(pr2):
+    import time
+
+    from rlgp_reachability_srv.reachability_graph import GraphParams, ReachabilityGraph
+    from rlgp_reachability_srv.robot_geometry import RobotGraphGeometry
+    from rlgp_reachability_srv.world import load_world
+    world = load_world(WORLD)
+    started = time.perf_counter()
+    graph = ReachabilityGraph(RobotGraphGeometry(pr2, world), GraphParams(n_nodes=200, seed=0))
+    report = graph.build()
+    print(f"PR2 graph in {world.name}: 200 nodes in {time.perf_counter() - started:.1f} s "
+          f"({report.attempts} samples)")
+    return world, graph
+
+
+def test_pr2_graph_builds_and_reaches_grasp_points_on_the_table_in_front_of_it(pr2, pr2_graph):
+    from rlgp_planner.lgp import GRASP_STANDOFF
+    from rlgp_reachability_srv.errors import QueryError
+    world, graph = pr2_graph
+    assert graph.stats().nodes == 200
+    assert graph.stats().build.attempts < 400        # most samples validate (it took 20000 without the SRDF)
+    hand = pr2.ee_position(pr2.home)
+    table = world.bodies["table1"]
+    top = world.surface_height("table1")
+    centre, half = table.X_WB[:3, 3], np.array(table.primitives[0].size[:2]) / 2 - 0.05
+    points = [np.array([centre[0] + dx, centre[1] + dy, top + 0.05 + GRASP_STANDOFF])
+              for dx in np.linspace(-half[0], half[0], 4) for dy in np.linspace(-half[1], half[1], 5)]
+    points += [body.X_WB[:3, 3] + [0, 0, 0.05 + GRASP_STANDOFF] for body in world.objects()]   # the three boxes
+    reached = 0
+    for point in points:
+        try:
+            result = graph.query(hand, point)
+        except QueryError:
+            continue
+        reached += 1
+        q = result.configurations[-1]
+        assert np.linalg.norm(pr2.ee_position(q) - point) < 3e-3
+        assert not graph.geometry.checker.in_collision(q)
+    print(f"PR2: {reached} of {len(points)} grasp points on table1 reachable")
+    assert reached == len(points)

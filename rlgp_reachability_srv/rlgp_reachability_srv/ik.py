@@ -119,13 +119,17 @@ class WholeBodyIk:
             error = float(np.linalg.norm(residual))
             if error < params.position_tolerance * 0.25:
                 break
-            weighted_jt = self._inverse_weights[:, None] * jacobian.T
-            jjt = jacobian @ weighted_jt + params.damping * np.eye(3)
-            step = weighted_jt @ np.linalg.solve(jjt, residual)
-            posture = np.zeros(robot.nq)
-            posture[self._arm] = preferred - q[self._arm]
-            nullspace = np.eye(robot.nq) - weighted_jt @ np.linalg.solve(jjt, jacobian)
-            step += 0.5 * nullspace @ posture
+            # a joint at a limit that the step (task or posture part) would push further out is left out of this
+            # iteration, since clipping would lose its share of the step: else a redundant joint doing most of the
+            # work (a lift at its stop) stalls the descent, or undoes the compensation of the posture term
+            weights = self._inverse_weights.copy()
+            for _ in range(3):
+                step = self._step(q, jacobian, residual, weights, preferred)
+                blocked = (((q <= self._finite_lower + 1e-9) & (step < 0)) |
+                           ((q >= self._finite_upper - 1e-9) & (step > 0)))
+                if not blocked.any():
+                    break
+                weights[blocked] = 0.0
             largest = np.max(np.abs(step))
             if largest > params.step_limit:
                 step *= params.step_limit / largest
@@ -133,6 +137,19 @@ class WholeBodyIk:
         else:
             error = float(np.linalg.norm(x0 - robot.ee_position(q)))
         return q, error
+
+    def _step(self, q: np.ndarray, jacobian: np.ndarray, residual: np.ndarray, weights: np.ndarray,
+              preferred: np.ndarray) -> np.ndarray:
+        """Damped least-squares step for the residual (joint motion weighted by `weights`; a joint of weight 0 stays)
+        plus a pull towards the preferred arm posture in the task's nullspace."""
+        weighted_jt = weights[:, None] * jacobian.T
+        jjt = jacobian @ weighted_jt + self.params.damping * np.eye(3)
+        step = weighted_jt @ np.linalg.solve(jjt, residual)
+        nullspace = np.eye(self.robot.nq) - weighted_jt @ np.linalg.solve(jjt, jacobian)
+        posture = np.zeros(self.robot.nq)
+        posture[self._arm] = preferred - q[self._arm]
+        posture[weights == 0.0] = 0.0
+        return step + 0.5 * nullspace @ posture
 
     def solve(self, x0: np.ndarray, rng: np.random.Generator, q_hint: np.ndarray | None = None) -> IkResult:
         return self.solve_placements(x0, rng, q_hint, count=1)[0]

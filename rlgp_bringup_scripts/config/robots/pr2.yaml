@@ -13,6 +13,21 @@ arm_joints: [torso_lift_joint, r_shoulder_pan_joint, r_shoulder_lift_joint, r_up
 end_effector_frame: r_gripper_palm_link
 gripper: {joint: r_gripper_l_finger_joint, open: 0.548, closed: 0.0}   # r_gripper_joint is a fixed joint in this URDF
 home: {torso_lift_joint: 0.1, r_shoulder_lift_joint: 0.3, r_elbow_flex_joint: -1.5, r_wrist_flex_joint: -0.5}
+# the left arm, not planned, in pr2_tuck_arms' tucked pose (at zero it sticks forward at shoulder height)
+fixed_joint_values: {l_shoulder_pan_joint: 0.06, l_shoulder_lift_joint: 1.25, l_upper_arm_roll_joint: 1.79,
+                     l_elbow_flex_joint: -1.68, l_forearm_roll_joint: -1.73, l_wrist_flex_joint: -0.1,
+                     l_wrist_roll_joint: -0.09}
+# IK restarts alternate between these reaching postures, the base placed around the target: over a table with the
+# elbow up (upper arm rolled half a turn, so the elbow bends down; the forearm rolled back, so the wrist flex points
+# the gripper forward, level), the wrist at 0.92 m and 0.82 m, 0.58-0.62 m ahead; and forward at shoulder height
+# (1.26 m). From the home posture alone, IK reaching grasp height drooped the arm into the table top: 18 of 30 grasp
+# points on a table were reached, with these 30 of 30.
+ik_seed_postures:
+  - {torso_lift_joint: 0.3, r_shoulder_lift_joint: -0.3, r_upper_arm_roll_joint: -3.14, r_elbow_flex_joint: -1.4,
+     r_forearm_roll_joint: 3.14, r_wrist_flex_joint: -1.0}
+  - {torso_lift_joint: 0.3, r_shoulder_lift_joint: 0.0, r_upper_arm_roll_joint: -3.14, r_elbow_flex_joint: -1.0,
+     r_forearm_roll_joint: 3.14, r_wrist_flex_joint: -1.0}
+  - {torso_lift_joint: 0.2, r_shoulder_lift_joint: 0.0, r_elbow_flex_joint: -1.0, r_wrist_flex_joint: -0.6}
 # the pairs MoveIt's PR2 setup never checks (adjacent, always or never in contact); ignore_collision_pairs adds to them
 srdf: "{example_robot_data}/example-robot-data/robots/pr2_description/srdf/pr2.srdf"
 ignore_collision_pairs: []
