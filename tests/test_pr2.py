@@ -182,3 +182,48 @@ def test_pr2_graph_builds_and_reaches_grasp_points_on_the_table_in_front_of_it(p
         assert not graph.geometry.checker.in_collision(q)
     print(f"PR2: {reached} of {len(points)} grasp points on table1 reachable")
     assert reached == len(points)
+
+
+# ----- the pybullet stand-in ---------------------------------------------------------------------------------------
+def test_mesh_paths_resolve_through_the_package_dirs_and_a_missing_mesh_is_named(pr2, tmp_path):
+    from rlgp_reachability_srv.robot_model import resolve_mesh_paths
+    text = pr2.urdf_text_for_loading_elsewhere()
+    meshes = [m.get("filename") for m in ET.fromstring(text).iter("mesh")]
+    assert len(meshes) > 20 and all(Path(m).is_absolute() and Path(m).is_file() for m in meshes)
+    assert not any(Path(m).is_absolute() for m in (e.get("filename") for e in ET.fromstring(pr2.urdf_text).iter("mesh")))
+    (tmp_path / "meshes").mkdir()
+    (tmp_path / "meshes" / "a.stl").write_text("solid a\nendsolid a\n")
+    relative = "<robot name='r'><link name='a'><collision><geometry><mesh filename='meshes/a.stl'/></geometry>" \
+               "</collision></link></robot>"
+    assert str(tmp_path / "meshes" / "a.stl") in resolve_mesh_paths(relative, tmp_path, ())
+    with pytest.raises(ConfigError, match="mesh 'package://nowhere/b.stl' not found"):
+        resolve_mesh_paths(relative.replace("meshes/a.stl", "package://nowhere/b.stl"), tmp_path, (tmp_path,))
+
+
+def test_pr2_loads_in_the_simulator_and_follows_a_joint_trajectory(pr2):
+    from rlgp_bringup_scripts.sim_hsr import SimHsr
+    from rlgp_reachability_srv.world import load_world
+    world = load_world(WORLD)
+    config = pr2.config
+    with SimHsr(pr2, world) as sim:
+        assert sim.finger_joints == ("r_gripper_l_finger_tip_joint", "r_gripper_r_finger_tip_joint")
+        state = sim.state()
+        np.testing.assert_allclose([state.joint_positions[n] for n in pr2.joint_names],
+                                   [*world.robot_start, *pr2.home[3:]], atol=1e-3)
+        arm_goal = pr2.home[3:].copy()
+        # torso up 3 cm (its URDF velocity limit is 13 mm/s), shoulder pan, lift and upper-arm roll
+        arm_goal[:4] += (0.03, -0.3, -0.2, 0.4)
+        middle = (pr2.home[3:] + arm_goal) / 2
+        sim.command("arm", config.arm_joints, [1.5, 3.0], [middle, arm_goal])
+        sim.command("base", config.base_joints, [3.0], [[-0.3, 0.2, 0.5]])
+        sim.command("gripper", (config.gripper_joint,), [1.0], [[0.2]])
+        sim.run(4.0)
+        state = sim.state()
+        np.testing.assert_allclose([state.joint_positions[n] for n in config.arm_joints], arm_goal, atol=0.01)
+        np.testing.assert_allclose([state.joint_positions[n] for n in config.base_joints], [-0.3, 0.2, 0.5], atol=0.01)
+        assert state.joint_positions[config.gripper_joint] == pytest.approx(0.2, abs=0.02)
+        # the simulated palm is where pinocchio puts it for the measured joints
+        q = np.array([state.joint_positions[n] for n in pr2.joint_names])
+        X_WP = sim._link_frame_pose(sim.body, sim.palm_link)
+        np.testing.assert_allclose(X_WP[:3, 3], pr2.frame_pose(q)[:3, 3], atol=5e-3)
+        assert state.contact_events == 0

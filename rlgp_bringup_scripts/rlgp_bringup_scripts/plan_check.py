@@ -75,7 +75,7 @@ def pybullet_clearance(robot: RobotModel, world: World, trajectory, action_kinds
     try:
         with tempfile.TemporaryDirectory() as scratch:
             urdf = Path(scratch) / "robot.urdf"
-            urdf.write_text(robot.urdf_text)
+            urdf.write_text(robot.urdf_text_for_loading_elsewhere())
             body = p.loadURDF(str(urdf), useFixedBase=True, flags=p.URDF_USE_IMPLICIT_CYLINDER, physicsClientId=client)
         joints = {p.getJointInfo(body, j, physicsClientId=client)[1].decode(): j
                   for j in range(p.getNumJoints(body, physicsClientId=client))}

@@ -33,6 +33,7 @@ from pathlib import Path
 from typing import Sequence
 
 import numpy as np
+import pinocchio as pin
 import pybullet as p
 from matplotlib.image import imsave
 from scipy.spatial.transform import Rotation
@@ -45,6 +46,8 @@ GRAVITY = 9.81
 BASE_FORCE = 5000.0         # N (N m for the yaw): far above what 30 kg at the velocity limits needs
 ARM_FORCE = 500.0           # N / N m: far above the arm's gravity and inertia loads
 FINGER_FORCE = 20.0         # N per finger, about what a parallel gripper of the HSR's size squeezes with
+# a motor's force (N, or N m over a lever up to 1 m) is at least this many times the weight of the links it carries
+LOAD_FACTOR = 4.0
 HOLD_FORCE = 500.0          # N the grasp constraint may apply: a held object follows the hand, a pulled drawer slides
 POSITION_GAIN = 1.0         # pybullet motor gain: reach the (rate-limited) command within one physics step
 # Gripper command thresholds as fractions of the closed -> open range (HSR: below 0.30 closes, above 0.60 opens);
@@ -176,13 +179,14 @@ class SimHsr:
         p.setTimeStep(self.dt, physicsClientId=client)
         with tempfile.TemporaryDirectory(prefix="sim_hsr_") as directory:
             urdf_file = Path(directory) / f"{config.name}.urdf"
-            urdf_file.write_text(robot.urdf_text)
+            urdf_file.write_text(robot.urdf_text_for_loading_elsewhere())
             # implicit cylinders: Bullet otherwise replaces URDF cylinders by tessellated hulls
             self.body = p.loadURDF(str(urdf_file), useFixedBase=True, flags=p.URDF_USE_IMPLICIT_CYLINDER,
                                    physicsClientId=client)
-        self.joint_index, self.link_index = {}, {}
+        self.joint_index, self.link_index, self._joint_child = {}, {}, {}
         for index in range(p.getNumJoints(self.body, physicsClientId=client)):
             info = p.getJointInfo(self.body, index, physicsClientId=client)
+            self._joint_child[info[1].decode()] = info[12].decode()
             if info[2] != p.JOINT_FIXED:
                 self.joint_index[info[1].decode()] = index
             self.link_index[info[12].decode()] = index
@@ -220,10 +224,11 @@ class SimHsr:
         self._gripper_limits = (float(model.lowerPositionLimit[gripper_joint.idx_q]),
                                 float(model.upperPositionLimit[gripper_joint.idx_q]))
         self._mimics = {rule.joint: rule for rule in robot.structure.mimics if rule.joint in self.joint_index}
-        self.finger_joints = tuple(name for name, rule in self._mimics.items() if rule.source == config.gripper_joint)
+        self.finger_joints = self._finger_pad_joints()
         if len(self.finger_joints) != 2:
             raise ConfigError(f"robot config {config.source}: the simulator needs exactly 2 finger joints mimicking "
-                              f"'{config.gripper_joint}', the URDF has {list(self.finger_joints)}")
+                              f"'{config.gripper_joint}' whose links carry collision geometry and no other such "
+                              f"finger below them, the URDF has {list(self.finger_joints)}")
         controlled = set(robot.joint_names) | {config.gripper_joint} | set(self._mimics)
         # other joints (the head) hold their configured value
         self._fixed_joints = {name: config.fixed_joint_values.get(name, 0.0)
@@ -232,11 +237,36 @@ class SimHsr:
         base, fingers = set(config.base_joints), set(self.finger_joints)
         self._motor_names = list(self.joint_index)
         self._motor_ids = [self.joint_index[n] for n in self._motor_names]
-        self._motor_forces = [BASE_FORCE if n in base else FINGER_FORCE if n in fingers else ARM_FORCE
+        # a heavy robot's joints carry more: the PR2's torso lifts 123 kg, which 500 N let sink to its stop
+        subtree = model.createData()
+        pin.computeSubtreeMasses(model, subtree)
+        carried = {n: LOAD_FACTOR * GRAVITY * subtree.mass[model.getJointId(n)] if model.existJointName(n) else 0.0
+                   for n in self._motor_names}
+        self._motor_forces = [FINGER_FORCE if n in fingers else max(BASE_FORCE if n in base else ARM_FORCE, carried[n])
                               for n in self._motor_names]
         self.palm_link = self.link_index[config.end_effector_frame]
         # pybullet: a joint's index is its child link's index
         self.finger_links = tuple(self.joint_index[name] for name in self.finger_joints)
+
+    def _finger_pad_joints(self) -> tuple[str, ...]:
+        """The joints mimicking the gripper joint that move the finger pads: their link carries collision geometry
+        and no other such joint hangs below it (HSR: the two prismatic fingers; PR2: the two finger tips, not the
+        proximal fingers or the geometry-less parallel links)."""
+        robot, gripper = self.robot, self.robot.config.gripper_joint
+        driven = [name for name, rule in self._mimics.items() if rule.source == gripper]
+        with_geometry = {robot.model.frames[o.parentFrame].name for o in robot.geometry_model.geometryObjects}
+        parent = robot.structure.link_parent
+
+        def hangs_below(link: str, ancestor: str) -> bool:
+            while link in parent:
+                link = parent[link]
+                if link == ancestor:
+                    return True
+            return False
+
+        return tuple(name for name in driven if self._joint_child[name] in with_geometry and
+                     not any(hangs_below(self._joint_child[other], self._joint_child[name])
+                             for other in driven if other != name))
 
     def _index_graspables(self) -> None:
         self._graspables = [_Graspable(body.name, self.scene.body_ids[body.name], -1) for body in self.world.objects()]
@@ -340,9 +370,9 @@ class SimHsr:
 
     def _apply_motor_targets(self) -> None:
         values = {name: command.value for name, command in self._commands.items()}
+        values.update(self._fixed_joints)      # first: a mimic may follow a held joint (the PR2's left gripper)
         for name, rule in self._mimics.items():
             values[name] = rule.multiplier * values[rule.source] + rule.offset
-        values.update(self._fixed_joints)
         p.setJointMotorControlArray(self.body, self._motor_ids, p.POSITION_CONTROL,
                                     targetPositions=[values[n] for n in self._motor_names],
                                     targetVelocities=[0.0] * len(self._motor_ids), forces=self._motor_forces,

@@ -151,6 +151,33 @@ def add_planar_base(urdf_text: str, base_link: str, joint_names: Sequence[str], 
     return ET.tostring(root, encoding="unicode")
 
 
+def resolve_mesh_paths(urdf_text: str, urdf_dir: Path, package_dirs: Sequence[Path], source: str = "URDF") -> str:
+    """The URDF with every mesh filename made an absolute path, found as pinocchio finds it: `package://<pkg>/<rest>`
+    as `<dir>/<pkg>/<rest>` in the first of package_dirs that has it, `file://<path>` as that path, and a relative
+    path from the URDF's folder. For a reader that knows no package search path (pybullet loads a copy of the text
+    from elsewhere). ConfigError naming the mesh and the folders searched when one is missing."""
+    root = ET.fromstring(urdf_text)
+    meshes = root.findall(".//mesh[@filename]")
+    if not meshes:
+        return urdf_text
+    for mesh in meshes:
+        filename = mesh.get("filename")
+        if filename.startswith("package://"):
+            relative = filename[len("package://"):]
+            candidates = [Path(directory) / relative for directory in package_dirs]
+        elif filename.startswith("file://"):
+            candidates = [Path(filename[len("file://"):])]
+        else:
+            candidates = [Path(filename) if Path(filename).is_absolute() else urdf_dir / filename]
+        found = next((c for c in candidates if c.is_file()), None)
+        if found is None:
+            searched = [str(d) for d in package_dirs] if filename.startswith("package://") else [str(urdf_dir)]
+            raise ConfigError(bounded(f"{source}: mesh '{shown_path(filename)}' not found (searched {searched}; "
+                                      f"a package:// mesh is looked up in the robot config's package_dirs)"))
+        mesh.set("filename", str(found.resolve()))
+    return ET.tostring(root, encoding="unicode")
+
+
 def read_srdf_disabled_pairs(srdf_path: Path, links: set[str], config_source: str) -> tuple[tuple[str, str], ...]:
     """The link pairs of an SRDF's `<disable_collisions link1=.. link2=..>` entries (MoveIt's format; the same
     entries pinocchio's removeCollisionPairs reads). ConfigError naming the file and the problem for a file that
@@ -320,6 +347,12 @@ class RobotModel:
             q_full[joint.idx_q], q_full[joint.idx_q + 1] = math.cos(value), math.sin(value)
         else:
             q_full[joint.idx_q] = value
+
+    def urdf_text_for_loading_elsewhere(self) -> str:
+        """urdf_text with absolute mesh paths (resolve_mesh_paths): what a simulator loads from a copy of the file."""
+        config = self.config
+        return resolve_mesh_paths(self.urdf_text, config.urdf_path.parent, config.package_dirs,
+                                  f"robot config {config.source}: URDF {shown_path(config.urdf_path)}")
 
     def frame_id(self, name: str) -> int:
         if not self.model.existFrame(name):
