@@ -27,6 +27,24 @@ PR2_CONFIG = ROBOT_CONFIGS / "pr2.yaml"
 SOURCE_PATH = os.pathsep.join(str(REPO / p) for p in ("rlgp_reachability_srv", "rlgp_planner", "rlgp_bringup_scripts"))
 
 
+def write_robot_config(source: Path, directory: Path, **changes) -> Path:
+    """The robot config at source with some fields replaced (a value of None deletes the field), written into
+    directory; a relative URDF path made absolute so the copy loads from there."""
+    import yaml
+
+    data = yaml.safe_load(source.read_text())
+    if not data["urdf"].startswith("{") and not Path(data["urdf"]).is_absolute():
+        data["urdf"] = str((source.parent / data["urdf"]).resolve())
+    for key, value in changes.items():
+        if value is None:
+            data.pop(key)
+        else:
+            data[key] = value
+    path = directory / source.name
+    path.write_text(yaml.safe_dump(data))
+    return path
+
+
 def node_env() -> dict:
     """The environment for a node (or ROS client) process started by a test: the packages from the source tree,
     discovery kept on this machine, output unbuffered so a log shows what happened up to a hang."""

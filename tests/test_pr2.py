@@ -8,11 +8,10 @@ from pathlib import Path
 import numpy as np
 import pinocchio as pin
 import pytest
-import yaml
 
 from rlgp_reachability_srv.errors import ConfigError
 from rlgp_reachability_srv.robot_model import RobotModel, load_robot
-from robot_helpers import PR2_CONFIG, geometry_links, random_configuration
+from robot_helpers import PR2_CONFIG, geometry_links, random_configuration, write_robot_config
 
 
 @pytest.fixture(scope="module")
@@ -28,15 +27,7 @@ def srdf_entries(path: Path) -> set[frozenset[str]]:
 
 def write_pr2_config(directory: Path, **changes) -> Path:
     """pr2.yaml with some fields replaced (None deletes one)."""
-    data = yaml.safe_load(PR2_CONFIG.read_text())
-    for key, value in changes.items():
-        if value is None:
-            data.pop(key)
-        else:
-            data[key] = value
-    path = directory / "pr2.yaml"
-    path.write_text(yaml.safe_dump(data))
-    return path
+    return write_robot_config(PR2_CONFIG, directory, **changes)
 
 
 # ----- self-collision from the SRDF --------------------------------------------------------------------------------

@@ -8,14 +8,13 @@ from pathlib import Path
 import numpy as np
 import pinocchio as pin
 import pytest
-import yaml
 from scipy.spatial.transform import Rotation
 
 from rlgp_reachability_srv.errors import ConfigError
 from rlgp_reachability_srv.robot_model import RobotModel, load_robot
 from robot_helpers import (CONTACT_TOLERANCE, HSR_HARDWARE_VELOCITY, HSR_PLANNER_ACCELERATION, HSR_PLANNER_VELOCITY,
                            HSR_POSITION_LIMITS, HSRB_CONFIG, PR2_CONFIG, box, cylinder, geometry_links,
-                           load_in_pybullet, pose, random_configuration, rotation_angle)
+                           load_in_pybullet, pose, random_configuration, rotation_angle, write_robot_config)
 
 FK_TOLERANCE = 1e-6          # metres and radians
 HSR_FK_LINKS = ("hand_palm_link", "arm_roll_link", "head_tilt_link", "hand_l_finger_link", "hand_r_finger_link",
@@ -344,16 +343,7 @@ def test_pr2_fk_matches_pybullet_at_50_random_configurations(pr2, pr2_bullet):
 # ----- malformed robot configs -------------------------------------------------------------------------------------
 def write_hsr_config(directory: Path, **changes) -> Path:
     """hsrb.yaml with some fields replaced (a value of None deletes the field); the URDF path made absolute."""
-    data = yaml.safe_load(HSRB_CONFIG.read_text())
-    data["urdf"] = str((HSRB_CONFIG.parent / data["urdf"]).resolve())
-    for key, value in changes.items():
-        if value is None:
-            data.pop(key)
-        else:
-            data[key] = value
-    path = directory / "robot.yaml"
-    path.write_text(yaml.safe_dump(data))
-    return path
+    return write_robot_config(HSRB_CONFIG, directory, **changes)
 
 
 def test_missing_field_raises_config_error_naming_file_and_field(tmp_path):
