@@ -125,8 +125,8 @@ class WholeBodyIk:
             weights = self._inverse_weights.copy()
             for _ in range(3):
                 step = self._step(q, jacobian, residual, weights, preferred)
-                blocked = (((q <= self._finite_lower + 1e-9) & (step < 0)) |
-                           ((q >= self._finite_upper - 1e-9) & (step > 0)))
+                blocked = (((q <= robot.lower + 1e-9) & (step < 0)) |     # continuous joints: never
+                           ((q >= robot.upper - 1e-9) & (step > 0)))
                 if not blocked.any():
                     break
                 weights[blocked] = 0.0
