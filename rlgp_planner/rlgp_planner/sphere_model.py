@@ -12,12 +12,23 @@ Signed distances are exact (no smoothing): outside, the Euclidean distance to th
 to the nearest face. Outside they are C1 (distance to a convex set), which is where a collision constraint is active;
 inside, the gradient jumps across the medial surfaces. Norms are guarded so that no gradient is NaN at the surface
 or on a cylinder's axis.
+
+A mesh (coal BVHModel, e.g. the PR2's links) is covered by a fit, not a grid (cover_mesh): its surface is sampled
+so finely that every surface point is within `gap` of a sample (and, for a closed mesh, its inside on a grid), the
+samples are clustered (k-means, farthest-point seeds), each cluster's sphere is its smallest enclosing ball grown
+by `gap`, and the fewest spheres within `max_overshoot` are kept (overshoot measured at points on each sphere's
+surface: how far outside the mesh they are). Every vertex and every surface point lies inside some sphere. Fits are
+slow (tenths of a second per link), so SphereModel.from_robot keeps them in a cache file per robot (sphere_cache).
 """
 from __future__ import annotations
 
+import hashlib
 import math
+import os
+import tempfile
 from collections.abc import Iterable
 from dataclasses import dataclass
+from pathlib import Path
 
 import casadi as ca
 import coal
@@ -151,7 +162,276 @@ def cover_cylinder(radius: float, half_length: float, max_spheres: int, max_over
     return Covering(np.array(centres), np.array(radii), overshoot)
 
 
-def cover_geometry(geometry: object, max_spheres: int, max_overshoot: float, name: str) -> Covering:
+# ----- coverings of meshes ----------------------------------------------------------------------------------
+MESH_FIT_VERSION = 1          # part of the cache key: bump when the fit changes
+_SPHERE_DIRECTIONS = 48       # points per sphere surface where the overshoot is measured
+_SURFACE_POINTS = 2000     # about this many surface samples per mesh (more when the overshoot bound needs it)
+_SURFACE_CANDIDATE_STRIDE = 3   # every third surface sample is a candidate centre too
+_INTERIOR_POINTS = 800     # grid points in a closed mesh's bounding box (candidate centres)
+
+
+def mesh_arrays(geometry: object) -> tuple[np.ndarray, np.ndarray]:
+    """(vertices n x 3, triangles m x 3 vertex indices) of a coal BVH mesh, in its own frame (scale applied)."""
+    vertices = np.array(geometry.vertices(), float).reshape(-1, 3)
+    triangles = np.array([[t[0], t[1], t[2]] for t in (geometry.tri_indices(k) for k in range(geometry.num_tris))],
+                         int).reshape(-1, 3)
+    return vertices, triangles
+
+
+def _is_closed(triangles: np.ndarray) -> bool:
+    """Every edge shared by exactly two triangles."""
+    edges = np.sort(np.concatenate([triangles[:, [0, 1]], triangles[:, [1, 2]], triangles[:, [2, 0]]]), axis=1)
+    _, counts = np.unique(edges, axis=0, return_counts=True)
+    return len(counts) > 0 and bool(np.all(counts == 2))
+
+
+def _surface_samples(vertices: np.ndarray, triangles: np.ndarray, spacing: float) -> tuple[np.ndarray, float]:
+    """(points, gap): barycentric grids on the triangles, every surface point within `gap` of one of them.
+
+    A triangle cut into n^2 similar ones of longest edge e/n: each point of one is within (e/n)/sqrt(3) of its
+    corners (its circumradius if acute, half its longest edge if not)."""
+    points, gap = [vertices], 0.0
+    for a, b, c in vertices[triangles]:
+        longest = max(np.linalg.norm(b - a), np.linalg.norm(c - b), np.linalg.norm(a - c))
+        n = max(1, math.ceil(longest / spacing))
+        gap = max(gap, longest / n / math.sqrt(3.0))
+        i, j = np.meshgrid(np.arange(n + 1), np.arange(n + 1), indexing="ij")
+        keep = i + j <= n
+        u, v = i[keep] / n, j[keep] / n
+        points.append(a + np.outer(u, b - a) + np.outer(v, c - a))
+    return np.unique(np.round(np.concatenate(points), 12), axis=0), gap
+
+
+def _inside(points: np.ndarray, vertices: np.ndarray, triangles: np.ndarray) -> np.ndarray:
+    """Ray parity (Moeller-Trumbore) along a fixed oblique direction: True inside a closed mesh."""
+    direction = np.array([0.5773, 0.5774, 0.5775])
+    a, b, c = (vertices[triangles[:, k]] for k in range(3))
+    e1, e2 = b - a, c - a
+    h = np.cross(direction, e2)
+    det = np.einsum("ij,ij->i", e1, h)
+    ok = np.abs(det) > 1e-15
+    inv = np.where(ok, 1.0 / np.where(ok, det, 1.0), 0.0)
+    s = points[:, None, :] - a[None]
+    u = np.einsum("pij,ij->pi", s, h) * inv
+    q = np.cross(s, e1[None])
+    v = np.einsum("k,pik->pi", direction, q) * inv
+    t = np.einsum("ij,pij->pi", e2, q) * inv
+    hits = ok & (u >= 0) & (v >= 0) & (u + v <= 1) & (t > 0)
+    return (hits.sum(axis=1) % 2) == 1
+
+
+def distance_to_triangles(points: np.ndarray, vertices: np.ndarray, triangles: np.ndarray) -> np.ndarray:
+    """Unsigned distance of each point to the nearest triangle (closest point on a triangle, Ericson 5.1.5)."""
+    a, b, c = (vertices[triangles[:, k]][None] for k in range(3))
+    p = points[:, None, :]
+    ab, ac, ap = b - a, c - a, p - a
+    d1, d2 = np.einsum("pik,pik->pi", np.broadcast_to(ab, ap.shape), ap), \
+        np.einsum("pik,pik->pi", np.broadcast_to(ac, ap.shape), ap)
+    bp, cp = p - b, p - c
+    d3, d4 = np.einsum("pik,pik->pi", np.broadcast_to(ab, bp.shape), bp), \
+        np.einsum("pik,pik->pi", np.broadcast_to(ac, bp.shape), bp)
+    d5, d6 = np.einsum("pik,pik->pi", np.broadcast_to(ab, cp.shape), cp), \
+        np.einsum("pik,pik->pi", np.broadcast_to(ac, cp.shape), cp)
+    va, vb, vc = d3 * d6 - d5 * d4, d5 * d2 - d1 * d6, d1 * d4 - d3 * d2
+    total = va + vb + vc
+    safe = np.where(np.abs(total) > 1e-300, total, 1.0)
+    v, w = vb / safe, vc / safe
+    closest = a + ab * v[..., None] + ac * w[..., None]                    # interior of the face
+    def ratio(num, den):
+        return np.clip(num / np.where(np.abs(den) > 1e-300, den, 1.0), 0.0, 1.0)[..., None]
+    regions = [  # (condition, closest point), later ones take precedence only where earlier ones did not hold
+        ((d1 <= 0) & (d2 <= 0), np.broadcast_to(a, p.shape[:1] + a.shape[1:])),
+        ((d3 >= 0) & (d4 <= d3), np.broadcast_to(b, p.shape[:1] + b.shape[1:])),
+        ((d6 >= 0) & (d5 <= d6), np.broadcast_to(c, p.shape[:1] + c.shape[1:])),
+        ((vc <= 0) & (d1 >= 0) & (d3 <= 0), a + ab * ratio(d1, d1 - d3)),
+        ((vb <= 0) & (d2 >= 0) & (d6 <= 0), a + ac * ratio(d2, d2 - d6)),
+        ((va <= 0) & (d4 - d3 >= 0) & (d5 - d6 >= 0), b + (c - b) * ratio(d4 - d3, (d4 - d3) + (d5 - d6))),
+    ]
+    decided = np.zeros(d1.shape, bool)
+    result = closest.copy()
+    for condition, point in regions:
+        take = condition & ~decided
+        result[take] = point[take]
+        decided |= take
+    return np.min(np.linalg.norm(p - result, axis=2), axis=1)
+
+
+def _fibonacci_directions(n: int) -> np.ndarray:
+    k = np.arange(n) + 0.5
+    z = 1 - 2 * k / n
+    angle = math.pi * (1 + math.sqrt(5.0)) * k
+    rho = np.sqrt(1 - z * z)
+    return np.column_stack([rho * np.cos(angle), rho * np.sin(angle), z])
+
+
+def mesh_overshoot(centres: np.ndarray, radii: np.ndarray, vertices: np.ndarray, triangles: np.ndarray,
+                   closed: bool, directions: int = _SPHERE_DIRECTIONS) -> float:
+    """Farthest that points on the spheres' surfaces lie outside the mesh (a closed mesh's inside counts 0)."""
+    probes = (centres[:, None, :] + radii[:, None, None] * _fibonacci_directions(directions)[None]).reshape(-1, 3)
+    distance = distance_to_triangles(probes, vertices, triangles)
+    if closed:
+        distance[_inside(probes, vertices, triangles)] = 0.0
+    return float(distance.max())
+
+
+def _greedy_cover(samples: np.ndarray, gap: float, candidates: np.ndarray, depth: np.ndarray, reach: float
+                  ) -> tuple[np.ndarray, np.ndarray] | None:
+    """Greedy set cover of the samples by balls B(c_j, depth_j + reach) (each within `reach` of the solid, which
+    holds B(c_j, depth_j)), a sample counting as covered with `gap` to spare; then each ball shrunk to the samples
+    it was picked for. (centres, radii), or None if some sample is out of every ball."""
+    radius = depth + reach
+    covers = np.zeros((len(candidates), len(samples)), bool)
+    for chunk in range(0, len(candidates), 256):
+        d = np.linalg.norm(candidates[chunk:chunk + 256, None, :] - samples[None], axis=2)
+        covers[chunk:chunk + 256] = d + gap <= radius[chunk:chunk + 256, None]
+    if not covers.any(axis=0).all():
+        return None
+    counts = covers.sum(axis=1)
+    uncovered = np.ones(len(samples), bool)
+    centres, radii = [], []
+    while uncovered.any():
+        j = int(np.argmax(counts))
+        newly = covers[j] & uncovered
+        uncovered &= ~newly
+        counts -= covers[:, newly].sum(axis=1)
+        centres.append(candidates[j])
+        radii.append(float(np.max(np.linalg.norm(samples[newly] - candidates[j], axis=1))) + gap)
+    return np.array(centres), np.array(radii)
+
+
+def cover_mesh(vertices: np.ndarray, triangles: np.ndarray, max_spheres: int, max_overshoot: float) -> Covering:
+    """Spheres holding every vertex and every surface point of a triangle mesh: the fewest a greedy cover finds
+    within max_overshoot, or, when that takes more than max_spheres, the least overshoot (bisected) within them.
+
+    Candidate centres are the surface samples (depth 0) and, for a closed mesh, grid points inside it (depth: the
+    distance to its surface). A sphere of radius depth + reach about such a centre reaches at most `reach` beyond the
+    mesh (every point of it is within reach of the inscribed ball), so the overshoot is a bound, not an estimate."""
+    _validate_budget(max_spheres, max_overshoot)
+    vertices = np.asarray(vertices, float)
+    triangles = np.asarray(triangles, int)
+    if vertices.ndim != 2 or vertices.shape[1] != 3 or len(vertices) == 0 or not np.all(np.isfinite(vertices)) \
+            or triangles.ndim != 2 or triangles.shape[1] != 3 or len(triangles) == 0 \
+            or triangles.min() < 0 or triangles.max() >= len(vertices):
+        raise ConfigError(f"sphere model: a mesh needs finite n x 3 vertices and m x 3 triangle indices into them, "
+                          f"got shapes {vertices.shape} and {triangles.shape}")
+    low, high = vertices.min(axis=0), vertices.max(axis=0)
+    extent = float(np.linalg.norm(high - low))
+    # about _SURFACE_POINTS samples; the gap (at most 0.58 spacing) stays below the overshoot bound
+    spacing = min(max_overshoot, max(math.sqrt(_mesh_area(vertices, triangles) / _SURFACE_POINTS), 0.003))
+    samples, gap = _surface_samples(vertices, triangles, spacing)
+    candidates = samples[::_SURFACE_CANDIDATE_STRIDE]
+    depth = np.zeros(len(candidates))
+    if _is_closed(triangles):
+        step = max(float(np.prod(high - low) / _INTERIOR_POINTS) ** (1 / 3), 1e-4)
+        axes = [np.arange(low[i] + step / 2, high[i], step) for i in range(3)]
+        grid = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, 3)
+        grid = grid[_inside(grid, vertices, triangles)] if len(grid) else grid
+        if len(grid):
+            candidates = np.concatenate([grid, candidates])
+            depth = np.concatenate([distance_to_triangles(grid, vertices, triangles), depth])
+
+    def covering(reach: float) -> Covering | None:
+        found = _greedy_cover(samples, gap, candidates, depth, reach)
+        if found is None:
+            return None
+        centres, radii = found
+        depths = depth[[int(np.flatnonzero((candidates == c).all(axis=1))[0]) for c in centres]]
+        return Covering(centres, radii, float(np.max(np.maximum(radii - depths, 0.0))))
+
+    reach = max_overshoot
+    best = covering(reach)
+    if best is not None and len(best.radii) <= max_spheres:
+        return best
+    low_reach, high_reach = reach, max(reach, extent)
+    best = covering(high_reach)
+    for _ in range(6):       # reach within 1.6 % of the interval
+        middle = (low_reach + high_reach) / 2
+        found = covering(middle)
+        if found is not None and len(found.radii) <= max_spheres:
+            best, high_reach = found, middle
+        else:
+            low_reach = middle
+    return best
+
+
+def _mesh_area(vertices: np.ndarray, triangles: np.ndarray) -> float:
+    a, b, c = (vertices[triangles[:, k]] for k in range(3))
+    return float(0.5 * np.sum(np.linalg.norm(np.cross(b - a, c - a), axis=1)))
+
+
+# ----- the cache of mesh fits ----------------------------------------------------------------------------------
+def sphere_cache_dir() -> Path:
+    """$RLGP_SPHERE_CACHE, else $XDG_CACHE_HOME/rlgp/spheres (~/.cache/rlgp/spheres)."""
+    if os.environ.get("RLGP_SPHERE_CACHE"):
+        return Path(os.environ["RLGP_SPHERE_CACHE"])
+    return Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache") / "rlgp" / "spheres"
+
+
+def _mesh_key(vertices: np.ndarray, triangles: np.ndarray, max_spheres: int, max_overshoot: float) -> str:
+    """Digest of the mesh as loaded (file contents and scale) and the fit's parameters and version."""
+    digest = hashlib.sha256(f"mesh-fit v{MESH_FIT_VERSION} {int(max_spheres)} {float(max_overshoot)!r}".encode())
+    digest.update(np.ascontiguousarray(vertices, "<f8").tobytes())
+    digest.update(np.ascontiguousarray(triangles, "<i8").tobytes())
+    return digest.hexdigest()
+
+
+def _load_cached(path: Path, key: str) -> Covering | None:
+    """The stored covering, or None if the file is missing, unreadable, for another key or not a valid covering."""
+    try:
+        with np.load(path, allow_pickle=False) as data:
+            stored_key = str(data["key"])
+            centres, radii, overshoot = np.array(data["centres"], float), np.array(data["radii"], float), \
+                float(data["overshoot"])
+    except Exception:        # a truncated or foreign file: rebuilt, never trusted
+        return None
+    if stored_key != key or centres.ndim != 2 or centres.shape[1:] != (3,) or radii.shape != (len(centres),) \
+            or len(centres) == 0 or not (np.all(np.isfinite(centres)) and np.all(np.isfinite(radii))
+                                         and np.all(radii > 0) and math.isfinite(overshoot)):
+        return None
+    return Covering(centres, radii, overshoot)
+
+
+def _store(path: Path, key: str, covering: Covering) -> None:
+    """Atomically (a temporary in the same folder, then os.replace); a cache that cannot be written is skipped."""
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        descriptor, temporary = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    except OSError:
+        return
+    try:
+        with os.fdopen(descriptor, "wb") as stream:
+            np.savez(stream, key=np.array(key), centres=covering.centres, radii=covering.radii,
+                     overshoot=np.array(covering.overshoot))
+        os.replace(temporary, path)
+    except OSError:
+        if os.path.exists(temporary):
+            os.unlink(temporary)
+
+
+def cover_mesh_cached(vertices: np.ndarray, triangles: np.ndarray, max_spheres: int, max_overshoot: float,
+                      cache_dir: Path | None) -> Covering:
+    """cover_mesh, kept in cache_dir/mesh-<key>.npz (None: no cache)."""
+    if cache_dir is None:
+        return cover_mesh(vertices, triangles, max_spheres, max_overshoot)
+    key = _mesh_key(vertices, triangles, max_spheres, max_overshoot)
+    path = Path(cache_dir) / f"mesh-{key[:32]}.npz"
+    covering = _load_cached(path, key)
+    if covering is None:
+        covering = cover_mesh(vertices, triangles, max_spheres, max_overshoot)
+        _store(path, key, covering)
+    return covering
+
+
+_DEFAULT_CACHE = object()
+
+
+def cover_geometry(geometry: object, max_spheres: int, max_overshoot: float, name: str,
+                   cache_dir: Path | None | object = _DEFAULT_CACHE) -> Covering:
+    """The covering of one coal geometry; a mesh's fit comes from (and goes to) cache_dir (default
+    sphere_cache_dir(); None: fitted every time)."""
+    if isinstance(geometry, coal.BVHModelBase):
+        directory = sphere_cache_dir() if cache_dir is _DEFAULT_CACHE else cache_dir
+        return cover_mesh_cached(*mesh_arrays(geometry), max_spheres, max_overshoot, directory)
     if isinstance(geometry, coal.Box):
         return cover_box(np.asarray(geometry.halfSide), max_spheres, max_overshoot)
     if isinstance(geometry, coal.Cylinder):
@@ -159,7 +439,7 @@ def cover_geometry(geometry: object, max_spheres: int, max_overshoot: float, nam
     if isinstance(geometry, coal.Sphere):
         return Covering(np.zeros((1, 3)), np.array([float(geometry.radius)]), 0.0)
     raise ConfigError(f"sphere model: collision geometry '{name}' is a {type(geometry).__name__}; only coal Box, "
-                      f"Cylinder and Sphere can be covered (leave its link out with links=...)")
+                      f"Cylinder, Sphere and BVH meshes can be covered (leave its link out with links=...)")
 
 
 # ----- the robot's sphere model --------------------------------------------------------------------------------
@@ -170,8 +450,10 @@ class SphereModel:
 
     @classmethod
     def from_robot(cls, robot: RobotModel, max_spheres_per_geometry: int = 64, max_overshoot: float = 0.035,
-                   links: Iterable[str] | None = None) -> "SphereModel":
-        """Covers the collision geometries of `links` (default: all links with geometry)."""
+                   links: Iterable[str] | None = None, cache_dir: Path | None | object = _DEFAULT_CACHE
+                   ) -> "SphereModel":
+        """Covers the collision geometries of `links` (default: all links with geometry); mesh fits are cached in
+        cache_dir (see cover_geometry)."""
         model = robot.model
         objects = list(robot.geometry_model.geometryObjects)
         links_with_geometry = sorted({model.frames[o.parentFrame].name for o in objects})
@@ -185,7 +467,7 @@ class SphereModel:
             frame = model.frames[obj.parentFrame]
             if frame.name not in wanted:
                 continue
-            covering = cover_geometry(obj.geometry, max_spheres_per_geometry, max_overshoot, obj.name)
+            covering = cover_geometry(obj.geometry, max_spheres_per_geometry, max_overshoot, obj.name, cache_dir)
             # geometry and frame placements are both given in the parent joint's frame
             X_LG = frame.placement.inverse() * obj.placement
             centres_L = covering.centres @ X_LG.rotation.T + X_LG.translation
