@@ -12,7 +12,7 @@ import pinocchio as pin
 import pytest
 
 from rlgp_planner.casadi_kinematics import IkConstraint, IpoptPositionIk, SymbolicKinematics, solve_position_ik_ipopt
-from rlgp_planner.sphere_model import (SphereModel, cover_box, cover_cylinder, sd_point_box, sd_point_cylinder)
+from rlgp_planner.sphere_model import (SphereModel, cover_box, cover_cylinder, cover_geometry, sd_point_box, sd_point_cylinder)
 from rlgp_reachability_srv.errors import ConfigError, QueryError
 from rlgp_reachability_srv.robot_model import RobotConfig, RobotModel, load_robot
 
@@ -325,8 +325,8 @@ def test_sphere_model_link_filter_and_bad_input(hsr, pr2):
         SphereModel.from_robot(hsr, max_spheres_per_geometry=0)
     with pytest.raises(ConfigError, match="half extents"):
         cover_box(np.array([0.1, -0.1, 0.1]), 8, 0.03)
-    with pytest.raises(ConfigError, match="only coal Box, Cylinder and Sphere"):
-        SphereModel.from_robot(pr2)      # the PR2's collision geometry is meshes
+    with pytest.raises(ConfigError, match="only coal Box, Cylinder, Sphere and BVH meshes"):
+        cover_geometry(coal.Capsule(0.05, 0.2), 8, 0.03, "capsule")    # meshes are covered (test_sphere_mesh.py)
 
 
 def test_sphere_centres_follow_the_links_through_the_symbolic_kinematics(hsr, hsr_kin):

@@ -149,18 +149,19 @@ def pr2_graph(pr2):
 
 
 def test_pr2_graph_builds_and_reaches_grasp_points_on_the_table_in_front_of_it(pr2, pr2_graph):
-    from rlgp_planner.lgp import GRASP_STANDOFF
     from rlgp_reachability_srv.errors import QueryError
     world, graph = pr2_graph
+    standoff = pr2.config.grasp_depth      # the palm above a top-grasped object's centre
+    assert standoff == 0.18
     assert graph.stats().nodes == 200
     assert graph.stats().build.attempts < 400        # most samples validate (it took 20000 without the SRDF)
     hand = pr2.ee_position(pr2.home)
     table = world.bodies["table1"]
     top = world.surface_height("table1")
     centre, half = table.X_WB[:3, 3], np.array(table.primitives[0].size[:2]) / 2 - 0.05
-    points = [np.array([centre[0] + dx, centre[1] + dy, top + 0.05 + GRASP_STANDOFF])
+    points = [np.array([centre[0] + dx, centre[1] + dy, top + 0.05 + standoff])
               for dx in np.linspace(-half[0], half[0], 4) for dy in np.linspace(-half[1], half[1], 5)]
-    points += [body.X_WB[:3, 3] + [0, 0, 0.05 + GRASP_STANDOFF] for body in world.objects()]   # the three boxes
+    points += [body.X_WB[:3, 3] + [0, 0, 0.05 + standoff] for body in world.objects()]   # the three boxes
     reached = 0
     for point in points:
         try:

@@ -174,7 +174,7 @@ class IpoptPositionIk:
         robot = kin.robot
         self.kin = kin
         self.position_tolerance = position_tolerance
-        self.frame = frame or robot.config.end_effector_frame
+        self.frame = frame or robot.model.frames[robot.ee_frame_id].name
         self._fk = kin.position_function(self.frame)
         q = ca.SX.sym("q", robot.nq)
         x0 = ca.SX.sym("x0", 3)

@@ -27,7 +27,7 @@ from rlgp_reachability_srv.world import World, WorldGeometry
 
 from .casadi_kinematics import SymbolicKinematics
 from .clearance import Margins, bounding_radius, lever_arms, sweep_checks
-from .sphere_model import SphereModel, cover_geometry, sd_point_box, sd_point_cylinder
+from .sphere_model import SphereModel, cover_geometry, mesh_arrays, sd_point_box, sd_point_cylinder
 
 
 E_Z = np.array([0.0, 0.0, 1.0])
@@ -38,8 +38,11 @@ HELD_OBJECT_OVERSHOOT = 0.02     # m
 # ----------------------------------------------------------------------------------------------- obstacles
 
 def half_extent(geometry, R_WG: np.ndarray, direction: np.ndarray) -> float:
-    """Half extent of a box or cylinder along a world direction."""
+    """Half extent of a box or cylinder along a world direction (a mesh: the farthest vertex from its origin along
+    it, either way)."""
     local = R_WG.T @ direction
+    if isinstance(geometry, coal.BVHModelBase):
+        return float(np.max(np.abs(mesh_arrays(geometry)[0] @ local)))
     if isinstance(geometry, coal.Box):
         return float(np.abs(local) @ np.asarray(geometry.halfSide))
     axial = abs(local[2])
@@ -47,14 +50,19 @@ def half_extent(geometry, R_WG: np.ndarray, direction: np.ndarray) -> float:
 
 
 def footprint(geometry, X_WG: np.ndarray) -> tuple[np.ndarray, np.ndarray, float | None]:
-    """The outline of a box or cylinder seen from above: (X_WF, half_xy, radius); a disc when radius is not None,
-    else the rectangle of half extents half_xy in frame F (z up). Exact for an upright box or cylinder, the
-    bounding rectangle of the projection otherwise."""
+    """The outline of a box, cylinder or mesh seen from above: (X_WF, half_xy, radius); a disc when radius is not
+    None, else the rectangle of half extents half_xy in frame F (z up). Exact for an upright box or cylinder, the
+    bounding rectangle of the projection otherwise (a mesh: of its vertices, F at the middle of their box)."""
     R_WG, centre = X_WG[:3, :3], X_WG[:3, 3]
     X_WF = np.eye(4)
     X_WF[:3, 3] = centre
     if isinstance(geometry, coal.Cylinder) and abs(R_WG[2, 2]) > 1 - 1e-9:
         return X_WF, np.zeros(2), float(geometry.radius)
+    if isinstance(geometry, coal.BVHModelBase):       # the vertices' bounding rectangle, centred on it
+        vertices_W = mesh_arrays(geometry)[0] @ R_WG.T + centre
+        low, high = vertices_W.min(axis=0), vertices_W.max(axis=0)
+        X_WF[:3, 3] = (low + high) / 2
+        return X_WF, (high - low)[:2] / 2, None
     if isinstance(geometry, coal.Box):
         upright = [k for k in range(3) if abs(R_WG[2, k]) > 1 - 1e-9]
         if upright:
@@ -262,7 +270,8 @@ class CollisionModel:
         self._kinematics: dict[float, tuple[SymbolicKinematics, ca.Function]] = {}
         self._sets: dict[tuple[float, Held | None, bool], SphereSet] = {}
         self._obstacles: dict[tuple, Obstacle] = {}
-        self.ee_pose = self._cached(robot.config.gripper_open)[0].pose_function(robot.config.end_effector_frame)
+        hand_frame = robot.model.frames[robot.ee_frame_id].name
+        self.ee_pose = self._cached(robot.config.gripper_open)[0].pose_function(hand_frame)
 
     def _cached(self, gripper: float) -> tuple[SymbolicKinematics, ca.Function]:
         key = round(float(gripper), 6)

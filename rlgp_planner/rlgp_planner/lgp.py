@@ -33,7 +33,7 @@ from .trajectory import Trajectory
 HEURISTICS = ("reachability", "euclidean", "none")
 KNOB_STANDOFF = 0.1      # m the palm stays in front of the knob along the drawer axis (the knob itself is an obstacle)
 ABOVE_SUPPORT = 0.15     # m above a tray floor / table top / drawer floor where a placing hand is, for the heuristic
-# m above an object's centre where a grasping hand is (a top grasp's palm, KeyframeParams.grasp_depth): the object's
+# m above an object's centre where a grasping hand is by default (a top grasp's palm; the HSR's grasp.depth): the object's
 # centre itself puts the fingers into the surface under a small object, which the graph's IK rightly calls unreachable
 GRASP_STANDOFF = 0.08
 # cost of a move the reachability graph could not confirm (see ReachabilityHeuristic): above the graph's own costs
@@ -210,16 +210,17 @@ class EndEffectorTargets:
     Everything that depends only on the world is computed once here: the search calls this per successor.
     """
 
-    def __init__(self, world: World):
+    def __init__(self, world: World, grasp_standoff: float = GRASP_STANDOFF):
+        """grasp_standoff: palm above the object's centre in a top grasp (the robot config's grasp.depth)."""
         self.world = world
-        self._initial = {o.name: (o.X_WB[:3, 3] + (0.0, 0.0, GRASP_STANDOFF), support_of(world, o.name))
+        self._initial = {o.name: (o.X_WB[:3, 3] + (0.0, 0.0, grasp_standoff), support_of(world, o.name))
                          for o in world.objects()}
         self._above = {b.name: self._above_support(world, b.name) for b in world.bodies.values()
                        if b.kind in ("table", "tray")}
         # where the hand grasps an object that an earlier action put on a table or tray: at its palm height above
         # the surface, not at the placing hand's point, so taking it out again is priced as the motion it is
         self._placed = {(o.name, support): np.array([above[0], above[1], world.surface_height(support)
-                                                      + half_height(o) + GRASP_STANDOFF])
+                                                      + half_height(o) + grasp_standoff])
                         for o in world.objects() for support, above in self._above.items()}
         self._knob: dict[tuple[str, bool], np.ndarray] = {}
         for drawer in world.drawers.values():
@@ -288,7 +289,7 @@ class LgpPlanner:
         except RlgpError as error:
             return Plan(False, f"task not understood: {error}", world.name)
         q_start = self.start_configuration(world) if q_start is None else np.asarray(q_start, float)
-        ee_targets = EndEffectorTargets(world)
+        ee_targets = EndEffectorTargets(world, self.robot.config.grasp_depth)
         exact = len(problem.goal_pos) + len(problem.goal_neg) <= params.exact_search_goals
         search = SymbolicSearch(problem, self._provider(world), ee_targets, self.robot.ee_position(q_start),
                                 action_cost=params.action_cost, node_budget=params.node_budget, deadline=deadline,

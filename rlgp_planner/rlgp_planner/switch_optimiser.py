@@ -56,9 +56,10 @@ from .pddl_model import Switch
 @dataclass(frozen=True)
 class KeyframeParams:
     grasp_approaches: tuple[str, ...] = ("top", "side")  # tried in turn; the first feasible grasp is kept
-    grasp_depth: float = 0.08          # m, palm -> object centre along the approach (centre between the fingers)
+    grasp_depth: float | None = None   # m, palm -> object centre along the approach (centre between the fingers);
+                                       # None: the robot config's grasp.depth (HSR 0.08)
     palm_clearance: float = 0.01       # m, palm face to the object (tall objects are grasped nearer the top)
-    fingertip_length: float = 0.094    # m, fingertips along palm +z
+    fingertip_length: float | None = None  # m, fingertips along palm +z; None: the config's (HSR 0.094)
     finger_clearance: float = 0.01     # m per side between an object and the open fingers
     approach_tolerance: float = 0.25   # rad, palm z vs the approach direction (and finger axis vs an object face)
     knob_alignment: float = 0.05       # rad, palm z vs the drawer axis (a tilted hand's fingertips reach the front)
@@ -92,6 +93,8 @@ class KeyframeParams:
                      "drop_tilt_tolerance", "reach_radius", "activation_distance", "max_cpu_time",
                      "constraint_tolerance"):
             value = getattr(self, name)
+            if value is None and name in ("grasp_depth", "fingertip_length"):
+                continue
             if not (math.isfinite(value) and value > 0):
                 raise QueryError(f"KeyframeParams.{name} must be a finite number > 0, got {value!r}")
         for name in ("palm_clearance", "finger_clearance", "knob_standoff", "side_grasp_from_top", "place_lift",
@@ -207,6 +210,9 @@ class SwitchOptimiser:
         self.clearance = FurnitureClearance(robot, params.margins, self.model.planar_geometries)
         self.ik_params = ik_params
         self._gap_open = finger_gap(robot, robot.config.gripper_open)
+        self._grasp_depth = robot.config.grasp_depth if params.grasp_depth is None else params.grasp_depth
+        self._fingertip_length = robot.config.fingertip_length if params.fingertip_length is None \
+            else params.fingertip_length
         self._arm = slice(3, robot.nq)
         weights = np.full(robot.nq, params.arm_weight)
         weights[:2], weights[2] = params.base_weight, params.yaw_weight
@@ -355,7 +361,7 @@ class SwitchOptimiser:
             horizontal_axes = [R_WO[:, k] for k in range(3) if k != up_index]
             direction, extent = u, max(half_extent(geometry, R_WO, axis) for axis in horizontal_axes)
             grasp_point = c_WO + E_Z * max(0.0, half_height - params.side_grasp_from_top)
-        depth = max(params.grasp_depth, extent + params.palm_clearance)
+        depth = max(self._grasp_depth, extent + params.palm_clearance)
         cos_tol, sin_tol = math.cos(params.approach_tolerance), math.sin(params.approach_tolerance)
 
         def palm_poses(q_seed):
@@ -474,8 +480,8 @@ class SwitchOptimiser:
         radius, length = knob.size
         knob_W = world.knob_position(drawer.name)
         axis = np.asarray(drawer.axis_W, float)
-        depth = max(params.grasp_depth, length / 2 + params.palm_clearance,
-                    params.fingertip_length + params.knob_standoff - length / 2)
+        depth = max(self._grasp_depth, length / 2 + params.palm_clearance,
+                    self._fingertip_length + params.knob_standoff - length / 2)
         cos_tol = math.cos(params.knob_alignment)
         if 2 * radius + 2 * params.finger_clearance > self._gap_open:
             raise _Infeasible(f"the knob of '{drawer.name}' is wider than the open gripper")

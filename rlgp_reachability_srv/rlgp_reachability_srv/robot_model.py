@@ -14,6 +14,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Callable, Iterable, Protocol, Sequence
 
+import coal
 import numpy as np
 import pinocchio as pin
 
@@ -43,6 +44,12 @@ class RobotConfig:
     base_limits: tuple[float, float]
     source: str = ""
     srdf_path: Path | None = None      # MoveIt SRDF whose <disable_collisions> pairs are never checked
+    # the hand as the planner sees it (config 'grasp:'): the hand frame's rotation (rpy) in end_effector_frame, so that
+    # its z points along the approach and its y across the fingers; palm -> object centre in a top grasp; fingertips
+    # along z. Defaults: the HSR's (its hand_palm_link is such a frame)
+    hand_rpy: tuple[float, float, float] | None = None
+    grasp_depth: float = 0.08
+    fingertip_length: float = 0.094
 
     @classmethod
     def from_yaml(cls, path: str | Path) -> "RobotConfig":
@@ -76,6 +83,18 @@ class RobotConfig:
         srdf = data.get("srdf")
         if srdf is not None and not isinstance(srdf, str):
             raise ConfigError(f"robot config {path}: field 'srdf' must be a path (a string), got {srdf!r}")
+        grasp = data.get("grasp") or {}
+        if not isinstance(grasp, dict) or set(grasp) - {"hand_rpy", "depth", "fingertip_length"}:
+            raise ConfigError(f"robot config {path}: field 'grasp' must be a mapping of hand_rpy, depth and "
+                              f"fingertip_length, got {grasp!r}")
+        try:
+            hand_rpy = None if grasp.get("hand_rpy") is None else tuple(float(v) for v in grasp["hand_rpy"])
+            depth, fingertip = float(grasp.get("depth", 0.08)), float(grasp.get("fingertip_length", 0.094))
+        except (TypeError, ValueError):
+            raise ConfigError(f"robot config {path}: field 'grasp' needs numbers, got {grasp!r}") from None
+        if (hand_rpy is not None and len(hand_rpy) != 3) or not (0 < depth < 1 and 0 < fingertip < 1):
+            raise ConfigError(f"robot config {path}: field 'grasp': hand_rpy needs 3 angles, depth and "
+                              f"fingertip_length metres in (0, 1), got {grasp!r}")
         return cls(
             name=need("name", str),
             urdf_path=_resolve(path, _expand_package_dir(need("urdf", str))),
@@ -98,6 +117,9 @@ class RobotConfig:
             base_limits=(float(base_limits[0]), float(base_limits[1])),
             source=str(path),
             srdf_path=_resolve(path, _expand_package_dir(srdf)) if srdf else None,
+            hand_rpy=hand_rpy,  # type: ignore[arg-type]
+            grasp_depth=depth,
+            fingertip_length=fingertip,
         )
 
 
@@ -240,6 +262,10 @@ class WorldGeometryLike(Protocol):
     X_WG: np.ndarray
 
 
+def _is_mesh(geometry: object) -> bool:
+    return isinstance(geometry, coal.BVHModelBase)
+
+
 class RobotModel:
     """Immutable robot description (pinocchio Model + collision GeometryModel) and planning-state conversions.
 
@@ -302,6 +328,12 @@ class RobotModel:
             raise ConfigError(f"robot config {config.source}: field 'end_effector_frame': '{config.end_effector_frame}' "
                               f"is not a frame of the URDF")
         self.ee_frame_id = self.frame_id(config.end_effector_frame)
+        if config.hand_rpy is not None:   # the planner's hand frame, turned in the end-effector frame
+            link = model.frames[self.ee_frame_id]
+            turned = link.placement * pin.SE3(pin.rpy.rpyToMatrix(*config.hand_rpy), np.zeros(3))
+            self.ee_frame_id = model.addFrame(pin.Frame(f"{config.end_effector_frame}_hand", link.parentJoint,
+                                                        self.ee_frame_id, turned, pin.FrameType.OP_FRAME))
+            self.data = model.createData()
         self.gripper_index_q = None
         if config.gripper_joint:
             if not model.existJointName(config.gripper_joint):
@@ -512,8 +544,11 @@ class CollisionChecker:
             geometry_model.addCollisionPair(pin.CollisionPair(a, b))
         self.geometry_model = geometry_model
         self.geometry_data = pin.GeometryData(geometry_model)
-        for request in self.geometry_data.collisionRequests:
-            request.security_margin = padding
+        self._mesh_pair = [_is_mesh(geometry_model.geometryObjects[p.first].geometry)
+                           or _is_mesh(geometry_model.geometryObjects[p.second].geometry)
+                           for p in geometry_model.collisionPairs]
+        for k, request in enumerate(self.geometry_data.collisionRequests):
+            request.security_margin = self._margin(k, padding)
         self.num_world = len(world_ids)
         self._names = [o.name for o in geometry_model.geometryObjects]
 
@@ -524,12 +559,17 @@ class CollisionChecker:
         for k, pair in enumerate(self.geometry_model.collisionPairs):
             value = padding_of(self._names[pair.first], self._names[pair.second])
             if value is not None:
-                self.geometry_data.collisionRequests[k].security_margin = value
+                self.geometry_data.collisionRequests[k].security_margin = self._margin(k, value)
+
+    def _margin(self, pair: int, value: float) -> float:
+        """coal takes no negative security margin (allowed penetration) with a mesh (BVH) in the pair: there
+        touching counts as collision (0)."""
+        return max(value, 0.0) if self._mesh_pair[pair] else value
 
     @staticmethod
     def _hand_links(robot: RobotModel) -> set[str]:
         """Links that may touch a held object: the end-effector link and everything below it (fingers)."""
-        ee_link = robot.model.frames[robot.ee_frame_id].name
+        ee_link = robot.config.end_effector_frame      # the link (the planner's hand frame may be turned in it)
         parent = robot.structure.link_parent
         hand = {ee_link}
         for link in parent:

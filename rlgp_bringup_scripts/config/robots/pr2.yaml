@@ -11,6 +11,9 @@ planar_base:
 arm_joints: [torso_lift_joint, r_shoulder_pan_joint, r_shoulder_lift_joint, r_upper_arm_roll_joint, r_elbow_flex_joint,
              r_forearm_roll_joint, r_wrist_flex_joint, r_wrist_roll_joint]
 end_effector_frame: r_gripper_palm_link
+# the palm's x axis points along the fingers: the planner's hand frame (z along the approach, y across the fingers)
+# is it turned a quarter about y; the object centre between the fingertip pads 0.18 m out (r_gripper_tool_frame)
+grasp: {hand_rpy: [0.0, 1.5707963267948966, 0.0], depth: 0.18, fingertip_length: 0.2}
 gripper: {joint: r_gripper_l_finger_joint, open: 0.548, closed: 0.0}   # r_gripper_joint is a fixed joint in this URDF
 home: {torso_lift_joint: 0.1, r_shoulder_lift_joint: 0.3, r_elbow_flex_joint: -1.5, r_wrist_flex_joint: -0.5}
 # the left arm, not planned, in pr2_tuck_arms' tucked pose (at zero it sticks forward at shoulder height)
