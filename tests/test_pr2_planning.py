@@ -72,3 +72,18 @@ def test_pr2_pick_and_place_plans_and_verifies_in_process(setup):
     assert plan.success, plan.message
     result = check_plan(service.robot, world, problem_for_world(world, planner.domain), plan)
     assert result.ok, result.problems
+
+
+def test_pr2_pick_and_place_plans_and_verifies_with_looser_approach_lines(setup):
+    """What level 3 lacks on the PR2 with the defaults: with the palm allowed 3 cm off its approach / retreat lines
+    and 0.4 rad off their direction (defaults 5 mm, 0.1 rad) the plan is found and pybullet verifies it."""
+    from rlgp_planner.path_optimisation import PathParams
+    service, planner = setup
+    world = service.world
+    loose = LgpPlanner(service.robot, planner.domain, PlannerParams(
+        time_budget=300.0, path=PathParams(line_tolerance=0.03, orientation_tolerance=0.4)), service)
+    plan = loose.plan(world)
+    print(f"PR2 one box, loose approach lines: {plan.metrics}")
+    assert plan.success, plan.message
+    result = check_plan(service.robot, world, problem_for_world(world, planner.domain), plan)
+    assert result.ok, result.problems
