@@ -28,6 +28,8 @@
   <exec_depend>rlgp_reachability_srv</exec_depend>
   <exec_depend>rlgp_planner</exec_depend>
   <exec_depend>python3-pybullet-pip</exec_depend>
+  <!-- The simulator sizes each motor's force from the pinocchio model's subtree masses. -->
+  <exec_depend>pinocchio</exec_depend>
   <exec_depend>python3-matplotlib</exec_depend>
 
   <test_depend>python3-pytest</test_depend>
