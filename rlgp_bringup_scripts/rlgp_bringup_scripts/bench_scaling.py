@@ -224,6 +224,9 @@ def full_table(rows: list[dict]) -> str:
     return "\n".join(lines)
 
 
+FAILURE_COLUMNS = (("sweep", "sweep"), ("task", "task"), ("N", "n_objects"), ("seed", "seed"), ("variant", "variant"))
+
+
 def symbolic_table(rows: list[dict]) -> str:
     lines = ["| task | provider / mode | N | runs | solved | expansions median (max) | time median (s) | "
              "cost over exact, mean |", "|---|---|---|---|---|---|---|---|"]
@@ -236,16 +239,6 @@ def symbolic_table(rows: list[dict]) -> str:
                      f"{_median([r['nodes_expanded'] for r in group]):.0f} ({max(r['nodes_expanded'] for r in group)}) | "
                      f"{_median([r['symbolic_time'] for r in ok]):.3f} | "
                      f"{_mean(ratios):.4f} |")
-    return "\n".join(lines)
-
-
-def failures(rows: list[dict]) -> str:
-    failed = [r for r in rows if not r["success"]]
-    if not failed:
-        return "No failed runs."
-    lines = ["| sweep | task | N | seed | variant | reason |", "|---|---|---|---|---|---|"]
-    lines += [f"| {r['sweep']} | {r['task']} | {r['n_objects']} | {r['seed']} | {r['variant']} | "
-              f"{r['failure'][:160].replace('|', '/')} |" for r in failed]
     return "\n".join(lines)
 
 
@@ -286,7 +279,8 @@ def render(directory: Path) -> str:
     plt.close(figure)
     text = (f"# Scaling benchmark\n\n{len(rows)} runs. Full: verified plans (plan_check). Symbolic: level 1 alone, "
             f"no geometry.\n\n## Full planner\n\n{full_table(rows)}\n\n## Level 1 alone\n\n{symbolic_table(rows)}\n\n"
-            f"![time and expansions against N](scaling.png)\n\n## Failed runs\n\n{failures(rows)}\n")
+            f"![time and expansions against N](scaling.png)\n\n## Failed runs\n\n"
+            f"{benchmark.failure_table(rows, FAILURE_COLUMNS)}\n")
     (directory / "summary.md").write_text(text)
     return text
 

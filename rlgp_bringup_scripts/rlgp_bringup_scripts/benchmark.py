@@ -233,13 +233,17 @@ def summary_table(rows: list[dict]) -> str:
     return "\n".join(lines)
 
 
-def failure_table(rows: list[dict]) -> str:
+def failure_table(rows: list[dict],
+                  columns: tuple[tuple[str, str], ...] = (("task", "task"), ("seed", "seed"), ("planner", "variant"))
+                  ) -> str:
+    """A markdown row per failed run: the (header, key) columns, then the failure's first 160 characters."""
     failed = [r for r in rows if not r["success"]]
     if not failed:
         return "No failed runs."
-    lines = ["| task | seed | planner | reason |", "|---|---|---|---|"]
+    lines = ["| " + " | ".join(header for header, _ in columns) + " | reason |", "|---" * (len(columns) + 1) + "|"]
     for r in failed:
-        lines.append(f"| {r['task']} | {r['seed']} | {r['variant']} | {r['failure'][:160].replace('|', '/')} |")
+        lines.append("| " + " | ".join(str(r[key]) for _, key in columns)
+                     + f" | {r['failure'][:160].replace('|', '/')} |")
     return "\n".join(lines)
 
 
