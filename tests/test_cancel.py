@@ -1,6 +1,6 @@
 """Cancel inside a level's work: IPOPT stops at its next iteration (its intermediate callback), the symbolic search
 before its next expansion, and the planner ends the plan saying where it was cancelled. The 0.5 s figure over ROS
-is bench_cancel's; the bounds here are generous."""
+is bench_cancel's."""
 from __future__ import annotations
 
 import threading
@@ -20,7 +20,6 @@ from rlgp_reachability_srv.reachability_service import ReachabilityService, Serv
 from robot_helpers import HSRB_CONFIG, REPO
 
 CONFIG = REPO / "rlgp_bringup_scripts/config"
-GENEROUS = 5.0      # s from the cancel to the planner's return, on a loaded machine (measured: well under 1 s)
 
 
 def _rosenbrock_chain(n: int = 60) -> tuple[NlpProgram, ca.SX, np.ndarray]:
@@ -78,13 +77,12 @@ def service(tmp_path_factory) -> ReachabilityService:
 
 
 @pytest.mark.parametrize("level", ["symbolic", "switch", "path"])
-def test_a_cancel_during_a_level_ends_the_plan_there_quickly(service, level):
+def test_a_cancel_during_a_level_ends_the_plan_inside_that_level(service, level):
     """The cancel is set from another thread a moment after the planner reports the level, as the planner node's
     action server does while the planner runs."""
     planner = LgpPlanner(service.robot, load_domain(CONFIG / "tasks/domain.pddl"),
                          PlannerParams(time_budget=300.0), service)
     reached, cancelled = threading.Event(), threading.Event()
-    cancel_time = []
 
     def progress(reported, *rest) -> None:
         if reported == level:
@@ -93,20 +91,17 @@ def test_a_cancel_during_a_level_ends_the_plan_there_quickly(service, level):
     def cancel_soon() -> None:
         if reached.wait(timeout=300.0):
             time.sleep(0.2)          # inside the level's work, not at its first check
-            cancel_time.append(time.perf_counter())
             cancelled.set()
 
     canceller = threading.Thread(target=cancel_soon, daemon=True)
     canceller.start()
     plan = planner.plan(service.world, progress=progress, should_cancel=cancelled.is_set)
-    returned = time.perf_counter()
     canceller.join(timeout=1.0)
     assert reached.is_set(), f"planning never reached the {level} level: {plan.message}"
-    if not cancel_time:
-        pytest.fail(f"the plan ended before the cancel: {plan.success} {plan.message}")
-    assert not plan.success
+    assert not plan.success, "the plan ended before the cancel"
     # the symbolic search of this world may hand over to level 2 within the 0.2 s; any level it was in is named
     assert plan.message.startswith("cancelled"), plan.message
     if level != "symbolic":
-        assert f"in the {level} level" in plan.message, plan.message
-    assert returned - cancel_time[0] < GENEROUS, f"{returned - cancel_time[0]:.2f} s from cancel to return"
+        # ended inside the level's work (IPOPT's callback or the check before a solve), not after the candidate:
+        # how fast is bench_cancel's figure, not a test's
+        assert f"in the {level} level" in plan.message and "stopped" in plan.message, plan.message

@@ -181,7 +181,7 @@ def test_ipopt_ik_reaches_targets_of_random_configurations(hsr, hsr_kin):
         assert success
         assert np.linalg.norm(hsr.ee_position(q) - x0) < 1e-4
         assert hsr.within_limits(q, tolerance=1e-7)
-        assert 0 < seconds < 1.0
+        assert seconds > 0      # how fast: bench_reachability's IK comparison, not a test
 
 
 def test_ipopt_ik_reports_failure_for_an_unreachable_target(hsr, hsr_kin):

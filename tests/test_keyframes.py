@@ -299,24 +299,28 @@ def test_three_boxes_go_onto_one_tray_side_by_side_with_room_for_the_open_finger
             checker.colliding_pairs(keyframe.q, robot.config.gripper_open)
 
 
-def test_a_shared_cache_returns_the_same_keyframes_and_failures_at_once(robot, collision_model, pick_world):
+def test_a_shared_cache_returns_the_same_keyframes_and_failures_at_once(robot, collision_model, pick_world,
+                                                                        monkeypatch):
     opt = optimiser(robot, collision_model)
+    built = []          # switch problems set up (IK seeds, then NLPs): none for an answer from the cache
+    make_problems = opt._problems
+    monkeypatch.setattr(opt, "_problems", lambda *args: built.append(args[1]) or make_problems(*args))
     cache: dict = {}
     switches = [Switch("grasp", "box1", None), Switch("place", "box1", "tray")]
     first = opt.solve(pick_world, switches, robot.home, np.random.default_rng(0), cache=cache)
     assert first.success, first.reason
-    start = time.perf_counter()
+    assert len(built) == 2
     again = opt.solve(pick_world, switches, robot.home, np.random.default_rng(1), cache=cache)
-    assert time.perf_counter() - start < 0.05
+    assert len(built) == 2
     assert all(a is b for a, b in zip(first.keyframes, again.keyframes))
     # a switch that cannot be done fails the same way without being solved again
     unreachable = make_world([wall("pillar", (1.0, 0.0), (0.3, 0.3, 1.95)), box("high_box", (1.0, 0.0, 2.0))])
     failed = opt.solve(unreachable, [Switch("grasp", "high_box", None)], robot.home, np.random.default_rng(0),
                        cache=cache)
-    start = time.perf_counter()
+    assert len(built) == 3
     repeated = opt.solve(unreachable, [Switch("grasp", "high_box", None)], robot.home, np.random.default_rng(0),
                          cache=cache)
-    assert time.perf_counter() - start < 0.05
+    assert len(built) == 3
     assert not repeated.success and repeated.reason == failed.reason and repeated.failed_index == 0
 
 

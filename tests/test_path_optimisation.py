@@ -314,16 +314,19 @@ def test_guidance_that_detours_to_the_graphs_far_end_is_cut_short(robot, collisi
     assert all(floor.free(a, b) for a, b in zip(rows[:-1], rows[1:]))
 
 
-def test_a_shared_phase_cache_returns_the_solved_phases(robot, collision_model, pick_and_place):
+def test_a_shared_phase_cache_returns_the_solved_phases(robot, collision_model, pick_and_place, monkeypatch):
     world, q_start, keyframes, result = pick_and_place
     optimiser = PathOptimiser(robot, collision_model=collision_model)
+    solved = []         # phases optimised: none for phases from the cache
+    solve_phase = optimiser._solve_phase
+    monkeypatch.setattr(optimiser, "_solve_phase", lambda *args: solved.append(args[0]) or solve_phase(*args))
     cache: dict = {}
     first = optimiser.solve(world, q_start, keyframes.keyframes, cache=cache)
     assert first.success, first.reason
     assert not any(report.cached for report in first.phases)
-    start = time.perf_counter()
+    assert len(solved) == len(keyframes.keyframes)
     again = optimiser.solve(world, q_start, keyframes.keyframes, cache=cache)
-    assert time.perf_counter() - start < 0.05
+    assert len(solved) == len(keyframes.keyframes)
     assert all(report.cached for report in again.phases)
     np.testing.assert_array_equal(again.trajectory.q, first.trajectory.q)
     # another initialisation is another phase
