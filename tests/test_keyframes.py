@@ -19,7 +19,8 @@ from rlgp_planner.grasp_geometry import finger_gap, pose_configuration
 from rlgp_planner.pddl_model import Switch
 from rlgp_planner.switch_optimiser import KeyframeParams, SwitchOptimiser
 from rlgp_reachability_srv.errors import QueryError
-from rlgp_reachability_srv.scenes import generate_table_clearing
+from rlgp_reachability_srv.ik import WholeBodyIk
+from rlgp_reachability_srv.scenes import generate, generate_table_clearing
 from rlgp_reachability_srv.world import world_from_dict
 
 from robot_helpers import rotation_angle
@@ -357,3 +358,79 @@ def test_clearances_along_a_path_equal_each_pair_evaluated_alone_and_coal_distan
                     assert batched[k, j, i] == pytest.approx(distance, abs=1e-6)
                     compared_with_coal += 1
     assert compared_with_coal > 100
+
+
+# ----- a box beside its neighbours (generated 6-object sorting, seed 0) ------------------------------------------
+
+AFTER_A_PLACEMENT = (1.3, -1.6, -2.1)     # the base where a placement on the trays' table left it
+
+
+def crowded_sorting_world(*moved: str):
+    """Sorting with 6 boxes, seed 0: box_green3 stands 0.35 m in from table1's +y edge, with box_red5 and box_red4
+    between it and that edge; `moved` boxes stand on the trays' table instead (picked earlier in a plan)."""
+    world = generate("sorting", 0, n_colours=3, n_objects=6)
+    for k, name in enumerate(moved):
+        X = world.bodies[name].X_WB.copy()
+        X[:2, 3] = (0.9 + 0.2 * k, -2.06)
+        world = world.with_object_pose(name, X)
+    return world
+
+
+def test_position_ik_that_pulls_the_base_under_the_table_stops_it_at_the_edge(robot):
+    """The target 8 cm above box_green3 is a stretch from the table's edge: the plain descent ends with the base in
+    the table from every start; kept out of the furniture, the base stops at the edge and the arm reaches it."""
+    world = crowded_sorting_world("box_red4")
+    ik = WholeBodyIk(robot, robot.collision_checker(world.collision_geometries()), world.point_in_obstacle)
+    target = world.bodies["box_green3"].X_WB[:3, 3] + np.array([0.0, 0.0, 0.08])
+    hint = robot.home.copy()
+    hint[:3] = AFTER_A_PLACEMENT
+    plain, kept_free = [], []
+    for start in ik.seeds(target, np.random.default_rng(0), hint):
+        for results, keep in ((plain, False), (kept_free, True)):
+            q, error = ik.descend(start, target, keep_base_free=keep)
+            results.append(error <= ik.params.position_tolerance and not ik.checker.in_collision(q))
+            if keep and results[-1]:
+                assert np.linalg.norm(robot.ee_position(q) - target) <= ik.params.position_tolerance
+                assert ik.base_free(q)
+    assert not any(plain) and any(kept_free)
+
+
+def sorting_switches(world, order: list[str], last: str) -> list[Switch]:
+    """Each box of `order` from table1 onto the tray of its colour, then the grasp of `last`."""
+    switches = []
+    for name in order:
+        tray = "tray_" + name.split("_")[1].rstrip("0123456789")
+        switches += [Switch("grasp", name, None), Switch("place", name, tray)]
+    return switches + [Switch("grasp", last, None)]
+
+
+def test_a_grasp_whose_approach_runs_into_the_next_box_is_infeasible_at_level_2(robot, collision_model):
+    """Level 3 enters a grasp along its approach line. With box_red5 still beside box_green3 the side grasp's line
+    runs into it: that keyframe used to pass level 2, and the plan failed in level 3 after all its other phases were
+    solved (generated 6-object sorting, seed 0, the planner's first candidate). Moved first, as in the plan the
+    planner then found, box_red5 leaves the line free."""
+    world = crowded_sorting_world()
+    opt = optimiser(robot, collision_model)
+    q_start = robot.home.copy()
+    q_start[:3] = world.robot_start
+    blocked = opt.solve(world, sorting_switches(world, ["box_red2", "box_red6", "box_blue1", "box_red4"],
+                                                "box_green3"), q_start, np.random.default_rng(0))
+    assert not blocked.success and blocked.failed_index == 8
+    assert "side grasp: the approach line is blocked" in blocked.reason and "box_red5" in blocked.reason
+    free = opt.solve(world, sorting_switches(world, ["box_red4", "box_red2", "box_blue1", "box_red5"], "box_green3"),
+                     q_start, np.random.default_rng(0))
+    assert free.success, free.reason
+    keyframe = free.keyframes[-1]
+    world_then = free.keyframes[-2].world_after
+    # independent check (coal, open fingers): 0.1 m back along the approach the robot touches nothing
+    q_pre = pose_configuration(robot, keyframe.q, _shifted(robot.frame_pose(keyframe.q), -0.1 * keyframe.approach_W))
+    assert np.linalg.norm(robot.ee_position(q_pre) - robot.ee_position(keyframe.q) + 0.1 * keyframe.approach_W) < 1e-3
+    distance, pair = robot.collision_checker(world_then.collision_geometries()).min_distance(
+        q_pre, robot.config.gripper_open)
+    assert distance > 0.0, pair
+
+
+def _shifted(X: np.ndarray, delta: np.ndarray) -> np.ndarray:
+    shifted = X.copy()
+    shifted[:3, 3] += delta
+    return shifted

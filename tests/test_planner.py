@@ -254,3 +254,41 @@ def test_the_first_candidate_does_not_depend_on_python_hash_seeds():
         assert done.returncode == 0, done.stderr[-2000:]
         answers.add(done.stdout.strip().splitlines()[-1])
     assert len(answers) == 1, answers
+
+
+def test_a_grasp_level_2_found_infeasible_is_tried_later_while_its_neighbours_stand_where_they_did():
+    """After level 2 fails the first grasp of a candidate, the search's next candidate does not begin with that
+    grasp again: it costs BLOCKED_GRASP_PENALTY more while the boxes within BLOCKING_RADIUS stand where they did."""
+    from rlgp_planner.heuristics import EuclideanHeuristic
+    from rlgp_planner.lgp import BLOCKED_GRASP_PENALTY, BLOCKING_RADIUS, _penalise_blocked_grasp
+    from rlgp_planner.switch_optimiser import SwitchResult
+
+    world = generate("sorting", 0, n_colours=3, n_objects=6)
+    problem = problem_for_world(world, DOMAIN)
+    robot_start = np.array([*world.robot_start[:2], 0.9])
+
+    def search() -> SymbolicSearch:
+        return SymbolicSearch(problem, CachedProvider(EuclideanHeuristic()), EndEffectorTargets(world), robot_start,
+                              action_cost=PlannerParams().action_cost, weight=1.25)
+
+    plain = search()
+    first = plain.next_plan()
+    grasped = first.actions[0].switch.object
+    plain.reject(first.actions[:1])
+    learning = search()
+    assert learning.next_plan().actions == first.actions
+    learning.reject(first.actions[:1])
+    _penalise_blocked_grasp(learning, problem, world, first, SwitchResult(False, (), 0, "infeasible", 0.0))
+    unlearnt, learnt = plain.next_plan(), learning.next_plan()
+    neighbours = {b.name for b in world.objects() if b.name != grasped
+                  and np.linalg.norm(b.X_WB[:2, 3] - world.bodies[grasped].X_WB[:2, 3]) <= BLOCKING_RADIUS}
+    assert neighbours
+
+    def moved_before_grasp(plan) -> set[str]:
+        index = next(k for k, a in enumerate(plan.actions) if a.switch.kind == "grasp" and a.switch.object == grasped)
+        return {a.switch.object for a in plan.actions[:index]}
+
+    # without the rule the grasp comes back before any neighbour has moved; with it, after one has (or it pays)
+    assert not moved_before_grasp(unlearnt) & neighbours
+    assert moved_before_grasp(learnt) & neighbours or \
+        learnt.estimated_cost >= unlearnt.estimated_cost + BLOCKED_GRASP_PENALTY - 1e-9

@@ -742,3 +742,34 @@ def test_an_impatient_weighted_search_raises_its_weight_and_reports_it(domain):
     assert exact.next_plan().estimated_cost == pytest.approx(optimum) and exact.weight == 1.0   # exact stays exact
     with pytest.raises(ConfigError, match="patience must be at least 1"):
         SymbolicSearch(problem, provider, s.ee_target, EE_START, patience=0)
+
+
+def test_a_penalised_action_costs_more_only_where_its_facts_hold(domain):
+    """penalise(pick(box_a), {box_b still on table1}): orders that move box_b first are unchanged, orders that take
+    box_a beside it pay the penalty; the first plan is the cheapest under those costs (brute force)."""
+    s = two_box_scene()
+    problem = problem_of(domain, s)
+    searcher = SymbolicSearch(problem, EuclideanHeuristic(), s.ee_target, EE_START, action_cost=0.1)
+    unpenalised = searcher.next_plan()
+    assert names(unpenalised)[0] == "pick(box_a, table1)"       # A is nearer: taken first without the penalty
+    searcher = SymbolicSearch(problem, EuclideanHeuristic(), s.ee_target, EE_START, action_cost=0.1)
+    pick_a = next(a for a in searcher.actions if str(a) == "pick(box_a, table1)")
+    facts = frozenset({("on", "box_a", "table1"), ("on", "box_b", "table1")})
+    searcher.penalise(pick_a, facts, 5.0)
+    first = searcher.next_plan()
+
+    def penalised_cost(plan_names: tuple[str, ...], cost: float) -> float:
+        actions = [next(a for a in searcher.actions if str(a) == n) for n in plan_names]
+        state = set(problem.init)
+        for action in actions:
+            if action == pick_a and facts <= state:
+                cost += 5.0
+            state = (state - action.delete) | action.add
+        return cost
+
+    brute = sorted((penalised_cost(n, c), n) for c, n in enumerate_plans(problem, s, EuclideanHeuristic(), 0.1, 4,
+                                                                        allow_undo=False))
+    assert names(first)[0] == "pick(box_b, table1)"
+    assert first.estimated_cost == pytest.approx(brute[0][0], rel=1e-12) and tuple(names(first)) == brute[0][1]
+    with pytest.raises(QueryError, match="penalty"):
+        searcher.penalise(pick_a, facts, math.inf)

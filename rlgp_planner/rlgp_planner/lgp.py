@@ -24,7 +24,7 @@ from rlgp_reachability_srv.robot_model import RobotModel
 from rlgp_reachability_srv.world import World
 
 from .heuristics import CachedProvider, EuclideanHeuristic, HeuristicProvider, NoHeuristic
-from .switch_optimiser import KeyframeParams, SwitchOptimiser
+from .switch_optimiser import KeyframeParams, SwitchOptimiser, SwitchResult
 from .path_optimisation import PathOptimiser, PathParams
 from .pddl_model import Domain, GroundAction, Problem, State, parse_problem, problem_from_world, with_capacities
 from .symbolic_search import SymbolicSearch
@@ -40,6 +40,10 @@ GRASP_STANDOFF = 0.08
 # for a move across a room (Eq. 3 costs of 4-12 in the paper's worlds), so confirmed plans come first
 UNCONFIRMED_PENALTY = 20.0
 UNCONFIRMED_COST_PER_METRE = 5.0
+# a grasp level 2 found infeasible costs this much more wherever the objects within BLOCKING_RADIUS (m) of it stand
+# as they stood then (SymbolicSearch.penalise): the search moves the neighbour out of the way first
+BLOCKED_GRASP_PENALTY = 20.0
+BLOCKING_RADIUS = 0.6
 
 
 class ReachabilityQueries(Protocol):
@@ -192,6 +196,35 @@ def container_capacities(world: World, problem: Problem) -> dict[str, int]:
     """World.capacity of the problem's trays and drawers (a task file may name only some of the world's)."""
     containers = [t.name for t in world.trays()] + list(world.drawers)
     return {name: world.capacity(name) for name in containers if name in problem.objects}
+
+
+def _penalise_blocked_grasp(search: SymbolicSearch, problem: Problem, world: World, candidate,
+                            failure: SwitchResult) -> None:
+    """After level 2 found a grasp of an object where it started infeasible: the same grasp in any state where the
+    objects near it (BLOCKING_RADIUS) still stand where they started, and the drawers are as they were, is
+    penalised (more obstacles only make a grasp harder). Measured on 6-object sorting, seed 0: 5 candidates in a
+    row grasped the same box beside the same unmoved neighbour, about 2 s of level 2 each. Nothing is learnt when
+    an object placed by the candidate stands near it (its pose was level 2's choice, not the state's)."""
+    index = failure.failed_index
+    action = candidate.actions[index]
+    if action.switch.kind != "grasp":
+        return
+    state = candidate.states[index]
+    initial = {atom[1]: atom for atom in problem.init if atom[0] in ("on", "in")}
+    name = action.switch.object
+    if initial.get(name) not in state or name not in world.bodies:
+        return
+    world_then = failure.keyframes[-1].world_after if failure.keyframes else world
+    centre = world.bodies[name].X_WB[:2, 3]
+    facts = {initial[name]} | {atom for atom in state if atom[0] in ("open", "closed")}
+    for other, atom in initial.items():
+        if other == name or other not in world_then.bodies:
+            continue
+        if np.linalg.norm(world_then.bodies[other].X_WB[:2, 3] - centre) <= BLOCKING_RADIUS:
+            if atom not in state:
+                return
+            facts.add(atom)
+    search.penalise(action, frozenset(facts), BLOCKED_GRASP_PENALTY)
 
 
 def _first_repeat(states: Sequence[State]) -> int | None:
@@ -350,6 +383,7 @@ class LgpPlanner:
                 times["switch"] += time.perf_counter() - t0
                 if not switch_result.success:
                     search.reject(candidate.actions[:switch_result.failed_index + 1])
+                    _penalise_blocked_grasp(search, problem, world, candidate, switch_result)
                     replans += 1
                     last_failure = switch_result.reason
                     say(f"candidate {[str(a) for a in candidate.actions]} pruned: {last_failure}")

@@ -44,13 +44,17 @@ from rlgp_reachability_srv.robot_model import RobotModel
 from rlgp_reachability_srv.world import Body, Drawer, World
 
 from .clearance import Margins
-from .collision_model import (E_Z, CollisionModel, FurnitureClearance, Held, PairRules, PhaseScene, active_pairs,
-                              collision_rows, half_extent, pair_margins)
+from .collision_model import (E_Z, CollisionModel, FurnitureClearance, Held, Obstacle, PairRules, PhaseScene,
+                              SphereSet, active_pairs, clearances, collision_rows, half_extent, pair_margins)
 from .grasp_geometry import (alignment, displaced_configuration, finger_gap, gripper_for_gap, knob_geometry,
                              palm_poses_nearest_first, palm_to_object, pose_configuration, release_poses,
                              settled_pose, support_region, unwrapped_near)
 from .nlp import NlpProgram, StopCondition
 from .pddl_model import Switch
+
+
+# switches whose keyframe level 3 enters along an approach line (a held drawer moves on its axis instead)
+APPROACHED_SWITCHES = ("grasp", "place", "drop", "grasp_knob")
 
 
 @dataclass(frozen=True)
@@ -73,7 +77,9 @@ class KeyframeParams:
     support_margin: float = 0.01       # m, object footprint inside the support's inner region
     drop_height: tuple[float, float] = (0.02, 0.15)  # m, object bottom above the drawer floor
     margins: Margins = field(default_factory=Margins)  # robot to furniture, kept by the NLP and checked by coal
-    pre_distance: float = 0.1          # m, IK seeds also try the palm this far back along the approach
+    pre_distance: float = 0.1          # m, IK seeds also try the palm this far back along the approach, and the hand
+                                       # must be free there (level 3 enters along that line: PathParams.approach_distance)
+    approach_slack: float = 0.005      # m the hand there may fall short of its margins (PathParams.line_tolerance)
     ik_candidates: int = 2             # IK solutions (distinct base positions) per IK target that seed the NLP
     reach_radius: float = 1.5          # m, obstacles farther than this from the seed's base are left out
     activation_distance: float = 0.15  # m, sphere-obstacle pairs nearer than this at a guess enter the NLP
@@ -91,7 +97,7 @@ class KeyframeParams:
         for name in ("grasp_depth", "fingertip_length", "approach_tolerance", "knob_alignment", "side_cone",
                      "upright_tolerance",
                      "drop_tilt_tolerance", "reach_radius", "activation_distance", "max_cpu_time",
-                     "constraint_tolerance"):
+                     "constraint_tolerance", "approach_slack"):
             value = getattr(self, name)
             if value is None and name in ("grasp_depth", "fingertip_length"):
                 continue
@@ -581,7 +587,8 @@ class SwitchOptimiser:
             except _Infeasible as failure:
                 reasons.append(str(failure))
                 continue
-            outcome = self._solve_problem(problem, seed, q_previous, rng, should_stop)
+            outcome = self._solve_problem(problem, seed, q_previous, rng, should_stop,
+                                          check_approach=switch.kind in APPROACHED_SWITCHES)
             if isinstance(outcome, str):
                 reasons.append(f"{problem.label}: {outcome}")
                 continue
@@ -601,13 +608,17 @@ class SwitchOptimiser:
                       q_previous: np.ndarray) -> tuple[list[np.ndarray], str]:
         """Collision-free IK solutions from the hint and from base placements around the target, the ones that move
         least from the previous keyframe first (at most ik_candidates), or why there is none. Trying every
-        placement instead of taking the first success keeps the robot on the near side of a table."""
+        placement instead of taking the first success keeps the robot on the near side of a table. A start whose
+        descent ends in a collision descends again with the base kept out of the furniture (WholeBodyIk.descend)."""
         obstacle = ik.point_in_obstacle(target)
         if obstacle is not None:
             return [], f"target {np.round(target, 3).tolist()} is inside obstacle '{obstacle}'"
         found, converged = [], False
         for start in ik.seeds(target, rng, hint):
             q, error = ik.descend(start, target)
+            if error <= ik.params.position_tolerance and ik.checker.in_collision(q):
+                converged = True
+                q, error = ik.descend(start, target, keep_base_free=True)
             if error > ik.params.position_tolerance:
                 continue
             converged = True
@@ -648,7 +659,7 @@ class SwitchOptimiser:
         return reference, guesses, "; ".join(r for r in reasons if r)
 
     def _solve_problem(self, problem: _SwitchProblem, seed: np.ndarray | None, q_previous: np.ndarray,
-                       rng: np.random.Generator, should_stop: StopCondition | None):
+                       rng: np.random.Generator, should_stop: StopCondition | None, check_approach: bool = False):
         params, robot = self.params, self.robot
         reference, guesses, ik_reason = self._guesses(problem, seed, q_previous, rng)
         if reference is None:
@@ -687,7 +698,12 @@ class SwitchOptimiser:
                 q_found[robot.continuous] = (q_found[robot.continuous] + np.pi) % (2 * np.pi) - np.pi
                 colliding = problem.check(q_found)
                 if not colliding:
-                    return q_found
+                    blocked = self._approach_blocked(problem, spheres, obstacles, margins, q_found) \
+                        if check_approach else ""
+                    if not blocked:
+                        return q_found
+                    failures.append(blocked)
+                    break
                 more = active_pairs(spheres, obstacles, [q_found], params.activation_distance, problem.rules)
                 if more <= pairs:
                     failures.append(f"coal finds collisions {colliding[:3]} that the sphere model does not see")
@@ -697,6 +713,29 @@ class SwitchOptimiser:
             else:
                 failures.append(f"still colliding after {params.max_rounds} active-set rounds")
         return "; ".join(failures)
+
+
+    def _approach_blocked(self, problem: _SwitchProblem, spheres: SphereSet, obstacles: Sequence[Obstacle],
+                          margins: np.ndarray, q: np.ndarray) -> str:
+        """Why the hand cannot be pre_distance back along the keyframe's approach, or "". Level 3 enters the
+        keyframe along that line; a keyframe whose line runs into a neighbouring object failed there, after the
+        plan's other phases were solved (sorting, 6 objects: a side grasp that came in past the next box). Only the
+        hand and what it holds are checked, since the palm pose fixes them; pairs in contact at the keyframe are
+        free on the line, as in level 3."""
+        approach_W = problem.finish(q)[4]
+        offset = -self.params.pre_distance * approach_W
+        q_pre = displaced_configuration(self.robot, q, offset)
+        reached = self.robot.ee_position(q_pre) - self.robot.ee_position(q)
+        if np.linalg.norm(reached - offset) > self.params.approach_slack:
+            return ""      # no configuration puts the palm there: level 3 finds its own way onto the line
+        moving = np.isin(spheres.kinds, ("hand", "held"))
+        shortfall = np.where(moving & (clearances(spheres, obstacles, q) >= margins),
+                             margins - clearances(spheres, obstacles, q_pre), -np.inf)
+        j, i = np.unravel_index(int(np.argmax(shortfall)), shortfall.shape) if shortfall.size else (0, 0)
+        if not shortfall.size or shortfall[j, i] <= self.params.approach_slack:
+            return ""
+        return (f"the approach line is blocked: {self.params.pre_distance} m back along it a {spheres.kinds[i]} "
+                f"sphere is {shortfall[j, i]:.3f} m inside its margin of '{obstacles[j].name}'")
 
 
 def _state_key(world: World) -> tuple:

@@ -319,6 +319,7 @@ class SymbolicSearch:
         self._index_of = {action: index for index, action in enumerate(self.actions)}
         self._exclusions = _ExclusionTrie()
         self._bound = RemainingCostBound(problem, self.actions, ee_target, self._ee_start, action_cost)
+        self._penalties: dict[int, list[tuple[frozenset[Atom], float]]] = {}
 
     def next_plan(self) -> CandidatePlan | None:
         """The cheapest goal-reaching sequence not returned or rejected yet; None when exhausted or out of budget."""
@@ -341,6 +342,20 @@ class SymbolicSearch:
         if unknown:
             raise QueryError(f"reject(): action {unknown[0]} is not a ground action of problem '{self.problem.name}'")
         self._exclusions.exclude([self._index_of[action] for action in prefix])
+
+    def penalise(self, action: GroundAction, facts: frozenset[Atom], penalty: float) -> None:
+        """`action` costs `penalty` more in every state that holds all of `facts` (level 2 found it infeasible in such
+        a state: the search tries other orders first, but keeps this one, since level 2 may have been unlucky).
+        Costs only rise, so the remaining-cost bound stays admissible; a state's penalty depends on the state
+        alone, so merging stays exact."""
+        if action not in self._index_of:
+            raise QueryError(f"penalise(): action {action} is not a ground action of problem '{self.problem.name}'")
+        if not (math.isfinite(penalty) and penalty > 0.0):
+            raise QueryError(f"penalise(): the penalty must be a finite number > 0, got {penalty}")
+        self._penalties.setdefault(self._index_of[action], []).append((frozenset(facts), float(penalty)))
+
+    def _penalty(self, index: int, state: State) -> float:
+        return sum(penalty for facts, penalty in self._penalties.get(index, ()) if facts <= state)
 
     def _search(self) -> _Node | None:
         self.status = SearchStatus.RUNNING
@@ -421,8 +436,13 @@ class SymbolicSearch:
                             for pair in self._bound.needs(next_state, ee_point, node.state)}.values())
         costs = self._costs(pairs + bound_pairs)
         self._bound.learn(bound_pairs, costs[len(pairs):])
-        return [_Node(next_state, node, index, ee_point, cost, node.g + cost + self.action_cost, trie_position)
-                for (index, next_state, trie_position, ee_point), cost in zip(candidates, costs) if cost != math.inf]
+        nodes = []
+        for (index, next_state, trie_position, ee_point), cost in zip(candidates, costs):
+            if cost != math.inf:
+                cost += self._penalty(index, node.state)
+                nodes.append(_Node(next_state, node, index, ee_point, cost, node.g + cost + self.action_cost,
+                                   trie_position))
+        return nodes
 
     def _costs(self, pairs: list[tuple[np.ndarray, np.ndarray]]) -> list[float]:
         costs = [float(c) for c in self.provider.costs(pairs)]

@@ -93,22 +93,30 @@ class WholeBodyIk:
             direction = offset / max(float(np.linalg.norm(offset)), 1e-9)
             for pull_back in (0.0, 0.15, 0.3, 0.45):
                 # the base footprint (arm folded) must be free, else the solution would drag the base into furniture
-                folded = self.robot.home.copy()
-                folded[:2] = x0[:2] - offset - pull_back * direction
-                folded[2] = yaw
-                if not self.checker.in_collision(folded):
+                base = np.array([*(x0[:2] - offset - pull_back * direction), yaw])
+                if self.base_free(base):
                     q = posture.copy()
-                    q[:3] = folded[:3]
+                    q[:3] = base
                     q[self._arm] += rng.normal(0.0, 0.03, self.robot.nq - 3)
                     seeds.append(self.robot.clip(q))
                     break
         return seeds
 
-    def descend(self, q: np.ndarray, x0: np.ndarray) -> tuple[np.ndarray, float]:
+    def base_free(self, q: np.ndarray) -> bool:
+        """The base at q's placement, arm folded, is collision-free (how seeds() places the base)."""
+        folded = self.robot.home.copy()
+        folded[:3] = q[:3]
+        return not self.checker.in_collision(folded)
+
+    def descend(self, q: np.ndarray, x0: np.ndarray, keep_base_free: bool = False) -> tuple[np.ndarray, float]:
         """Projected damped least squares on |f_kin(q) - x0|^2; returns (q, |error|).
 
         A nullspace term holds the arm near the seed's posture, so a restart keeps the character (palm down, palm
-        forward) it was seeded with instead of drifting into the base or the furniture.
+        forward) it was seeded with instead of drifting into the base or the furniture. `keep_base_free`: a step
+        that would put the base into furniture (base_free) moves the base half or a quarter as far, else not at
+        all while the arm takes the step alone: position IK pulls the base under a table when the target is a
+        stretch from its edge, where a base stopped at the edge and an outstretched arm reach it (sorting, 6
+        objects: a box 0.35 m from the edge was out of level 2's reach from every start).
         """
         preferred = q[self._arm].copy()
         params, robot = self.params, self.robot
@@ -122,21 +130,40 @@ class WholeBodyIk:
             # a joint at a limit that the step (task or posture part) would push further out is left out of this
             # iteration, since clipping would lose its share of the step: else a redundant joint doing most of the
             # work (a lift at its stop) stalls the descent, or undoes the compensation of the posture term
-            weights = self._inverse_weights.copy()
-            for _ in range(3):
-                step = self._step(q, jacobian, residual, weights, preferred)
-                blocked = (((q <= robot.lower + 1e-9) & (step < 0)) |     # continuous joints: never
-                           ((q >= robot.upper - 1e-9) & (step > 0)))
-                if not blocked.any():
-                    break
-                weights[blocked] = 0.0
-            largest = np.max(np.abs(step))
-            if largest > params.step_limit:
-                step *= params.step_limit / largest
+            step = self._limited_step(q, jacobian, residual, self._inverse_weights.copy(), preferred)
+            if keep_base_free:
+                step = self._step_keeping_base_free(q, jacobian, residual, step, preferred)
             q = robot.clip(q + step)
         else:
             error = float(np.linalg.norm(x0 - robot.ee_position(q)))
         return q, error
+
+    def _limited_step(self, q: np.ndarray, jacobian: np.ndarray, residual: np.ndarray, weights: np.ndarray,
+                      preferred: np.ndarray) -> np.ndarray:
+        """_step within the joint limits and step_limit."""
+        robot = self.robot
+        for _ in range(3):
+            step = self._step(q, jacobian, residual, weights, preferred)
+            blocked = (((q <= robot.lower + 1e-9) & (step < 0)) |     # continuous joints: never
+                       ((q >= robot.upper - 1e-9) & (step > 0)))
+            if not blocked.any():
+                break
+            weights[blocked] = 0.0
+        largest = np.max(np.abs(step))
+        if largest > self.params.step_limit:
+            step *= self.params.step_limit / largest
+        return step
+
+    def _step_keeping_base_free(self, q: np.ndarray, jacobian: np.ndarray, residual: np.ndarray, step: np.ndarray,
+                                preferred: np.ndarray) -> np.ndarray:
+        for scale in (1.0, 0.5, 0.25):
+            shortened = step.copy()
+            shortened[:3] *= scale
+            if self.base_free(self.robot.clip(q + shortened)):
+                return shortened
+        weights = self._inverse_weights.copy()
+        weights[:3] = 0.0
+        return self._limited_step(q, jacobian, residual, weights, preferred)
 
     def _step(self, q: np.ndarray, jacobian: np.ndarray, residual: np.ndarray, weights: np.ndarray,
               preferred: np.ndarray) -> np.ndarray:
