@@ -564,6 +564,10 @@ def test_100_table_clearing_scenes_are_valid():
             bottom = body.X_WB[2, 3] - _resting_height(body)
             assert min(abs(bottom - top) for top in step_tops) < 1e-6
             assert world.point_in_obstacle(body.X_WB[:3, 3] - [0, 0, _resting_height(body) + 0.002]) == "cabinet"
+            # the open drawer leaves room for the fingers beside it (seed 1 once put a box 8.1 cm from its side)
+            drawer_v, drawer_width = cabinet["drawer"]["offset"][1], cabinet["drawer"]["size"][0]
+            cabinet_v = -(body.X_WB[1, 3] - cabinet["pose"]["xyz"][1])       # the cabinet is turned by pi
+            assert abs(cabinet_v - drawer_v) - drawer_width / 2 >= scenes.DRAWER_SIDE_GAP - 1e-9
         drawer = world.drawers["drawer"]
         assert drawer.opening == 0.0
         assert 0.3 <= world.knob_position("drawer")[2] <= 0.6

@@ -32,6 +32,10 @@ LOW_STEP_REACH_FROM_EDGE = 0.17
 # to the side, stays within BESIDE_DRAWER_REACH of the front: 0.15-0.16 m in beside the drawer failed twice in 55 worlds
 DRAWER_SIDE_CLEARANCE = 0.25
 BESIDE_DRAWER_REACH = 0.10
+# m: an object centre nearer the open drawer's side than this cannot be grasped past it with the arm margin (the open
+# fingers come within 2 cm of its wall). A box turned 0.9 rad on the low step: 0.081 m failed at depths 0.06-0.10 m,
+# 0.085 m and more planned at 0.10 m
+DRAWER_SIDE_GAP = 0.09
 EDGE_MARGIN = 0.06  # m: an object centre at least this far inside an edge stands safely on the table
 BASE_FOOTPRINT_RADIUS = 0.30  # m: HSR base radius 0.22 plus the navigation margin
 CORRIDOR = 0.9  # m: free floor kept around tables and cabinets
@@ -365,6 +369,8 @@ def generate_table_clearing(seed: int, n_objects: int = 1) -> World:
 
         def on_step() -> np.ndarray:
             v_object = v + rng.uniform(-w / 2 + EDGE_MARGIN, w / 2 - EDGE_MARGIN)
+            while abs(v_object - drawer_side) < DRAWER_SIDE_GAP:   # redrawn: other seeds keep their worlds
+                v_object = v + rng.uniform(-w / 2 + EDGE_MARGIN, w / 2 - EDGE_MARGIN)
             reach = LOW_STEP_REACH_FROM_EDGE if h < LOW_STEP else STEP_REACH_FROM_EDGE
             # the drawer is open while the robot picks: beside it the base cannot stand square to the cabinet
             if abs(v_object - drawer_side) < DRAWER_SIDE_CLEARANCE:
