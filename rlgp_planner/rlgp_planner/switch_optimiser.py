@@ -608,21 +608,25 @@ class SwitchOptimiser:
                       q_previous: np.ndarray) -> tuple[list[np.ndarray], str]:
         """Collision-free IK solutions from the hint and from base placements around the target, the ones that move
         least from the previous keyframe first (at most ik_candidates), or why there is none. Trying every
-        placement instead of taking the first success keeps the robot on the near side of a table. A start whose
-        descent ends in a collision descends again with the base kept out of the furniture (WholeBodyIk.descend)."""
+        placement instead of taking the first success keeps the robot on the near side of a table. When none is
+        free, the starts whose descent ended with the base in furniture descend again with the base kept out of it
+        (WholeBodyIk.descend)."""
         obstacle = ik.point_in_obstacle(target)
         if obstacle is not None:
             return [], f"target {np.round(target, 3).tolist()} is inside obstacle '{obstacle}'"
-        found, converged = [], False
+        found, converged, base_in_furniture = [], False, []
         for start in ik.seeds(target, rng, hint):
             q, error = ik.descend(start, target)
-            if error <= ik.params.position_tolerance and ik.checker.in_collision(q):
-                converged = True
-                q, error = ik.descend(start, target, keep_base_free=True)
             if error > ik.params.position_tolerance:
                 continue
             converged = True
             if not ik.checker.in_collision(q):
+                found.append(q)
+            elif not ik.base_free(q):
+                base_in_furniture.append(start)
+        for start in base_in_furniture if not found else ():
+            q, error = ik.descend(start, target, keep_base_free=True)
+            if error <= ik.params.position_tolerance and not ik.checker.in_collision(q):
                 found.append(q)
         if not found:
             what = "every IK solution collides" if converged else "out of reach (IK did not converge)"
