@@ -1,25 +1,25 @@
 from setuptools import find_packages, setup
 
-package_name = 'rlgp_planner'
+package_name = "rlgp_planner"
 
 setup(
     name=package_name,
-    version='0.1.0',
-    packages=find_packages(exclude=['test']),
+    version="0.1.0",
+    packages=find_packages(exclude=["test"]),
     data_files=[
-        ('share/ament_index/resource_index/packages', ['resource/' + package_name]),
-        ('share/' + package_name, ['package.xml']),
+        ("share/ament_index/resource_index/packages", ["resource/" + package_name]),
+        ("share/" + package_name, ["package.xml"]),
     ],
-    install_requires=['setuptools'],
+    install_requires=["setuptools"],
     zip_safe=True,
-    maintainer='R-LGP developers',
-    maintainer_email='rlgp-dev@example.com',
-    description='R-LGP Logic-Geometric Programming planner and the planner and executor nodes.',
-    license='Apache-2.0',
+    maintainer="R-LGP developers",
+    maintainer_email="rlgp-dev@example.com",
+    description="R-LGP Logic-Geometric Programming planner and the planner and executor nodes.",
+    license="Apache-2.0",
     entry_points={
-        'console_scripts': [
-            'executor_node = rlgp_planner.executor_node:main',
-            'planner_node = rlgp_planner.planner_node:main',
+        "console_scripts": [
+            "executor_node = rlgp_planner.executor_node:main",
+            "planner_node = rlgp_planner.planner_node:main",
         ],
     },
 )

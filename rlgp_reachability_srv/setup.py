@@ -1,24 +1,24 @@
 from setuptools import find_packages, setup
 
-package_name = 'rlgp_reachability_srv'
+package_name = "rlgp_reachability_srv"
 
 setup(
     name=package_name,
-    version='0.1.0',
-    packages=find_packages(exclude=['test']),
+    version="0.1.0",
+    packages=find_packages(exclude=["test"]),
     data_files=[
-        ('share/ament_index/resource_index/packages', ['resource/' + package_name]),
-        ('share/' + package_name, ['package.xml']),
+        ("share/ament_index/resource_index/packages", ["resource/" + package_name]),
+        ("share/" + package_name, ["package.xml"]),
     ],
-    install_requires=['setuptools'],
+    install_requires=["setuptools"],
     zip_safe=True,
-    maintainer='R-LGP developers',
-    maintainer_email='rlgp-dev@example.com',
-    description='R-LGP geometric layer: reachability graph, solution library and the reachability service node.',
-    license='Apache-2.0',
+    maintainer="R-LGP developers",
+    maintainer_email="rlgp-dev@example.com",
+    description="R-LGP geometric layer: reachability graph, solution library and the reachability service node.",
+    license="Apache-2.0",
     entry_points={
-        'console_scripts': [
-            'reachability_service = rlgp_reachability_srv.service_node:main',
+        "console_scripts": [
+            "reachability_service = rlgp_reachability_srv.service_node:main",
         ],
     },
 )

@@ -1,8 +1,9 @@
 """Fixtures many test modules share: the HSR model and its sphere collision model (both read-only once built)."""
+
 import pytest
+from robot_helpers import HSRB_CONFIG
 
 from rlgp_reachability_srv.robot_model import load_robot
-from robot_helpers import HSRB_CONFIG
 
 
 @pytest.fixture(scope="module")
@@ -13,4 +14,5 @@ def robot():
 @pytest.fixture(scope="module")
 def collision_model(robot):
     from rlgp_planner.collision_model import CollisionModel
+
     return CollisionModel(robot)

@@ -4,6 +4,7 @@ pybullet serves as the independent second implementation: it loads the same URDF
 kinematics and collision queries with its own code (Bullet), so agreement with pinocchio + coal means something.
 Obstacles are described once as coal primitives and built identically in pybullet from those numbers.
 """
+
 from __future__ import annotations
 
 import math
@@ -54,33 +55,55 @@ def node_env() -> dict:
     env["PYTHONUNBUFFERED"] = "1"
     return env
 
+
 # Bullet's and coal's robot-obstacle distances agreed within 0.84 mm near contact (1000 samples, see
 # test_robot_model); a disagreement on collision / no collision within this distance is a tie, not an error
 CONTACT_TOLERANCE = 3e-3
 
 # HSR_FACTS.md, kinematic chain table: hardware position limits and maximum velocities of the planning joints
 HSR_POSITION_LIMITS = {
-    "arm_lift_joint": (0.0, 0.69), "arm_flex_joint": (-2.62, 0.0), "arm_roll_joint": (-2.09, 3.84),
-    "wrist_flex_joint": (-1.92, 1.22), "wrist_roll_joint": (-1.92, 3.67),
+    "arm_lift_joint": (0.0, 0.69),
+    "arm_flex_joint": (-2.62, 0.0),
+    "arm_roll_joint": (-2.09, 3.84),
+    "wrist_flex_joint": (-1.92, 1.22),
+    "wrist_roll_joint": (-1.92, 3.67),
 }
 HSR_HARDWARE_VELOCITY = {
-    "odom_x": 0.2, "odom_y": 0.2, "odom_t": 1.0, "arm_lift_joint": 0.2, "arm_flex_joint": 1.2,
-    "arm_roll_joint": 2.0, "wrist_flex_joint": 1.5, "wrist_roll_joint": 1.5,
+    "odom_x": 0.2,
+    "odom_y": 0.2,
+    "odom_t": 1.0,
+    "arm_lift_joint": 0.2,
+    "arm_flex_joint": 1.2,
+    "arm_roll_joint": 2.0,
+    "wrist_flex_joint": 1.5,
+    "wrist_roll_joint": 1.5,
 }
 # HSR_FACTS.md, "Limits Toyota's own planners use"
 HSR_PLANNER_VELOCITY = {
-    "odom_x": 0.2, "odom_y": 0.2, "odom_t": 1.0, "arm_lift_joint": 0.15, "arm_flex_joint": 1.0,
-    "arm_roll_joint": 1.0, "wrist_flex_joint": 1.0, "wrist_roll_joint": 1.0,
+    "odom_x": 0.2,
+    "odom_y": 0.2,
+    "odom_t": 1.0,
+    "arm_lift_joint": 0.15,
+    "arm_flex_joint": 1.0,
+    "arm_roll_joint": 1.0,
+    "wrist_flex_joint": 1.0,
+    "wrist_roll_joint": 1.0,
 }
 HSR_PLANNER_ACCELERATION = {
-    "odom_x": 0.05, "odom_y": 0.05, "arm_lift_joint": 0.15, "arm_flex_joint": 1.0,
-    "arm_roll_joint": 1.0, "wrist_flex_joint": 1.0, "wrist_roll_joint": 1.0,
+    "odom_x": 0.05,
+    "odom_y": 0.05,
+    "arm_lift_joint": 0.15,
+    "arm_flex_joint": 1.0,
+    "arm_roll_joint": 1.0,
+    "wrist_flex_joint": 1.0,
+    "wrist_roll_joint": 1.0,
 }
 
 
 @dataclass(frozen=True)
 class WorldGeometry:
     """A world obstacle as the robot model's collision checker takes it."""
+
     name: str
     geometry: coal.CollisionGeometry
     X_WG: np.ndarray
@@ -127,7 +150,7 @@ def checked_link_pairs(robot: RobotModel) -> list[tuple[str, str]]:
     """Every pair of links with geometry that self-collision checking must look at (not adjacent, not ignored)."""
     links = sorted(set(geometry_links(robot).values()))
     allowed = robot.allowed_link_pairs()
-    return [(a, b) for i, a in enumerate(links) for b in links[i + 1:] if frozenset((a, b)) not in allowed]
+    return [(a, b) for i, a in enumerate(links) for b in links[i + 1 :] if frozenset((a, b)) not in allowed]
 
 
 def _transform(position, quaternion) -> np.ndarray:
@@ -145,10 +168,11 @@ def rotation_angle(R_a: np.ndarray, R_b: np.ndarray) -> float:
 @dataclass
 class PybulletRobot:
     """A robot loaded in its own pybullet DIRECT client (fixed base: the planar base joints are URDF joints)."""
+
     client: int
     body: int
     joint_index: dict[str, int]
-    link_index: dict[str, int]      # URDF link name -> pybullet link index (root link: -1)
+    link_index: dict[str, int]  # URDF link name -> pybullet link index (root link: -1)
 
     def set_joints(self, values: dict[str, float]) -> None:
         for name, value in values.items():
@@ -168,23 +192,38 @@ class PybulletRobot:
         if isinstance(geometry, coal.Box):
             shape = p.createCollisionShape(p.GEOM_BOX, halfExtents=list(geometry.halfSide), physicsClientId=self.client)
         elif isinstance(geometry, coal.Cylinder):
-            shape = p.createCollisionShape(p.GEOM_CYLINDER, radius=geometry.radius, height=2 * geometry.halfLength,
-                                           physicsClientId=self.client)
+            shape = p.createCollisionShape(
+                p.GEOM_CYLINDER, radius=geometry.radius, height=2 * geometry.halfLength, physicsClientId=self.client
+            )
         else:
             raise TypeError(f"obstacle '{item.name}': only coal.Box and coal.Cylinder have a pybullet twin here")
         quaternion = Rotation.from_matrix(item.X_WG[:3, :3]).as_quat()  # x, y, z, w: pybullet's order
-        return p.createMultiBody(baseMass=0, baseCollisionShapeIndex=shape, basePosition=list(item.X_WG[:3, 3]),
-                                 baseOrientation=list(quaternion), physicsClientId=self.client)
+        return p.createMultiBody(
+            baseMass=0,
+            baseCollisionShapeIndex=shape,
+            basePosition=list(item.X_WG[:3, 3]),
+            baseOrientation=list(quaternion),
+            physicsClientId=self.client,
+        )
 
     def world_distance(self, obstacles: Iterable[int], max_distance: float) -> float:
         """Smallest signed distance robot-obstacle Bullet finds within max_distance (inf when nothing is that close)."""
-        distances = [point[8] for obstacle in obstacles
-                     for point in p.getClosestPoints(self.body, obstacle, max_distance, physicsClientId=self.client)]
+        distances = [
+            point[8]
+            for obstacle in obstacles
+            for point in p.getClosestPoints(self.body, obstacle, max_distance, physicsClientId=self.client)
+        ]
         return min(distances, default=math.inf)
 
     def link_pair_distance(self, link_a: str, link_b: str, max_distance: float) -> float:
-        points = p.getClosestPoints(self.body, self.body, max_distance, self.link_index[link_a],
-                                    self.link_index[link_b], physicsClientId=self.client)
+        points = p.getClosestPoints(
+            self.body,
+            self.body,
+            max_distance,
+            self.link_index[link_a],
+            self.link_index[link_b],
+            physicsClientId=self.client,
+        )
         return min((point[8] for point in points), default=math.inf)
 
     def self_penetrations(self, checked_pairs: Iterable[tuple[str, str]], depth: float) -> list[tuple[str, str, float]]:

@@ -1,5 +1,6 @@
 """The algorithm core stays free of ROS: only *_node.py modules, ROS edge modules named ros_*.py (clients that give a
 ROS service the interface of an in-process class, or the commander facade) import rclpy or message packages."""
+
 from __future__ import annotations
 
 import ast
@@ -44,7 +45,9 @@ def test_the_check_sees_ros_imports(tmp_path):
 def test_only_node_ros_prefixed_and_facade_modules_are_ros_edges():
     # the allow-list is by exact name pattern: "ros" or "node" elsewhere in a name keeps a module in the core
     edges = [Path(name) for name in ("planner_node.py", "ros_reachability_client.py", "ros_commander.py")]
-    core = [Path(name) for name in ("heuristics.py", "macros_helper.py", "node_utils.py", "lgp_ros.py",
-                                    "robot_commander.py")]
+    core = [
+        Path(name)
+        for name in ("heuristics.py", "macros_helper.py", "node_utils.py", "lgp_ros.py", "robot_commander.py")
+    ]
     assert all(is_ros_edge(p) for p in edges)
     assert not any(is_ros_edge(p) for p in core)

@@ -1,5 +1,6 @@
 """The benchmark suite's machinery: every run is recorded (failures too), outputs are consistent, re-rendering
 is deterministic. Budgets are tiny here: this checks the suite, not the planner."""
+
 from __future__ import annotations
 
 import json
@@ -13,8 +14,13 @@ REPO = Path(__file__).resolve().parents[1]
 
 
 def run_benchmark(out: Path, *extra: str) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, "-m", "rlgp_bringup_scripts.benchmark", "--out", str(out), *extra],
-                          capture_output=True, text=True, timeout=600, cwd=REPO)
+    return subprocess.run(
+        [sys.executable, "-m", "rlgp_bringup_scripts.benchmark", "--out", str(out), *extra],
+        capture_output=True,
+        text=True,
+        timeout=600,
+        cwd=REPO,
+    )
 
 
 def test_a_small_run_writes_every_output_with_consistent_counts_and_rerenders_identically(tmp_path):
@@ -22,25 +28,38 @@ def test_a_small_run_writes_every_output_with_consistent_counts_and_rerenders_id
     done = run_benchmark(out, "--runs", "1", "--workers", "2", "--budget", "3")
     assert done.returncode == 0, done.stderr[-3000:]
     rows = benchmark.load_results(out)
-    assert len(rows) == 3 * 3                                     # tasks x variants x seeds, none dropped
+    assert len(rows) == 3 * 3  # tasks x variants x seeds, none dropped
     assert {(r["task"], r["variant"]) for r in rows} == {(t, v) for t in benchmark.TASKS for v in benchmark.VARIANTS}
     assert all(set(r) == set(benchmark.RESULT_FIELDS) for r in rows)
-    assert all(r["success"] or r["failure"] for r in rows)        # a failure always says why
+    assert all(r["success"] or r["failure"] for r in rows)  # a failure always says why
     summary = (out / "summary.md").read_text()
     assert (out / "benchmark.png").stat().st_size > 10_000
     for task in benchmark.TASKS:
         for variant in benchmark.VARIANTS:
             assert f"| {task} | {variant} | 1 |" in summary
     failures = [r for r in rows if not r["success"]]
-    assert summary.count("\n| ") - 2 * (len(failures) > 0) - 1 >= len(failures)   # header rows aside
+    assert summary.count("\n| ") - 2 * (len(failures) > 0) - 1 >= len(failures)  # header rows aside
     benchmark.render(out)
     assert (out / "summary.md").read_text() == summary
 
 
 def test_runs_that_raise_or_time_out_are_recorded_as_failures(tmp_path):
     out = tmp_path / "bench"
-    done = run_benchmark(out, "--runs", "2", "--tasks", "pick_and_place", "--variants", "LGP", "--workers", "1",
-                         "--budget", "20", "--hard-limit", "0.5")
+    done = run_benchmark(
+        out,
+        "--runs",
+        "2",
+        "--tasks",
+        "pick_and_place",
+        "--variants",
+        "LGP",
+        "--workers",
+        "1",
+        "--budget",
+        "20",
+        "--hard-limit",
+        "0.5",
+    )
     assert done.returncode == 0, done.stderr[-3000:]
     rows = benchmark.load_results(out)
     assert len(rows) == 2 and not any(r["success"] for r in rows)
@@ -49,19 +68,39 @@ def test_runs_that_raise_or_time_out_are_recorded_as_failures(tmp_path):
     benchmark._worker_init(str(REPO / "rlgp_bringup_scripts/config/robots/hsrb.yaml"), str(tmp_path), 1.0)
     row = benchmark.run_one("no_such_task", 0, "LGP")
     assert not row["success"] and "no_such_task" in row["failure"]
-    json.dumps(row)                                              # rows stay serialisable
+    json.dumps(row)  # rows stay serialisable
 
 
 def test_the_scaling_benchmark_records_both_sweeps_and_rerenders_identically(tmp_path):
     out = tmp_path / "scaling"
-    done = subprocess.run([sys.executable, "-m", "rlgp_bringup_scripts.bench_scaling", "--out", str(out),
-                           "--n-min", "2", "--n-max", "3", "--seeds", "1", "--budget", "5", "--workers", "1"],
-                          capture_output=True, text=True, timeout=600, cwd=REPO)
+    done = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "rlgp_bringup_scripts.bench_scaling",
+            "--out",
+            str(out),
+            "--n-min",
+            "2",
+            "--n-max",
+            "3",
+            "--seeds",
+            "1",
+            "--budget",
+            "5",
+            "--workers",
+            "1",
+        ],
+        capture_output=True,
+        text=True,
+        timeout=600,
+        cwd=REPO,
+    )
     assert done.returncode == 0, done.stderr[-3000:]
     rows = benchmark.load_results(out)
     symbolic = [r for r in rows if r["sweep"] == "symbolic"]
     full = [r for r in rows if r["sweep"] == "full"]
-    assert len(symbolic) == 2 * 2 * 3 and len(full) == 2                  # N x providers x modes; N x 1 variant
+    assert len(symbolic) == 2 * 2 * 3 and len(full) == 2  # N x providers x modes; N x 1 variant
     assert all(r["success"] or r["failure"] for r in rows)
     assert all(r["minimal_steps"] == 2 * r["n_objects"] for r in rows)
     for r in symbolic:
@@ -81,7 +120,7 @@ def test_minimal_action_counts_follow_the_goal():
     from rlgp_planner.pddl_model import load_domain
 
     domain = load_domain(REPO / "rlgp_bringup_scripts/config/tasks/domain.pddl")
-    for n in (1, 2, 3):   # take_knob, open_drawer, a pick and a drop per object, take_knob, close_drawer
+    for n in (1, 2, 3):  # take_knob, open_drawer, a pick and a drop per object, take_knob, close_drawer
         world = bench_scaling.scaled_world("table_clearing", n, 4)
         assert bench_scaling.minimal_actions(problem_for_world(world, domain)) == 2 * n + 4
     world = bench_scaling.scaled_world("sorting", 7, 4)

@@ -1,6 +1,7 @@
 """The CallbackPool executor every multi-threaded R-LGP node spins (ros_node_runner.py): sensor callbacks keep their
 rate while another callback blocks, each ready callback runs once, coroutine callbacks that await a service work, and
 a callback's exception ends the spin as with rclpy's executors. Real rclpy nodes in one process over DDS."""
+
 from __future__ import annotations
 
 import os
@@ -25,10 +26,10 @@ from std_srvs.srv import Trigger  # noqa: E402
 from rlgp_interfaces.action import ExecutePlan  # noqa: E402
 from rlgp_reachability_srv.ros_node_runner import CallbackPool  # noqa: E402
 
-pytestmark = pytest.mark.flaky(reruns=2, reruns_delay=2)
+pytestmark = pytest.mark.integration
 
-RATE = 100.0        # Hz, as the HSR's joint states and odometry
-BLOCK = 2.0         # s a callback holds its thread
+RATE = 100.0  # Hz, as the HSR's joint states and odometry
+BLOCK = 2.0  # s a callback holds its thread
 SENSOR_TOPICS = ("/pool_test/joint_states", "/pool_test/odometry")
 SENSOR_PUBLISHER = f"""
 import time, rclpy
@@ -91,8 +92,13 @@ def test_a_running_action_goal_does_not_delay_a_100_hz_subscription(context):
         group = ReentrantCallbackGroup()
         received: dict[str, list[float]] = {topic: [] for topic in SENSOR_TOPICS}
         for topic in SENSOR_TOPICS:
-            node.create_subscription(JointState, topic, lambda m, topic=topic: received[topic].append(time.monotonic()),
-                                     qos_profile_sensor_data, callback_group=group)
+            node.create_subscription(
+                JointState,
+                topic,
+                lambda m, topic=topic: received[topic].append(time.monotonic()),
+                qos_profile_sensor_data,
+                callback_group=group,
+            )
         started = threading.Event()
 
         def execute(goal_handle):
@@ -139,13 +145,18 @@ def test_every_ready_message_is_handled_once(context):
     with Spinner(context) as spinner:
         node = spinner.node
         seen: list[int] = []
-        node.create_subscription(JointState, "/pool_test/count", lambda m: seen.append(int(m.position[0])), 100,
-                                 callback_group=ReentrantCallbackGroup())
+        node.create_subscription(
+            JointState,
+            "/pool_test/count",
+            lambda m: seen.append(int(m.position[0])),
+            100,
+            callback_group=ReentrantCallbackGroup(),
+        )
         publisher = node.create_publisher(JointState, "/pool_test/count", 100)
         deadline = time.monotonic() + 10.0
         while publisher.get_subscription_count() == 0 and time.monotonic() < deadline:
             time.sleep(0.01)
-        time.sleep(0.3)     # discovery of both ends
+        time.sleep(0.3)  # discovery of both ends
         for k in range(300):
             publisher.publish(JointState(name=["k"], position=[float(k)]))
             time.sleep(0.001)
@@ -160,8 +171,12 @@ def test_a_coroutine_callback_awaits_a_service_in_the_same_pool(context):
     with Spinner(context, threads=2) as spinner:
         node = spinner.node
         group = ReentrantCallbackGroup()
-        node.create_service(Trigger, "/pool_test/inner", lambda request, response: Trigger.Response(
-            success=True, message="inner"), callback_group=group)
+        node.create_service(
+            Trigger,
+            "/pool_test/inner",
+            lambda request, response: Trigger.Response(success=True, message="inner"),
+            callback_group=group,
+        )
         inner = node.create_client(Trigger, "/pool_test/inner", callback_group=group)
 
         async def outer(request, response):
@@ -182,6 +197,7 @@ def test_a_coroutine_callback_awaits_a_service_in_the_same_pool(context):
 
 def test_a_callback_exception_ends_the_spin_with_that_exception(context):
     with Spinner(context) as spinner:
+
         def fail() -> None:
             raise ValueError("callback broke")
 

@@ -1,6 +1,7 @@
 """Cancel inside a level's work: IPOPT stops at its next iteration (its intermediate callback), the symbolic search
 before its next expansion, and the planner ends the plan saying where it was cancelled. The 0.5 s figure over ROS
 is bench_cancel's."""
+
 from __future__ import annotations
 
 import threading
@@ -9,6 +10,7 @@ import time
 import casadi as ca
 import numpy as np
 import pytest
+from robot_helpers import HSRB_CONFIG, REPO
 
 from rlgp_planner.lgp import LgpPlanner, PlannerParams
 from rlgp_planner.nlp import NlpProgram
@@ -16,8 +18,6 @@ from rlgp_planner.pddl_model import load_domain
 from rlgp_reachability_srv.errors import Cancelled
 from rlgp_reachability_srv.reachability_graph import GraphParams
 from rlgp_reachability_srv.reachability_service import ReachabilityService, ServiceSettings
-
-from robot_helpers import HSRB_CONFIG, REPO
 
 CONFIG = REPO / "rlgp_bringup_scripts/config"
 
@@ -32,8 +32,16 @@ def _rosenbrock_chain(n: int = 60) -> tuple[NlpProgram, ca.SX, np.ndarray]:
 
 
 def _solve(program, objective, x0, **options):
-    return program.solve(objective, x0, np.full(len(x0), -10.0), np.full(len(x0), 10.0), max_cpu_time=30.0,
-                         hessian="exact", tolerance=1e-6, **options)
+    return program.solve(
+        objective,
+        x0,
+        np.full(len(x0), -10.0),
+        np.full(len(x0), 10.0),
+        max_cpu_time=30.0,
+        hessian="exact",
+        tolerance=1e-6,
+        **options,
+    )
 
 
 def test_a_stop_condition_that_never_holds_leaves_the_solution_as_without_it():
@@ -55,7 +63,7 @@ def test_ipopt_stops_at_the_iteration_the_condition_turns_true():
 
     def stop_after_five() -> bool:
         asked.append(True)
-        return len(asked) > 6      # once before the solve, then once per iteration (the starting point's included)
+        return len(asked) > 6  # once before the solve, then once per iteration (the starting point's included)
 
     with pytest.raises(Cancelled, match="IPOPT stopped after 5 iterations"):
         _solve(program, objective, x0, should_stop=stop_after_five)
@@ -70,8 +78,9 @@ def test_a_solve_asked_to_stop_before_it_starts_raises_without_calling_ipopt():
 
 @pytest.fixture(scope="module")
 def service(tmp_path_factory) -> ReachabilityService:
-    service = ReachabilityService(ServiceSettings(HSRB_CONFIG, None, tmp_path_factory.mktemp("graphs"),
-                                                  GraphParams()), log=lambda text: None)
+    service = ReachabilityService(
+        ServiceSettings(HSRB_CONFIG, None, tmp_path_factory.mktemp("graphs"), GraphParams()), log=lambda text: None
+    )
     service.load_world(CONFIG / "worlds/sorting.yaml")
     return service
 
@@ -80,8 +89,9 @@ def service(tmp_path_factory) -> ReachabilityService:
 def test_a_cancel_during_a_level_ends_the_plan_inside_that_level(service, level):
     """The cancel is set from another thread a moment after the planner reports the level, as the planner node's
     action server does while the planner runs."""
-    planner = LgpPlanner(service.robot, load_domain(CONFIG / "tasks/domain.pddl"),
-                         PlannerParams(time_budget=300.0), service)
+    planner = LgpPlanner(
+        service.robot, load_domain(CONFIG / "tasks/domain.pddl"), PlannerParams(time_budget=300.0), service
+    )
     reached, cancelled = threading.Event(), threading.Event()
 
     def progress(reported, *rest) -> None:
@@ -90,7 +100,7 @@ def test_a_cancel_during_a_level_ends_the_plan_inside_that_level(service, level)
 
     def cancel_soon() -> None:
         if reached.wait(timeout=300.0):
-            time.sleep(0.2)          # inside the level's work, not at its first check
+            time.sleep(0.2)  # inside the level's work, not at its first check
             cancelled.set()
 
     canceller = threading.Thread(target=cancel_soon, daemon=True)

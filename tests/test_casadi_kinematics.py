@@ -1,5 +1,6 @@
 """CasADi symbolic kinematics against pinocchio, the IPOPT IK, the sphere model and the signed distances against
 numpy references and coal."""
+
 from __future__ import annotations
 
 from dataclasses import dataclass
@@ -12,7 +13,14 @@ import pinocchio as pin
 import pytest
 
 from rlgp_planner.casadi_kinematics import IkConstraint, IpoptPositionIk, SymbolicKinematics, solve_position_ik_ipopt
-from rlgp_planner.sphere_model import (SphereModel, cover_box, cover_cylinder, cover_geometry, sd_point_box, sd_point_cylinder)
+from rlgp_planner.sphere_model import (
+    SphereModel,
+    cover_box,
+    cover_cylinder,
+    cover_geometry,
+    sd_point_box,
+    sd_point_cylinder,
+)
 from rlgp_reachability_srv.errors import ConfigError, QueryError
 from rlgp_reachability_srv.robot_model import RobotConfig, RobotModel, load_robot
 
@@ -61,8 +69,15 @@ def angular_jacobian(kin: SymbolicKinematics, frame: str) -> ca.Function:
 
 
 # ----- symbolic kinematics --------------------------------------------------------------------------------------
-HSR_FRAMES = ["hand_palm_link", "wrist_roll_link", "base_link", "torso_lift_link", "head_tilt_link",
-              "hand_l_finger_link", "hand_r_finger_link"]   # torso and fingers follow mimic rules
+HSR_FRAMES = [
+    "hand_palm_link",
+    "wrist_roll_link",
+    "base_link",
+    "torso_lift_link",
+    "head_tilt_link",
+    "hand_l_finger_link",
+    "hand_r_finger_link",
+]  # torso and fingers follow mimic rules
 
 
 @pytest.mark.parametrize("frame", HSR_FRAMES)
@@ -97,7 +112,7 @@ def test_symbolic_pose_of_a_closed_gripper_moves_the_fingers_like_pinocchio(hsr)
     X = pinocchio_pose(hsr, q, "hand_l_finger_link", gripper=-0.05)
     np.testing.assert_allclose(np.asarray(p).ravel(), X[:3, 3], atol=1e-12)
     open_p = np.asarray(SymbolicKinematics(hsr).position_function("hand_l_finger_link")(q)).ravel()
-    assert np.linalg.norm(open_p - X[:3, 3]) > 0.05       # the fixed default (1.2, open) is elsewhere
+    assert np.linalg.norm(open_p - X[:3, 3]) > 0.05  # the fixed default (1.2, open) is elsewhere
 
 
 def test_frame_pose_accepts_mx_and_sx_and_gives_the_same_numbers(hsr, hsr_kin):
@@ -134,20 +149,29 @@ def test_a_joint_type_without_a_symbolic_model_is_named_in_the_error(tmp_path):
   <joint name="arm" type="revolute"><parent link="body"/><child link="hand"/><axis xyz="0 0 1"/>
     <limit lower="-1" upper="1" effort="1" velocity="1"/></joint>
 </robot>""")
-    config = RobotConfig.from_dict({"name": "floating", "urdf": str(urdf), "arm_joints": ["arm"],
-                                    "end_effector_frame": "hand",
-                                    "planar_base": {"joints": ["x", "y", "yaw"], "add_to_urdf": True}}, urdf)
+    config = RobotConfig.from_dict(
+        {
+            "name": "floating",
+            "urdf": str(urdf),
+            "arm_joints": ["arm"],
+            "end_effector_frame": "hand",
+            "planar_base": {"joints": ["x", "y", "yaw"], "add_to_urdf": True},
+        },
+        urdf,
+    )
     kin = SymbolicKinematics(RobotModel(config))
     with pytest.raises(ConfigError, match="joint 'float' has type JointModelFreeFlyer; supported: JointModelPX"):
         kin.position_function("hand")
 
 
-@pytest.mark.parametrize("frame", ["r_gripper_palm_link", "r_wrist_roll_link", "r_forearm_link", "torso_lift_link",
-                                   "r_gripper_r_finger_tip_link"])   # the finger mimics the gripper joint
+@pytest.mark.parametrize(
+    "frame",
+    ["r_gripper_palm_link", "r_wrist_roll_link", "r_forearm_link", "torso_lift_link", "r_gripper_r_finger_tip_link"],
+)  # the finger mimics the gripper joint
 def test_pr2_symbolic_pose_and_jacobian_equal_pinocchio(pr2, frame):
     kin = SymbolicKinematics(pr2)
     rng = np.random.default_rng(4)
-    assert pr2.continuous.sum() == 3      # base yaw, forearm roll, wrist roll are continuous
+    assert pr2.continuous.sum() == 3  # base yaw, forearm roll, wrist roll are continuous
     pose = kin.pose_function(frame)
     _, p = kin.frame_pose(kin.q, frame)
     linear = ca.Function("J", [kin.q], [ca.jacobian(p, kin.q)])
@@ -181,27 +205,27 @@ def test_ipopt_ik_reaches_targets_of_random_configurations(hsr, hsr_kin):
         assert success
         assert np.linalg.norm(hsr.ee_position(q) - x0) < 1e-4
         assert hsr.within_limits(q, tolerance=1e-7)
-        assert seconds > 0      # how fast: bench_reachability's IK comparison, not a test
+        assert seconds > 0  # how fast: bench_reachability's IK comparison, not a test
 
 
 def test_ipopt_ik_reports_failure_for_an_unreachable_target(hsr, hsr_kin):
     q, success, _ = solve_position_ik_ipopt(hsr, hsr_kin, np.array([0.5, 0.0, 2.5]), hsr.home)
     assert not success
-    assert np.linalg.norm(hsr.ee_position(q) - [0.5, 0.0, 2.5]) > 0.5   # the hand tops out near 1.5 m
+    assert np.linalg.norm(hsr.ee_position(q) - [0.5, 0.0, 2.5]) > 0.5  # the hand tops out near 1.5 m
 
 
 def test_ipopt_ik_honours_an_extra_base_clearance_constraint(hsr, hsr_kin):
-    clearance = IkConstraint(lambda q, x0: ca.sumsqr(q[:2] - x0[:2]), 0.6 ** 2, ca.inf)
+    clearance = IkConstraint(lambda q, x0: ca.sumsqr(q[:2] - x0[:2]), 0.6**2, ca.inf)
     ik = IpoptPositionIk(hsr_kin, [clearance])
     x0 = np.array([1.0, 0.5, 0.7])
     q_init = hsr.home.copy()
-    q_init[:2] = x0[:2] - [0.1, 0.0]       # a guess that violates the clearance
+    q_init[:2] = x0[:2] - [0.1, 0.0]  # a guess that violates the clearance
     q, success, _ = ik.solve(x0, q_init)
     assert success
     assert np.linalg.norm(q[:2] - x0[:2]) >= 0.6 - 1e-6
     assert np.linalg.norm(hsr.ee_position(q) - x0) < 1e-4
     unconstrained, ok, _ = IpoptPositionIk(hsr_kin).solve(x0, q_init)
-    assert ok and np.linalg.norm(unconstrained[:2] - x0[:2]) < 0.6   # the constraint is what moved the base
+    assert ok and np.linalg.norm(unconstrained[:2] - x0[:2]) < 0.6  # the constraint is what moved the base
 
 
 def test_ipopt_ik_rejects_bad_targets(hsr, hsr_kin):
@@ -222,7 +246,9 @@ def distance_to_box(points: np.ndarray, half: np.ndarray) -> np.ndarray:
 def distance_to_cylinder(points: np.ndarray, radius: float, half_length: float) -> np.ndarray:
     rho = np.linalg.norm(points[:, :2], axis=1)
     scale = np.where(rho > radius, radius / np.maximum(rho, 1e-300), 1.0)
-    closest = np.column_stack([points[:, 0] * scale, points[:, 1] * scale, np.clip(points[:, 2], -half_length, half_length)])
+    closest = np.column_stack(
+        [points[:, 0] * scale, points[:, 1] * scale, np.clip(points[:, 2], -half_length, half_length)]
+    )
     outside = np.linalg.norm(points - closest, axis=1)
     depth = np.minimum(radius - rho, half_length - np.abs(points[:, 2]))
     return np.where(depth > 0, -depth, outside)
@@ -236,17 +262,18 @@ def points_in_box(half: np.ndarray, count: int, rng: np.random.Generator) -> np.
 def points_in_cylinder(radius: float, half_length: float, count: int, rng: np.random.Generator) -> np.ndarray:
     angle = rng.uniform(0, 2 * np.pi, count)
     rho = radius * np.sqrt(rng.uniform(0, 1, count))
-    rho[: count // 4] = radius        # a quarter on the rim, the worst place
+    rho[: count // 4] = radius  # a quarter on the rim, the worst place
     z = rng.uniform(-half_length, half_length, count)
     z[: count // 8] = half_length
     return np.column_stack([rho * np.cos(angle), rho * np.sin(angle), z])
 
 
-def sphere_surface_points(centres: np.ndarray, radii: np.ndarray, rng: np.random.Generator, per_sphere: int = 400
-                          ) -> np.ndarray:
+def sphere_surface_points(
+    centres: np.ndarray, radii: np.ndarray, rng: np.random.Generator, per_sphere: int = 400
+) -> np.ndarray:
     directions = rng.normal(size=(per_sphere, 3))
     directions /= np.linalg.norm(directions, axis=1, keepdims=True)
-    axes = np.vstack([np.eye(3), -np.eye(3)])        # the predicted worst directions
+    axes = np.vstack([np.eye(3), -np.eye(3)])  # the predicted worst directions
     directions = np.vstack([directions, axes])
     return (centres[:, None, :] + radii[:, None, None] * directions[None]).reshape(-1, 3)
 
@@ -266,7 +293,7 @@ def test_box_covering_holds_every_point_and_reaches_out_no_further_than_stated(h
     assert covered(points_in_box(half, 4000, rng), covering.centres, covering.radii).all()
     reach = distance_to_box(sphere_surface_points(covering.centres, covering.radii, rng), half).max()
     assert reach <= covering.overshoot + 1e-12
-    assert reach >= covering.overshoot - 1e-9       # attained along a face normal: the figure is exact
+    assert reach >= covering.overshoot - 1e-9  # attained along a face normal: the figure is exact
 
 
 @pytest.mark.parametrize("radius, half_length", [(0.228, 0.065), (0.05, 0.0865), (0.017, 0.02), (0.3, 0.4)])
@@ -326,7 +353,7 @@ def test_sphere_model_link_filter_and_bad_input(hsr, pr2):
     with pytest.raises(ConfigError, match="half extents"):
         cover_box(np.array([0.1, -0.1, 0.1]), 8, 0.03)
     with pytest.raises(ConfigError, match="only coal Box, Cylinder, Sphere and BVH meshes"):
-        cover_geometry(coal.Capsule(0.05, 0.2), 8, 0.03, "capsule")    # meshes are covered (test_sphere_mesh.py)
+        cover_geometry(coal.Capsule(0.05, 0.2), 8, 0.03, "capsule")  # meshes are covered (test_sphere_mesh.py)
 
 
 def test_sphere_centres_follow_the_links_through_the_symbolic_kinematics(hsr, hsr_kin):
@@ -352,8 +379,14 @@ def random_pose(rng: np.random.Generator) -> np.ndarray:
 
 def coal_distance(shape: object, X_WO: np.ndarray, point: np.ndarray, probe: object) -> float:
     result = coal.DistanceResult()
-    coal.distance(probe, coal.Transform3s(np.eye(3), point), shape, coal.Transform3s(X_WO[:3, :3], X_WO[:3, 3]),
-                  coal.DistanceRequest(), result)
+    coal.distance(
+        probe,
+        coal.Transform3s(np.eye(3), point),
+        shape,
+        coal.Transform3s(X_WO[:3, :3], X_WO[:3, 3]),
+        coal.DistanceRequest(),
+        result,
+    )
     return result.min_distance
 
 
@@ -416,11 +449,11 @@ def test_signed_distance_gradients_are_finite_on_the_surface_and_the_axis_and_un
     for point in ([0.3, 0.0, 0.0], [0.0, 0.0, 0.0], [0.0, 0.0, 0.5], [0.2, 0.0, 0.3], [0.0, 0.0, -0.1]):
         for g in gradient(np.array(point)):
             assert np.all(np.isfinite(np.asarray(g)))
-    g_box, _ = gradient(np.array([0.5, 0.4, 0.3]))         # off a corner: along the diagonal to it
+    g_box, _ = gradient(np.array([0.5, 0.4, 0.3]))  # off a corner: along the diagonal to it
     np.testing.assert_allclose(np.asarray(g_box).ravel(), np.full(3, 1 / np.sqrt(3)), atol=1e-12)
-    _, g_cylinder = gradient(np.array([0.0, 0.0, 0.5]))    # above the cap, on the axis
+    _, g_cylinder = gradient(np.array([0.0, 0.0, 0.5]))  # above the cap, on the axis
     np.testing.assert_allclose(np.asarray(g_cylinder).ravel(), [0, 0, 1], atol=1e-12)
-    _, g_cylinder = gradient(np.array([0.3, 0.4, 0.1]))    # beside the side wall: radial
+    _, g_cylinder = gradient(np.array([0.3, 0.4, 0.1]))  # beside the side wall: radial
     np.testing.assert_allclose(np.asarray(g_cylinder).ravel(), [0.6, 0.8, 0], atol=1e-12)
 
 
@@ -490,4 +523,4 @@ def test_when_coal_finds_a_collision_with_an_obstacle_some_sphere_penetrates_it(
             coal_clearance, _ = checker.min_distance(q)
             if coal_clearance > overshoot:
                 assert sphere_clearance >= coal_clearance - overshoot - 1e-9
-    assert 40 <= colliding <= 190      # both outcomes occur, so the check means something
+    assert 40 <= colliding <= 190  # both outcomes occur, so the check means something

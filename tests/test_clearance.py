@@ -1,5 +1,6 @@
 """Clearance as a requirement: the margins' per-link policy in coal, the sweep bound that sets how finely a motion
 is checked, and the pybullet plan check that requires half the margin and accepts no penetration."""
+
 from __future__ import annotations
 
 import json
@@ -7,6 +8,7 @@ import json
 import numpy as np
 import pinocchio as pin
 import pytest
+from robot_helpers import HSRB_CONFIG, REPO
 
 from rlgp_bringup_scripts.plan_check import check_plan, pybullet_clearance
 from rlgp_bringup_scripts.sim_execute import execute_in_sim, goal_report
@@ -21,7 +23,6 @@ from rlgp_reachability_srv.errors import ConfigError, QueryError
 from rlgp_reachability_srv.reachability_graph import GraphParams
 from rlgp_reachability_srv.reachability_service import ReachabilityService, ServiceSettings
 from rlgp_reachability_srv.world import load_world, world_from_dict
-from robot_helpers import HSRB_CONFIG, REPO
 
 DOMAIN = load_domain(REPO / "rlgp_bringup_scripts/config/tasks/domain.pddl")
 
@@ -30,15 +31,35 @@ DOMAIN = load_domain(REPO / "rlgp_bringup_scripts/config/tasks/domain.pddl")
 def table_world():
     """A table whose -x edge (x = -0.35) the robot drives at from x = -1.5, along y = 0 (no legs there); the goal,
     a box on the table, holds from the start."""
-    return world_from_dict({
-        "name": "one_table", "workspace": {"min": [-2.5, -2.5, 0], "max": [2.5, 2.5, 2]},
-        "robot_start": {"x": -1.5, "y": 0.0, "yaw": 0.0},
-        "regions": [{"name": "above", "min": [-0.3, -0.7, 0.75], "max": [0.3, 0.7, 1.0]}],
-        "bodies": [{"name": "table", "kind": "table", "pose": {"xyz": [0.0, 0.0, 0.0], "rpy": [0, 0, 0]},
-                    "size": [0.7, 1.6, 0.7], "top_thickness": 0.05, "leg_size": 0.05, "colour": "grey"},
-                   {"name": "box1", "kind": "object", "shape": "box", "pose": {"xyz": [0.2, 0.6, 0.75], "rpy": [0, 0, 0]},
-                    "size": [0.05, 0.05, 0.1], "colour": "red"}],
-        "goal": [["on", "box1", "table"]]}, "one_table")
+    return world_from_dict(
+        {
+            "name": "one_table",
+            "workspace": {"min": [-2.5, -2.5, 0], "max": [2.5, 2.5, 2]},
+            "robot_start": {"x": -1.5, "y": 0.0, "yaw": 0.0},
+            "regions": [{"name": "above", "min": [-0.3, -0.7, 0.75], "max": [0.3, 0.7, 1.0]}],
+            "bodies": [
+                {
+                    "name": "table",
+                    "kind": "table",
+                    "pose": {"xyz": [0.0, 0.0, 0.0], "rpy": [0, 0, 0]},
+                    "size": [0.7, 1.6, 0.7],
+                    "top_thickness": 0.05,
+                    "leg_size": 0.05,
+                    "colour": "grey",
+                },
+                {
+                    "name": "box1",
+                    "kind": "object",
+                    "shape": "box",
+                    "pose": {"xyz": [0.2, 0.6, 0.75], "rpy": [0, 0, 0]},
+                    "size": [0.05, 0.05, 0.1],
+                    "colour": "red",
+                },
+            ],
+            "goal": [["on", "box1", "table"]],
+        },
+        "one_table",
+    )
 
 
 def coal_distance(robot, world, q) -> float:
@@ -70,7 +91,8 @@ def clearance_problems(check) -> list[str]:
 
 
 def test_plan_check_fails_a_drive_that_penetrates_the_table_by_1_mm_and_passes_one_that_keeps_the_margin(
-        robot, table_world):
+    robot, table_world
+):
     problem = problem_for_world(table_world, DOMAIN)
     margins = Margins()
     touching = base_at_distance(robot, table_world, -1e-3)
@@ -101,8 +123,8 @@ def test_coal_checks_the_base_against_the_base_margin_and_the_arm_against_the_ar
     # 2 cm arm margin (free), 1 cm above is inside it
     for height, colliding in ((0.03, False), (0.01, True)):
         q = robot.home.copy()
-        q[0], q[4], q[5], q[6] = -0.85, -np.pi / 2, 0.0, 0.0      # the hand points forward, level
-        for _ in range(40):     # the lift moves the hand 1:1 towards the top
+        q[0], q[4], q[5], q[6] = -0.85, -np.pi / 2, 0.0, 0.0  # the hand points forward, level
+        for _ in range(40):  # the lift moves the hand 1:1 towards the top
             gap = coal_distance(robot, table_world, q)
             if abs(gap - height) < 1e-5:
                 break
@@ -126,8 +148,11 @@ def test_the_sweep_bound_holds_for_every_geometry_point_of_the_robot(robot):
         for k, item in enumerate(robot.geometry_model.geometryObjects):
             X = data.oMg[k]
             half = getattr(item.geometry, "halfSide", None)
-            corners = [np.zeros(3)] if half is None else \
-                [np.array(half) * np.array(s) for s in np.ndindex(2, 2, 2) for s in [np.array(s) * 2 - 1]]
+            corners = (
+                [np.zeros(3)]
+                if half is None
+                else [np.array(half) * np.array(s) for s in np.ndindex(2, 2, 2) for s in [np.array(s) * 2 - 1]]
+            )
             result += [X.act(c) for c in corners]
         return np.array(result)
 
@@ -140,11 +165,12 @@ def test_the_sweep_bound_holds_for_every_geometry_point_of_the_robot(robot):
         bound = float(lever @ np.abs(robot.difference(q_a, q_b)))
         assert moved <= bound + 1e-9
         worst = max(worst, moved / bound)
-    assert worst > 0.2          # the bound is not vacuous
+    assert worst > 0.2  # the bound is not vacuous
 
 
 def test_execution_on_the_simulator_counts_a_1_mm_contact_and_measures_the_clearance_of_one_that_keeps_it(
-        robot, table_world):
+    robot, table_world
+):
     """The hand leading (facing the table from the start pose), driven to 1 mm inside the table edge by coal:
     pybullet's simulator core records a contact event; driven to the arm margin: none, and the least clearance it
     measures is the margin coal put it at."""
@@ -172,8 +198,9 @@ def test_the_old_grazing_trajectory_of_the_demo_fails_the_plan_check(robot):
     table1 in the simulator; pybullet finds 1.1 mm there, less than half the base margin."""
     saved = json.loads((REPO / "tests/data/demo_grazing_contact.json").read_text())
     world = load_world(REPO / "rlgp_bringup_scripts/config/worlds/sorting.yaml")
-    trajectory = Trajectory(np.array(saved["times"]), np.array(saved["q"]), np.array(saved["gripper"]),
-                            np.array(saved["phase_index"]))
+    trajectory = Trajectory(
+        np.array(saved["times"]), np.array(saved["q"]), np.array(saved["gripper"]), np.array(saved["phase_index"])
+    )
     least = pybullet_clearance(robot, world, trajectory, [a.split("(")[0] for a in saved["actions"]])
     assert least.shortfall > 0 and (least.shortfall_link, least.shortfall_body) == ("base_link", "table1")
     assert 0.0 < least.distance < Margins().base / 2
@@ -216,36 +243,51 @@ def test_goals_in_simulation_are_judged_from_object_positions_and_drawer_opening
 
 def test_a_carried_box_keeps_the_carried_margin_from_a_box_it_passes(robot, collision_model):
     """Old: what the hand held kept only Margins.objects (5 mm) from other movable objects, and in simulation a
-    carried box grazed and tipped the box beside its path (pick-and-place seed 10, 5 mm into it). The distance is measured with
-    coal between the held box (placed by forward kinematics and the keyframe's grasp) and the post, densely along
-    the carrying phase."""
+    carried box grazed and tipped the box beside its path (pick-and-place seed 10, 5 mm into it). The distance is
+    measured with coal between the held box (placed by forward kinematics and the keyframe's grasp) and the post,
+    densely along the carrying phase."""
+    import coal
+
     from rlgp_planner.path_optimisation import PathOptimiser
     from rlgp_planner.pddl_model import Switch
     from rlgp_planner.switch_optimiser import SwitchOptimiser
-    import coal
 
     def body(name, kind, xyz, size, **extra):
-        return {"name": name, "kind": kind, "pose": {"xyz": list(xyz), "rpy": [0, 0, 0]}, "size": list(size),
-                "colour": "red", **extra}
+        return {
+            "name": name,
+            "kind": kind,
+            "pose": {"xyz": list(xyz), "rpy": [0, 0, 0]},
+            "size": list(size),
+            "colour": "red",
+            **extra,
+        }
 
-    world = world_from_dict({
-        "name": "carry_past_a_post", "workspace": {"min": [-2, -2, 0], "max": [2.5, 2, 2]},
-        "robot_start": {"x": 0.2, "y": 0.0, "yaw": 0.0},
-        "regions": [{"name": "above", "min": [0.6, -0.5, 0.72], "max": [1.1, 0.5, 1.0]}],
-        "bodies": [body("table", "table", (0.95, 0.0, 0.0), (0.5, 1.2, 0.7), top_thickness=0.05, leg_size=0.05),
-                   body("box1", "object", (0.8, -0.25, 0.75), (0.05, 0.05, 0.1), shape="box"),
-                   body("post", "object", (0.8, 0.0, 0.76), (0.05, 0.05, 0.12), shape="box"),
-                   body("tray", "tray", (0.8, 0.3, 0.7), (0.2, 0.2, 0.04), wall_thickness=0.01)],
-        "goal": []}, "carry_past_a_post")
+    world = world_from_dict(
+        {
+            "name": "carry_past_a_post",
+            "workspace": {"min": [-2, -2, 0], "max": [2.5, 2, 2]},
+            "robot_start": {"x": 0.2, "y": 0.0, "yaw": 0.0},
+            "regions": [{"name": "above", "min": [0.6, -0.5, 0.72], "max": [1.1, 0.5, 1.0]}],
+            "bodies": [
+                body("table", "table", (0.95, 0.0, 0.0), (0.5, 1.2, 0.7), top_thickness=0.05, leg_size=0.05),
+                body("box1", "object", (0.8, -0.25, 0.75), (0.05, 0.05, 0.1), shape="box"),
+                body("post", "object", (0.8, 0.0, 0.76), (0.05, 0.05, 0.12), shape="box"),
+                body("tray", "tray", (0.8, 0.3, 0.7), (0.2, 0.2, 0.04), wall_thickness=0.01),
+            ],
+            "goal": [],
+        },
+        "carry_past_a_post",
+    )
     q_start = robot.home.copy()
     q_start[:3] = world.robot_start
     switches = SwitchOptimiser(robot, collision_model=collision_model).solve(
-        world, [Switch("grasp", "box1", None), Switch("place", "box1", "tray")], q_start, np.random.default_rng(0))
+        world, [Switch("grasp", "box1", None), Switch("place", "box1", "tray")], q_start, np.random.default_rng(0)
+    )
     assert switches.success, switches.reason
     result = PathOptimiser(robot, collision_model=collision_model).solve(world, q_start, switches.keyframes)
     assert result.success, result.reason
     held = switches.keyframes[0].held
-    (_, held_geometry, X_EG), = held.parts
+    ((_, held_geometry, X_EG),) = held.parts
     post = next(item for item in world.collision_geometries() if item.body == "post")
     trajectory = result.trajectory
     carrying = np.flatnonzero(trajectory.phase_index == 1)
@@ -254,8 +296,16 @@ def test_a_carried_box_keeps_the_carried_margin_from_a_box_it_passes(robot, coll
         for s in np.linspace(0.0, 1.0, 5):
             q = trajectory.q[k] + s * robot.difference(trajectory.q[k], trajectory.q[k + 1])
             X_WG = robot.frame_pose(q) @ X_EG
-            least = min(least, coal.distance(held_geometry, coal.Transform3s(X_WG[:3, :3], X_WG[:3, 3]),
-                                             post.geometry, coal.Transform3s(post.X_WG[:3, :3], post.X_WG[:3, 3]),
-                                             coal.DistanceRequest(), coal.DistanceResult()))
+            least = min(
+                least,
+                coal.distance(
+                    held_geometry,
+                    coal.Transform3s(X_WG[:3, :3], X_WG[:3, 3]),
+                    post.geometry,
+                    coal.Transform3s(post.X_WG[:3, :3], post.X_WG[:3, 3]),
+                    coal.DistanceRequest(),
+                    coal.DistanceResult(),
+                ),
+            )
     # measured: 11.1 mm with the old 5 mm margin, 26.9 mm now (the NLP keeps the margin plus its step slack)
     assert least >= Margins().carried, f"the carried box came within {least * 1000:.1f} mm of the post"

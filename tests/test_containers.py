@@ -1,4 +1,5 @@
 """Container capacities (world file -> problem -> grounding -> search) and where a re-pick is priced from."""
+
 from __future__ import annotations
 
 import copy
@@ -7,12 +8,12 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from rlgp_reachability_srv.errors import ConfigError, QueryError
-from rlgp_reachability_srv.world import load_world, world_from_dict
 from rlgp_planner.heuristics import EuclideanHeuristic
 from rlgp_planner.lgp import GRASP_STANDOFF, EndEffectorTargets, problem_for_world
 from rlgp_planner.pddl_model import contents, ground_actions, load_domain, with_capacities
 from rlgp_planner.symbolic_search import SymbolicSearch
+from rlgp_reachability_srv.errors import ConfigError, QueryError
+from rlgp_reachability_srv.world import load_world, world_from_dict
 
 ROOT = Path(__file__).resolve().parents[1]
 DOMAIN = load_domain(ROOT / "rlgp_bringup_scripts/config/tasks/domain.pddl")
@@ -36,11 +37,18 @@ def action(problem, text: str):
 
 
 def test_a_tray_holds_as_many_as_the_goal_puts_on_it_unless_its_file_says(sorting):
-    assert {t.name: sorting.capacity(t.name) for t in sorting.trays()} == \
-        {"tray_red": 1, "tray_green": 1, "tray_blue": 1, "tray_yellow": 1}
+    assert {t.name: sorting.capacity(t.name) for t in sorting.trays()} == {
+        "tray_red": 1,
+        "tray_green": 1,
+        "tray_blue": 1,
+        "tray_yellow": 1,
+    }
     assert sorting.capacity("table1") is None
-    two_blue = world_from_dict(edited(sorting, "box_yellow4") | {"goal": [
-        ["on", "box_blue1", "tray_blue"], ["on", "box_yellow4", "tray_blue"]]}, "two_blue")
+    two_blue = world_from_dict(
+        edited(sorting, "box_yellow4")
+        | {"goal": [["on", "box_blue1", "tray_blue"], ["on", "box_yellow4", "tray_blue"]]},
+        "two_blue",
+    )
     assert two_blue.capacity("tray_blue") == 2 and two_blue.capacity("tray_red") == 1
     roomy = world_from_dict(edited(sorting, "tray_red", capacity=3), "roomy")
     assert roomy.capacity("tray_red") == 3 and roomy.fingerprint() != sorting.fingerprint()

@@ -1,5 +1,6 @@
 """End to end over DDS: the four nodes as separate processes (bringup), a task planned and executed on the
 pybullet stand-in HSR, judged by the simulator's ground truth; and the executor's abort when the simulator stops."""
+
 from __future__ import annotations
 
 import os
@@ -11,25 +12,42 @@ import time
 from pathlib import Path
 
 import pytest
+from robot_helpers import node_env
 
 from rlgp_reachability_srv.scenes import generate
 from rlgp_reachability_srv.world import save_world
 
-from robot_helpers import node_env
-
 # Real processes on a shared 2-core machine: a scheduling hiccup of a second can starve a real-time feedback
 # stream; a test that fails is run again (at most twice) before it counts, and every run asserts the same.
-pytestmark = pytest.mark.flaky(reruns=2, reruns_delay=2)
+pytestmark = pytest.mark.integration
 
 REPO = Path(__file__).resolve().parents[1]
 
 
-
 def run_demo(world: Path, out: Path) -> subprocess.CompletedProcess:
-    pytest.importorskip("rlgp_interfaces", reason="run rlgp_bringup_scripts/scripts/setup_env.sh to build the interfaces")
-    return subprocess.run([sys.executable, "-m", "rlgp_bringup_scripts.demo", "--world", str(world), "--out", str(out),
-                           "--frames", "2", "--budget", "180"],
-                          capture_output=True, text=True, timeout=900, env=node_env(), cwd=REPO)
+    pytest.importorskip(
+        "rlgp_interfaces", reason="run rlgp_bringup_scripts/scripts/setup_env.sh to build the interfaces"
+    )
+    return subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "rlgp_bringup_scripts.demo",
+            "--world",
+            str(world),
+            "--out",
+            str(out),
+            "--frames",
+            "2",
+            "--budget",
+            "180",
+        ],
+        capture_output=True,
+        text=True,
+        timeout=900,
+        env=node_env(),
+        cwd=REPO,
+    )
 
 
 def assert_demo_succeeded(done: subprocess.CompletedProcess, out: Path, objects: list[str]) -> None:
@@ -41,7 +59,7 @@ def assert_demo_succeeded(done: subprocess.CompletedProcess, out: Path, objects:
         assert re.search(rf"ok\s+{name} on tray", text), text[-3000:]
     assert "contact events during the run: 0" in text
     codes = re.search(r"nodes stopped: (\{.*\})", text).group(1)
-    assert codes.count(": 0") == 4, codes           # every process exited cleanly
+    assert codes.count(": 0") == 4, codes  # every process exited cleanly
     assert list(out.glob("*_plan_top_down.png")) and list((out / "frames").glob("*.png"))
     assert "Traceback" not in log
 
@@ -75,14 +93,26 @@ def test_the_executor_aborts_with_a_message_when_the_simulator_stops_publishing(
         rclpy.init()
         commander = PlannerCommander("abort_test")
         try:
-            names = ["odom_x", "odom_y", "odom_t", "arm_lift_joint", "arm_flex_joint", "arm_roll_joint",
-                     "wrist_flex_joint", "wrist_roll_joint"]
+            names = [
+                "odom_x",
+                "odom_y",
+                "odom_t",
+                "arm_lift_joint",
+                "arm_flex_joint",
+                "arm_roll_joint",
+                "wrist_flex_joint",
+                "wrist_roll_joint",
+            ]
             start = [0.0, 0.0, 0.0, 0.0, 0.0, -1.57, -1.57, 0.0]
             goal = [-0.8, 0.0, 0.0, 0.2, 0.0, -1.57, -1.57, 0.0]
-            trajectory = JointTrajectory(joint_names=names, points=[
-                JointTrajectoryPoint(positions=start, time_from_start=Duration(sec=0)),
-                JointTrajectoryPoint(positions=goal, time_from_start=Duration(sec=8))])
-            time.sleep(5.0)   # both nodes up; execute() itself waits for the executor's action server
+            trajectory = JointTrajectory(
+                joint_names=names,
+                points=[
+                    JointTrajectoryPoint(positions=start, time_from_start=Duration(sec=0)),
+                    JointTrajectoryPoint(positions=goal, time_from_start=Duration(sec=8)),
+                ],
+            )
+            time.sleep(5.0)  # both nodes up; execute() itself waits for the executor's action server
             commander.execute(Plan(task="abort test", actions=["move"], trajectory=trajectory), wait=False)
             time.sleep(2.0)
             os.killpg(bringup.processes["sim_hsr"].pid, signal.SIGSTOP)

@@ -1,6 +1,7 @@
 """Plan execution logic without ROS: checking and splitting a plan, the desired state over time, tracking errors and
 the decision to succeed, abort or cancel, driven by synthetic feedback streams (the node over DDS is tested in
 test_executor_node.py)."""
+
 from __future__ import annotations
 
 import math
@@ -10,15 +11,30 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from rlgp_planner.execution import (ARM_JOINTS, BASE_JOINTS, GRIPPER_JOINT, ExecutionMonitor, FeedbackCache,
-                                    JointGroups, MonitorSettings, RobotState, StartSpeeds, Status, Tolerances,
-                                    build_execution_plan, hold_state, split_plan, tracking_errors, wrap_angle,
-                                    yaw_from_quaternion)
+from rlgp_planner.execution import (
+    ARM_JOINTS,
+    BASE_JOINTS,
+    GRIPPER_JOINT,
+    ExecutionMonitor,
+    FeedbackCache,
+    JointGroups,
+    MonitorSettings,
+    RobotState,
+    StartSpeeds,
+    Status,
+    Tolerances,
+    build_execution_plan,
+    hold_state,
+    split_plan,
+    tracking_errors,
+    wrap_angle,
+    yaw_from_quaternion,
+)
 from rlgp_reachability_srv.errors import ConfigError, QueryError
 
 GROUPS = JointGroups()
 NAMES = list(BASE_JOINTS + ARM_JOINTS + (GRIPPER_JOINT,))
-RATE = 50.0   # Hz of the synthetic feedback and of the monitor's updates
+RATE = 50.0  # Hz of the synthetic feedback and of the monitor's updates
 
 
 def straight_plan(duration: float = 2.0, steps: int = 4, yaw_end: float = 0.5) -> tuple[np.ndarray, np.ndarray]:
@@ -46,13 +62,19 @@ def lerp_row(times: np.ndarray, rows: np.ndarray, t: float) -> np.ndarray:
     return rows[k] + s * (rows[k + 1] - rows[k])
 
 
-def run(monitor: ExecutionMonitor, robot: Callable[[float], RobotState | None], odometry_until: float = math.inf,
-        joint_states_until: float = math.inf, stop: float = 30.0) -> list[tuple[float, float, float]]:
+def run(
+    monitor: ExecutionMonitor,
+    robot: Callable[[float], RobotState | None],
+    odometry_until: float = math.inf,
+    joint_states_until: float = math.inf,
+    stop: float = 30.0,
+) -> list[tuple[float, float, float]]:
     """Feeds the monitor at RATE: the robot's state at plan time t (None: the robot says nothing), odometry and
     joint states published only up to the given plan times, unstamped (taken when received). Returns
     (t, progress, tracking_error) per update."""
-    feedback = FeedbackCache(monitor.plan.groups, monitor.settings.tolerances.max_gripper_error is not None,
-                             odometry_topic="/odom")
+    feedback = FeedbackCache(
+        monitor.plan.groups, monitor.settings.tolerances.max_gripper_error is not None, odometry_topic="/odom"
+    )
     history = []
     now = monitor.accepted_time
     while monitor.status is Status.RUNNING and now - monitor.start_time < stop:
@@ -71,10 +93,11 @@ def run(monitor: ExecutionMonitor, robot: Callable[[float], RobotState | None], 
     return history
 
 
-def monitor_for(times: np.ndarray, rows: np.ndarray, settings: MonitorSettings = MonitorSettings(),
-                start_delay: float = 0.2) -> ExecutionMonitor:
+def monitor_for(
+    times: np.ndarray, rows: np.ndarray, settings: MonitorSettings = MonitorSettings(), start_delay: float = 0.2
+) -> ExecutionMonitor:
     plan = build_execution_plan(NAMES, times, rows)
-    accepted = 100.0   # any clock: only differences count
+    accepted = 100.0  # any clock: only differences count
     return ExecutionMonitor(plan, settings, accepted + start_delay, accepted)
 
 
@@ -112,18 +135,21 @@ def test_repeated_points_are_dropped_and_times_stay_strictly_increasing():
     assert np.all(np.diff(plan.times) > 0)
 
 
-@pytest.mark.parametrize("change, words", [
-    (lambda n, t, r: (n, t[:0], r[:0]), ["no points"]),
-    (lambda n, t, r: (n, t, r.__setitem__((2, 4), math.nan) or r), ["point 2", "arm_flex_joint", "non-finite"]),
-    (lambda n, t, r: (n, t.__setitem__(1, math.inf) or t, r), ["point 1", "finite"]),
-    (lambda n, t, r: (n, t.__setitem__(2, t[1] - 0.1) or t, r), ["point 2", "increase"]),
-    (lambda n, t, r: (n, t.__setitem__(2, t[1]) or t, r), ["point 2", "jump"]),
-    (lambda n, t, r: (n, t - 1.0, r), ["point 0", ">= 0"]),
-    (lambda n, t, r: (n[:2] + n[3:], t, r[:, [0, 1, 3, 4, 5, 6, 7, 8]]), ["lack", "odom_t"]),
-    (lambda n, t, r: (n[:8] + ["head_pan_joint"], t, r), ["unknown", "head_pan_joint"]),
-    (lambda n, t, r: (n[:8] + ["odom_x"], t, r), ["repeat", "odom_x"]),
-    (lambda n, t, r: (n, t, r[:, :8]), ["point 0", "8 positions", "9 joints"]),
-])
+@pytest.mark.parametrize(
+    "change, words",
+    [
+        (lambda n, t, r: (n, t[:0], r[:0]), ["no points"]),
+        (lambda n, t, r: (n, t, r.__setitem__((2, 4), math.nan) or r), ["point 2", "arm_flex_joint", "non-finite"]),
+        (lambda n, t, r: (n, t.__setitem__(1, math.inf) or t, r), ["point 1", "finite"]),
+        (lambda n, t, r: (n, t.__setitem__(2, t[1] - 0.1) or t, r), ["point 2", "increase"]),
+        (lambda n, t, r: (n, t.__setitem__(2, t[1]) or t, r), ["point 2", "jump"]),
+        (lambda n, t, r: (n, t - 1.0, r), ["point 0", ">= 0"]),
+        (lambda n, t, r: (n[:2] + n[3:], t, r[:, [0, 1, 3, 4, 5, 6, 7, 8]]), ["lack", "odom_t"]),
+        (lambda n, t, r: (n[:8] + ["head_pan_joint"], t, r), ["unknown", "head_pan_joint"]),
+        (lambda n, t, r: (n[:8] + ["odom_x"], t, r), ["repeat", "odom_x"]),
+        (lambda n, t, r: (n, t, r[:, :8]), ["point 0", "8 positions", "9 joints"]),
+    ],
+)
 def test_malformed_plans_are_refused_with_what_is_wrong(change, words):
     times, rows = straight_plan()
     names, times, rows = change(list(NAMES), times.copy(), rows.copy())
@@ -153,18 +179,17 @@ def test_desired_state_interpolates_linearly_and_holds_the_ends():
     for t in [-1.0, *rng.uniform(times[0], times[-1], 20), times[-1] + 3.0]:
         desired = plan.desired_at(t)
         expected = lerp_row(times, rows, t)
-        np.testing.assert_allclose(np.concatenate([desired.base, desired.arm, [desired.gripper]]), expected,
-                                   atol=1e-12)
+        np.testing.assert_allclose(np.concatenate([desired.base, desired.arm, [desired.gripper]]), expected, atol=1e-12)
 
 
 def test_an_unwrapped_yaw_is_interpolated_unwrapped_and_compared_wrapped():
     times = np.array([0.0, 1.0])
     rows = np.zeros((2, 9))
-    rows[:, 2] = [3.0, 3.5]          # beyond +pi: continuous along the plan
+    rows[:, 2] = [3.0, 3.5]  # beyond +pi: continuous along the plan
     plan = build_execution_plan(NAMES, times, rows)
     desired = plan.desired_at(0.5)
     assert desired.base[2] == pytest.approx(3.25)
-    measured = RobotState(np.array([0.0, 0.0, 3.25 - 2 * math.pi]), np.zeros(5), 0.0)   # odometry's (-pi, pi]
+    measured = RobotState(np.array([0.0, 0.0, 3.25 - 2 * math.pi]), np.zeros(5), 0.0)  # odometry's (-pi, pi]
     assert tracking_errors(desired, measured, GROUPS).base_yaw == pytest.approx(0.0, abs=1e-12)
     across = RobotState(np.array([0.0, 0.0, -3.1]), np.zeros(5), None)
     errors = tracking_errors(RobotState(np.array([0.0, 0.0, 3.1]), np.zeros(5), None), across, GROUPS)
@@ -176,7 +201,7 @@ def test_tracking_errors_per_group():
     desired = RobotState(np.array([1.0, 2.0, 0.5]), np.array([0.1, -0.5, 0.0, -1.0, 0.3]), -0.05)
     measured = RobotState(np.array([1.3, 2.4, 0.2]), np.array([0.1, -0.5, 0.2, -1.35, 0.3]), 0.25)
     errors = tracking_errors(desired, measured, GROUPS)
-    assert errors.base_xy == pytest.approx(0.5)             # 0.3-0.4-0.5 triangle
+    assert errors.base_xy == pytest.approx(0.5)  # 0.3-0.4-0.5 triangle
     assert errors.base_yaw == pytest.approx(0.3)
     assert errors.arm == pytest.approx(0.35) and errors.arm_joint == "wrist_flex_joint"
     assert errors.gripper == pytest.approx(0.3)
@@ -185,7 +210,7 @@ def test_tracking_errors_per_group():
     loose_base = Tolerances(max_base_error=1.0, max_yaw_error=0.31)
     assert errors.violation(loose_base) == "arm error 0.350 at wrist_flex_joint > max_arm_error 0.250"
     loose_arm = Tolerances(max_base_error=1.0, max_yaw_error=0.31, max_arm_error=0.4)
-    assert errors.violation(loose_arm) is None                              # the gripper is not checked
+    assert errors.violation(loose_arm) is None  # the gripper is not checked
     assert "gripper error 0.300" in errors.violation(Tolerances(1.0, 0.31, 0.4, max_gripper_error=0.2))
 
 
@@ -194,14 +219,14 @@ def test_yaw_from_quaternion_matches_scipy():
     for yaw in rng.uniform(-math.pi, math.pi, 10):
         x, y, z, w = Rotation.from_euler("z", yaw).as_quat()
         assert yaw_from_quaternion(x, y, z, w) == pytest.approx(yaw, abs=1e-12)
-    tilted = Rotation.from_euler("ZYX", [1.0, 0.05, -0.03])     # a base on a slightly uneven floor
+    tilted = Rotation.from_euler("ZYX", [1.0, 0.05, -0.03])  # a base on a slightly uneven floor
     R = tilted.as_matrix()
     assert yaw_from_quaternion(*tilted.as_quat()) == pytest.approx(math.atan2(R[1, 0], R[0, 0]), abs=1e-12)
 
 
 def test_a_plan_starting_later_starts_from_the_measured_state_with_the_nearest_yaw():
     times, rows = straight_plan()
-    rows[:, 2] += 2 * math.pi                   # the plan's yaw branch is one turn up
+    rows[:, 2] += 2 * math.pi  # the plan's yaw branch is one turn up
     plan = build_execution_plan(NAMES, times + 1.0, rows)
     measured = RobotState(np.array([0.05, -0.02, -0.1]), np.full(5, 0.01), 0.9)
     started = plan.starting_from(measured, Tolerances(), StartSpeeds())
@@ -239,7 +264,7 @@ def test_the_move_to_a_later_first_point_keeps_the_start_speeds():
 
 def test_hold_keeps_the_measured_pose_near_the_commanded_yaw_and_the_gripper_command():
     desired = RobotState(np.array([1.0, 0.0, 2 * math.pi + 0.2]), np.zeros(5), -0.05)
-    measured = RobotState(np.array([0.9, 0.1, 0.25]), np.full(5, 0.2), 0.3)      # closed on an object: 0.3
+    measured = RobotState(np.array([0.9, 0.1, 0.25]), np.full(5, 0.2), 0.3)  # closed on an object: 0.3
     hold = hold_state(desired, measured)
     np.testing.assert_allclose(hold.base, [0.9, 0.1, 2 * math.pi + 0.25])
     np.testing.assert_allclose(hold.arm, measured.arm)
@@ -263,7 +288,7 @@ def test_feedback_takes_joints_by_name_and_ignores_others_and_nan():
 def test_a_well_tracked_plan_succeeds_after_its_end_and_settle_time():
     times, rows = straight_plan(duration=2.0)
     monitor = monitor_for(times, rows)
-    lag = 0.05   # the robot follows 50 ms late: a small, known error
+    lag = 0.05  # the robot follows 50 ms late: a small, known error
     history = run(monitor, lambda t: state_from_row(lerp_row(times, rows, t - lag)))
     assert monitor.status is Status.SUCCEEDED, monitor.message
     finished = history[-1][0]
@@ -296,7 +321,7 @@ def test_measurements_are_compared_with_the_plan_when_they_were_taken(stamp_offs
 
 def test_a_frozen_arm_joint_aborts_when_its_error_passes_the_threshold():
     times, rows = straight_plan(duration=4.0, steps=2)
-    rows[:, 4] = [0.0, -1.0, -2.0]     # arm_flex_joint at 0.5 rad/s
+    rows[:, 4] = [0.0, -1.0, -2.0]  # arm_flex_joint at 0.5 rad/s
     monitor = monitor_for(times, rows)
     freeze = 1.0
 
@@ -309,18 +334,18 @@ def test_a_frozen_arm_joint_aborts_when_its_error_passes_the_threshold():
     assert monitor.status is Status.ABORTED
     for words in ("tracking error", "arm error", "arm_flex_joint", "max_arm_error 0.250"):
         assert words in monitor.message
-    crossing = freeze + 0.25 / 0.5       # error = 0.5 rad/s x (t - freeze)
+    crossing = freeze + 0.25 / 0.5  # error = 0.5 rad/s x (t - freeze)
     assert crossing < history[-1][0] <= crossing + 1.5 / RATE
 
 
 def test_a_base_that_falls_behind_aborts_naming_the_base():
     times, rows = straight_plan(duration=2.0)
-    rows[:, 0] *= 2.0                  # 0.8 m in 2 s
+    rows[:, 0] *= 2.0  # 0.8 m in 2 s
     monitor = monitor_for(times, rows)
     history = run(monitor, lambda t: state_from_row(lerp_row(times, rows, t) * np.r_[0.5, np.ones(8)]))
     assert monitor.status is Status.ABORTED
     assert "base position error" in monitor.message and "max_base_error 0.150 m" in monitor.message
-    assert history[-1][0] == pytest.approx(0.15 / 0.2, abs=1.5 / RATE)    # lag = 0.4 m/s x t / 2
+    assert history[-1][0] == pytest.approx(0.15 / 0.2, abs=1.5 / RATE)  # lag = 0.4 m/s x t / 2
 
 
 def test_a_base_that_does_not_turn_aborts_on_yaw():
@@ -331,9 +356,16 @@ def test_a_base_that_does_not_turn_aborts_on_yaw():
     assert "max_yaw_error 0.300 rad" in monitor.message
 
 
-@pytest.mark.parametrize("silent, words", [
-    ("joint_states", ["no joint states for", "arm_lift_joint", "/joint_states", "odometry on /odom last received 0.0"]),
-    ("odometry", ["no odometry on /odom", "joint states on /joint_states last received 0.0"])])
+@pytest.mark.parametrize(
+    "silent, words",
+    [
+        (
+            "joint_states",
+            ["no joint states for", "arm_lift_joint", "/joint_states", "odometry on /odom last received 0.0"],
+        ),
+        ("odometry", ["no odometry on /odom", "joint states on /joint_states last received 0.0"]),
+    ],
+)
 def test_silent_feedback_aborts_after_joint_state_timeout(silent, words):
     times, rows = straight_plan(duration=3.0)
     monitor = monitor_for(times, rows)
@@ -359,7 +391,7 @@ def test_a_robot_short_of_the_goal_times_out_after_duration_plus_margin():
     settings = MonitorSettings(timeout_margin=1.0)
     monitor = monitor_for(times, rows, settings)
     short = rows[-1].copy()
-    short[6] += 0.3                    # wrist_flex stuck 0.3 rad short at the end
+    short[6] += 0.3  # wrist_flex stuck 0.3 rad short at the end
 
     def robot(t: float) -> RobotState:
         return state_from_row(lerp_row(times, rows, t) if t < 2.0 else short)
@@ -376,7 +408,7 @@ def test_a_robot_that_arrives_late_within_the_margin_succeeds():
     short = rows[-1].copy()
     short[6] += 0.3
 
-    def robot(t: float) -> RobotState:     # stuck after the end for 1 s, then there
+    def robot(t: float) -> RobotState:  # stuck after the end for 1 s, then there
         return state_from_row(lerp_row(times, rows, t) if t < 2.0 or t > 3.0 else short)
 
     monitor = monitor_for(times, rows)
@@ -398,7 +430,7 @@ def test_the_gripper_is_checked_only_when_asked():
 
     def grasping(t: float) -> RobotState:
         row = lerp_row(times, rows, t)
-        return RobotState(row[:3], row[3:8], max(row[8], 0.3))     # the object stops the fingers at 0.3
+        return RobotState(row[:3], row[3:8], max(row[8], 0.3))  # the object stops the fingers at 0.3
 
     unchecked = monitor_for(times, rows)
     run(unchecked, grasping)

@@ -4,6 +4,7 @@ tracks odometry and joint states, and ends every goal with a result; on abort, c
 The controllers are, in turn, a test-only echo controller process (below the layer under test: it follows commands
 exactly and can freeze a joint) and the pybullet stand-in HSR node (rlgp_bringup_scripts/sim_hsr_node.py).
 """
+
 from __future__ import annotations
 
 import math
@@ -32,6 +33,7 @@ from rclpy.action import ActionClient  # noqa: E402
 from rclpy.executors import SingleThreadedExecutor  # noqa: E402
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy, qos_profile_sensor_data  # noqa: E402
 from rclpy.signals import SignalHandlerOptions  # noqa: E402
+from robot_helpers import node_env  # noqa: E402
 from sensor_msgs.msg import JointState  # noqa: E402
 from std_msgs.msg import String  # noqa: E402
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint  # noqa: E402
@@ -40,24 +42,25 @@ from rlgp_interfaces.action import ExecutePlan  # noqa: E402
 from rlgp_interfaces.msg import Plan  # noqa: E402
 from rlgp_planner.execution import ARM_JOINTS, BASE_JOINTS, GRIPPER_JOINT, wrap_angle, yaw_from_quaternion  # noqa: E402
 
-from robot_helpers import node_env  # noqa: E402
-
 # Real processes on a shared 2-core machine: a scheduling hiccup of a second can starve a real-time feedback
 # stream; a test that fails is run again (at most twice) before it counts, and every run asserts the same.
-pytestmark = pytest.mark.flaky(reruns=2, reruns_delay=2)
+pytestmark = pytest.mark.integration
 
 REPO = Path(__file__).resolve().parents[1]
 ROBOT = REPO / "rlgp_bringup_scripts/config/robots/hsrb.yaml"
 WORLD = REPO / "rlgp_bringup_scripts/config/worlds/pick_and_place.yaml"
 SIMULATOR = REPO / "rlgp_bringup_scripts/rlgp_bringup_scripts/sim_hsr_node.py"
 NAMES = list(BASE_JOINTS + ARM_JOINTS + (GRIPPER_JOINT,))
-TOPICS = {"base": "/omni_base_controller/joint_trajectory", "arm": "/arm_trajectory_controller/joint_trajectory",
-          "gripper": "/gripper_controller/joint_trajectory"}
+TOPICS = {
+    "base": "/omni_base_controller/joint_trajectory",
+    "arm": "/arm_trajectory_controller/joint_trajectory",
+    "gripper": "/gripper_controller/joint_trajectory",
+}
 ODOM_TOPIC = "/omni_base_controller/wheel_odom"
-START_DELAY = 0.5        # the executor's default
+START_DELAY = 0.5  # the executor's default
 LATCHED = QoSProfile(depth=1, durability=DurabilityPolicy.TRANSIENT_LOCAL, reliability=ReliabilityPolicy.RELIABLE)
 
-ECHO_CONTROLLER = textwrap.dedent(r'''
+ECHO_CONTROLLER = textwrap.dedent(r"""
     # Test fake of the HSR's three trajectory controllers: follows each command exactly (linear interpolation from
     # where the joints are at the command's stamp), publishes /joint_states and odometry at 100 Hz. A joint named on
     # /echo_controller/freeze stops following (empty string: none); /echo_controller/frozen confirms.
@@ -141,8 +144,7 @@ ECHO_CONTROLLER = textwrap.dedent(r'''
     finally:
         node.destroy_node()
         rclpy.try_shutdown()
-''')
-
+""")
 
 
 def seconds(stamp) -> float:
@@ -158,8 +160,9 @@ def plan_message(times: np.ndarray, rows: np.ndarray, names: list[str] = NAMES) 
     return Plan(task="test", actions=["move"], trajectory=trajectory)
 
 
-def linear_plan(start: np.ndarray, change: dict[str, float], duration: float, steps: int = 10) -> tuple[np.ndarray,
-                                                                                                       np.ndarray]:
+def linear_plan(
+    start: np.ndarray, change: dict[str, float], duration: float, steps: int = 10
+) -> tuple[np.ndarray, np.ndarray]:
     """A plan from `start` (NAMES order) moving the named joints by the given amounts, linearly over `duration`."""
     end = start.copy()
     for name, delta in change.items():
@@ -170,10 +173,10 @@ def linear_plan(start: np.ndarray, change: dict[str, float], duration: float, st
 
 @dataclass
 class Outcome:
-    status: int | None                       # GoalStatus.STATUS_*; None: no result arrived
+    status: int | None  # GoalStatus.STATUS_*; None: no result arrived
     result: ExecutePlan.Result | None
     feedback: list[ExecutePlan.Feedback] = field(default_factory=list)
-    ended: float = 0.0                        # wall time the result arrived
+    ended: float = 0.0  # wall time the result arrived
 
 
 class Bench:
@@ -232,8 +235,10 @@ class Bench:
         pose = message.pose.pose
         o = pose.orientation
         with self.lock:
-            self.odometry = (time.monotonic(), np.array([pose.position.x, pose.position.y,
-                                                         yaw_from_quaternion(o.x, o.y, o.z, o.w)]))
+            self.odometry = (
+                time.monotonic(),
+                np.array([pose.position.x, pose.position.y, yaw_from_quaternion(o.x, o.y, o.z, o.w)]),
+            )
 
     def forget_feedback(self) -> None:
         """After a controller change: what the last one said is no longer the robot."""
@@ -252,8 +257,13 @@ class Bench:
             with self.lock:
                 joints, base = self.joint_state, self.odometry
             now = time.monotonic()
-            if joints and base and now - joints[0] < fresh and now - base[0] < fresh \
-                    and all(name in joints[1] for name in NAMES[3:]):
+            if (
+                joints
+                and base
+                and now - joints[0] < fresh
+                and now - base[0] < fresh
+                and all(name in joints[1] for name in NAMES[3:])
+            ):
                 return np.array([*base[1], *(joints[1][name] for name in NAMES[3:])])
             time.sleep(0.02)
         raise AssertionError("no fresh joint states and odometry from the controller")
@@ -272,8 +282,13 @@ class Bench:
         with self.lock:
             return {group: [m for t, m in messages if t >= since] for group, messages in self.commands.items()}
 
-    def execute(self, plan: Plan, when: Callable[[ExecutePlan.Feedback], bool] | None = None,
-                then: Callable[[object], bool | None] | None = None, timeout: float = 30.0) -> Outcome:
+    def execute(
+        self,
+        plan: Plan,
+        when: Callable[[ExecutePlan.Feedback], bool] | None = None,
+        then: Callable[[object], bool | None] | None = None,
+        timeout: float = 30.0,
+    ) -> Outcome:
         """Sends the plan and waits for the result; `then(goal_handle)` runs once, at the first feedback for which
         `when` holds, and when it returns True the wait ends without a result."""
         assert self.client.wait_for_server(timeout_sec=30.0), "no executor action server"
@@ -284,7 +299,8 @@ class Bench:
             outcome.feedback.append(message.feedback)
 
         goal_future = self.in_spin_thread(
-            lambda: self.client.send_goal_async(ExecutePlan.Goal(plan=plan), feedback_callback=on_feedback))
+            lambda: self.client.send_goal_async(ExecutePlan.Goal(plan=plan), feedback_callback=on_feedback)
+        )
         deadline = time.monotonic() + timeout
         while not goal_future.done() and time.monotonic() < deadline:
             time.sleep(0.01)
@@ -334,9 +350,18 @@ class Processes:
         if kind == "echo":
             command = [sys.executable, "-c", ECHO_CONTROLLER]
         else:
-            command = [sys.executable, "-m", "rlgp_bringup_scripts.sim_hsr_node", "--ros-args",
-                       "-p", f"robot_config:={ROBOT}", "-p", f"world_file:={WORLD}",
-                       "-p", f"snapshot_dir:={self.logs}"]
+            command = [
+                sys.executable,
+                "-m",
+                "rlgp_bringup_scripts.sim_hsr_node",
+                "--ros-args",
+                "-p",
+                f"robot_config:={ROBOT}",
+                "-p",
+                f"world_file:={WORLD}",
+                "-p",
+                f"snapshot_dir:={self.logs}",
+            ]
         self.controller, self.controller_kind = self._start(kind, command), kind
         return True
 
@@ -353,7 +378,7 @@ def output(process: subprocess.Popen) -> str:
 def stop(process: subprocess.Popen, timeout: float = 20.0) -> int:
     """Ctrl-C, then the exit code (killed if it does not end in time)."""
     if process.poll() is None:
-        os.kill(process.pid, signal.SIGCONT)   # a stopped process cannot handle SIGINT
+        os.kill(process.pid, signal.SIGCONT)  # a stopped process cannot handle SIGINT
         process.send_signal(signal.SIGINT)
     try:
         return process.wait(timeout=timeout)
@@ -410,8 +435,11 @@ def echo(processes, bench):
 def assert_holds_at(commands: dict[str, list[JointTrajectory]], measured: np.ndarray, tolerance: float = 0.02) -> None:
     """The last message on each controller topic is a single-point hold at the measured position (the gripper: at
     its command, which is where it stands in these plans, as they do not move it)."""
-    groups = {"base": (BASE_JOINTS, measured[:3]), "arm": (ARM_JOINTS, measured[3:8]),
-              "gripper": ((GRIPPER_JOINT,), measured[8:])}
+    groups = {
+        "base": (BASE_JOINTS, measured[:3]),
+        "arm": (ARM_JOINTS, measured[3:8]),
+        "gripper": ((GRIPPER_JOINT,), measured[8:]),
+    }
     for group, (names, expected) in groups.items():
         assert commands[group], f"no hold published on {TOPICS[group]}"
         hold = commands[group][-1]
@@ -425,8 +453,19 @@ def assert_holds_at(commands: dict[str, list[JointTrajectory]], measured: np.nda
 
 def test_a_plan_runs_on_three_synchronised_streams_and_succeeds(echo, bench):
     start = bench.state()
-    times, rows = linear_plan(start, {"odom_x": 0.3, "odom_y": -0.1, "odom_t": 0.4, "arm_lift_joint": 0.1,
-                                      "arm_flex_joint": -0.3, "wrist_flex_joint": -0.3, GRIPPER_JOINT: -0.7}, 2.0)
+    times, rows = linear_plan(
+        start,
+        {
+            "odom_x": 0.3,
+            "odom_y": -0.1,
+            "odom_t": 0.4,
+            "arm_lift_joint": 0.1,
+            "arm_flex_joint": -0.3,
+            "wrist_flex_joint": -0.3,
+            GRIPPER_JOINT: -0.7,
+        },
+        2.0,
+    )
     sent = time.time()
     outcome = bench.execute(plan_message(times, rows))
     assert outcome.status == GoalStatus.STATUS_SUCCEEDED and outcome.result.success, outcome.result
@@ -436,8 +475,11 @@ def test_a_plan_runs_on_three_synchronised_streams_and_succeeds(echo, bench):
     assert [len(commands[group]) for group in TOPICS] == [1, 1, 1]
     stamps = {seconds(commands[group][0].header.stamp) for group in TOPICS}
     assert len(stamps) == 1 and sent + START_DELAY - 0.05 < stamps.pop() < sent + START_DELAY + 0.5
-    for group, names, columns in (("base", BASE_JOINTS, slice(0, 3)), ("arm", ARM_JOINTS, slice(3, 8)),
-                                  ("gripper", (GRIPPER_JOINT,), slice(8, 9))):
+    for group, names, columns in (
+        ("base", BASE_JOINTS, slice(0, 3)),
+        ("arm", ARM_JOINTS, slice(3, 8)),
+        ("gripper", (GRIPPER_JOINT,), slice(8, 9)),
+    ):
         message = commands[group][0]
         assert tuple(message.joint_names) == names
         np.testing.assert_allclose([seconds(p.time_from_start) for p in message.points], times, atol=1e-9)
@@ -447,7 +489,7 @@ def test_a_plan_runs_on_three_synchronised_streams_and_succeeds(echo, bench):
     assert len(progress) >= 10 and progress == sorted(progress) and progress[-1] > 0.9
     assert max(f.tracking_error for f in outcome.feedback) < 0.05
     final = bench.state()
-    final[2] = rows[-1, 2] + wrap_angle(final[2] - rows[-1, 2])   # odometry's yaw is wrapped, the plan's is not
+    final[2] = rows[-1, 2] + wrap_angle(final[2] - rows[-1, 2])  # odometry's yaw is wrapped, the plan's is not
     np.testing.assert_allclose(final, rows[-1], atol=1e-3)
 
 
@@ -458,10 +500,12 @@ def test_malformed_plans_get_messages_and_the_node_keeps_serving(echo, bench):
     with_nan[2, 4] = math.nan
     backwards = times.copy()
     backwards[3] = backwards[1]
-    cases = [(plan_message(times, with_nan), ["non-finite", "arm_flex_joint"]),
-             (plan_message(times, rows[:, 3:8], NAMES[3:8]), ["lack", "odom_x"]),
-             (plan_message(backwards, rows), ["increase", "point 3"]),
-             (plan_message(times[:0], rows[:0]), ["no points"])]
+    cases = [
+        (plan_message(times, with_nan), ["non-finite", "arm_flex_joint"]),
+        (plan_message(times, rows[:, 3:8], NAMES[3:8]), ["lack", "odom_x"]),
+        (plan_message(backwards, rows), ["increase", "point 3"]),
+        (plan_message(times[:0], rows[:0]), ["no points"]),
+    ]
     for plan, words in cases:
         outcome = bench.execute(plan)
         assert outcome.status == GoalStatus.STATUS_ABORTED and not outcome.result.success
@@ -482,8 +526,9 @@ def test_a_plan_starting_far_from_the_robot_is_refused_even_when_its_first_point
     times, rows = linear_plan(far, {"arm_lift_joint": 0.05}, 1.0, steps=4)
     outcome = bench.execute(plan_message(times + 2.0, rows))
     assert outcome.status == GoalStatus.STATUS_ABORTED and not outcome.result.success
-    assert outcome.result.message.startswith("rejected plan: the robot is not at the plan's start"), \
+    assert outcome.result.message.startswith("rejected plan: the robot is not at the plan's start"), (
         outcome.result.message
+    )
     assert "base position error 1.500 m" in outcome.result.message
     np.testing.assert_allclose(bench.state()[:2], start[:2], atol=0.01)
 
@@ -497,13 +542,13 @@ def test_a_frozen_arm_joint_aborts_on_tracking_error_and_holds(echo, bench):
     assert outcome.status == GoalStatus.STATUS_ABORTED and not outcome.result.success
     for word in ("tracking error", "arm_flex_joint", "max_arm_error 0.250"):
         assert word in outcome.result.message
-    assert 0.25 <= outcome.result.max_tracking_error < 0.35          # 0.4 rad/s, checked at 10 Hz
+    assert 0.25 <= outcome.result.max_tracking_error < 0.35  # 0.4 rad/s, checked at 10 Hz
     time.sleep(0.2)
     measured = bench.state()
     assert_holds_at(bench.commands_since(sent), measured)
-    assert measured[4] == pytest.approx(start[4], abs=1e-9)          # the frozen joint never moved
+    assert measured[4] == pytest.approx(start[4], abs=1e-9)  # the frozen joint never moved
     time.sleep(0.5)
-    np.testing.assert_allclose(bench.state(), measured, atol=1e-6)   # the hold stopped the robot
+    np.testing.assert_allclose(bench.state(), measured, atol=1e-6)  # the hold stopped the robot
 
 
 def test_a_stopped_controller_aborts_on_missing_joint_states_and_gets_a_hold(echo, bench):
@@ -527,7 +572,7 @@ def test_a_stopped_controller_aborts_on_missing_joint_states_and_gets_a_hold(ech
     assert "joint states" in message and "/joint_states" in message and f"odometry on {ODOM_TOPIC}" in message
     ages = [float(age) for age in re.findall(r"(?:for|last received) ([0-9.]+) s", message)]
     assert len(ages) == 2 and 0.5 <= ages[0] < 1.0, message
-    assert 0.4 <= outcome.ended - stopped["at"] < 1.2     # its last messages left a little before the stop
+    assert 0.4 <= outcome.ended - stopped["at"] < 1.2  # its last messages left a little before the stop
     # the hold is the last position the controller reported (the executor and this test heard the same messages,
     # but over best effort: within a few of the controller's 10 ms steps)
     assert_holds_at(bench.commands_since(sent), bench.state(fresh=math.inf), tolerance=0.01)
@@ -542,7 +587,7 @@ def test_ctrl_c_during_a_plan_holds_the_robot_and_exits_cleanly(echo, bench):
     def interrupt(goal_handle) -> None:
         executor.send_signal(signal.SIGINT)
         codes["exit"] = executor.wait(timeout=15.0)
-        return True     # no result can come from a process that has gone
+        return True  # no result can come from a process that has gone
 
     sent = time.time()
     bench.execute(plan_message(times, rows), when=lambda f: f.progress > 0.3, then=interrupt, timeout=20.0)
@@ -582,7 +627,7 @@ def test_cancel_holds_the_robot_and_ends_cancelled(echo, bench):
     measured = bench.state()
     assert_holds_at(bench.commands_since(sent), measured)
     moved = np.abs(measured - start)
-    assert 0.05 < moved[0] < 0.25 and 0.1 < moved[5] < 0.7             # stopped part-way
+    assert 0.05 < moved[0] < 0.25 and 0.1 < moved[5] < 0.7  # stopped part-way
     time.sleep(0.5)
     np.testing.assert_allclose(bench.state(), measured, atol=1e-6)
 
@@ -591,7 +636,7 @@ def test_cancel_holds_the_robot_and_ends_cancelled(echo, bench):
 def simulator(processes, bench):
     if not SIMULATOR.is_file():
         pytest.skip(f"{SIMULATOR.relative_to(REPO)} is not written yet")
-    wait_until_ready(processes, bench, "sim")     # the simulator loads the robot and the world first
+    wait_until_ready(processes, bench, "sim")  # the simulator loads the robot and the world first
     return processes
 
 
@@ -602,9 +647,20 @@ def test_a_short_plan_succeeds_on_the_simulated_hsr_in_the_pick_and_place_world(
     bench.node.create_subscription(SimState, "/sim/state", lambda m: contact_events.append(m.contact_events), 10)
     start = bench.state()
     # in the open middle of the scene (tables 1.6 m away and more): a base, arm and gripper motion at once
-    times, rows = linear_plan(start, {"odom_x": 0.25, "odom_y": 0.1, "odom_t": 0.3, "arm_lift_joint": 0.1,
-                                      "arm_flex_joint": -0.4, "wrist_flex_joint": 0.3, GRIPPER_JOINT: -0.6}, 3.0,
-                              steps=12)
+    times, rows = linear_plan(
+        start,
+        {
+            "odom_x": 0.25,
+            "odom_y": 0.1,
+            "odom_t": 0.3,
+            "arm_lift_joint": 0.1,
+            "arm_flex_joint": -0.4,
+            "wrist_flex_joint": 0.3,
+            GRIPPER_JOINT: -0.6,
+        },
+        3.0,
+        steps=12,
+    )
     outcome = bench.execute(plan_message(times, rows))
     assert outcome.status == GoalStatus.STATUS_SUCCEEDED and outcome.result.success, outcome.result.message
     assert outcome.result.max_tracking_error < 0.1

@@ -1,4 +1,5 @@
 """Persistence of the reachability graph: non-pickle .npz, checksummed, atomic, fingerprinted."""
+
 from __future__ import annotations
 
 import dataclasses
@@ -8,11 +9,11 @@ import zipfile
 
 import numpy as np
 import pytest
+from toy_geometry import table_world
 
 from rlgp_reachability_srv import graph_store
 from rlgp_reachability_srv.graph_store import GraphStoreError, graph_fingerprint, load, load_or_build, save
 from rlgp_reachability_srv.reachability_graph import GraphParams, ReachabilityGraph
-from toy_geometry import table_world
 
 pytestmark = pytest.mark.timeout(60)
 
@@ -42,8 +43,16 @@ def test_round_trip_restores_identical_arrays_library_and_answers(tmp_path, quer
     loaded = load(path, table_world(), PARAMS, FINGERPRINT)
 
     original, restored = queried_graph.export_state(), loaded.export_state()
-    for field in ("points", "configurations", "node_costs", "alive", "edge_pairs", "edge_costs", "edge_checked",
-                  "removed_pairs"):
+    for field in (
+        "points",
+        "configurations",
+        "node_costs",
+        "alive",
+        "edge_pairs",
+        "edge_costs",
+        "edge_checked",
+        "removed_pairs",
+    ):
         a, b = getattr(original, field), getattr(restored, field)
         assert a.dtype == b.dtype and np.array_equal(a, b), field
     assert original.rng_state == restored.rng_state and original.build == restored.build
@@ -80,13 +89,23 @@ def member_data_offsets(path) -> dict[str, tuple[int, int]]:
     offsets = {}
     with zipfile.ZipFile(path) as archive:
         for info in archive.infolist():
-            name_length, extra_length = struct.unpack("<HH", data[info.header_offset + 26:info.header_offset + 30])
+            name_length, extra_length = struct.unpack("<HH", data[info.header_offset + 26 : info.header_offset + 30])
             offsets[info.filename] = (info.header_offset + 30 + name_length + extra_length, info.compress_size)
     return offsets
 
 
-@pytest.mark.parametrize("member", ["metadata.npy", "points.npy", "configurations.npy", "edge_pairs.npy",
-                                    "edge_checked.npy", "library_configurations.npy", "library_node_ids.npy"])
+@pytest.mark.parametrize(
+    "member",
+    [
+        "metadata.npy",
+        "points.npy",
+        "configurations.npy",
+        "edge_pairs.npy",
+        "edge_checked.npy",
+        "library_configurations.npy",
+        "library_node_ids.npy",
+    ],
+)
 @pytest.mark.parametrize("where", [0.0, 0.5, 0.999])
 def test_a_flipped_byte_in_any_stored_array_is_detected(tmp_path, queried_graph, member, where):
     path = saved_file(tmp_path, queried_graph)
@@ -102,7 +121,7 @@ def test_a_flipped_byte_in_any_stored_array_is_detected(tmp_path, queried_graph,
 def test_truncated_files_are_detected(tmp_path, queried_graph, keep):
     path = saved_file(tmp_path, queried_graph)
     data = path.read_bytes()
-    path.write_bytes(data[:keep if isinstance(keep, int) else int(len(data) * keep)])
+    path.write_bytes(data[: keep if isinstance(keep, int) else int(len(data) * keep)])
     with pytest.raises(GraphStoreError, match="truncated or corrupt"):
         load(path, table_world(), PARAMS, FINGERPRINT)
 

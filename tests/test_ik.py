@@ -1,4 +1,5 @@
 """Whole-body IK (paper Eq. 2) on a table world; every solution is re-checked in pybullet, independently of coal."""
+
 from __future__ import annotations
 
 import math
@@ -7,15 +8,24 @@ from dataclasses import dataclass
 
 import numpy as np
 import pytest
+from robot_helpers import (
+    CONTACT_TOLERANCE,
+    HSR_POSITION_LIMITS,
+    HSRB_CONFIG,
+    PybulletRobot,
+    box,
+    checked_link_pairs,
+    load_in_pybullet,
+    point_in_boxes,
+    pose,
+)
 
 from rlgp_reachability_srv.errors import ConfigError
 from rlgp_reachability_srv.ik import IkParams, IkResult, WholeBodyIk
 from rlgp_reachability_srv.robot_model import RobotModel, load_robot
-from robot_helpers import (CONTACT_TOLERANCE, HSR_POSITION_LIMITS, HSRB_CONFIG, PybulletRobot, box, checked_link_pairs,
-                           load_in_pybullet, point_in_boxes, pose)
 
 TABLE_TOP = 0.7
-TABLE = box("table", (0.6, 1.2, TABLE_TOP), pose((1.0, 0.0, TABLE_TOP / 2)))    # near edge at x = 0.7
+TABLE = box("table", (0.6, 1.2, TABLE_TOP), pose((1.0, 0.0, TABLE_TOP / 2)))  # near edge at x = 0.7
 EDGE_TARGETS = 100
 
 
@@ -59,8 +69,10 @@ def edge_run(scene) -> EdgeRun:
 
 def test_success_rate_on_reachable_points_near_the_table_edge(edge_run):
     successes = sum(result.ok for result in edge_run.results)
-    print(f"IK near the table edge: {successes}/{EDGE_TARGETS} solved, median solve "
-          f"{np.median(edge_run.seconds) * 1e3:.1f} ms, slowest {max(edge_run.seconds) * 1e3:.1f} ms")
+    print(
+        f"IK near the table edge: {successes}/{EDGE_TARGETS} solved, median solve "
+        f"{np.median(edge_run.seconds) * 1e3:.1f} ms, slowest {max(edge_run.seconds) * 1e3:.1f} ms"
+    )
     failures = [result.reason for result in edge_run.results if not result.ok]
     assert successes >= 0.95 * EDGE_TARGETS, failures
 
@@ -91,7 +103,7 @@ def test_solutions_reach_the_target_within_limits_and_free_in_pybullet(scene, ed
 def test_target_inside_the_table_is_rejected_at_once_naming_the_table(scene):
     target = np.array([1.0, 0.1, 0.5])
     fastest = math.inf
-    for _ in range(3):        # best of three: the bound is about the work done, not the scheduler
+    for _ in range(3):  # best of three: the bound is about the work done, not the scheduler
         start = time.perf_counter()
         result = scene.ik.solve(target, np.random.default_rng(0))
         fastest = min(fastest, time.perf_counter() - start)
@@ -132,8 +144,17 @@ def test_same_seed_gives_the_same_solution(scene):
     assert first.cost == second.cost
 
 
-@pytest.mark.parametrize("field, value", [("position_tolerance", 0.0), ("damping", -1e-4), ("restarts", 0),
-                                          ("max_iterations", 0), ("posture_weight", -0.1), ("step_limit", 0.0)])
+@pytest.mark.parametrize(
+    "field, value",
+    [
+        ("position_tolerance", 0.0),
+        ("damping", -1e-4),
+        ("restarts", 0),
+        ("max_iterations", 0),
+        ("posture_weight", -0.1),
+        ("step_limit", 0.0),
+    ],
+)
 def test_invalid_ik_parameters_raise_config_error_naming_the_parameter(scene, field, value):
     robot = scene.robot
     with pytest.raises(ConfigError, match=field):

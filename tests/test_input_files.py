@@ -1,5 +1,6 @@
 """Every file-taking interface reads through input_files: regular files only, never blocking, bounded, with messages
 that name the file and the problem but carry none of its content (issue 13, defects 1, 3, 4, 5, 6, 7, 14)."""
+
 from __future__ import annotations
 
 import os
@@ -10,7 +11,7 @@ import pytest
 
 from rlgp_planner.pddl_model import load_domain, load_problem
 from rlgp_reachability_srv.errors import ConfigError
-from rlgp_reachability_srv.input_files import (MAX_MESSAGE_CHARS, MAX_TEXT_BYTES, inside_directories, read_text)
+from rlgp_reachability_srv.input_files import MAX_MESSAGE_CHARS, MAX_TEXT_BYTES, inside_directories, read_text
 from rlgp_reachability_srv.robot_model import RobotConfig
 from rlgp_reachability_srv.world import load_world
 
@@ -77,12 +78,13 @@ def test_a_fifo_is_refused_at_once_instead_of_blocking(tmp_path):
     fifo = tmp_path / "world.fifo"
     os.mkfifo(fifo)
     outcome: list[BaseException] = []
-    reader = threading.Thread(target=lambda: outcome.append(pytest.raises(ConfigError, load_world, fifo).value),
-                              daemon=True)
+    reader = threading.Thread(
+        target=lambda: outcome.append(pytest.raises(ConfigError, load_world, fifo).value), daemon=True
+    )
     reader.start()
     reader.join(10.0)
     if reader.is_alive():
-        os.close(os.open(fifo, os.O_WRONLY | os.O_NONBLOCK))   # release the blocked reader before failing
+        os.close(os.open(fifo, os.O_WRONLY | os.O_NONBLOCK))  # release the blocked reader before failing
         pytest.fail("reading a FIFO blocked")
     assert "a FIFO" in str(outcome[0]) and "regular files" in str(outcome[0])
 
@@ -119,8 +121,9 @@ def test_a_path_with_a_nul_character_and_a_megabyte_path_get_short_messages():
     assert len(str(caught.value)) <= MAX_MESSAGE_CHARS
 
 
-@pytest.mark.parametrize("loader", [load_domain, lambda path: load_problem(path, load_domain(DOMAIN))],
-                         ids=["domain", "problem"])
+@pytest.mark.parametrize(
+    "loader", [load_domain, lambda path: load_problem(path, load_domain(DOMAIN))], ids=["domain", "problem"]
+)
 def test_a_binary_task_file_is_a_config_error_with_a_message(tmp_path, loader):
     """Old: UnicodeDecodeError is no OSError, so it escaped _read_file and the planner's goal aborted with an empty
     message (defect 7)."""

@@ -3,6 +3,7 @@
 Every keyframe is checked outside the optimiser: the palm pose by pinocchio's numeric FK (the NLP used CasADi's
 symbolic FK), collisions by a coal checker built here from the world, object poses from the scene's own numbers.
 """
+
 from __future__ import annotations
 
 import math
@@ -10,9 +11,9 @@ import time
 
 import coal
 import numpy as np
-import pytest
-
 import pinocchio as pin
+import pytest
+from robot_helpers import rotation_angle
 
 from rlgp_planner.collision_model import clearances, clearances_along
 from rlgp_planner.grasp_geometry import finger_gap, pose_configuration
@@ -23,47 +24,76 @@ from rlgp_reachability_srv.ik import WholeBodyIk
 from rlgp_reachability_srv.scenes import generate, generate_table_clearing
 from rlgp_reachability_srv.world import world_from_dict
 
-from robot_helpers import rotation_angle
-
 TABLE_TOP = 0.7
 TRAY_XY, TRAY_WALL, TRAY_SIZE = (0.95, -0.3), 0.01, 0.27
 BOX_SIZE = (0.05, 0.05, 0.1)
-PALM_TO_CENTRE = 0.08       # KeyframeParams.grasp_depth
-FINGER_LENGTH = 0.094       # HSR_FACTS.md: fingertips along palm +z
+PALM_TO_CENTRE = 0.08  # KeyframeParams.grasp_depth
+FINGER_LENGTH = 0.094  # HSR_FACTS.md: fingertips along palm +z
 
 
 def table(name, xy, size=(0.6, 1.0, TABLE_TOP)):
-    return {"name": name, "kind": "table", "pose": {"xyz": [xy[0], xy[1], 0.0], "rpy": [0, 0, 0]}, "size": list(size),
-            "top_thickness": 0.05, "leg_size": 0.05, "colour": "grey"}
+    return {
+        "name": name,
+        "kind": "table",
+        "pose": {"xyz": [xy[0], xy[1], 0.0], "rpy": [0, 0, 0]},
+        "size": list(size),
+        "top_thickness": 0.05,
+        "leg_size": 0.05,
+        "colour": "grey",
+    }
 
 
 def box(name, xyz, yaw=0.0, size=BOX_SIZE):
-    return {"name": name, "kind": "object", "shape": "box", "pose": {"xyz": list(xyz), "rpy": [0, 0, yaw]},
-            "size": list(size), "colour": "red"}
+    return {
+        "name": name,
+        "kind": "object",
+        "shape": "box",
+        "pose": {"xyz": list(xyz), "rpy": [0, 0, yaw]},
+        "size": list(size),
+        "colour": "red",
+    }
 
 
 def wall(name, xy, size):
-    return {"name": name, "kind": "wall", "pose": {"xyz": [xy[0], xy[1], 0.0], "rpy": [0, 0, 0]}, "size": list(size),
-            "colour": "white"}
+    return {
+        "name": name,
+        "kind": "wall",
+        "pose": {"xyz": [xy[0], xy[1], 0.0], "rpy": [0, 0, 0]},
+        "size": list(size),
+        "colour": "white",
+    }
 
 
 def tray():
-    return {"name": "tray", "kind": "tray", "pose": {"xyz": [TRAY_XY[0], TRAY_XY[1], TABLE_TOP], "rpy": [0, 0, 0]},
-            "size": [TRAY_SIZE, TRAY_SIZE, 0.04], "wall_thickness": TRAY_WALL, "colour": "blue"}
+    return {
+        "name": "tray",
+        "kind": "tray",
+        "pose": {"xyz": [TRAY_XY[0], TRAY_XY[1], TABLE_TOP], "rpy": [0, 0, 0]},
+        "size": [TRAY_SIZE, TRAY_SIZE, 0.04],
+        "wall_thickness": TRAY_WALL,
+        "colour": "blue",
+    }
 
 
 def make_world(bodies, name="keyframe_test"):
-    return world_from_dict({
-        "name": name, "workspace": {"min": [-3, -3, 0], "max": [3, 3, 2.5]},
-        "robot_start": {"x": 0.0, "y": 0.0, "yaw": 0.0},
-        "regions": [{"name": "above", "min": [0.6, -0.5, 0.7], "max": [1.2, 0.5, 1.0]}],
-        "bodies": bodies, "goal": []}, name)
+    return world_from_dict(
+        {
+            "name": name,
+            "workspace": {"min": [-3, -3, 0], "max": [3, 3, 2.5]},
+            "robot_start": {"x": 0.0, "y": 0.0, "yaw": 0.0},
+            "regions": [{"name": "above", "min": [0.6, -0.5, 0.7], "max": [1.2, 0.5, 1.0]}],
+            "bodies": bodies,
+            "goal": [],
+        },
+        name,
+    )
 
 
 @pytest.fixture(scope="module")
 def pick_world():
-    return make_world([table("table", (1.0, 0.0)), box("box1", (0.85, 0.1, TABLE_TOP + BOX_SIZE[2] / 2), yaw=0.3),
-                       tray()])
+    return make_world(
+        [table("table", (1.0, 0.0)), box("box1", (0.85, 0.1, TABLE_TOP + BOX_SIZE[2] / 2), yaw=0.3), tray()]
+    )
 
 
 def optimiser(robot, collision_model, **params):
@@ -107,11 +137,20 @@ def test_top_grasp_puts_the_box_between_the_fingers_palm_down_and_collision_free
 def test_a_box_too_deep_on_the_table_for_a_top_grasp_is_grasped_from_the_side(robot, collision_model):
     # 0.42 m in from the near edge of a 1.2 m deep, 2 m wide table: beyond the palm-down reach from every side,
     # within the reach of a horizontal hand from the near side
-    world = make_world([table("deep", (1.3, 0.0), size=(1.2, 2.0, TABLE_TOP)),
-                        box("far", (1.12, 0.0, TABLE_TOP + BOX_SIZE[2] / 2), yaw=0.2)])
+    world = make_world(
+        [
+            table("deep", (1.3, 0.0), size=(1.2, 2.0, TABLE_TOP)),
+            box("far", (1.12, 0.0, TABLE_TOP + BOX_SIZE[2] / 2), yaw=0.2),
+        ]
+    )
     switches = [Switch("grasp", "far", None)]
-    top_only = timed_solve(optimiser(robot, collision_model, grasp_approaches=("top",)), world, switches, robot.home,
-                           "top grasp of a deep box")
+    top_only = timed_solve(
+        optimiser(robot, collision_model, grasp_approaches=("top",)),
+        world,
+        switches,
+        robot.home,
+        "top grasp of a deep box",
+    )
     assert not top_only.success and "top grasp" in top_only.reason
     result = timed_solve(optimiser(robot, collision_model), world, switches, robot.home, "top, then side")
     assert result.success, result.reason
@@ -119,9 +158,9 @@ def test_a_box_too_deep_on_the_table_for_a_top_grasp_is_grasped_from_the_side(ro
     assert keyframe.grasp == "side"
     params = KeyframeParams()
     X_WE = robot.frame_pose(keyframe.q)
-    assert abs(X_WE[2, 2]) <= math.sin(params.approach_tolerance) + 1e-6      # palm z horizontal
+    assert abs(X_WE[2, 2]) <= math.sin(params.approach_tolerance) + 1e-6  # palm z horizontal
     centre = world.bodies["far"].X_WB[:3, 3]
-    assert X_WE[:2, 2] @ (centre[:2] - keyframe.q[:2]) > 0                    # pointing away from the base
+    assert X_WE[:2, 2] @ (centre[:2] - keyframe.q[:2]) > 0  # pointing away from the base
     # the fingers hold the box's upper part, so the wrist stays above the table top
     grasp_point = X_WE[:3, 3] + PALM_TO_CENTRE * X_WE[:3, 2]
     expected = centre + np.array([0.0, 0.0, BOX_SIZE[2] / 2 - params.side_grasp_from_top])
@@ -132,8 +171,9 @@ def test_a_box_too_deep_on_the_table_for_a_top_grasp_is_grasped_from_the_side(ro
 
 def test_place_keeps_the_grasp_transform_and_puts_the_box_upright_on_the_tray(robot, collision_model, pick_world):
     opt = optimiser(robot, collision_model)
-    result = timed_solve(opt, pick_world, [Switch("grasp", "box1", None), Switch("place", "box1", "tray")],
-                         robot.home, "grasp + place")
+    result = timed_solve(
+        opt, pick_world, [Switch("grasp", "box1", None), Switch("place", "box1", "tray")], robot.home, "grasp + place"
+    )
     assert result.success, result.reason
     grasp, place = result.keyframes
     assert place.held is None and grasp.held.name == "box1"
@@ -144,8 +184,11 @@ def test_place_keeps_the_grasp_transform_and_puts_the_box_upright_on_the_tray(ro
     assert bottom - floor == pytest.approx(0.005, abs=1e-3)
     assert X_WO[:3, 2] @ np.array([0.0, 0.0, 1.0]) > math.cos(math.radians(2))
     inner_half = TRAY_SIZE / 2 - TRAY_WALL
-    corners = [X_WO[:3, 3] + X_WO[:3, :3] @ np.array([sx * BOX_SIZE[0] / 2, sy * BOX_SIZE[1] / 2, 0.0])
-               for sx in (-1, 1) for sy in (-1, 1)]
+    corners = [
+        X_WO[:3, 3] + X_WO[:3, :3] @ np.array([sx * BOX_SIZE[0] / 2, sy * BOX_SIZE[1] / 2, 0.0])
+        for sx in (-1, 1)
+        for sy in (-1, 1)
+    ]
     for corner in corners:
         assert np.all(np.abs(corner[:2] - TRAY_XY) < inner_half)
     # the world after the switch holds the box where the hand released it, settled on the floor
@@ -153,15 +196,15 @@ def test_place_keeps_the_grasp_transform_and_puts_the_box_upright_on_the_tray(ro
     assert np.linalg.norm(placed[:2, 3] - X_WO[:2, 3]) < 1e-3
     assert placed[2, 3] - X_WO[2, 3] == pytest.approx(-0.005, abs=1e-3)
     assert rotation_angle(placed[:3, :3], X_WO[:3, :3]) < math.radians(2)
-    holding = robot.collision_checker(pick_world.collision_geometries(exclude=["box1"]),
-                                      attached=grasp.held.parts)
+    holding = robot.collision_checker(pick_world.collision_geometries(exclude=["box1"]), attached=grasp.held.parts)
     assert not holding.in_collision(place.q, grasp.held.gripper), holding.colliding_pairs(place.q, grasp.held.gripper)
 
 
 def test_an_object_out_of_reach_is_reported_infeasible_naming_its_switch(robot, collision_model):
     world = make_world([wall("pillar", (1.0, 0.0), (0.3, 0.3, 1.95)), box("high_box", (1.0, 0.0, 2.0))])
-    result = timed_solve(optimiser(robot, collision_model), world, [Switch("grasp", "high_box", None)], robot.home,
-                         "unreachable grasp")
+    result = timed_solve(
+        optimiser(robot, collision_model), world, [Switch("grasp", "high_box", None)], robot.home, "unreachable grasp"
+    )
     assert not result.success
     assert result.failed_index == 0 and result.keyframes == ()
     assert "switch 0 (grasp high_box)" in result.reason and "infeasible" in result.reason
@@ -169,11 +212,19 @@ def test_an_object_out_of_reach_is_reported_infeasible_naming_its_switch(robot, 
 
 def test_a_tray_walled_in_is_infeasible_after_a_feasible_grasp(robot, collision_model):
     # the tray's table stands in a closed 1.5 m high enclosure; the box is on another table outside
-    enclosure = [wall("wall_n", (3.0 - 0.05, 0.0), (0.1, 1.4, 1.5)), wall("wall_s", (1.8 + 0.05, 0.0), (0.1, 1.4, 1.5)),
-                 wall("wall_e", (2.4, 0.65), (1.0, 0.1, 1.5)), wall("wall_w", (2.4, -0.65), (1.0, 0.1, 1.5))]
+    enclosure = [
+        wall("wall_n", (3.0 - 0.05, 0.0), (0.1, 1.4, 1.5)),
+        wall("wall_s", (1.8 + 0.05, 0.0), (0.1, 1.4, 1.5)),
+        wall("wall_e", (2.4, 0.65), (1.0, 0.1, 1.5)),
+        wall("wall_w", (2.4, -0.65), (1.0, 0.1, 1.5)),
+    ]
     walled_tray = dict(tray(), pose={"xyz": [2.4, 0.0, TABLE_TOP], "rpy": [0, 0, 0]})
-    furniture = [table("table", (1.0, 0.0), size=(0.6, 0.6, TABLE_TOP)), box("box1", (0.85, 0.1, 0.75)),
-                 table("inner_table", (2.4, 0.0), size=(0.6, 0.8, TABLE_TOP)), walled_tray]
+    furniture = [
+        table("table", (1.0, 0.0), size=(0.6, 0.6, TABLE_TOP)),
+        box("box1", (0.85, 0.1, 0.75)),
+        table("inner_table", (2.4, 0.0), size=(0.6, 0.8, TABLE_TOP)),
+        walled_tray,
+    ]
     switches = [Switch("grasp", "box1", None), Switch("place", "box1", "tray")]
     opt = optimiser(robot, collision_model)
     result = timed_solve(opt, make_world(furniture + enclosure), switches, robot.home, "walled tray")
@@ -191,13 +242,17 @@ def test_knob_grasp_and_drawer_opening_move_the_hand_with_the_drawer(robot, coll
     axis = np.asarray(drawer.axis_W)
     q_start = robot.home.copy()
     q_start[:3] = world.robot_start
-    result = timed_solve(optimiser(robot, collision_model), world,
-                         [Switch("grasp_knob", "drawer", None), Switch("open_drawer", "drawer", None)], q_start,
-                         "knob + open drawer")
+    result = timed_solve(
+        optimiser(robot, collision_model),
+        world,
+        [Switch("grasp_knob", "drawer", None), Switch("open_drawer", "drawer", None)],
+        q_start,
+        "knob + open drawer",
+    )
     assert result.success, result.reason
     grasp, opened = result.keyframes
     X_grasp, X_open = robot.frame_pose(grasp.q), robot.frame_pose(opened.q)
-    assert X_grasp[:3, 2] @ -axis > 0.99                      # palm pushes into the drawer
+    assert X_grasp[:3, 2] @ -axis > 0.99  # palm pushes into the drawer
     knob = world.knob_position("drawer")
     # the knob on the palm axis, its outer centimetre and more between the fingers, the fingertips short of the
     # drawer front
@@ -238,13 +293,16 @@ def test_the_base_keeps_its_exact_distance_to_a_table_and_its_shoulder_passes_ab
     spheres = collision_model.sphere_set(robot.config.gripper_open, None)
     obstacles = collision_model.obstacles_near(world, np.zeros((1, 2)), 3.0)
     names = [o.name for o in obstacles]
-    base_cylinder = next(o.geometry for o in robot.geometry_model.geometryObjects
-                         if o.name.startswith("base_link") and type(o.geometry).__name__ == "Cylinder")
-    table_front = 1.0 - 0.3 + 0.05                      # the closed base is inset by leg_size under the top
+    base_cylinder = next(
+        o.geometry
+        for o in robot.geometry_model.geometryObjects
+        if o.name.startswith("base_link") and type(o.geometry).__name__ == "Cylinder"
+    )
+    table_front = 1.0 - 0.3 + 0.05  # the closed base is inset by leg_size under the top
     q = robot.home.copy()
     q[:3] = (table_front - float(base_cylinder.radius) - 0.03, 0.0, 0.4)
     matrix = clearances(spheres, obstacles, q)
-    disc = int(np.argmax(spheres.is_planar))            # the first planar disc is the base cylinder's
+    disc = int(np.argmax(spheres.is_planar))  # the first planar disc is the base cylinder's
     assert matrix[names.index("table/base"), disc] == pytest.approx(0.03, abs=1e-6)
     # the shoulder (arm_lift_link) over the table top at a height taken from pinocchio's geometry placement
     q[:3] = (table_front - 0.25, 0.0, 0.0)
@@ -274,12 +332,20 @@ def test_pose_configuration_reaches_a_pose_the_arm_lift_alone_cannot(robot):
 
 
 def test_three_boxes_go_onto_one_tray_side_by_side_with_room_for_the_open_fingers(robot, collision_model):
-    world = make_world([table("table", (1.0, 0.0), size=(0.6, 1.2, TABLE_TOP)),
-                        box("box1", (0.8, -0.25, 0.75), yaw=0.2), box("box2", (0.8, 0.0, 0.75), yaw=-0.3),
-                        box("box3", (0.8, 0.25, 0.75), yaw=0.5),
-                        dict(tray(), pose={"xyz": [1.1, 0.0, TABLE_TOP], "rpy": [0, 0, 0]})])
-    switches = [Switch(kind, name, target) for name in ("box1", "box2", "box3")
-                for kind, target in (("grasp", None), ("place", "tray"))]
+    world = make_world(
+        [
+            table("table", (1.0, 0.0), size=(0.6, 1.2, TABLE_TOP)),
+            box("box1", (0.8, -0.25, 0.75), yaw=0.2),
+            box("box2", (0.8, 0.0, 0.75), yaw=-0.3),
+            box("box3", (0.8, 0.25, 0.75), yaw=0.5),
+            dict(tray(), pose={"xyz": [1.1, 0.0, TABLE_TOP], "rpy": [0, 0, 0]}),
+        ]
+    )
+    switches = [
+        Switch(kind, name, target)
+        for name in ("box1", "box2", "box3")
+        for kind, target in (("grasp", None), ("place", "tray"))
+    ]
     result = timed_solve(optimiser(robot, collision_model), world, switches, robot.home, "three boxes onto a tray")
     assert result.success, result.reason
     final = result.keyframes[-1].world_after
@@ -287,23 +353,28 @@ def test_three_boxes_go_onto_one_tray_side_by_side_with_room_for_the_open_finger
     centres = []
     for name in ("box1", "box2", "box3"):
         X_WO = final.bodies[name].X_WB
-        corners = [X_WO[:3, 3] + X_WO[:3, :3] @ np.array([sx * BOX_SIZE[0] / 2, sy * BOX_SIZE[1] / 2, 0.0])
-                   for sx in (-1, 1) for sy in (-1, 1)]
+        corners = [
+            X_WO[:3, 3] + X_WO[:3, :3] @ np.array([sx * BOX_SIZE[0] / 2, sy * BOX_SIZE[1] / 2, 0.0])
+            for sx in (-1, 1)
+            for sy in (-1, 1)
+        ]
         assert all(np.all(np.abs(c[:2] - (1.1, 0.0)) < inner_half) for c in corners)
         centres.append(X_WO[:2, 3])
-    nearest = min(np.linalg.norm(a - b) for k, a in enumerate(centres) for b in centres[k + 1:])
-    assert nearest > BOX_SIZE[0] * math.sqrt(2)     # footprints apart whichever way the boxes turned
+    nearest = min(np.linalg.norm(a - b) for k, a in enumerate(centres) for b in centres[k + 1 :])
+    assert nearest > BOX_SIZE[0] * math.sqrt(2)  # footprints apart whichever way the boxes turned
     # every release leaves the open hand free of the tray and the boxes placed before
     for keyframe in result.keyframes[1::2]:
         checker = robot.collision_checker(keyframe.world_after.collision_geometries())
-        assert not checker.in_collision(keyframe.q, robot.config.gripper_open), \
-            checker.colliding_pairs(keyframe.q, robot.config.gripper_open)
+        assert not checker.in_collision(keyframe.q, robot.config.gripper_open), checker.colliding_pairs(
+            keyframe.q, robot.config.gripper_open
+        )
 
 
-def test_a_shared_cache_returns_the_same_keyframes_and_failures_at_once(robot, collision_model, pick_world,
-                                                                        monkeypatch):
+def test_a_shared_cache_returns_the_same_keyframes_and_failures_at_once(
+    robot, collision_model, pick_world, monkeypatch
+):
     opt = optimiser(robot, collision_model)
-    built = []          # switch problems set up (IK seeds, then NLPs): none for an answer from the cache
+    built = []  # switch problems set up (IK seeds, then NLPs): none for an answer from the cache
     make_problems = opt._problems
     monkeypatch.setattr(opt, "_problems", lambda *args: built.append(args[1]) or make_problems(*args))
     cache: dict = {}
@@ -316,17 +387,18 @@ def test_a_shared_cache_returns_the_same_keyframes_and_failures_at_once(robot, c
     assert all(a is b for a, b in zip(first.keyframes, again.keyframes))
     # a switch that cannot be done fails the same way without being solved again
     unreachable = make_world([wall("pillar", (1.0, 0.0), (0.3, 0.3, 1.95)), box("high_box", (1.0, 0.0, 2.0))])
-    failed = opt.solve(unreachable, [Switch("grasp", "high_box", None)], robot.home, np.random.default_rng(0),
-                       cache=cache)
+    failed = opt.solve(
+        unreachable, [Switch("grasp", "high_box", None)], robot.home, np.random.default_rng(0), cache=cache
+    )
     assert len(built) == 3
-    repeated = opt.solve(unreachable, [Switch("grasp", "high_box", None)], robot.home, np.random.default_rng(0),
-                         cache=cache)
+    repeated = opt.solve(
+        unreachable, [Switch("grasp", "high_box", None)], robot.home, np.random.default_rng(0), cache=cache
+    )
     assert len(built) == 3
     assert not repeated.success and repeated.reason == failed.reason and repeated.failed_index == 0
 
 
-def test_clearances_along_a_path_equal_each_pair_evaluated_alone_and_coal_distances(robot, collision_model,
-                                                                                      pick_world):
+def test_clearances_along_a_path_equal_each_pair_evaluated_alone_and_coal_distances(robot, collision_model, pick_world):
     """The batched evaluation (one mapped centres call, one call per obstacle over every configuration) against an
     evaluation per configuration, obstacle and sphere, and, for spheres clear of a box or cylinder, against coal's
     distance between that sphere and the world geometry."""
@@ -334,8 +406,12 @@ def test_clearances_along_a_path_equal_each_pair_evaluated_alone_and_coal_distan
     obstacles = collision_model.obstacles_near(pick_world, np.zeros((1, 2)), 3.0)
     geometries = {item.name: item for item in pick_world.collision_geometries()}
     rng = np.random.default_rng(4)
-    qs = np.array([robot.home + np.r_[rng.uniform([0.0, -0.4, -0.5], [0.5, 0.4, 0.5]),
-                                      rng.uniform(-0.3, 0.3, robot.nq - 3)] for _ in range(6)])
+    qs = np.array(
+        [
+            robot.home + np.r_[rng.uniform([0.0, -0.4, -0.5], [0.5, 0.4, 0.5]), rng.uniform(-0.3, 0.3, robot.nq - 3)]
+            for _ in range(6)
+        ]
+    )
     qs[:, 3] = np.clip(qs[:, 3], 0.0, 0.69)
     batched = clearances_along(spheres, obstacles, qs)
     assert batched.shape == (len(qs), len(obstacles), len(spheres.radii))
@@ -352,9 +428,14 @@ def test_clearances_along_a_path_equal_each_pair_evaluated_alone_and_coal_distan
                 assert batched[k, j, i] == pytest.approx(alone, abs=1e-12)
                 if alone > 1e-3:
                     request, result = coal.DistanceRequest(), coal.DistanceResult()
-                    distance = coal.distance(coal.Sphere(float(radius)), coal.Transform3s(np.eye(3), centres[:, i]),
-                                             item.geometry, coal.Transform3s(item.X_WG[:3, :3], item.X_WG[:3, 3]),
-                                             request, result)
+                    distance = coal.distance(
+                        coal.Sphere(float(radius)),
+                        coal.Transform3s(np.eye(3), centres[:, i]),
+                        item.geometry,
+                        coal.Transform3s(item.X_WG[:3, :3], item.X_WG[:3, 3]),
+                        request,
+                        result,
+                    )
                     assert batched[k, j, i] == pytest.approx(distance, abs=1e-6)
                     compared_with_coal += 1
     assert compared_with_coal > 100
@@ -362,7 +443,7 @@ def test_clearances_along_a_path_equal_each_pair_evaluated_alone_and_coal_distan
 
 # ----- a box beside its neighbours (generated 6-object sorting, seed 0) ------------------------------------------
 
-AFTER_A_PLACEMENT = (1.3, -1.6, -2.1)     # the base where a placement on the trays' table left it
+AFTER_A_PLACEMENT = (1.3, -1.6, -2.1)  # the base where a placement on the trays' table left it
 
 
 def crowded_sorting_world(*moved: str):
@@ -413,12 +494,20 @@ def test_a_grasp_whose_approach_runs_into_the_next_box_is_infeasible_at_level_2(
     opt = optimiser(robot, collision_model)
     q_start = robot.home.copy()
     q_start[:3] = world.robot_start
-    blocked = opt.solve(world, sorting_switches(world, ["box_red2", "box_red6", "box_blue1", "box_red4"],
-                                                "box_green3"), q_start, np.random.default_rng(0))
+    blocked = opt.solve(
+        world,
+        sorting_switches(world, ["box_red2", "box_red6", "box_blue1", "box_red4"], "box_green3"),
+        q_start,
+        np.random.default_rng(0),
+    )
     assert not blocked.success and blocked.failed_index == 8
     assert "side grasp: the approach line is blocked" in blocked.reason and "box_red5" in blocked.reason
-    free = opt.solve(world, sorting_switches(world, ["box_red4", "box_red2", "box_blue1", "box_red5"], "box_green3"),
-                     q_start, np.random.default_rng(0))
+    free = opt.solve(
+        world,
+        sorting_switches(world, ["box_red4", "box_red2", "box_blue1", "box_red5"], "box_green3"),
+        q_start,
+        np.random.default_rng(0),
+    )
     assert free.success, free.reason
     keyframe = free.keyframes[-1]
     world_then = free.keyframes[-2].world_after
@@ -426,7 +515,8 @@ def test_a_grasp_whose_approach_runs_into_the_next_box_is_infeasible_at_level_2(
     q_pre = pose_configuration(robot, keyframe.q, _shifted(robot.frame_pose(keyframe.q), -0.1 * keyframe.approach_W))
     assert np.linalg.norm(robot.ee_position(q_pre) - robot.ee_position(keyframe.q) + 0.1 * keyframe.approach_W) < 1e-3
     distance, pair = robot.collision_checker(world_then.collision_geometries()).min_distance(
-        q_pre, robot.config.gripper_open)
+        q_pre, robot.config.gripper_open
+    )
     assert distance > 0.0, pair
 
 

@@ -1,5 +1,6 @@
 """The repository is a colcon workspace of four ROS packages that builds and installs where ROS tools
 look, declares dependencies this environment really provides, and sets itself up idempotently."""
+
 import ast
 import configparser
 import filecmp
@@ -21,8 +22,10 @@ WORKSPACE = REPO / "ros_ws"
 INSTALL = WORKSPACE / "install"
 SCRIPTS = REPO / "rlgp_bringup_scripts" / "scripts"
 PYTHON_PACKAGES = ("rlgp_reachability_srv", "rlgp_planner", "rlgp_bringup_scripts")
-PACKAGE_DIRS = {**{name: REPO / name for name in PYTHON_PACKAGES},
-                "rlgp_interfaces": WORKSPACE / "src" / "rlgp_interfaces"}
+PACKAGE_DIRS = {
+    **{name: REPO / name for name in PYTHON_PACKAGES},
+    "rlgp_interfaces": WORKSPACE / "src" / "rlgp_interfaces",
+}
 SETUP_HINT = "run `bash rlgp_bringup_scripts/scripts/setup_env.sh` (or the tests through run_tests.sh)"
 
 # rosdep keys that are not ROS packages in this venv's ament index, and the module each one provides.
@@ -89,8 +92,9 @@ def test_repository_root_is_not_a_package() -> None:
 
 def test_colcon_finds_exactly_the_four_packages_from_ros_ws() -> None:
     colcon = Path(sys.executable).with_name("colcon")
-    listing = subprocess.run([str(colcon), "list"], cwd=WORKSPACE, capture_output=True, text=True, timeout=120,
-                             check=True).stdout
+    listing = subprocess.run(
+        [str(colcon), "list"], cwd=WORKSPACE, capture_output=True, text=True, timeout=120, check=True
+    ).stdout
     found = {}
     for line in listing.splitlines():
         name, path, _ = line.split("\t")
@@ -101,8 +105,13 @@ def test_colcon_finds_exactly_the_four_packages_from_ros_ws() -> None:
 @pytest.mark.parametrize("package", sorted(PACKAGE_DIRS))
 def test_every_declared_dependency_is_provided_here(package: str) -> None:
     manifest = parse_package(str(PACKAGE_DIRS[package] / "package.xml"))
-    keys = {dependency.name for dependency in
-            manifest.build_depends + manifest.buildtool_depends + manifest.exec_depends + manifest.test_depends}
+    keys = {
+        dependency.name
+        for dependency in manifest.build_depends
+        + manifest.buildtool_depends
+        + manifest.exec_depends
+        + manifest.test_depends
+    }
     missing = []
     for key in sorted(keys):
         if key in NON_AMENT_KEY_MODULES:
@@ -113,8 +122,10 @@ def test_every_declared_dependency_is_provided_here(package: str) -> None:
             get_package_prefix(key)
         except PackageNotFoundError:
             missing.append(key)
-    assert not missing, (f"{package}/package.xml declares {missing}, which is neither a ROS package on "
-                         f"AMENT_PREFIX_PATH nor a known pip/system key; {SETUP_HINT}")
+    assert not missing, (
+        f"{package}/package.xml declares {missing}, which is neither a ROS package on "
+        f"AMENT_PREFIX_PATH nor a known pip/system key; {SETUP_HINT}"
+    )
 
 
 EXECUTABLE_PACKAGES = ("rlgp_reachability_srv", "rlgp_planner", "rlgp_bringup_scripts")
@@ -126,8 +137,9 @@ def test_console_scripts_are_installed_where_ros2_run_looks(package: str) -> Non
     assert scripts, f"{package} declares no executables"
     for executable, target in scripts.items():
         module = target.split(":")[0]
-        assert (REPO / package / (module.replace(".", "/") + ".py")).is_file(), \
+        assert (REPO / package / (module.replace(".", "/") + ".py")).is_file(), (
             f"{package}: executable {executable} names module {module}, which does not exist"
+        )
         path = installed(package, "lib", package, executable)
         assert path.is_file(), f"{path} missing; {SETUP_HINT}"
         assert os.access(path, os.X_OK)
@@ -137,8 +149,9 @@ def test_console_scripts_are_installed_where_ros2_run_looks(package: str) -> Non
 
 @pytest.mark.parametrize("package", PYTHON_PACKAGES)
 def test_manifest_and_index_marker_are_installed(package: str) -> None:
-    assert filecmp.cmp(installed(package, "share", package, "package.xml"), REPO / package / "package.xml",
-                       shallow=False), f"installed package.xml differs from the source; {SETUP_HINT}"
+    assert filecmp.cmp(
+        installed(package, "share", package, "package.xml"), REPO / package / "package.xml", shallow=False
+    ), f"installed package.xml differs from the source; {SETUP_HINT}"
     assert installed(package, "share", "ament_index", "resource_index", "packages", package).is_file()
 
 
@@ -149,7 +162,9 @@ def test_bringup_installs_configs_and_urdfs_with_their_sub_folders() -> None:
     share = installed("rlgp_bringup_scripts", "share", "rlgp_bringup_scripts")
     for source in sources:
         target = share / source.relative_to(source_root)
-        assert target.is_file() and filecmp.cmp(source, target, shallow=False), f"{target} missing or stale; {SETUP_HINT}"
+        assert target.is_file() and filecmp.cmp(source, target, shallow=False), (
+            f"{target} missing or stale; {SETUP_HINT}"
+        )
 
 
 def test_requirements_are_exact_pins_that_this_venv_satisfies() -> None:

@@ -3,6 +3,7 @@
 Limits are checked from the time stamps with numpy, collisions with coal checkers built here, palm poses with
 pinocchio: none of it reuses the optimiser's own constraint functions.
 """
+
 from __future__ import annotations
 
 import dataclasses
@@ -18,47 +19,68 @@ from rlgp_planner.collision_model import PhaseScene
 from rlgp_planner.floor_map import FloorMap
 from rlgp_planner.grasp_geometry import displaced_configuration
 from rlgp_planner.path_optimisation import PathOptimiser, PathParams, verify_trajectory
-from rlgp_reachability_srv.scenes import generate_table_clearing
 from rlgp_planner.pddl_model import Switch
 from rlgp_planner.switch_optimiser import KeyframeParams, SwitchOptimiser, phase_scenes
 from rlgp_planner.trajectory import Trajectory
 from rlgp_reachability_srv.errors import QueryError
+from rlgp_reachability_srv.scenes import generate_table_clearing
 from rlgp_reachability_srv.world import world_from_dict
 
-
-TABLE_HALF = (0.35, 0.8)      # the table in the middle of the room: 0.7 x 1.6 m footprint at the origin
+TABLE_HALF = (0.35, 0.8)  # the table in the middle of the room: 0.7 x 1.6 m footprint at the origin
 START_XY = (-1.0, 0.0)
 
 
 def make_world(bodies, name):
-    return world_from_dict({
-        "name": name, "workspace": {"min": [-2.5, -2.5, 0], "max": [2.5, 2.5, 2]},
-        "robot_start": {"x": START_XY[0], "y": START_XY[1], "yaw": 0.0},
-        "regions": [{"name": "above", "min": [-0.3, -0.7, 0.75], "max": [0.3, 0.7, 1.0]}],
-        "bodies": bodies, "goal": []}, name)
+    return world_from_dict(
+        {
+            "name": name,
+            "workspace": {"min": [-2.5, -2.5, 0], "max": [2.5, 2.5, 2]},
+            "robot_start": {"x": START_XY[0], "y": START_XY[1], "yaw": 0.0},
+            "regions": [{"name": "above", "min": [-0.3, -0.7, 0.75], "max": [0.3, 0.7, 1.0]}],
+            "bodies": bodies,
+            "goal": [],
+        },
+        name,
+    )
 
 
 def table(name, xy, size):
-    return {"name": name, "kind": "table", "pose": {"xyz": [xy[0], xy[1], 0.0], "rpy": [0, 0, 0]}, "size": list(size),
-            "top_thickness": 0.05, "leg_size": 0.05, "colour": "grey"}
+    return {
+        "name": name,
+        "kind": "table",
+        "pose": {"xyz": [xy[0], xy[1], 0.0], "rpy": [0, 0, 0]},
+        "size": list(size),
+        "top_thickness": 0.05,
+        "leg_size": 0.05,
+        "colour": "grey",
+    }
 
 
 def box(name, xyz):
-    return {"name": name, "kind": "object", "shape": "box", "pose": {"xyz": list(xyz), "rpy": [0, 0, 0]},
-            "size": [0.05, 0.05, 0.1], "colour": "red"}
+    return {
+        "name": name,
+        "kind": "object",
+        "shape": "box",
+        "pose": {"xyz": list(xyz), "rpy": [0, 0, 0]},
+        "size": [0.05, 0.05, 0.1],
+        "colour": "red",
+    }
 
 
 @pytest.fixture(scope="module")
 def around_table(robot, collision_model):
     """Start on the table's -x side; the box stands near the +x edge, reachable only from the far side."""
-    world = make_world([table("table", (0.0, 0.0), (2 * TABLE_HALF[0], 2 * TABLE_HALF[1], 0.7)),
-                        box("box1", (0.22, 0.0, 0.75))], "around_table")
+    world = make_world(
+        [table("table", (0.0, 0.0), (2 * TABLE_HALF[0], 2 * TABLE_HALF[1], 0.7)), box("box1", (0.22, 0.0, 0.75))],
+        "around_table",
+    )
     q_start = robot.home.copy()
     q_start[:2] = START_XY
     seed = robot.ik_seeds[0].copy()
-    seed[:3] = (0.8, 0.0, math.pi)   # the reachability graph's node on the far side
+    seed[:3] = (0.8, 0.0, math.pi)  # the reachability graph's node on the far side
     keyframes = SwitchOptimiser(robot, KeyframeParams(grasp_approaches=("top",)), collision_model).solve(
-        world, [Switch("grasp", "box1", None)], q_start, np.random.default_rng(0), seeds=[seed])
+        world, [Switch("grasp", "box1", None)], q_start, np.random.default_rng(0), seeds=[seed]
+    )
     assert keyframes.success, keyframes.reason
     # hand-made guidance around the table's -y corners, arm folded
     guidance = []
@@ -71,8 +93,10 @@ def around_table(robot, collision_model):
     for init in ("waypoints", "linear"):
         start = time.perf_counter()
         results[init] = optimiser.solve(world, q_start, keyframes.keyframes, [np.array(guidance)], init=init)
-        print(f"\n{init}: {time.perf_counter() - start:.2f} s, success {results[init].success} "
-              f"({results[init].reason}); phases {results[init].phases}")
+        print(
+            f"\n{init}: {time.perf_counter() - start:.2f} s, success {results[init].success} "
+            f"({results[init].reason}); phases {results[init].phases}"
+        )
     return world, q_start, keyframes, np.array(guidance), results
 
 
@@ -89,14 +113,14 @@ def test_waypoint_initialisation_goes_around_the_table_where_the_straight_line_f
     scenes = phase_scenes(world, keyframes.keyframes)
     straight = robot.interpolate(q_start, keyframes.keyframes[0].q, 20)
     straight_line = Trajectory(np.arange(21.0), straight, np.full(21, 1.2), np.zeros(21, int))
-    assert not verify_trajectory(robot, scenes, straight_line).ok   # the baseline's guess drives through the table
+    assert not verify_trajectory(robot, scenes, straight_line).ok  # the baseline's guess drives through the table
     assert not results["linear"].success
     guided = results["waypoints"]
     assert guided.success, guided.reason
     # an independent check at half the optimiser's resolution
     assert verify_trajectory(robot, scenes, guided.trajectory).ok
     base = guided.trajectory.q[:, :2]
-    assert np.min(base[:, 1]) < -(TABLE_HALF[1] + 0.2)   # it went round the corner, not under the table
+    assert np.min(base[:, 1]) < -(TABLE_HALF[1] + 0.2)  # it went round the corner, not under the table
     print(f"base path {guided.trajectory.base_path_length():.2f} m, duration {guided.trajectory.duration:.1f} s")
 
 
@@ -153,12 +177,25 @@ def test_verify_catches_a_base_driving_through_the_table(robot, around_table):
 
 @pytest.fixture(scope="module")
 def pick_and_place(robot, collision_model):
-    world = make_world([table("table", (1.0, 0.0), (0.6, 1.0, 0.7)), box("box1", (0.85, 0.1, 0.75)),
-                        {"name": "tray", "kind": "tray", "pose": {"xyz": [0.95, -0.3, 0.7], "rpy": [0, 0, 0]},
-                         "size": [0.27, 0.27, 0.04], "wall_thickness": 0.01, "colour": "blue"}], "pick_and_place")
+    world = make_world(
+        [
+            table("table", (1.0, 0.0), (0.6, 1.0, 0.7)),
+            box("box1", (0.85, 0.1, 0.75)),
+            {
+                "name": "tray",
+                "kind": "tray",
+                "pose": {"xyz": [0.95, -0.3, 0.7], "rpy": [0, 0, 0]},
+                "size": [0.27, 0.27, 0.04],
+                "wall_thickness": 0.01,
+                "colour": "blue",
+            },
+        ],
+        "pick_and_place",
+    )
     q_start = robot.home.copy()
     keyframes = SwitchOptimiser(robot, collision_model=collision_model).solve(
-        world, [Switch("grasp", "box1", None), Switch("place", "box1", "tray")], q_start, np.random.default_rng(0))
+        world, [Switch("grasp", "box1", None), Switch("place", "box1", "tray")], q_start, np.random.default_rng(0)
+    )
     assert keyframes.success, keyframes.reason
     start = time.perf_counter()
     result = PathOptimiser(robot, collision_model=collision_model).solve(world, q_start, keyframes.keyframes)
@@ -185,7 +222,7 @@ def test_pick_and_place_trajectory_carries_the_box_and_commands_the_gripper(robo
     # stays above the grasp point for the first window_steps of phase 1
     grasp_end = int(np.flatnonzero(phases == 0)[-1])
     window = PathParams().window_steps
-    palm = np.array([robot.frame_pose(q)[:3, 3] for q in trajectory.q[grasp_end:grasp_end + 2 + window]])
+    palm = np.array([robot.frame_pose(q)[:3, 3] for q in trajectory.q[grasp_end : grasp_end + 2 + window]])
     assert np.all(np.linalg.norm(palm[:, :2] - palm[0, :2], axis=1) < 0.01)
     assert palm[-1, 2] - palm[0, 2] >= PathParams().approach_distance - 1e-4
 
@@ -219,10 +256,10 @@ def test_verify_uses_the_held_object_and_where_objects_are_in_each_phase(robot, 
 
 def test_trajectory_helpers_against_hand_computed_values(robot):
     q = np.zeros((3, robot.nq))
-    q[1, :2] = (3.0, 4.0)            # 5 m
-    q[2, :2] = (3.0, 0.0)            # 4 m more
-    q[2, 3] = 0.3                    # arm lift 0.3 m in 4 s
-    q[2, 2] = -0.2                   # yaw
+    q[1, :2] = (3.0, 4.0)  # 5 m
+    q[2, :2] = (3.0, 0.0)  # 4 m more
+    q[2, 3] = 0.3  # arm lift 0.3 m in 4 s
+    q[2, 2] = -0.2  # yaw
     trajectory = Trajectory(np.array([0.0, 25.0, 29.0]), q, np.array([1.2, 1.2, -0.05]), np.array([0, 0, 1]))
     assert trajectory.base_path_length() == pytest.approx(9.0)
     # steps: base 0.2 m/s, then 4 m / 4 s = 1 m/s (5 x the 0.2 m/s limit) beside lift 0.075 m/s and yaw 0.05 rad/s
@@ -230,7 +267,7 @@ def test_trajectory_helpers_against_hand_computed_values(robot):
     resampled = trajectory.resample(1.0)
     assert resampled.times[0] == 0.0 and resampled.times[-1] == 29.0
     np.testing.assert_allclose(np.diff(resampled.times), 1.0)
-    np.testing.assert_allclose(resampled.q[10, :2], (1.2, 1.6))       # 10 s of 25 s along the first segment
+    np.testing.assert_allclose(resampled.q[10, :2], (1.2, 1.6))  # 10 s of 25 s along the first segment
     np.testing.assert_allclose(resampled.q[-1], q[-1])
     assert list(resampled.phase_index[:26]) == [0] * 26 and list(resampled.phase_index[26:]) == [1] * 4
     with pytest.raises(QueryError, match="times must increase strictly"):
@@ -285,7 +322,7 @@ def test_a_route_around_the_table_is_free_for_coal(robot, collision_model, aroun
     world = around_table[0]
     floor = FloorMap(collision_model, world)
     start, goal = base_at(robot, -0.8, 0.0, 0.0), base_at(robot, 0.8, 0.0, np.pi)
-    assert not floor.free(start, goal)                     # straight through the table
+    assert not floor.free(start, goal)  # straight through the table
     route = floor.route(start, goal, posture=start)
     assert route
     checker = robot.collision_checker(world.collision_geometries())
@@ -293,7 +330,7 @@ def test_a_route_around_the_table_is_free_for_coal(robot, collision_model, aroun
     for a, b in zip(rows[:-1], rows[1:]):
         assert floor.free(a, b)
         assert checker.path_free(a, b, max(2, int(np.ceil(np.linalg.norm(b[:2] - a[:2]) / 0.01))))
-    assert max(abs(q[1]) for q in route) > TABLE_HALF[1]    # it goes round an end of the table
+    assert max(abs(q[1]) for q in route) > TABLE_HALF[1]  # it goes round an end of the table
 
 
 def test_guidance_that_detours_to_the_graphs_far_end_is_cut_short(robot, collision_model, around_table):
@@ -302,8 +339,12 @@ def test_guidance_that_detours_to_the_graphs_far_end_is_cut_short(robot, collisi
     # along the table's -x side: the drive is direct, the graph's path went round to the far side and back
     start, goal = base_at(robot, -0.8, 0.0, -1.57), base_at(robot, -0.8, -1.3, -1.57)
     assert floor.free(start, goal)
-    detour = [base_at(robot, -0.9, -1.3, 0.0), base_at(robot, 0.0, -1.35, 0.0), base_at(robot, 0.9, -1.2, 1.2),
-              base_at(robot, 0.9, -0.5, 2.5)]
+    detour = [
+        base_at(robot, -0.9, -1.3, 0.0),
+        base_at(robot, 0.0, -1.35, 0.0),
+        base_at(robot, 0.9, -1.2, 1.2),
+        base_at(robot, 0.9, -0.5, 2.5),
+    ]
     assert floor.shortcut(start, detour, goal) == []
     # to the far side the way round stays: at least one row of the guidance is kept, and the kept rows are free
     far = base_at(robot, 0.8, 0.0, np.pi)
@@ -317,7 +358,7 @@ def test_guidance_that_detours_to_the_graphs_far_end_is_cut_short(robot, collisi
 def test_a_shared_phase_cache_returns_the_solved_phases(robot, collision_model, pick_and_place, monkeypatch):
     world, q_start, keyframes, result = pick_and_place
     optimiser = PathOptimiser(robot, collision_model=collision_model)
-    solved = []         # phases optimised: none for phases from the cache
+    solved = []  # phases optimised: none for phases from the cache
     solve_phase = optimiser._solve_phase
     monkeypatch.setattr(optimiser, "_solve_phase", lambda *args: solved.append(args[0]) or solve_phase(*args))
     cache: dict = {}
@@ -348,8 +389,11 @@ def test_a_drawer_is_pulled_with_the_palm_on_its_axis(robot, collision_model):
     q_start = robot.home.copy()
     q_start[:3] = world.robot_start
     keyframes = SwitchOptimiser(robot, collision_model=collision_model).solve(
-        world, [Switch("grasp_knob", "drawer", None), Switch("open_drawer", "drawer", None)], q_start,
-        np.random.default_rng(0))
+        world,
+        [Switch("grasp_knob", "drawer", None), Switch("open_drawer", "drawer", None)],
+        q_start,
+        np.random.default_rng(0),
+    )
     assert keyframes.success, keyframes.reason
     params = PathParams()
     result = PathOptimiser(robot, params, collision_model).solve(world, q_start, keyframes.keyframes)
@@ -363,8 +407,10 @@ def test_a_drawer_is_pulled_with_the_palm_on_its_axis(robot, collision_model):
         X = robot.frame_pose(q)
         offset = X[:3, 3] - start[:3, 3]
         assert np.linalg.norm(offset - (offset @ axis) * axis) <= params.drawer_line_tolerance + 1e-4
-        assert np.arccos(np.clip((np.trace(start[:3, :3].T @ X[:3, :3]) - 1) / 2, -1, 1)) <= \
-            0.1 * params.orientation_tolerance * math.sqrt(3) + 1e-4
+        assert (
+            np.arccos(np.clip((np.trace(start[:3, :3].T @ X[:3, :3]) - 1) / 2, -1, 1))
+            <= 0.1 * params.orientation_tolerance * math.sqrt(3) + 1e-4
+        )
     assert verify_trajectory(robot, phase_scenes(world, keyframes.keyframes), trajectory).ok
 
 
@@ -372,16 +418,32 @@ def test_a_passage_too_narrow_for_the_base_margin_has_no_floor_route_and_is_name
     """Two walls leave a 0.62 m gap: the base's outline (radius 0.265 m at the home posture) fits through, with the
     4 cm base margin on both sides it does not. The floor map finds no route keeping the margin and names the
     walls; without the margin it finds one."""
+
     def wall(name, y):
-        return {"name": name, "kind": "wall", "pose": {"xyz": [0.0, y, 0.0], "rpy": [0, 0, 0]},
-                "size": [0.4, 0.94, 1.0], "colour": "white"}
-    world = world_from_dict({
-        "name": "passage", "workspace": {"min": [-2.0, -1.25, 0.0], "max": [2.0, 1.25, 2.0]},
-        "robot_start": {"x": -1.5, "y": 0.0, "yaw": 0.0},
-        "regions": [{"name": "above", "min": [1.4, -0.3, 0.75], "max": [1.8, 0.3, 1.0]}],
-        "bodies": [wall("wall1", 0.78), wall("wall2", -0.78), table("table", (1.6, 0.0), (0.4, 0.6, 0.7)),
-                   box("box1", (1.6, 0.0, 0.75))],
-        "goal": [["on", "box1", "table"]]}, "passage")
+        return {
+            "name": name,
+            "kind": "wall",
+            "pose": {"xyz": [0.0, y, 0.0], "rpy": [0, 0, 0]},
+            "size": [0.4, 0.94, 1.0],
+            "colour": "white",
+        }
+
+    world = world_from_dict(
+        {
+            "name": "passage",
+            "workspace": {"min": [-2.0, -1.25, 0.0], "max": [2.0, 1.25, 2.0]},
+            "robot_start": {"x": -1.5, "y": 0.0, "yaw": 0.0},
+            "regions": [{"name": "above", "min": [1.4, -0.3, 0.75], "max": [1.8, 0.3, 1.0]}],
+            "bodies": [
+                wall("wall1", 0.78),
+                wall("wall2", -0.78),
+                table("table", (1.6, 0.0), (0.4, 0.6, 0.7)),
+                box("box1", (1.6, 0.0, 0.75)),
+            ],
+            "goal": [["on", "box1", "table"]],
+        },
+        "passage",
+    )
     q_a, q_b = robot.home.copy(), robot.home.copy()
     q_a[:2], q_b[:2] = (-1.5, 0.0), (1.0, 0.0)
     kept = FloorMap(collision_model, world, margin=Margins().base)

@@ -1,5 +1,7 @@
 """Algorithm 1 end to end (no ROS): symbolic goal reached, limits kept, collision-free in pybullet, and the two
-effects of the reachability graph the paper claims: a better action order and a trajectory that gets around furniture."""
+effects of the reachability graph the paper claims: a better action order and a trajectory that gets around
+furniture."""
+
 from __future__ import annotations
 
 import os
@@ -9,19 +11,25 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from robot_helpers import HSRB_CONFIG, REPO
 
-from rlgp_reachability_srv.reachability_graph import GraphParams
-from rlgp_reachability_srv.reachability_service import ReachabilityService, ServiceSettings
-from rlgp_reachability_srv.world import World, load_world, save_world, world_from_dict
 from rlgp_bringup_scripts.plan_check import check_plan
 from rlgp_planner.heuristics import CachedProvider
-from rlgp_planner.lgp import EndEffectorTargets, LgpPlanner, Plan, PlannerParams, ReachabilityHeuristic, problem_for_world
-from rlgp_planner.symbolic_search import SymbolicSearch
+from rlgp_planner.lgp import (
+    EndEffectorTargets,
+    LgpPlanner,
+    Plan,
+    PlannerParams,
+    ReachabilityHeuristic,
+    problem_for_world,
+)
 from rlgp_planner.pddl_model import load_domain, load_problem
+from rlgp_planner.symbolic_search import SymbolicSearch
 from rlgp_reachability_srv.errors import ConfigError
+from rlgp_reachability_srv.reachability_graph import GraphParams
+from rlgp_reachability_srv.reachability_service import ReachabilityService, ServiceSettings
 from rlgp_reachability_srv.scenes import generate
-
-from robot_helpers import HSRB_CONFIG, REPO
+from rlgp_reachability_srv.world import World, load_world, save_world, world_from_dict
 
 CONFIG = REPO / "rlgp_bringup_scripts/config"
 DOMAIN = load_domain(CONFIG / "tasks/domain.pddl")
@@ -29,8 +37,9 @@ DOMAIN = load_domain(CONFIG / "tasks/domain.pddl")
 
 @pytest.fixture(scope="module")
 def service(tmp_path_factory) -> ReachabilityService:
-    return ReachabilityService(ServiceSettings(HSRB_CONFIG, None, tmp_path_factory.mktemp("graphs"), GraphParams()),
-                               log=lambda text: None)
+    return ReachabilityService(
+        ServiceSettings(HSRB_CONFIG, None, tmp_path_factory.mktemp("graphs"), GraphParams()), log=lambda text: None
+    )
 
 
 def plan_in(service: ReachabilityService, world_file: Path, **params) -> tuple[World, Plan]:
@@ -47,13 +56,14 @@ def check(service, world: World, plan: Plan) -> None:
     q = plan.trajectory.q
     metrics = plan.metrics
     assert metrics.num_steps == len(plan.actions)
-    assert metrics.base_path_length == pytest.approx(
-        float(np.sum(np.linalg.norm(np.diff(q[:, :2], axis=0), axis=1))))
+    assert metrics.base_path_length == pytest.approx(float(np.sum(np.linalg.norm(np.diff(q[:, :2], axis=0), axis=1))))
     assert metrics.planning_time >= metrics.symbolic_time + metrics.switch_time + metrics.path_time - 1e-6
 
 
-@pytest.mark.parametrize("world_name", ["table_clearing_drawer_drop", "sorting_box_reachable_from_one_side",
-                                        "table_clearing_can_on_low_step"])
+@pytest.mark.parametrize(
+    "world_name",
+    ["table_clearing_drawer_drop", "sorting_box_reachable_from_one_side", "table_clearing_can_on_low_step"],
+)
 def test_worlds_r_lgp_failed_in_the_first_100_run_study_are_planned(service, world_name):
     """Generated worlds (tests/data/study_worlds) R-LGP failed in the study: in the first table-clearing one (seed 26
     of an earlier generator) the waypoint-guided drop into the drawer ends IPOPT-infeasible and only a straight start
@@ -72,7 +82,7 @@ def test_each_task_is_planned_to_its_goal_within_limits_and_collision_free(servi
         kinds = [a.switch.kind for a in plan.actions]
         assert kinds[:2] == ["grasp_knob", "open_drawer"] and kinds[-2:] == ["grasp_knob", "close_drawer"]
     if task == "sorting":
-        assert len(plan.actions) == 8, plan.action_names     # graph seed 0 once gave 10 (a detour via tray_blue)
+        assert len(plan.actions) == 8, plan.action_names  # graph seed 0 once gave 10 (a detour via tray_blue)
 
 
 @pytest.mark.parametrize("graph_seed", range(10))
@@ -80,15 +90,21 @@ def test_the_sorting_world_gets_the_minimal_eight_actions_whatever_the_graph_see
     """sorting.yaml: 4 objects, each to its tray, 2 actions each. Graph seed 0 once gave 10 actions (box_yellow4 into
     tray_blue and on to tray_yellow later) because the end point above tray_yellow had one IK solution behind its
     table; level 1's first candidate is the order the planner tries first."""
-    service = ReachabilityService(ServiceSettings(HSRB_CONFIG, None, tmp_path, GraphParams(seed=graph_seed)),
-                                  log=lambda text: None)
+    service = ReachabilityService(
+        ServiceSettings(HSRB_CONFIG, None, tmp_path, GraphParams(seed=graph_seed)), log=lambda text: None
+    )
     service.load_world(CONFIG / "worlds/sorting.yaml")
     world = service.world
     problem = problem_for_world(world, DOMAIN)
     q_start = service.robot.home.copy()
     q_start[:3] = world.robot_start
-    search = SymbolicSearch(problem, CachedProvider(ReachabilityHeuristic(service, world)), EndEffectorTargets(world),
-                            service.robot.ee_position(q_start), action_cost=PlannerParams().action_cost)
+    search = SymbolicSearch(
+        problem,
+        CachedProvider(ReachabilityHeuristic(service, world)),
+        EndEffectorTargets(world),
+        service.robot.ee_position(q_start),
+        action_cost=PlannerParams().action_cost,
+    )
     first = search.next_plan()
     assert problem.is_goal(first.states[-1]) and len(first.actions) == 8, [str(a) for a in first.actions]
 
@@ -101,7 +117,7 @@ def test_six_object_sorting_is_planned_minimal_and_verified_by_the_weighted_sear
     # levels 2 and 3 take 30 s (quiet machine) to 120 s (loaded) on these 12 switches: a budget that does not flake
     world, plan = plan_in(service, world_file, time_budget=600.0)
     check(service, world, plan)
-    assert len(plan.actions) == 12                                   # a pick and a place per box, no detour
+    assert len(plan.actions) == 12  # a pick and a place per box, no detour
     assert plan.metrics.suboptimality_bound == PlannerParams().search_weight > 1.0
     assert plan.metrics.nodes_expanded < PlannerParams().node_budget / 100
 
@@ -114,31 +130,72 @@ def detour_world(tmp_path: Path) -> Path:
     the robot's side. Each tray stands across from the other object, so straight-line costs favour taking
     near_far first, while the base has to go round the table three times that way and once the other way.
     """
-    table = {"name": "table1", "kind": "table", "pose": {"xyz": [0.6, 1.6, 0.0], "rpy": [0, 0, 0]},
-             "size": [1.2, 4.0, 0.7], "top_thickness": 0.05, "leg_size": 0.05, "colour": "grey"}
-    trays_table = {"name": "table2", "kind": "table", "pose": {"xyz": [2.75, 1.55, 0.0], "rpy": [0, 0, 0]},
-                   "size": [0.5, 3.7, 0.7], "top_thickness": 0.05, "leg_size": 0.05, "colour": "grey"}
+    table = {
+        "name": "table1",
+        "kind": "table",
+        "pose": {"xyz": [0.6, 1.6, 0.0], "rpy": [0, 0, 0]},
+        "size": [1.2, 4.0, 0.7],
+        "top_thickness": 0.05,
+        "leg_size": 0.05,
+        "colour": "grey",
+    }
+    trays_table = {
+        "name": "table2",
+        "kind": "table",
+        "pose": {"xyz": [2.75, 1.55, 0.0], "rpy": [0, 0, 0]},
+        "size": [0.5, 3.7, 0.7],
+        "top_thickness": 0.05,
+        "leg_size": 0.05,
+        "colour": "grey",
+    }
 
     # the trays' table stands against a wall: the robot reaches the trays from the corridor only
-    wall = {"name": "wall", "kind": "wall", "pose": {"xyz": [3.1, 1.55, 0.0], "rpy": [0, 0, 0]},
-            "size": [0.1, 6.0, 1.0], "colour": "white"}
+    wall = {
+        "name": "wall",
+        "kind": "wall",
+        "pose": {"xyz": [3.1, 1.55, 0.0], "rpy": [0, 0, 0]},
+        "size": [0.1, 6.0, 1.0],
+        "colour": "white",
+    }
 
     def box(name, xy, colour):
-        return {"name": name, "kind": "object", "shape": "box", "pose": {"xyz": [xy[0], xy[1], 0.75], "rpy": [0, 0, 0]},
-                "size": [0.05, 0.05, 0.1], "colour": colour}
+        return {
+            "name": name,
+            "kind": "object",
+            "shape": "box",
+            "pose": {"xyz": [xy[0], xy[1], 0.75], "rpy": [0, 0, 0]},
+            "size": [0.05, 0.05, 0.1],
+            "colour": colour,
+        }
 
     def tray(name, y, colour):
-        return {"name": name, "kind": "tray", "pose": {"xyz": [2.75, y, 0.7], "rpy": [0, 0, 0]},
-                "size": [0.27, 0.27, 0.04], "wall_thickness": 0.01, "colour": colour}
+        return {
+            "name": name,
+            "kind": "tray",
+            "pose": {"xyz": [2.75, y, 0.7], "rpy": [0, 0, 0]},
+            "size": [0.27, 0.27, 0.04],
+            "wall_thickness": 0.01,
+            "colour": colour,
+        }
 
     data = {
-        "name": "detour", "workspace": {"min": [-1.7, -1.7, 0.0], "max": [3.9, 5.0, 1.6]},
+        "name": "detour",
+        "workspace": {"min": [-1.7, -1.7, 0.0], "max": [3.9, 5.0, 1.6]},
         "robot_start": {"x": -0.7, "y": 0.0, "yaw": 0.0},
-        "regions": [{"name": "above_table1", "min": [0.0, -0.4, 0.72], "max": [1.2, 3.6, 1.05]},
-                    {"name": "above_table2", "min": [2.5, -0.3, 0.72], "max": [3.0, 3.4, 1.05]},
-                    {"name": "transit", "min": [-1.4, -1.4, 0.9], "max": [3.0, 4.7, 0.95]}],
-        "bodies": [table, trays_table, wall, box("near_far", (1.1, 0.3), "red"), box("far_near", (0.12, 3.2), "blue"),
-                   tray("tray_red", 2.8, "red"), tray("tray_blue", 0.3, "blue")],
+        "regions": [
+            {"name": "above_table1", "min": [0.0, -0.4, 0.72], "max": [1.2, 3.6, 1.05]},
+            {"name": "above_table2", "min": [2.5, -0.3, 0.72], "max": [3.0, 3.4, 1.05]},
+            {"name": "transit", "min": [-1.4, -1.4, 0.9], "max": [3.0, 4.7, 0.95]},
+        ],
+        "bodies": [
+            table,
+            trays_table,
+            wall,
+            box("near_far", (1.1, 0.3), "red"),
+            box("far_near", (0.12, 3.2), "blue"),
+            tray("tray_red", 2.8, "red"),
+            tray("tray_blue", 0.3, "blue"),
+        ],
         "goal": [["on", "near_far", "tray_red"], ["on", "far_near", "tray_blue"]],
     }
     path = tmp_path / "detour.yaml"
@@ -151,7 +208,7 @@ def test_reachability_heuristic_picks_the_shorter_order_where_euclidean_does_not
     world = load_world(world_file)
     hand = service.robot.ee_position(np.r_[world.robot_start, service.robot.home[3:]])
     distances = {o.name: float(np.linalg.norm(o.X_WB[:3, 3] - hand)) for o in world.objects()}
-    assert distances["near_far"] < distances["far_near"], distances     # the premise of the scene
+    assert distances["near_far"] < distances["far_near"], distances  # the premise of the scene
     # both use the graph's waypoints for level 3, so only the symbolic ordering differs
     _, reachability = plan_in(service, world_file)
     _, euclidean = plan_in(service, world_file, heuristic="euclidean", init="waypoints")
@@ -169,8 +226,10 @@ def test_waypoint_guidance_gets_around_the_table_where_linear_initialisation_fai
     assert guided.success, guided.message
     if linear.success:
         # linear initialisation may still succeed after replanning; then it needed more replans or a longer path
-        assert (linear.metrics.replans > guided.metrics.replans
-                or linear.metrics.base_path_length > guided.metrics.base_path_length)
+        assert (
+            linear.metrics.replans > guided.metrics.replans
+            or linear.metrics.base_path_length > guided.metrics.base_path_length
+        )
     else:
         assert linear.message
 
@@ -179,15 +238,23 @@ def test_an_object_unreachable_from_every_side_ends_in_a_clear_failure_within_th
     data = load_world(CONFIG / "worlds/pick_and_place.yaml").to_dict()
     for body in data["bodies"]:
         if body["name"] == "table1":
-            body["size"] = [2.6, 2.6, body["size"][2]]        # a 2.6 m square table: its centre is out of reach
+            body["size"] = [2.6, 2.6, body["size"][2]]  # a 2.6 m square table: its centre is out of reach
             body["pose"]["xyz"] = [1.8, -0.1, 0.0]
     data["bodies"] = [b for b in data["bodies"] if b["kind"] != "object"] + [
-        {"name": "box1", "kind": "object", "shape": "box", "pose": {"xyz": [1.8, -0.1, 0.73], "rpy": [0, 0, 0]},
-         "size": [0.05, 0.05, 0.1], "colour": "red"}]
+        {
+            "name": "box1",
+            "kind": "object",
+            "shape": "box",
+            "pose": {"xyz": [1.8, -0.1, 0.73], "rpy": [0, 0, 0]},
+            "size": [0.05, 0.05, 0.1],
+            "colour": "red",
+        }
+    ]
     data["goal"] = [["on", "box1", "tray"]]
     data["workspace"]["max"][0] = 3.6
     data["regions"] = [r for r in data["regions"] if r["name"] != "above_table1"] + [
-        {"name": "above_table1", "min": [0.5, -1.4, 0.72], "max": [3.1, 1.2, 1.05]}]
+        {"name": "above_table1", "min": [0.5, -1.4, 0.72], "max": [3.1, 1.2, 1.05]}
+    ]
     path = tmp_path / "unreachable.yaml"
     save_world(world_from_dict(data, "unreachable (test)"), path)
     world, plan = plan_in(service, path, time_budget=30.0)
@@ -201,16 +268,18 @@ def test_a_task_the_planner_cannot_read_is_rejected_with_a_message(service, tmp_
     data = world.to_dict()
     for body in data["bodies"]:
         if body["name"] == "box1":
-            body["pose"]["xyz"][2] = 1.3                  # floating: no support to start from
+            body["pose"]["xyz"][2] = 1.3  # floating: no support to start from
     floating = world_from_dict(data, "floating (test)")
     planner = LgpPlanner(service.robot, DOMAIN, PlannerParams(heuristic="none", time_budget=5.0))
     plan = planner.plan(floating)
     assert not plan.success and "task not understood" in plan.message and "box1" in plan.message
     # a user's PDDL problem naming an object the world does not have
     problem = tmp_path / "bad.pddl"
-    problem.write_text("(define (problem p) (:domain rlgp-mobile-manipulation)\n"
-                       "  (:objects box1 - movable table1 - table)\n  (:init (handempty) (on box1 table1))\n"
-                       "  (:goal (on box9 table1)))\n")
+    problem.write_text(
+        "(define (problem p) (:domain rlgp-mobile-manipulation)\n"
+        "  (:objects box1 - movable table1 - table)\n  (:init (handempty) (on box1 table1))\n"
+        "  (:goal (on box9 table1)))\n"
+    )
     with pytest.raises(ConfigError, match="box9"):
         load_problem(problem, DOMAIN)
 
@@ -249,8 +318,13 @@ def test_the_first_candidate_does_not_depend_on_python_hash_seeds():
     paths = ":".join(str(REPO / package) for package in packages)
     answers = set()
     for hash_seed in ("1", "2", "4"):
-        done = subprocess.run([sys.executable, "-c", _FIRST_CANDIDATE, str(CONFIG), paths], capture_output=True,
-                              text=True, timeout=300, env=dict(os.environ, PYTHONHASHSEED=hash_seed))
+        done = subprocess.run(
+            [sys.executable, "-c", _FIRST_CANDIDATE, str(CONFIG), paths],
+            capture_output=True,
+            text=True,
+            timeout=300,
+            env=dict(os.environ, PYTHONHASHSEED=hash_seed),
+        )
         assert done.returncode == 0, done.stderr[-2000:]
         answers.add(done.stdout.strip().splitlines()[-1])
     assert len(answers) == 1, answers
@@ -268,8 +342,14 @@ def test_a_grasp_level_2_found_infeasible_is_tried_later_while_its_neighbours_st
     robot_start = np.array([*world.robot_start[:2], 0.9])
 
     def search() -> SymbolicSearch:
-        return SymbolicSearch(problem, CachedProvider(EuclideanHeuristic()), EndEffectorTargets(world), robot_start,
-                              action_cost=PlannerParams().action_cost, weight=1.25)
+        return SymbolicSearch(
+            problem,
+            CachedProvider(EuclideanHeuristic()),
+            EndEffectorTargets(world),
+            robot_start,
+            action_cost=PlannerParams().action_cost,
+            weight=1.25,
+        )
 
     plain = search()
     first = plain.next_plan()
@@ -280,8 +360,11 @@ def test_a_grasp_level_2_found_infeasible_is_tried_later_while_its_neighbours_st
     learning.reject(first.actions[:1])
     _penalise_blocked_grasp(learning, problem, world, first, SwitchResult(False, (), 0, "infeasible", 0.0))
     unlearnt, learnt = plain.next_plan(), learning.next_plan()
-    neighbours = {b.name for b in world.objects() if b.name != grasped
-                  and np.linalg.norm(b.X_WB[:2, 3] - world.bodies[grasped].X_WB[:2, 3]) <= BLOCKING_RADIUS}
+    neighbours = {
+        b.name
+        for b in world.objects()
+        if b.name != grasped and np.linalg.norm(b.X_WB[:2, 3] - world.bodies[grasped].X_WB[:2, 3]) <= BLOCKING_RADIUS
+    }
     assert neighbours
 
     def moved_before_grasp(plan) -> set[str]:
@@ -290,5 +373,7 @@ def test_a_grasp_level_2_found_infeasible_is_tried_later_while_its_neighbours_st
 
     # without the rule the grasp comes back before any neighbour has moved; with it, after one has (or it pays)
     assert not moved_before_grasp(unlearnt) & neighbours
-    assert moved_before_grasp(learnt) & neighbours or \
-        learnt.estimated_cost >= unlearnt.estimated_cost + BLOCKED_GRASP_PENALTY - 1e-9
+    assert (
+        moved_before_grasp(learnt) & neighbours
+        or learnt.estimated_cost >= unlearnt.estimated_cost + BLOCKED_GRASP_PENALTY - 1e-9
+    )

@@ -5,6 +5,7 @@ goals with messages and keeps serving, makes the service load the goal's world, 
 goal while one runs, and both nodes stop cleanly on Ctrl-C (also in the middle of a plan). The commander also hands a
 plan to the executor's action.
 """
+
 from __future__ import annotations
 
 import math
@@ -24,23 +25,22 @@ pytest.importorskip("rlgp_interfaces", reason="run rlgp_bringup_scripts/scripts/
 from action_msgs.msg import GoalStatus  # noqa: E402
 from builtin_interfaces.msg import Duration  # noqa: E402
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy  # noqa: E402
+from robot_helpers import node_env  # noqa: E402
 from trajectory_msgs.msg import JointTrajectoryPoint  # noqa: E402
 from visualization_msgs.msg import Marker, MarkerArray  # noqa: E402
 
 from rlgp_interfaces.msg import Plan  # noqa: E402
-from rlgp_planner.ros_commander import PlannerCommander  # noqa: E402
 from rlgp_planner.lgp import problem_for_world  # noqa: E402
 from rlgp_planner.pddl_model import ground_actions, load_domain  # noqa: E402
+from rlgp_planner.ros_commander import PlannerCommander  # noqa: E402
 from rlgp_planner.ros_reachability_client import RosReachabilityClient  # noqa: E402
 from rlgp_reachability_srv.errors import QueryError, ServiceUnavailable  # noqa: E402
-from rlgp_reachability_srv.world import load_world  # noqa: E402
 from rlgp_reachability_srv.ros_node_runner import CallbackPool  # noqa: E402
-
-from robot_helpers import node_env  # noqa: E402
+from rlgp_reachability_srv.world import load_world  # noqa: E402
 
 # Real processes on a shared 2-core machine: a scheduling hiccup of a second can starve a real-time feedback
 # stream; a test that fails is run again (at most twice) before it counts, and every run asserts the same.
-pytestmark = pytest.mark.flaky(reruns=2, reruns_delay=2)
+pytestmark = pytest.mark.integration
 
 REPO = Path(__file__).resolve().parents[1]
 CONFIG = REPO / "rlgp_bringup_scripts/config"
@@ -48,19 +48,32 @@ ROBOT = CONFIG / "robots/hsrb.yaml"
 DOMAIN = CONFIG / "tasks/domain.pddl"
 WORLD = CONFIG / "worlds/pick_and_place.yaml"
 OTHER_WORLD = CONFIG / "worlds/sorting.yaml"
-JOINTS = ["odom_x", "odom_y", "odom_t", "arm_lift_joint", "arm_flex_joint", "arm_roll_joint", "wrist_flex_joint",
-          "wrist_roll_joint", "hand_motor_joint"]
+JOINTS = [
+    "odom_x",
+    "odom_y",
+    "odom_t",
+    "arm_lift_joint",
+    "arm_flex_joint",
+    "arm_roll_joint",
+    "wrist_flex_joint",
+    "wrist_roll_joint",
+    "hand_motor_joint",
+]
 LATCHED = QoSProfile(depth=1, durability=DurabilityPolicy.TRANSIENT_LOCAL, reliability=ReliabilityPolicy.RELIABLE)
-PLAN_BUDGET = 150.0          # s: generous, the planner takes ~10-30 s for pick-and-place on these machines
-NO_TIME = 1e-6               # s: a budget used up before the first candidate, so the goal ends right after its checks
-CANCEL_BOUND = 3.0           # s from a cancel request to the goal's end; bench_cancel measures the 0.5 s target
-
+PLAN_BUDGET = 150.0  # s: generous, the planner takes ~10-30 s for pick-and-place on these machines
+NO_TIME = 1e-6  # s: a budget used up before the first candidate, so the goal ends right after its checks
+CANCEL_BOUND = 3.0  # s from a cancel request to the goal's end; bench_cancel measures the 0.5 s target
 
 
 def _start(module: str, *parameters: str) -> subprocess.Popen:
     arguments = [item for parameter in parameters for item in ("-p", parameter)]
-    return subprocess.Popen([sys.executable, "-m", module, "--ros-args", *arguments], env=node_env(),
-                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    return subprocess.Popen(
+        [sys.executable, "-m", module, "--ros-args", *arguments],
+        env=node_env(),
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
+    )
 
 
 def _interrupt(process: subprocess.Popen, timeout: float = 60.0) -> str:
@@ -80,10 +93,12 @@ def _interrupt(process: subprocess.Popen, timeout: float = 60.0) -> str:
 @pytest.fixture(scope="module")
 def nodes(tmp_path_factory):
     cache = tmp_path_factory.mktemp("graph_cache")
-    service = _start("rlgp_reachability_srv.service_node", f"robot_config:={ROBOT}", f"world_file:={WORLD}",
-                     f"cache_dir:={cache}")
-    planner = _start("rlgp_planner.planner_node", f"robot_config:={ROBOT}", f"domain_file:={DOMAIN}",
-                     "service_timeout:=60.0")
+    service = _start(
+        "rlgp_reachability_srv.service_node", f"robot_config:={ROBOT}", f"world_file:={WORLD}", f"cache_dir:={cache}"
+    )
+    planner = _start(
+        "rlgp_planner.planner_node", f"robot_config:={ROBOT}", f"domain_file:={DOMAIN}", "service_timeout:=60.0"
+    )
     yield {"service": service, "planner": planner}
     outputs = {}
     for name, process in (("planner", planner), ("service", service)):
@@ -145,7 +160,7 @@ def test_the_client_answers_heuristic_batches_and_waypoints_of_the_service(reach
     client, node = reachability
     world = load_world(WORLD)
     a, b, c = (body.X_WB[:3, 3] for body in world.objects())
-    inside_table = a - np.array([0.0, 0.0, 0.1])            # under the box, in the table top it stands on
+    inside_table = a - np.array([0.0, 0.0, 0.1])  # under the box, in the table top it stands on
     assert world.point_in_obstacle(inside_table, include_objects=False)
     answers = client.heuristic_costs([(a, b), (b, c), (inside_table, b), ([math.nan, 0.0, 0.8], b)])
     assert [answer.ok for answer in answers] == [True, True, False, False]
@@ -185,7 +200,7 @@ def test_plans_pick_and_place_through_the_service(commander, reachability, robot
         state = by_name[name].apply(state)
     assert problem.is_goal(state), (plan.actions, sorted(problem.goal_pos - state))
     picks = sum(name.startswith("pick(") for name in plan.actions)
-    assert picks >= 3           # an object may be put down on the way (a valid, longer plan)
+    assert picks >= 3  # an object may be put down on the way (a valid, longer plan)
     # one whole-body trajectory over the planning joints and the gripper, starting where the robot stands
     trajectory = plan.trajectory
     assert list(trajectory.joint_names) == JOINTS
@@ -222,9 +237,11 @@ def test_plans_pick_and_place_through_the_service(commander, reachability, robot
 
 def test_bad_goals_end_with_messages_and_the_node_keeps_serving(commander, nodes, tmp_path):
     foreign_task = tmp_path / "foreign_object.pddl"
-    foreign_task.write_text("(define (problem foreign) (:domain rlgp-mobile-manipulation)\n"
-                            "  (:objects box9 - movable tray - tray)\n"
-                            "  (:init (handempty))\n  (:goal (on box9 tray)))\n")
+    foreign_task.write_text(
+        "(define (problem foreign) (:domain rlgp-mobile-manipulation)\n"
+        "  (:objects box9 - movable tray - tray)\n"
+        "  (:init (handempty))\n  (:goal (on box9 tray)))\n"
+    )
     bad_goals = [
         (dict(world_file=str(tmp_path / "missing.yaml")), ["missing.yaml", "cannot read"]),
         (dict(world_file=str(REPO / "tests/data/bad_worlds/negative_size.yaml")), ["negative_size.yaml"]),
@@ -233,8 +250,14 @@ def test_bad_goals_end_with_messages_and_the_node_keeps_serving(commander, nodes
         (dict(world_file=str(WORLD), heuristic="dijkstra"), ["heuristic", "dijkstra", "euclidean"]),
         (dict(world_file=str(WORLD), heuristic="none", time_budget=math.nan), ["time_budget", "nan"]),
         (dict(world_file=str(WORLD), heuristic="none", time_budget=-3.0), ["time_budget"]),
-        (dict(world_file=str(WORLD), heuristic="none",
-              task_file=str(REPO / "tests/data/bad_pddl/problem_unclosed_paren.pddl")), ["problem_unclosed_paren"]),
+        (
+            dict(
+                world_file=str(WORLD),
+                heuristic="none",
+                task_file=str(REPO / "tests/data/bad_pddl/problem_unclosed_paren.pddl"),
+            ),
+            ["problem_unclosed_paren"],
+        ),
         (dict(world_file=str(WORLD), heuristic="none", task_file=str(tmp_path / "absent.pddl")), ["absent.pddl"]),
         (dict(world_file=str(WORLD), heuristic="none", task_file=str(foreign_task)), ["box9", "pick_and_place"]),
     ]
@@ -289,8 +312,9 @@ def test_execute_hands_the_plan_to_the_executor_action(commander):
         plan = Plan(task="hold_still", actions=[])
         plan.trajectory.joint_names = JOINTS
         home = [0.0, 0.0, 0.0, 0.0, 0.0, -1.57, -1.57, 0.0, 1.2]
-        plan.trajectory.points = [JointTrajectoryPoint(positions=home, time_from_start=Duration(sec=sec))
-                                  for sec in (0, 1)]
+        plan.trajectory.points = [
+            JointTrajectoryPoint(positions=home, time_from_start=Duration(sec=sec)) for sec in (0, 1)
+        ]
         result = commander.execute(plan, timeout=60.0)
         assert not result.success and result.message, result.message
         assert commander.status() == GoalStatus.STATUS_ABORTED
@@ -302,9 +326,23 @@ def test_execute_hands_the_plan_to_the_executor_action(commander):
 def test_ctrl_c_in_the_middle_of_a_plan_stops_the_planner_cleanly():
     # its own planner, in a namespace so its action does not meet the module's planner; no service needed
     process = subprocess.Popen(
-        [sys.executable, "-m", "rlgp_planner.planner_node", "--ros-args", "-r", "__ns:=/ctrl_c_test",
-         "-p", f"robot_config:={ROBOT}", "-p", "heuristic:=none"],
-        env=node_env(), stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+        [
+            sys.executable,
+            "-m",
+            "rlgp_planner.planner_node",
+            "--ros-args",
+            "-r",
+            "__ns:=/ctrl_c_test",
+            "-p",
+            f"robot_config:={ROBOT}",
+            "-p",
+            "heuristic:=none",
+        ],
+        env=node_env(),
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
+    )
     commander = PlannerCommander("test_ctrl_c_commander", plan_action="/ctrl_c_test/planner/plan_task")
     try:
         assert commander.wait_until_ready(timeout=60.0)
@@ -336,9 +374,13 @@ def test_a_reachability_service_lost_mid_plan_fails_the_goal_saying_so_and_a_res
         log = tmp_path / f"{module.rsplit('.', 1)[-1]}_{len(logs)}.log"
         logs.append(log)
         arguments = [item for parameter in parameters for item in ("-p", parameter)]
-        with log.open("w") as output:   # a file, not a pipe: nobody reads it before the end
-            return subprocess.Popen([sys.executable, "-m", module, "--ros-args", "-r", f"__ns:={namespace}",
-                                     *arguments], env=node_env(), stdout=output, stderr=subprocess.STDOUT)
+        with log.open("w") as output:  # a file, not a pipe: nobody reads it before the end
+            return subprocess.Popen(
+                [sys.executable, "-m", module, "--ros-args", "-r", f"__ns:={namespace}", *arguments],
+                env=node_env(),
+                stdout=output,
+                stderr=subprocess.STDOUT,
+            )
 
     def start_service() -> subprocess.Popen:
         process = start("rlgp_reachability_srv.service_node", *service_args)
@@ -352,8 +394,13 @@ def test_a_reachability_service_lost_mid_plan_fails_the_goal_saying_so_and_a_res
         return "\n".join(f"--- {log.name}\n{log.read_text()}" for log in logs)
 
     service = start_service()
-    planner = start("rlgp_planner.planner_node", f"robot_config:={ROBOT}", f"domain_file:={DOMAIN}",
-                    "service_timeout:=120.0", f"reachability_service:={namespace}/reachability_service")
+    planner = start(
+        "rlgp_planner.planner_node",
+        f"robot_config:={ROBOT}",
+        f"domain_file:={DOMAIN}",
+        "service_timeout:=120.0",
+        f"reachability_service:={namespace}/reachability_service",
+    )
     commander = PlannerCommander("test_service_loss_commander", plan_action=f"{namespace}/planner/plan_task")
     try:
         assert commander.wait_until_ready(timeout=60.0)
@@ -372,7 +419,7 @@ def test_a_reachability_service_lost_mid_plan_fails_the_goal_saying_so_and_a_res
         assert "reachability_service" in result.message
 
         service = start_service()
-        deadline = time.monotonic() + 60.0     # the planner learns of the new node by discovery, a moment later
+        deadline = time.monotonic() + 60.0  # the planner learns of the new node by discovery, a moment later
         result = commander.plan(str(WORLD), heuristic="reachability", time_budget=NO_TIME, timeout=120.0)
         while "stopped answering" in result.message and time.monotonic() < deadline:
             result = commander.plan(str(WORLD), heuristic="reachability", time_budget=NO_TIME, timeout=120.0)

@@ -1,5 +1,6 @@
 """The PR2 from its configuration alone: self-collision from its SRDF, the reachability graph and grasp points in
 front of it, and the pybullet stand-in loading its meshes through the config's package search path."""
+
 from __future__ import annotations
 
 import xml.etree.ElementTree as ET
@@ -8,10 +9,10 @@ from pathlib import Path
 import numpy as np
 import pinocchio as pin
 import pytest
+from robot_helpers import PR2_CONFIG, geometry_links, random_configuration, write_robot_config
 
 from rlgp_reachability_srv.errors import ConfigError
 from rlgp_reachability_srv.robot_model import RobotModel, load_robot
-from robot_helpers import PR2_CONFIG, geometry_links, random_configuration, write_robot_config
 
 
 @pytest.fixture(scope="module")
@@ -21,8 +22,10 @@ def pr2() -> RobotModel:
 
 def srdf_entries(path: Path) -> set[frozenset[str]]:
     """The SRDF's <disable_collisions> link pairs, parsed here independently of the robot model."""
-    return {frozenset((entry.attrib["link1"], entry.attrib["link2"]))
-            for entry in ET.parse(path).getroot().findall("disable_collisions")}
+    return {
+        frozenset((entry.attrib["link1"], entry.attrib["link2"]))
+        for entry in ET.parse(path).getroot().findall("disable_collisions")
+    }
 
 
 def write_pr2_config(directory: Path, **changes) -> Path:
@@ -46,7 +49,7 @@ def test_pr2_start_pose_is_collision_free_and_random_poses_mostly_are(pr2):
     rng = np.random.default_rng(5)
     free = np.mean([not checker.in_collision(random_configuration(pr2, rng)) for _ in range(200)])
     print(f"PR2: {free:.0%} of 200 random poses collision-free")
-    assert free > 0.7       # the rest are the arm really touching the base or the other shoulder
+    assert free > 0.7  # the rest are the arm really touching the base or the other shoulder
 
 
 def test_pr2_checked_pairs_are_those_pinocchio_keeps_after_remove_collision_pairs(pr2):
@@ -57,7 +60,9 @@ def test_pr2_checked_pairs_are_those_pinocchio_keeps_after_remove_collision_pair
     names = [obj.name for obj in geometry_model.geometryObjects]
     expected = {frozenset((names[p.first], names[p.second])) for p in geometry_model.collisionPairs}
     checker = pr2.collision_checker()
-    ours = {frozenset((checker._names[p.first], checker._names[p.second])) for p in checker.geometry_model.collisionPairs}
+    ours = {
+        frozenset((checker._names[p.first], checker._names[p.second])) for p in checker.geometry_model.collisionPairs
+    }
     assert ours == expected
 
 
@@ -65,9 +70,12 @@ def test_ignore_collision_pairs_add_to_the_srdf(tmp_path):
     """An SRDF without the shoulder/upper-arm and finger-tip entries: the start pose collides on those pairs only
     (the right arm's at least; the tucked left arm's shoulder clears), and naming them in ignore_collision_pairs
     makes it free again."""
-    removed = [("l_shoulder_pan_link", "l_upper_arm_link"), ("r_shoulder_pan_link", "r_upper_arm_link"),
-               ("l_gripper_l_finger_tip_link", "l_gripper_r_finger_tip_link"),
-               ("r_gripper_l_finger_tip_link", "r_gripper_r_finger_tip_link")]
+    removed = [
+        ("l_shoulder_pan_link", "l_upper_arm_link"),
+        ("r_shoulder_pan_link", "r_upper_arm_link"),
+        ("l_gripper_l_finger_tip_link", "l_gripper_r_finger_tip_link"),
+        ("r_gripper_l_finger_tip_link", "r_gripper_r_finger_tip_link"),
+    ]
     source = load_robot(PR2_CONFIG).config.srdf_path
     tree = ET.parse(source)
     for entry in list(tree.getroot().findall("disable_collisions")):
@@ -76,10 +84,15 @@ def test_ignore_collision_pairs_add_to_the_srdf(tmp_path):
     tree.write(tmp_path / "partial.srdf")
     partial = load_robot(write_pr2_config(tmp_path, srdf=str(tmp_path / "partial.srdf")))
     links = geometry_links(partial)
-    colliding = {frozenset(links[g] for g in pair) for pair in partial.collision_checker().colliding_pairs(partial.home)}
+    colliding = {
+        frozenset(links[g] for g in pair) for pair in partial.collision_checker().colliding_pairs(partial.home)
+    }
     assert frozenset(removed[1]) in colliding and colliding <= {frozenset(p) for p in removed}
-    fixed = load_robot(write_pr2_config(tmp_path, srdf=str(tmp_path / "partial.srdf"),
-                                        ignore_collision_pairs=[list(p) for p in removed]))
+    fixed = load_robot(
+        write_pr2_config(
+            tmp_path, srdf=str(tmp_path / "partial.srdf"), ignore_collision_pairs=[list(p) for p in removed]
+        )
+    )
     assert not fixed.collision_checker().in_collision(fixed.home)
 
 
@@ -89,16 +102,25 @@ def test_without_an_srdf_the_pr2_start_pose_collides(tmp_path):
     assert bare.collision_checker().in_collision(bare.home)
 
 
-@pytest.mark.parametrize("content, named", [
-    pytest.param(None, "file not found", id="missing-file"),
-    pytest.param("<robot name='pr2'><disable_collisions link1='a'", "not valid XML: line 1", id="malformed-xml"),
-    pytest.param("<robot name='pr2'><disable_collisions link1='base_link' link2='wing_link' reason='x'/></robot>",
-                 "wing_link", id="unknown-link"),
-    pytest.param("<robot name='pr2'><disable_collisions link1='base_link'/></robot>", "needs both link1 and link2",
-                 id="entry-without-link2"),
-    pytest.param("<urdf name='pr2'/>", "not an SRDF", id="wrong-root"),
-    pytest.param("<robot>\x00</robot>", "NUL", id="binary"),
-])
+@pytest.mark.parametrize(
+    "content, named",
+    [
+        pytest.param(None, "file not found", id="missing-file"),
+        pytest.param("<robot name='pr2'><disable_collisions link1='a'", "not valid XML: line 1", id="malformed-xml"),
+        pytest.param(
+            "<robot name='pr2'><disable_collisions link1='base_link' link2='wing_link' reason='x'/></robot>",
+            "wing_link",
+            id="unknown-link",
+        ),
+        pytest.param(
+            "<robot name='pr2'><disable_collisions link1='base_link'/></robot>",
+            "needs both link1 and link2",
+            id="entry-without-link2",
+        ),
+        pytest.param("<urdf name='pr2'/>", "not an SRDF", id="wrong-root"),
+        pytest.param("<robot>\x00</robot>", "NUL", id="binary"),
+    ],
+)
 def test_bad_srdf_raises_config_error_naming_file_and_problem(tmp_path, content, named):
     srdf = tmp_path / "bad.srdf"
     if content is not None:
@@ -123,6 +145,7 @@ def test_ik_descent_does_not_stall_on_a_joint_at_its_limit(pr2):
     """From the home posture a point at table height pushes the torso onto its lower stop; the descent then goes
     on with the other joints (it used to stop 3-6 cm short, the torso's clipped steps lost each iteration)."""
     from rlgp_reachability_srv.ik import WholeBodyIk
+
     ik = WholeBodyIk(pr2, pr2.collision_checker(), lambda x: None)
     torso = pr2.joint_names.index("torso_lift_joint")
     for target in ([0.55, -0.19, 0.86], [0.6, -0.3, 0.8], [0.5, -0.1, 0.9]):
@@ -139,29 +162,33 @@ def pr2_graph(pr2):
     from rlgp_reachability_srv.reachability_graph import GraphParams, ReachabilityGraph
     from rlgp_reachability_srv.robot_geometry import RobotGraphGeometry
     from rlgp_reachability_srv.world import load_world
+
     world = load_world(WORLD)
     started = time.perf_counter()
     graph = ReachabilityGraph(RobotGraphGeometry(pr2, world), GraphParams(n_nodes=200, seed=0))
     report = graph.build()
-    print(f"PR2 graph in {world.name}: 200 nodes in {time.perf_counter() - started:.1f} s "
-          f"({report.attempts} samples)")
+    print(f"PR2 graph in {world.name}: 200 nodes in {time.perf_counter() - started:.1f} s ({report.attempts} samples)")
     return world, graph
 
 
 def test_pr2_graph_builds_and_reaches_grasp_points_on_the_table_in_front_of_it(pr2, pr2_graph):
     from rlgp_reachability_srv.errors import QueryError
+
     world, graph = pr2_graph
-    standoff = pr2.config.grasp_depth      # the palm above a top-grasped object's centre
+    standoff = pr2.config.grasp_depth  # the palm above a top-grasped object's centre
     assert standoff == 0.18
     assert graph.stats().nodes == 200
-    assert graph.stats().build.attempts < 400        # most samples validate (it took 20000 without the SRDF)
+    assert graph.stats().build.attempts < 400  # most samples validate (it took 20000 without the SRDF)
     hand = pr2.ee_position(pr2.home)
     table = world.bodies["table1"]
     top = world.surface_height("table1")
     centre, half = table.X_WB[:3, 3], np.array(table.primitives[0].size[:2]) / 2 - 0.05
-    points = [np.array([centre[0] + dx, centre[1] + dy, top + 0.05 + standoff])
-              for dx in np.linspace(-half[0], half[0], 4) for dy in np.linspace(-half[1], half[1], 5)]
-    points += [body.X_WB[:3, 3] + [0, 0, 0.05 + standoff] for body in world.objects()]   # the three boxes
+    points = [
+        np.array([centre[0] + dx, centre[1] + dy, top + 0.05 + standoff])
+        for dx in np.linspace(-half[0], half[0], 4)
+        for dy in np.linspace(-half[1], half[1], 5)
+    ]
+    points += [body.X_WB[:3, 3] + [0, 0, 0.05 + standoff] for body in world.objects()]  # the three boxes
     reached = 0
     for point in points:
         try:
@@ -179,14 +206,19 @@ def test_pr2_graph_builds_and_reaches_grasp_points_on_the_table_in_front_of_it(p
 # ----- the pybullet stand-in ---------------------------------------------------------------------------------------
 def test_mesh_paths_resolve_through_the_package_dirs_and_a_missing_mesh_is_named(pr2, tmp_path):
     from rlgp_reachability_srv.robot_model import resolve_mesh_paths
+
     text = pr2.urdf_text_for_loading_elsewhere()
     meshes = [m.get("filename") for m in ET.fromstring(text).iter("mesh")]
     assert len(meshes) > 20 and all(Path(m).is_absolute() and Path(m).is_file() for m in meshes)
-    assert not any(Path(m).is_absolute() for m in (e.get("filename") for e in ET.fromstring(pr2.urdf_text).iter("mesh")))
+    assert not any(
+        Path(m).is_absolute() for m in (e.get("filename") for e in ET.fromstring(pr2.urdf_text).iter("mesh"))
+    )
     (tmp_path / "meshes").mkdir()
     (tmp_path / "meshes" / "a.stl").write_text("solid a\nendsolid a\n")
-    relative = "<robot name='r'><link name='a'><collision><geometry><mesh filename='meshes/a.stl'/></geometry>" \
-               "</collision></link></robot>"
+    relative = (
+        "<robot name='r'><link name='a'><collision><geometry><mesh filename='meshes/a.stl'/></geometry>"
+        "</collision></link></robot>"
+    )
     assert str(tmp_path / "meshes" / "a.stl") in resolve_mesh_paths(relative, tmp_path, ())
     with pytest.raises(ConfigError, match="mesh 'package://nowhere/b.stl' not found"):
         resolve_mesh_paths(relative.replace("meshes/a.stl", "package://nowhere/b.stl"), tmp_path, (tmp_path,))
@@ -195,13 +227,15 @@ def test_mesh_paths_resolve_through_the_package_dirs_and_a_missing_mesh_is_named
 def test_pr2_loads_in_the_simulator_and_follows_a_joint_trajectory(pr2):
     from rlgp_bringup_scripts.sim_hsr import SimHsr
     from rlgp_reachability_srv.world import load_world
+
     world = load_world(WORLD)
     config = pr2.config
     with SimHsr(pr2, world) as sim:
         assert sim.finger_joints == ("r_gripper_l_finger_tip_joint", "r_gripper_r_finger_tip_joint")
         state = sim.state()
-        np.testing.assert_allclose([state.joint_positions[n] for n in pr2.joint_names],
-                                   [*world.robot_start, *pr2.home[3:]], atol=1e-3)
+        np.testing.assert_allclose(
+            [state.joint_positions[n] for n in pr2.joint_names], [*world.robot_start, *pr2.home[3:]], atol=1e-3
+        )
         arm_goal = pr2.home[3:].copy()
         # torso up 3 cm (its URDF velocity limit is 13 mm/s), shoulder pan, lift and upper-arm roll
         arm_goal[:4] += (0.03, -0.3, -0.2, 0.4)

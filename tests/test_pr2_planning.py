@@ -1,5 +1,6 @@
 """The PR2 at levels 2 and 3: one box from a table onto a tray on another table (pick_and_place.yaml with box3
 only), its mesh links covered by fitted spheres and its hand frame and grasp depth from its config."""
+
 from __future__ import annotations
 
 import math
@@ -7,6 +8,7 @@ import math
 import numpy as np
 import pytest
 import yaml
+from robot_helpers import PR2_CONFIG, REPO
 
 from rlgp_bringup_scripts.plan_check import check_plan
 from rlgp_planner.grasp_geometry import finger_gap
@@ -15,7 +17,6 @@ from rlgp_planner.pddl_model import Switch, load_domain
 from rlgp_planner.switch_optimiser import KeyframeParams
 from rlgp_reachability_srv.reachability_graph import GraphParams
 from rlgp_reachability_srv.reachability_service import ReachabilityService, ServiceSettings
-from robot_helpers import PR2_CONFIG, REPO
 
 CONFIG = REPO / "rlgp_bringup_scripts/config"
 
@@ -28,11 +29,13 @@ def setup(tmp_path_factory):
     world["bodies"] = [b for b in world["bodies"] if b["name"] not in ("box1", "box2")]
     world["goal"] = [["on", "box3", "tray"]]
     (directory / "world.yaml").write_text(yaml.safe_dump(world))
-    service = ReachabilityService(ServiceSettings(PR2_CONFIG, None, directory / "graphs", GraphParams()),
-                                  log=lambda text: None)
+    service = ReachabilityService(
+        ServiceSettings(PR2_CONFIG, None, directory / "graphs", GraphParams()), log=lambda text: None
+    )
     service.load_world(directory / "world.yaml")
-    planner = LgpPlanner(service.robot, load_domain(CONFIG / "tasks/domain.pddl"), PlannerParams(time_budget=300.0),
-                         service)
+    planner = LgpPlanner(
+        service.robot, load_domain(CONFIG / "tasks/domain.pddl"), PlannerParams(time_budget=300.0), service
+    )
     return service, planner
 
 
@@ -40,11 +43,12 @@ def test_pr2_top_grasp_and_place_keyframes_put_the_fingertips_around_the_box(set
     service, planner = setup
     robot, world = service.robot, service.world
     q_start = planner.start_configuration(world)
-    result = planner.switches.solve(world, [Switch("grasp", "box3", None), Switch("place", "box3", "tray")], q_start,
-                                    np.random.default_rng(0))
+    result = planner.switches.solve(
+        world, [Switch("grasp", "box3", None), Switch("place", "box3", "tray")], q_start, np.random.default_rng(0)
+    )
     assert result.success, result.reason
     grasp, place = result.keyframes
-    X_WE = robot.frame_pose(grasp.q)                       # the hand frame: z along the approach
+    X_WE = robot.frame_pose(grasp.q)  # the hand frame: z along the approach
     centre = world.bodies["box3"].X_WB[:3, 3]
     if grasp.grasp == "top":
         assert X_WE[:3, 2] @ np.array([0.0, 0.0, -1.0]) > math.cos(KeyframeParams().approach_tolerance) - 1e-6
@@ -78,10 +82,15 @@ def test_pr2_pick_and_place_plans_and_verifies_with_looser_approach_lines(setup)
     """What level 3 lacks on the PR2 with the defaults: with the palm allowed 3 cm off its approach / retreat lines
     and 0.4 rad off their direction (defaults 5 mm, 0.1 rad) the plan is found and pybullet verifies it."""
     from rlgp_planner.path_optimisation import PathParams
+
     service, planner = setup
     world = service.world
-    loose = LgpPlanner(service.robot, planner.domain, PlannerParams(
-        time_budget=300.0, path=PathParams(line_tolerance=0.03, orientation_tolerance=0.4)), service)
+    loose = LgpPlanner(
+        service.robot,
+        planner.domain,
+        PlannerParams(time_budget=300.0, path=PathParams(line_tolerance=0.03, orientation_tolerance=0.4)),
+        service,
+    )
     plan = loose.plan(world)
     print(f"PR2 one box, loose approach lines: {plan.metrics}")
     assert plan.success, plan.message

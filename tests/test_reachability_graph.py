@@ -1,4 +1,5 @@
 """Behaviour of the reachability graph (paper Sec. IV) on a toy point robot with a wrapping yaw."""
+
 from __future__ import annotations
 
 import dataclasses
@@ -9,11 +10,19 @@ import numpy as np
 import pytest
 from scipy.sparse import csr_matrix
 from scipy.sparse.csgraph import dijkstra
+from toy_geometry import (
+    WORKSPACE,
+    Box,
+    ToyGeometry,
+    add_hollow_box,
+    path_collides,
+    table_world,
+    toy_configuration,
+    toy_ik_cost,
+)
 
 from rlgp_reachability_srv.errors import ConfigError, QueryError
 from rlgp_reachability_srv.reachability_graph import GraphNode, GraphParams, ReachabilityGraph
-from toy_geometry import (WORKSPACE, Box, ToyGeometry, add_hollow_box, path_collides, table_world,
-                          toy_configuration, toy_ik_cost)
 
 PARAMS = GraphParams(n_nodes=150, k=8, interpolation_steps=50, seed=3)
 START = np.array([-0.8, -0.6, 0.5])
@@ -72,8 +81,15 @@ def assert_graph_invariants(graph: ReachabilityGraph, geometry: ToyGeometry, par
 def graph_meaning(graph: ReachabilityGraph) -> tuple:
     """What a failed query must not change: nodes, edges with their flags, removed edges, library."""
     stats = graph.stats()
-    return (graph.node_ids(), graph.edges(), graph.removed_edges(), stats.enhanced_nodes, stats.replaced_nodes,
-            stats.dropped_nodes, [key for key, _ in graph.library.entries()])
+    return (
+        graph.node_ids(),
+        graph.edges(),
+        graph.removed_edges(),
+        stats.enhanced_nodes,
+        stats.replaced_nodes,
+        stats.dropped_nodes,
+        [key for key, _ in graph.library.entries()],
+    )
 
 
 def scipy_shortest_cost(graph: ReachabilityGraph, start: int, goal: int, checked_only: bool) -> float:
@@ -89,13 +105,33 @@ def scipy_shortest_cost(graph: ReachabilityGraph, start: int, goal: int, checked
 
 
 # ---------------------------------------------------------------------------------------- parameters
-@pytest.mark.parametrize("field, value", [
-    ("n_nodes", 1), ("k", 0), ("k", True), ("attach_edges", 0), ("w_x", -1.0), ("w_q", float("nan")),
-    ("w_c", float("inf")), ("interpolation_steps", 0), ("bridge_pairs", 0), ("enhance_rounds", 0),
-    ("enhance_samples", 0), ("enhance_sigma", 0.0), ("enhance_shrink", 1.5), ("enhance_shrink", 0.0),
-    ("max_replans", 0), ("max_sample_attempts", 10),
-    ("seed", -1), ("seed", 1.5), ("library_resolution", 0.0), ("library_resolution", -1e-3),
-    ("endpoint_placements", 0), ("endpoint_separation", -0.1)])
+@pytest.mark.parametrize(
+    "field, value",
+    [
+        ("n_nodes", 1),
+        ("k", 0),
+        ("k", True),
+        ("attach_edges", 0),
+        ("w_x", -1.0),
+        ("w_q", float("nan")),
+        ("w_c", float("inf")),
+        ("interpolation_steps", 0),
+        ("bridge_pairs", 0),
+        ("enhance_rounds", 0),
+        ("enhance_samples", 0),
+        ("enhance_sigma", 0.0),
+        ("enhance_shrink", 1.5),
+        ("enhance_shrink", 0.0),
+        ("max_replans", 0),
+        ("max_sample_attempts", 10),
+        ("seed", -1),
+        ("seed", 1.5),
+        ("library_resolution", 0.0),
+        ("library_resolution", -1e-3),
+        ("endpoint_placements", 0),
+        ("endpoint_separation", -0.1),
+    ],
+)
 def test_params_out_of_range_raise_config_error_naming_the_field(field, value):
     with pytest.raises(ConfigError, match=field):
         GraphParams(**{field: value})
@@ -134,7 +170,7 @@ def test_build_links_each_node_to_its_k_nearest_neighbours_lazily_with_eq3_costs
     distances = np.linalg.norm(points[:, None, :] - points[None, :, :], axis=2)
     expected = set()
     for row, i in enumerate(ids):
-        for column in np.argsort(distances[row])[1:PARAMS.k + 1]:
+        for column in np.argsort(distances[row])[1 : PARAMS.k + 1]:
             j = ids[column]
             expected.add((min(i, j), max(i, j)))
     edges = graph.edges()
@@ -158,9 +194,15 @@ def test_distant_regions_are_joined_into_one_component_by_their_closest_pairs():
     crossing = {e for e in graph.edges() if side[e[0]] != side[e[1]]}
     # Independently: the k closest left-right pairs.
     ids = graph.node_ids()
-    pairs = sorted(((np.linalg.norm(graph.node(i).x - graph.node(j).x), min(i, j), max(i, j))
-                    for i in ids for j in ids if not side[i] and side[j]))
-    assert crossing == {(i, j) for _, i, j in pairs[:params.k]}
+    pairs = sorted(
+        (
+            (np.linalg.norm(graph.node(i).x - graph.node(j).x), min(i, j), max(i, j))
+            for i in ids
+            for j in ids
+            if not side[i] and side[j]
+        )
+    )
+    assert crossing == {(i, j) for _, i, j in pairs[: params.k]}
     assert len(graph.connected_components()) == 1 and not any(e.checked for e in graph.edges().values())
     result = graph.query((-0.8, 0.0, 0.7), (0.8, 0.0, 0.7))
     np.testing.assert_allclose(result.points[[0, -1]], [(-0.8, 0.0, 0.7), (0.8, 0.0, 0.7)])
@@ -168,11 +210,16 @@ def test_distant_regions_are_joined_into_one_component_by_their_closest_pairs():
 
 def two_rooms_with_a_window() -> ToyGeometry:
     """Two regions split by a wall at x = 0 with a 12 cm square window at (y, z) = (0, 0.8)."""
-    geometry = ToyGeometry(regions=[Box.of((-0.6, -0.3, 0.5), (-0.05, 0.3, 1.1)),
-                                    Box.of((0.05, -0.3, 0.5), (0.6, 0.3, 1.1))])
+    geometry = ToyGeometry(
+        regions=[Box.of((-0.6, -0.3, 0.5), (-0.05, 0.3, 1.1)), Box.of((0.05, -0.3, 0.5), (0.6, 0.3, 1.1))]
+    )
     w = 0.06
-    for lo, hi in [((-0.03, -1, 0.3), (0.03, -w, 1.2)), ((-0.03, w, 0.3), (0.03, 1, 1.2)),
-                   ((-0.03, -w, 0.3), (0.03, w, 0.8 - w)), ((-0.03, -w, 0.8 + w), (0.03, w, 1.2))]:
+    for lo, hi in [
+        ((-0.03, -1, 0.3), (0.03, -w, 1.2)),
+        ((-0.03, w, 0.3), (0.03, 1, 1.2)),
+        ((-0.03, -w, 0.3), (0.03, w, 0.8 - w)),
+        ((-0.03, -w, 0.8 + w), (0.03, w, 1.2)),
+    ]:
         geometry.add_obstacle(lo, hi)
     return geometry
 
@@ -269,10 +316,10 @@ def test_a_query_node_is_linked_to_its_nearest_free_neighbours_up_to_attach_edge
     before = graph.node_ids()
     result = graph.query(START, GOAL_BEHIND_WALL)
     for end, point in ((result.node_ids[0], START), (result.node_ids[-1], GOAL_BEHIND_WALL)):
-        by_distance = sorted(before, key=lambda i: np.linalg.norm(graph.node(i).x - point))[:params.k]
+        by_distance = sorted(before, key=lambda i: np.linalg.norm(graph.node(i).x - point))[: params.k]
         free = [i for i in by_distance if not path_collides(np.stack([point, graph.node(i).x]), geometry.obstacles)]
         linked = {j for e in graph.edges() if end in e for j in e if j != end}
-        assert linked == set(free[:params.attach_edges])
+        assert linked == set(free[: params.attach_edges])
         assert all(graph.edges()[(min(end, j), max(end, j))].checked for j in linked)
 
 
@@ -305,8 +352,10 @@ def test_a_query_costs_the_least_over_the_base_placements_of_its_ends(placements
     params = dataclasses.replace(PARAMS, endpoint_placements=placements)
     graph = built(geometry, params)
     result = graph.query(START, GOAL_BEHIND_WALL)
-    ends = [[i for i in graph.node_ids() if np.linalg.norm(graph.node(i).x - point) < 1e-9]
-            for point in (START, GOAL_BEHIND_WALL)]
+    ends = [
+        [i for i in graph.node_ids() if np.linalg.norm(graph.node(i).x - point) < 1e-9]
+        for point in (START, GOAL_BEHIND_WALL)
+    ]
     assert [len(nodes) for nodes in ends] == [placements, placements]
     assert result.node_ids[0] in ends[0] and result.node_ids[-1] in ends[1]
     independent = min(scipy_shortest_cost(graph, s, g, checked_only=False) for s in ends[0] for g in ends[1])
@@ -381,7 +430,7 @@ def test_an_isolated_node_is_replaced_by_the_lowest_cost_connecting_sample():
     # Independently: which recorded samples have a collision-free segment to one of their k nearest nodes.
     connecting_costs = []
     for solution in geometry.solutions:
-        nearest_ids = sorted(others, key=lambda i: np.linalg.norm(graph.node(i).x - solution.x))[:params.k]
+        nearest_ids = sorted(others, key=lambda i: np.linalg.norm(graph.node(i).x - solution.x))[: params.k]
         if any(not path_collides(np.stack([solution.x, graph.node(i).x]), cage) for i in nearest_ids):
             connecting_costs.append(solution.cost)
     assert graph.node(replacement).cost == pytest.approx(min(connecting_costs))
@@ -398,7 +447,7 @@ def test_a_path_node_that_loses_all_its_edges_is_replaced_during_the_query():
     start, goal = np.array([-0.95, 0.0, 0.6]), np.array([0.95, 0.0, 0.6])
     before = graph.query(start, goal)
     degree = {i: sum(i in e for e in graph.edges()) for i in graph.node_ids()}
-    node = next(i for i in before.node_ids[len(before.node_ids) // 2:-1] if degree[i] == 2)
+    node = next(i for i in before.node_ids[len(before.node_ids) // 2 : -1] if degree[i] == 2)
     x = graph.node(node).x
     nearest = min(np.linalg.norm(graph.node(j).x - x) for e in graph.edges() if node in e for j in e if j != node)
     add_hollow_box(geometry, x, half_size=0.3 * nearest, thickness=0.01)
@@ -443,13 +492,16 @@ def test_concurrent_queries_give_the_serial_answers_and_keep_the_graph_consisten
     assert_graph_invariants(concurrent_graph, concurrent_graph.geometry, PARAMS)
 
 
-@pytest.mark.parametrize("start, goal, message", [
-    ((float("nan"), 0.0, 0.5), (0.8, -0.6, 0.5), "x_start.*finite"),
-    ((-0.8, -0.6, 0.5), (0.8, float("inf"), 0.5), "x_goal.*finite"),
-    ((-0.8, -0.6), (0.8, -0.6, 0.5), "x_start.*3-vector"),
-    ((-0.8, -0.6, 0.5), (3.0, 0.0, 0.5), "goal point.*outside the workspace"),
-    ((0.0, 0.0, 0.5), (0.8, -0.6, 0.5), "start point.*inside an obstacle"),
-])
+@pytest.mark.parametrize(
+    "start, goal, message",
+    [
+        ((float("nan"), 0.0, 0.5), (0.8, -0.6, 0.5), "x_start.*finite"),
+        ((-0.8, -0.6, 0.5), (0.8, float("inf"), 0.5), "x_goal.*finite"),
+        ((-0.8, -0.6), (0.8, -0.6, 0.5), "x_start.*3-vector"),
+        ((-0.8, -0.6, 0.5), (3.0, 0.0, 0.5), "goal point.*outside the workspace"),
+        ((0.0, 0.0, 0.5), (0.8, -0.6, 0.5), "start point.*inside an obstacle"),
+    ],
+)
 def test_bad_queries_raise_query_error_and_change_nothing(start, goal, message):
     graph = built(table_world())
     graph.query(START, GOAL_BEHIND_WALL)  # some checked and removed edges and a library entry to preserve

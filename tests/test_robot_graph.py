@@ -1,8 +1,10 @@
 """The reachability graph on the real HSR model in a generated world, checked independently in pybullet."""
+
 from __future__ import annotations
 
 import numpy as np
 import pytest
+from robot_helpers import CONTACT_TOLERANCE, HSRB_CONFIG, REPO, load_in_pybullet
 
 import rlgp_reachability_srv.reachability_graph as graph_module
 from rlgp_reachability_srv.errors import QueryError
@@ -11,8 +13,6 @@ from rlgp_reachability_srv.robot_geometry import RobotGraphGeometry
 from rlgp_reachability_srv.robot_model import load_robot
 from rlgp_reachability_srv.scenes import generate
 from rlgp_reachability_srv.world import load_into_pybullet, load_world
-
-from robot_helpers import CONTACT_TOLERANCE, HSRB_CONFIG, REPO, load_in_pybullet
 
 WORLD = REPO / "rlgp_bringup_scripts/config/worlds/sorting.yaml"
 
@@ -115,7 +115,7 @@ def test_a_box_reachable_from_one_side_of_a_table_only_is_not_declared_unreachab
     start = robot.home.copy()
     start[:3] = world.robot_start
     box = world.bodies["box_green2"].X_WB[:3, 3]
-    graph.query(robot.ee_position(start), world.bodies["box_red1"].X_WB[:3, 3])   # the search's first query
+    graph.query(robot.ee_position(start), world.bodies["box_red1"].X_WB[:3, 3])  # the search's first query
     if not reachable:
         with pytest.raises(QueryError, match="unreachable"):
             graph.query(robot.ee_position(start), box)
@@ -158,7 +158,11 @@ def test_each_query_end_gets_several_base_placements_apart_and_collision_free(ro
     graph.query(start, goal)
     params, geometry = graph.params, graph.geometry
     for point in (start, goal):
-        placements = [graph.node(i) for i in graph.node_ids() if np.linalg.norm(graph.node(i).x - point) <= params.library_resolution]
+        placements = [
+            graph.node(i)
+            for i in graph.node_ids()
+            if np.linalg.norm(graph.node(i).x - point) <= params.library_resolution
+        ]
         assert 2 <= len(placements) <= params.endpoint_placements
         bases = np.array([node.q[:2] for node in placements])
         gaps = np.linalg.norm(bases[:, None] - bases[None], axis=2)[np.triu_indices(len(bases), 1)]

@@ -1,4 +1,5 @@
 """Robot model (pinocchio + coal) checked against pybullet loading the same URDF, and against HSR_FACTS.md."""
+
 from __future__ import annotations
 
 import dataclasses
@@ -8,17 +9,39 @@ from pathlib import Path
 import numpy as np
 import pinocchio as pin
 import pytest
+from robot_helpers import (
+    CONTACT_TOLERANCE,
+    HSR_HARDWARE_VELOCITY,
+    HSR_PLANNER_ACCELERATION,
+    HSR_PLANNER_VELOCITY,
+    HSR_POSITION_LIMITS,
+    HSRB_CONFIG,
+    PR2_CONFIG,
+    box,
+    cylinder,
+    geometry_links,
+    load_in_pybullet,
+    pose,
+    random_configuration,
+    rotation_angle,
+    write_robot_config,
+)
 from scipy.spatial.transform import Rotation
 
 from rlgp_reachability_srv.errors import ConfigError
 from rlgp_reachability_srv.robot_model import RobotModel, load_robot
-from robot_helpers import (CONTACT_TOLERANCE, HSR_HARDWARE_VELOCITY, HSR_PLANNER_ACCELERATION, HSR_PLANNER_VELOCITY,
-                           HSR_POSITION_LIMITS, HSRB_CONFIG, PR2_CONFIG, box, cylinder, geometry_links,
-                           load_in_pybullet, pose, random_configuration, rotation_angle, write_robot_config)
 
-FK_TOLERANCE = 1e-6          # metres and radians
-HSR_FK_LINKS = ("hand_palm_link", "arm_roll_link", "head_tilt_link", "hand_l_finger_link", "hand_r_finger_link",
-                "wrist_roll_link", "torso_lift_link", "base_footprint")
+FK_TOLERANCE = 1e-6  # metres and radians
+HSR_FK_LINKS = (
+    "hand_palm_link",
+    "arm_roll_link",
+    "head_tilt_link",
+    "hand_l_finger_link",
+    "hand_r_finger_link",
+    "wrist_roll_link",
+    "torso_lift_link",
+    "base_footprint",
+)
 
 
 @pytest.fixture(scope="module")
@@ -82,8 +105,9 @@ def test_finger_mimics_follow_the_gripper_command_like_pybullet(hsr, hsr_bullet)
 
 
 # the URDF's fingers are a linear fit through the first two points; the third shows its error at full opening
-@pytest.mark.parametrize("gripper, separation, tolerance",
-                         [(0.0, 0.0044, 1e-3), (1.2, 0.135, 1e-3), (1.24, 0.137, 2.5e-3)])
+@pytest.mark.parametrize(
+    "gripper, separation, tolerance", [(0.0, 0.0044, 1e-3), (1.2, 0.135, 1e-3), (1.24, 0.137, 2.5e-3)]
+)
 def test_fingertip_separation_matches_hsr_facts(hsr, hsr_bullet, gripper, separation, tolerance):
     # the inner face of each finger box lies on its link frame, so the frames' distance is the opening
     hsr_bullet.set_joints(hsr.full_joint_values(hsr.home, gripper))
@@ -92,12 +116,15 @@ def test_fingertip_separation_matches_hsr_facts(hsr, hsr_bullet, gripper, separa
     assert abs(np.linalg.norm(left - right) - separation) < tolerance
 
 
-@pytest.mark.parametrize("joints, palm_position, palm_z", [
-    ({}, (0.158, 0.078, 0.8255), (0, 0, 1)),
-    ({"arm_lift_joint": 0.69}, (0.158, 0.078, 1.5155), (0, 0, 1)),
-    ({"arm_flex_joint": -math.pi / 2}, (0.6265, 0.078, 0.323), (1, 0, 0)),
-    ({"wrist_flex_joint": -1.57}, (0.2865, 0.078, 0.6731), (1, 0, 0)),
-])
+@pytest.mark.parametrize(
+    "joints, palm_position, palm_z",
+    [
+        ({}, (0.158, 0.078, 0.8255), (0, 0, 1)),
+        ({"arm_lift_joint": 0.69}, (0.158, 0.078, 1.5155), (0, 0, 1)),
+        ({"arm_flex_joint": -math.pi / 2}, (0.6265, 0.078, 0.323), (1, 0, 0)),
+        ({"wrist_flex_joint": -1.57}, (0.2865, 0.078, 0.6731), (1, 0, 0)),
+    ],
+)
 def test_palm_pose_reproduces_the_derived_hsr_facts(hsr, joints, palm_position, palm_z):
     X_WP = hsr.frame_pose(planning_q(hsr, **joints), "hand_palm_link")
     np.testing.assert_allclose(X_WP[:3, 3], palm_position, atol=1e-4)
@@ -124,8 +151,9 @@ def test_yaw_joint_rotates_the_base_frame_about_z(hsr):
         # the arm rides along: the palm in the base frame does not depend on the base pose
         at_origin = q.copy()
         at_origin[:3] = 0.0
-        np.testing.assert_allclose(X_WB @ hsr.frame_pose(at_origin, "hand_palm_link"),
-                                   hsr.frame_pose(q, "hand_palm_link"), atol=1e-12)
+        np.testing.assert_allclose(
+            X_WB @ hsr.frame_pose(at_origin, "hand_palm_link"), hsr.frame_pose(q, "hand_palm_link"), atol=1e-12
+        )
 
 
 def test_joint_limits_and_velocity_limits_match_hsr_facts(hsr):
@@ -141,8 +169,12 @@ def test_joint_limits_and_velocity_limits_match_hsr_facts(hsr):
     np.testing.assert_allclose(urdf_velocity, [HSR_HARDWARE_VELOCITY[n] for n in hsr.joint_names])
     for name, limit in HSR_PLANNER_ACCELERATION.items():
         assert hsr.acceleration_limits[hsr.joint_names.index(name)] == pytest.approx(limit)
-    for name, (lower, upper) in {"torso_lift_joint": (0.0, 0.345), "head_pan_joint": (-3.84, 1.75),
-                                 "head_tilt_joint": (-1.57, 0.52), "hand_motor_joint": (-0.798, 1.24)}.items():
+    for name, (lower, upper) in {
+        "torso_lift_joint": (0.0, 0.345),
+        "head_pan_joint": (-3.84, 1.75),
+        "head_tilt_joint": (-1.57, 0.52),
+        "hand_motor_joint": (-0.798, 1.24),
+    }.items():
         index_q = hsr.model.joints[hsr.model.getJointId(name)].idx_q
         limits = (hsr.model.lowerPositionLimit[index_q], hsr.model.upperPositionLimit[index_q])
         assert limits == pytest.approx((lower, upper)), name
@@ -241,18 +273,25 @@ def test_hand_folded_into_the_base_reports_the_hand_base_pairs(hsr, hsr_bullet):
     reported = link_pairs(checker.colliding_pairs(q), geometry_links(hsr))
     assert frozenset(("base_link", "hand_l_finger_link")) in reported
     hsr_bullet.set_joints(hsr.full_joint_values(q))
-    penetrating = {frozenset((a, b)) for a, b, _ in hsr_bullet.self_penetrations(
-        [tuple(pair) for pair in reported], depth=0.0)}
+    penetrating = {
+        frozenset((a, b)) for a, b, _ in hsr_bullet.self_penetrations([tuple(pair) for pair in reported], depth=0.0)
+    }
     assert penetrating == reported, "every pair coal reports must interpenetrate in pybullet as well"
     distance, pair = checker.min_distance(q)
     assert distance < 0 and frozenset(geometry_links(hsr)[g] for g in pair) in reported
 
 
-@pytest.mark.parametrize("joints, gripper, pair", [
-    ({}, -0.15, ("hand_l_finger_link", "hand_r_finger_link")),        # fingers closed past each other
-    ({"arm_lift_joint": 0.3, "arm_flex_joint": -1.57, "wrist_flex_joint": 1.22}, None,
-     ("arm_roll_link", "wrist_roll_link")),                            # wrist bent fully
-])
+@pytest.mark.parametrize(
+    "joints, gripper, pair",
+    [
+        ({}, -0.15, ("hand_l_finger_link", "hand_r_finger_link")),  # fingers closed past each other
+        (
+            {"arm_lift_joint": 0.3, "arm_flex_joint": -1.57, "wrist_flex_joint": 1.22},
+            None,
+            ("arm_roll_link", "wrist_roll_link"),
+        ),  # wrist bent fully
+    ],
+)
 def test_ignored_pairs_are_ignored_although_they_overlap(hsr, hsr_bullet, joints, gripper, pair):
     q = hsr.home.copy()
     for name, value in joints.items():
@@ -276,15 +315,17 @@ def test_adjacent_links_are_never_checked(hsr, hsr_bullet):
 # ----- robot vs world: coal against Bullet -------------------------------------------------------------------------
 def test_coal_and_pybullet_agree_on_collisions_near_obstacles(hsr, fresh_hsr_bullet):
     bullet = fresh_hsr_bullet
-    world = [box("table", (0.6, 1.2, 0.7), pose((0.75, 0.1, 0.35), (0, 0, 0.3))),
-             cylinder("post", 0.08, 1.2, pose((0.0, -0.55, 0.6), (0.4, 0, 0)))]
+    world = [
+        box("table", (0.6, 1.2, 0.7), pose((0.75, 0.1, 0.35), (0, 0, 0.3))),
+        cylinder("post", 0.08, 1.2, pose((0.0, -0.55, 0.6), (0.4, 0, 0))),
+    ]
     obstacles = [bullet.add_obstacle(item) for item in world]
     checker = hsr.collision_checker(world, self_collision=False)
     rng = np.random.default_rng(77)
     coal_distance, bullet_distance = [], []
     for _ in range(1000):
         q = random_configuration(hsr, rng)
-        q[:2] = rng.uniform([-0.1, -0.25], [0.35, 0.25])   # base within a hand's length of both obstacles
+        q[:2] = rng.uniform([-0.1, -0.25], [0.35, 0.25])  # base within a hand's length of both obstacles
         coal_distance.append(checker.min_distance(q)[0])
         assert checker.in_collision(q) == (coal_distance[-1] < 0)
         bullet.set_joints(hsr.full_joint_values(q))
@@ -295,9 +336,11 @@ def test_coal_and_pybullet_agree_on_collisions_near_obstacles(hsr, fresh_hsr_bul
     # near contact both engines measure the same distance; deep penetration depths are not compared (the two
     # penetration-depth algorithms differed by up to 9 cm at 10 cm depth)
     near_contact = np.isfinite(bullet_distance) & (np.abs(coal_distance) < 0.01)
-    print(f"coal/pybullet collision agreement {agreement:.1%} over {len(coal_hit)} samples "
-          f"({coal_hit.mean():.0%} colliding); within 1 cm of contact ({near_contact.sum()} samples) the distances "
-          f"differ by at most {np.max(np.abs(coal_distance - bullet_distance)[near_contact]) * 1e3:.2f} mm")
+    print(
+        f"coal/pybullet collision agreement {agreement:.1%} over {len(coal_hit)} samples "
+        f"({coal_hit.mean():.0%} colliding); within 1 cm of contact ({near_contact.sum()} samples) the distances "
+        f"differ by at most {np.max(np.abs(coal_distance - bullet_distance)[near_contact]) * 1e3:.2f} mm"
+    )
     assert 0.2 < coal_hit.mean() < 0.8, "the samples must exercise both outcomes"
     assert agreement >= 0.98
     assert np.all(np.abs(coal_distance[coal_hit != bullet_hit]) <= CONTACT_TOLERANCE)
@@ -317,8 +360,9 @@ def test_pr2_loads_through_the_same_code_path_with_a_planar_base(pr2):
     assert pr2.continuous[2] and not pr2.continuous[:2].any()
     q = np.zeros(pr2.nq)
     q[:3] = (1.0, -0.5, math.pi / 2)
-    np.testing.assert_allclose(pr2.frame_pose(q, "base_footprint"), pose((1.0, -0.5, 0), (0, 0, math.pi / 2)),
-                               atol=1e-12)
+    np.testing.assert_allclose(
+        pr2.frame_pose(q, "base_footprint"), pose((1.0, -0.5, 0), (0, 0, math.pi / 2)), atol=1e-12
+    )
     # HSR_FACTS.md: the shoulders sit at y +-0.188 in the base frame
     assert pr2.frame_pose(np.zeros(pr2.nq), "r_shoulder_pan_link")[1, 3] == pytest.approx(-0.188, abs=1e-6)
 
@@ -373,17 +417,22 @@ def test_missing_config_file_raises_config_error(tmp_path):
         load_robot(tmp_path / "absent.yaml")
 
 
-@pytest.mark.parametrize("changes, named", [
-    pytest.param({"planar_base": {"joints": ["odom_x", "odom_y"]}}, "planar_base.joints", id="two-base-joints"),
-    pytest.param({"gripper": {"joint": "claw_joint"}}, "claw_joint", id="unknown-gripper-joint"),
-    pytest.param({"fixed_joint_values": {"neck_joint": 0.1}}, "neck_joint", id="unknown-fixed-joint"),
-    pytest.param({"end_effector_frame": "tool0"}, "tool0", id="unknown-end-effector-frame"),
-    pytest.param({"home": {"elbow_joint": 0.3}}, "elbow_joint", id="unknown-home-joint"),
-    pytest.param({"velocity_limits": {"elbow_joint": 1.0}}, "elbow_joint", id="unknown-velocity-limit-joint"),
-    pytest.param({"acceleration_limits": {"elbow_joint": 1.0}}, "elbow_joint", id="unknown-acceleration-limit-joint"),
-    pytest.param({"ignore_collision_pairs": [["base_link", "wing_link"]]}, "wing_link", id="unknown-ignored-link"),
-    pytest.param({"velocity_limits": {"arm_lift_joint": -0.15}}, "arm_lift_joint", id="negative-velocity-limit"),
-])
+@pytest.mark.parametrize(
+    "changes, named",
+    [
+        pytest.param({"planar_base": {"joints": ["odom_x", "odom_y"]}}, "planar_base.joints", id="two-base-joints"),
+        pytest.param({"gripper": {"joint": "claw_joint"}}, "claw_joint", id="unknown-gripper-joint"),
+        pytest.param({"fixed_joint_values": {"neck_joint": 0.1}}, "neck_joint", id="unknown-fixed-joint"),
+        pytest.param({"end_effector_frame": "tool0"}, "tool0", id="unknown-end-effector-frame"),
+        pytest.param({"home": {"elbow_joint": 0.3}}, "elbow_joint", id="unknown-home-joint"),
+        pytest.param({"velocity_limits": {"elbow_joint": 1.0}}, "elbow_joint", id="unknown-velocity-limit-joint"),
+        pytest.param(
+            {"acceleration_limits": {"elbow_joint": 1.0}}, "elbow_joint", id="unknown-acceleration-limit-joint"
+        ),
+        pytest.param({"ignore_collision_pairs": [["base_link", "wing_link"]]}, "wing_link", id="unknown-ignored-link"),
+        pytest.param({"velocity_limits": {"arm_lift_joint": -0.15}}, "arm_lift_joint", id="negative-velocity-limit"),
+    ],
+)
 def test_bad_names_and_values_raise_config_error_naming_file_and_culprit(tmp_path, changes, named):
     path = write_hsr_config(tmp_path, **changes)
     with pytest.raises(ConfigError, match=named) as error:

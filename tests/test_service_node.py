@@ -1,4 +1,5 @@
 """The reachability service node in its own process, over DDS, with two client processes at once."""
+
 from __future__ import annotations
 
 import json
@@ -11,14 +12,15 @@ import textwrap
 from pathlib import Path
 
 import pytest
-
 from robot_helpers import SOURCE_PATH, node_env
+
+pytestmark = pytest.mark.integration
 
 REPO = Path(__file__).resolve().parents[1]
 ROBOT = REPO / "rlgp_bringup_scripts/config/robots/hsrb.yaml"
 WORLD = REPO / "rlgp_bringup_scripts/config/worlds/pick_and_place.yaml"
 
-CLIENT = textwrap.dedent(r'''
+CLIENT = textwrap.dedent(r"""
     import json, math, sys
     import rclpy
     from geometry_msgs.msg import Point
@@ -52,21 +54,37 @@ CLIENT = textwrap.dedent(r'''
     print("RESULT " + json.dumps(out))
     node.destroy_node()
     rclpy.shutdown()
-''')
-
+""")
 
 
 @pytest.fixture(scope="module")
 def service_process(tmp_path_factory):
-    pytest.importorskip("rlgp_interfaces", reason="run rlgp_bringup_scripts/scripts/setup_env.sh to build the interfaces")
+    pytest.importorskip(
+        "rlgp_interfaces", reason="run rlgp_bringup_scripts/scripts/setup_env.sh to build the interfaces"
+    )
     cache = tmp_path_factory.mktemp("cache")
     process = subprocess.Popen(
-        [sys.executable, "-m", "rlgp_reachability_srv.service_node", "--ros-args",
-         "-p", f"robot_config:={ROBOT}", "-p", f"world_file:={WORLD}", "-p", f"cache_dir:={cache}",
-         "-p", "n_nodes:=80"],
-        env=node_env(), stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+        [
+            sys.executable,
+            "-m",
+            "rlgp_reachability_srv.service_node",
+            "--ros-args",
+            "-p",
+            f"robot_config:={ROBOT}",
+            "-p",
+            f"world_file:={WORLD}",
+            "-p",
+            f"cache_dir:={cache}",
+            "-p",
+            "n_nodes:=80",
+        ],
+        env=node_env(),
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
+    )
     yield process
-    process.send_signal(signal.SIGINT)      # Ctrl-C: the node saves its graph and exits cleanly
+    process.send_signal(signal.SIGINT)  # Ctrl-C: the node saves its graph and exits cleanly
     try:
         output, _ = process.communicate(timeout=60)
     except subprocess.TimeoutExpired:
@@ -77,14 +95,22 @@ def service_process(tmp_path_factory):
 
 
 def _run_clients(pairs: list, count: int) -> list[dict]:
-    clients = [subprocess.Popen([sys.executable, "-c", CLIENT, json.dumps(pairs), str(k)], env=node_env(),
-                                stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True) for k in range(count)]
+    clients = [
+        subprocess.Popen(
+            [sys.executable, "-c", CLIENT, json.dumps(pairs), str(k)],
+            env=node_env(),
+            stdout=subprocess.PIPE,
+            stderr=subprocess.PIPE,
+            text=True,
+        )
+        for k in range(count)
+    ]
     results = []
     for client in clients:
         out, err = client.communicate(timeout=240)
         assert client.returncode == 0, err
-        line = next(l for l in out.splitlines() if l.startswith("RESULT "))
-        results.append(json.loads(line[len("RESULT "):]))
+        line = next(text for text in out.splitlines() if text.startswith("RESULT "))
+        results.append(json.loads(line[len("RESULT ") :]))
     return results
 
 
@@ -132,9 +158,11 @@ def test_two_client_processes_get_the_same_answers_from_single_and_batch_calls(s
 
 def test_bad_requests_get_messages_and_the_node_keeps_serving(service_process):
     good = _reachable_pairs()[0]
-    bad = [[[math.nan, 0.0, 0.8], good[1]],            # NaN
-           [[50.0, 0.0, 0.8], good[1]],                # outside the workspace
-           [_point_inside_furniture(), good[1]]]       # inside the table under the object
+    bad = [
+        [[math.nan, 0.0, 0.8], good[1]],  # NaN
+        [[50.0, 0.0, 0.8], good[1]],  # outside the workspace
+        [_point_inside_furniture(), good[1]],
+    ]  # inside the table under the object
     (result,) = _run_clients(bad + [good], 1)
     messages = [message for _, _, message in result["single"]]
     assert [ok for ok, _, _ in result["single"]] == [False, False, False, True]

@@ -1,5 +1,6 @@
 """The reachability service node (and sim_hsr) in processes of their own, over DDS, against the inputs of issue 13:
 bad world files, bad parameters, a bare start, cache trouble, a build that cannot finish, and the short fuzzer."""
+
 from __future__ import annotations
 
 import json
@@ -12,23 +13,23 @@ from pathlib import Path
 
 import pytest
 import yaml
-
 from robot_helpers import node_env
 
 pytest.importorskip("rlgp_interfaces", reason="run rlgp_bringup_scripts/scripts/setup_env.sh to build the interfaces")
 
 from geometry_msgs.msg import Point  # noqa: E402
+
 from rlgp_bringup_scripts.fuzz_services import Caller, ServiceProcess, bad_world_files  # noqa: E402
 from rlgp_interfaces.srv import GraphStats, HeuristicCostBatch, LoadWorld  # noqa: E402
 
-pytestmark = pytest.mark.flaky(reruns=2, reruns_delay=2)
+pytestmark = pytest.mark.integration
 
 REPO = Path(__file__).resolve().parents[1]
 ROBOT = REPO / "rlgp_bringup_scripts/config/robots/hsrb.yaml"
 WORLD = REPO / "rlgp_bringup_scripts/config/worlds/pick_and_place.yaml"
 SERVICE = "rlgp_reachability_srv.service_node"
-START = 120.0       # s for a node to come up (it builds its graph first)
-HANG = 10.0         # s: an answer later than this is a hang
+START = 120.0  # s for a node to come up (it builds its graph first)
+HANG = 10.0  # s: an answer later than this is a hang
 
 
 STARTED: list[ServiceProcess] = []
@@ -62,8 +63,12 @@ def caller():
 
 def start(tmp_path: Path, name: str, **parameters) -> tuple[ServiceProcess, str]:
     """A service under namespace /<name>; (process, its service prefix)."""
-    process = node(SERVICE, {"robot_config": ROBOT, "world_file": WORLD, "n_nodes": 40, **parameters},
-                   tmp_path / f"{name}.log", f"/{name}")
+    process = node(
+        SERVICE,
+        {"robot_config": ROBOT, "world_file": WORLD, "n_nodes": 40, **parameters},
+        tmp_path / f"{name}.log",
+        f"/{name}",
+    )
     return process, f"/{name}/reachability_service"
 
 
@@ -80,8 +85,9 @@ def stop_cleanly(process: ServiceProcess) -> str:
 
 
 def load(caller: Caller, prefix: str, world_file: str, rebuild: bool = False, timeout: float = HANG):
-    answer = caller.call(LoadWorld, f"{prefix}/load_world", LoadWorld.Request(world_file=world_file, rebuild=rebuild),
-                         timeout)
+    answer = caller.call(
+        LoadWorld, f"{prefix}/load_world", LoadWorld.Request(world_file=world_file, rebuild=rebuild), timeout
+    )
     assert answer is not None, f"load_world({world_file[:100]!r}) not answered within {timeout} s"
     return answer
 
@@ -94,6 +100,7 @@ def stats(caller: Caller, prefix: str):
 
 # ----------------------------------------------------------------------------- bad world files, one service
 
+
 @pytest.fixture(scope="module")
 def served(tmp_path_factory, caller):
     """One service whose allow-list holds a folder of bad world files, started on a cache with two temporaries."""
@@ -102,7 +109,7 @@ def served(tmp_path_factory, caller):
     cache.mkdir()
     orphan, fresh = cache / ".hsrb-pick_and_place-0123.npz.k3j2.tmp", cache / ".hsrb-other-4567.npz.a1b2.tmp"
     orphan.write_bytes(b"half a graph")
-    os.utime(orphan, (time.time() - 3600, time.time() - 3600))    # a save killed an hour ago
+    os.utime(orphan, (time.time() - 3600, time.time() - 3600))  # a save killed an hour ago
     fresh.write_bytes(b"being written by another service now")
     bad_dir = root / "worlds"
     files = bad_world_files(bad_dir, WORLD)
@@ -155,8 +162,11 @@ def test_a_huge_world_file_and_an_oversize_batch_are_refused(caller, served):
     """Old: no bounds; a 32 MB world was parsed for 25 s, a 10^5-pair batch answered in 7-12 s (defect 6)."""
     assert_refused(load(caller, served["prefix"], served["files"]["huge"]), "the limit is")
     many = [Point(x=0.9, y=0.0, z=0.8)] * 51
-    answer = caller.call(HeuristicCostBatch, f"{served['prefix']}/heuristic_cost_batch",
-                         HeuristicCostBatch.Request(starts=many, goals=many))
+    answer = caller.call(
+        HeuristicCostBatch,
+        f"{served['prefix']}/heuristic_cost_batch",
+        HeuristicCostBatch.Request(starts=many, goals=many),
+    )
     assert answer is not None
     assert_refused(answer, "51 pairs", "limit is 50", "max_batch_pairs")
 
@@ -170,10 +180,16 @@ def test_orphan_temporaries_of_a_killed_save_are_removed_at_start(served):
 
 # ----------------------------------------------------------------------------- start-up parameters
 
+
 def run_to_exit(arguments: list[str], env: dict | None = None, timeout: float = 90.0) -> subprocess.CompletedProcess:
     try:
-        return subprocess.run([sys.executable, "-m", SERVICE, "--ros-args", *arguments], env=env or node_env(),
-                              capture_output=True, text=True, timeout=timeout)
+        return subprocess.run(
+            [sys.executable, "-m", SERVICE, "--ros-args", *arguments],
+            env=env or node_env(),
+            capture_output=True,
+            text=True,
+            timeout=timeout,
+        )
     except subprocess.TimeoutExpired as expired:
         raise AssertionError(f"the node kept running with {arguments}: it accepted them") from expired
 
@@ -191,8 +207,9 @@ def test_a_bad_waypoint_period_stops_the_start_with_one_line(value):
 def test_without_the_packaged_defaults_a_bare_start_names_the_missing_parameter():
     """Exit 2 and one line, not a traceback (old: IsADirectoryError: '.' for the empty robot_config; defect 14)."""
     env = node_env()
-    env["AMENT_PREFIX_PATH"] = os.pathsep.join(p for p in env["AMENT_PREFIX_PATH"].split(os.pathsep)
-                                               if not p.rstrip("/").endswith("rlgp_bringup_scripts"))
+    env["AMENT_PREFIX_PATH"] = os.pathsep.join(
+        p for p in env["AMENT_PREFIX_PATH"].split(os.pathsep) if not p.rstrip("/").endswith("rlgp_bringup_scripts")
+    )
     done = run_to_exit(["-r", "__ns:=/nodefaults"], env=env)
     assert done.returncode == 2, done.stderr
     assert "parameter 'robot_config' is not set" in done.stderr.strip().splitlines()[-1], done.stderr
@@ -214,8 +231,12 @@ def test_a_bare_sim_hsr_simulates_the_packaged_hsr(tmp_path, caller):
 
     received = []
     subscription = caller.node.create_subscription(JointState, "/bare_sim/joint_states", received.append, 10)
-    process = node("rlgp_bringup_scripts.sim_hsr_node", {"joint_states_topic": "/bare_sim/joint_states"},
-                   tmp_path / "sim.log", "/bare_sim")
+    process = node(
+        "rlgp_bringup_scripts.sim_hsr_node",
+        {"joint_states_topic": "/bare_sim/joint_states"},
+        tmp_path / "sim.log",
+        "/bare_sim",
+    )
     try:
         deadline = time.monotonic() + START
         while not received and process.alive() and time.monotonic() < deadline:
@@ -228,6 +249,7 @@ def test_a_bare_sim_hsr_simulates_the_packaged_hsr(tmp_path, caller):
 
 
 # ----------------------------------------------------------------------------- cache trouble
+
 
 def test_a_cache_dir_that_cannot_be_created_means_serving_without_persistence(tmp_path, caller):
     """Old: the node died at start with a traceback (defect 10)."""
@@ -257,6 +279,7 @@ def test_a_save_that_fails_is_a_warning_and_the_node_still_exits_cleanly(tmp_pat
 
 # ----------------------------------------------------------------------------- a build that cannot finish
 
+
 @pytest.fixture
 def unreachable_world(tmp_path) -> Path:
     """pick_and_place with its only sampling region inside table1's top: no sample ever validates."""
@@ -270,19 +293,20 @@ def unreachable_world(tmp_path) -> Path:
 def test_a_build_ends_at_its_deadline_and_the_service_answers_meanwhile(tmp_path, caller, unreachable_world):
     """Old: the build ran until max_sample_attempts (1,095 s for one such world) and its load_world held a thread
     (defect 6)."""
-    process, prefix = start(tmp_path, "deadline", world_dirs=f"[{tmp_path}]", build_timeout=4.0,
-                            max_sample_attempts=1_000_000_000)
+    process, prefix = start(
+        tmp_path, "deadline", world_dirs=f"[{tmp_path}]", build_timeout=4.0, max_sample_attempts=1_000_000_000
+    )
     wait_ready(caller, prefix, process)
     client = caller.client(LoadWorld, f"{prefix}/load_world")
     pending = client.call_async(LoadWorld.Request(world_file=str(unreachable_world)))
     time.sleep(1.0)
-    assert stats(caller, prefix).world == "pick_and_place"          # answered while the build runs
+    assert stats(caller, prefix).world == "pick_and_place"  # answered while the build runs
     busy = load(caller, prefix, str(WORLD))
     assert_refused(busy, "another world is being loaded")
     caller.executor.spin_until_future_complete(pending, timeout_sec=60.0)
     assert pending.done(), "the build did not end at its deadline"
     assert_refused(pending.result(), "deadline", "build_timeout")
-    assert stats(caller, prefix).world == "pick_and_place"          # the old world stays
+    assert stats(caller, prefix).world == "pick_and_place"  # the old world stays
     stop_cleanly(process)
 
 
@@ -298,6 +322,7 @@ def test_ctrl_c_during_a_build_stops_the_node(tmp_path, caller, unreachable_worl
 
 # ----------------------------------------------------------------------------- the planner's file reading
 
+
 def test_a_binary_world_or_task_file_fails_the_plan_goal_with_a_message(tmp_path, caller):
     """Old: UnicodeDecodeError is no RlgpError, so it escaped the goal's checks; the goal aborted with an EMPTY
     message ("Error raised in execute callback" in the log; defect 7)."""
@@ -309,11 +334,15 @@ def test_a_binary_world_or_task_file_fails_the_plan_goal_with_a_message(tmp_path
     commander = PlannerCommander(f"test_robustness_commander_{os.getpid()}")
     try:
         assert commander.wait_until_ready(timeout=START), f"no planner:\n{planner.output()}"
-        for goal in (dict(world_file=str(binary)), dict(world_file=str(WORLD), heuristic="none",
-                                                         task_file=str(binary))):
+        for goal in (
+            dict(world_file=str(binary)),
+            dict(world_file=str(WORLD), heuristic="none", task_file=str(binary)),
+        ):
             result = commander.plan(**goal, timeout=60.0)
-            assert not result.success and "binary.yaml" in result.message and "UTF-8" in result.message, \
-                (goal, result.message)
+            assert not result.success and "binary.yaml" in result.message and "UTF-8" in result.message, (
+                goal,
+                result.message,
+            )
         assert planner.alive()
     finally:
         commander.destroy()
@@ -322,11 +351,17 @@ def test_a_binary_world_or_task_file_fails_the_plan_goal_with_a_message(tmp_path
 
 # ----------------------------------------------------------------------------- the fuzzer
 
+
 def test_the_short_fuzz_finds_no_crash_hang_or_wrong_answer():
     """The short form of the fuzzer (docs/BENCHMARKS.md has the 10,000-request run), plan goals included."""
-    done = subprocess.run([sys.executable, "-m", "rlgp_bringup_scripts.fuzz_services", "--requests", "300",
-                           "--seed", "1", "--planner"], env=node_env(), capture_output=True, text=True, timeout=600)
-    summary = json.loads(done.stdout[done.stdout.index("{"):])
+    done = subprocess.run(
+        [sys.executable, "-m", "rlgp_bringup_scripts.fuzz_services", "--requests", "300", "--seed", "1", "--planner"],
+        env=node_env(),
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
+    summary = json.loads(done.stdout[done.stdout.index("{") :])
     assert done.returncode == 0, summary
     assert summary["requests"] >= 300 and summary["crashes"] == summary["hangs"] == summary["wrong_answers"] == 0
     assert any(kind.startswith("plan_goal_") for kind in summary["by_kind"])

@@ -1,5 +1,6 @@
 """The pybullet stand-in HSR: trajectory following, velocity limits, the holonomic base, grasping with the fingers,
 furniture contacts, and the sim_hsr node over DDS (topics, ground truth, snapshots, bad messages, Ctrl-C)."""
+
 from __future__ import annotations
 
 import math
@@ -13,16 +14,15 @@ from pathlib import Path
 import numpy as np
 import pybullet as p
 import pytest
+from robot_helpers import node_env
 
+from rlgp_bringup_scripts.sim_hsr import Camera, SimHsr
 from rlgp_reachability_srv.errors import ConfigError, QueryError
 from rlgp_reachability_srv.world import load_world
-from rlgp_bringup_scripts.sim_hsr import Camera, SimHsr
-
-from robot_helpers import node_env
 
 # Real processes on a shared 2-core machine: a scheduling hiccup of a second can starve a real-time feedback
 # stream; a test that fails is run again (at most twice) before it counts, and every run asserts the same.
-pytestmark = pytest.mark.flaky(reruns=2, reruns_delay=2)
+pytestmark = pytest.mark.integration
 
 REPO = Path(__file__).resolve().parents[1]
 ROBOT_CONFIG = REPO / "rlgp_bringup_scripts/config/robots/hsrb.yaml"
@@ -31,13 +31,25 @@ BASE = ("odom_x", "odom_y", "odom_t")
 ARM = ("arm_lift_joint", "arm_flex_joint", "arm_roll_joint", "wrist_flex_joint", "wrist_roll_joint")
 GRIPPER = "hand_motor_joint"
 # HSR_FACTS.md: Toyota's planner limits, which hsrb.yaml gives the robot model
-VELOCITY_LIMITS = {"odom_x": 0.2, "odom_y": 0.2, "odom_t": 1.0, "arm_lift_joint": 0.15, "arm_flex_joint": 1.0,
-                   "arm_roll_joint": 1.0, "wrist_flex_joint": 1.0, "wrist_roll_joint": 1.0}
+VELOCITY_LIMITS = {
+    "odom_x": 0.2,
+    "odom_y": 0.2,
+    "odom_t": 1.0,
+    "arm_lift_joint": 0.15,
+    "arm_flex_joint": 1.0,
+    "arm_roll_joint": 1.0,
+    "wrist_flex_joint": 1.0,
+    "wrist_roll_joint": 1.0,
+}
 # hsrb.urdf: each finger's inner face sits 0.0022 + 0.05435 * hand_motor from the palm centre line
 FINGER_OFFSET, FINGER_PER_RAD = 0.0022, 0.05435
 # arm stretched forward, palm facing down (arm_flex + wrist_flex = -pi), fingers closing along the world y axis
-PALM_DOWN = {"arm_flex_joint": -math.pi / 2, "arm_roll_joint": 0.0, "wrist_flex_joint": -math.pi / 2,
-             "wrist_roll_joint": 0.0}
+PALM_DOWN = {
+    "arm_flex_joint": -math.pi / 2,
+    "arm_roll_joint": 0.0,
+    "wrist_flex_joint": -math.pi / 2,
+    "wrist_roll_joint": 0.0,
+}
 
 
 @pytest.fixture
@@ -82,6 +94,7 @@ def pybullet_link_pose(sim: SimHsr, link: str) -> np.ndarray:
 
 # ----------------------------------------------------------------------------- trajectory following
 
+
 def test_arm_follows_a_multi_point_trajectory_and_ends_on_its_last_point(sim):
     start = sim.planning_configuration()[3:]
     times = [1.5, 3.0, 4.0]
@@ -89,8 +102,9 @@ def test_arm_follows_a_multi_point_trajectory_and_ends_on_its_last_point(sim):
     sim.command("arm", ARM, times, points)
     t, qs = record(sim, 4.5)
     # an independent reading of the contract: linear interpolation from the start posture through the points
-    expected = np.column_stack([np.interp(t, [0.0] + times, [start[j]] + [row[j] for row in points])
-                                for j in range(len(ARM))])
+    expected = np.column_stack(
+        [np.interp(t, [0.0] + times, [start[j]] + [row[j] for row in points]) for j in range(len(ARM))]
+    )
     tracking = np.abs(qs[:, 3:] - expected).max()
     assert tracking < 0.01, f"arm left the interpolated trajectory by {tracking:.4f}"
     final_error = np.abs(qs[t > 4.05][:, 3:] - points[-1]).max()
@@ -182,6 +196,7 @@ def test_bad_set_up_values_raise_config_errors(robot, pick_world):
 
 
 # ----------------------------------------------------------------------------- grasping
+
 
 def move_hand_around(sim: SimHsr, robot, target_W: np.ndarray, palm_height: float, approach: float = 0.15) -> None:
     """Palm down above target with the open fingers straddling it: reach out at the grasp height beside it, then
@@ -289,6 +304,7 @@ def test_a_knob_grasp_pulls_the_drawer_open_without_furniture_contacts(robot):
 
 # ----------------------------------------------------------------------------- contacts
 
+
 def test_driving_into_a_table_is_one_contact_episode_per_touch(sim, robot, pick_world):
     # coal on the robot model is the independent judge of where the robot first meets the furniture
     checker = robot.collision_checker(pick_world.collision_geometries(include_objects=False), self_collision=False)
@@ -298,7 +314,7 @@ def test_driving_into_a_table_is_one_contact_episode_per_touch(sim, robot, pick_
         q_before = sim.planning_configuration()
         sim.step()
         if first_contact is None and sim.state().robot_contacts:
-            first_contact = q_before   # pybullet finds contacts at the start of a step
+            first_contact = q_before  # pybullet finds contacts at the start of a step
     assert first_contact is not None, "no contact although the base was driven into table1"
     distance, (_, obstacle) = checker.min_distance(first_contact)
     assert abs(distance) < 3e-3 and obstacle.startswith("world/table1/"), (distance, obstacle)
@@ -316,7 +332,7 @@ def test_driving_into_a_table_is_one_contact_episode_per_touch(sim, robot, pick_
 def test_render_shows_the_robot(sim):
     camera = Camera(eye=(-1.5, -1.5, 1.5), target=(0.0, 0.0, 0.6), width=160, height=120)
     with_robot = sim.render(camera).astype(int)
-    sim.command("base", BASE, [0.1], [[-1.0, 1.0, 0.0]])   # out of this camera's view
+    sim.command("base", BASE, [0.1], [[-1.0, 1.0, 0.0]])  # out of this camera's view
     sim.run(8.0)
     without = sim.render(camera).astype(int)
     assert with_robot.shape == (120, 160, 3)
@@ -332,10 +348,23 @@ class NodeProcess:
 
     def __init__(self, world: Path, snapshot_dir: Path):
         self.process = subprocess.Popen(
-            [sys.executable, "-m", "rlgp_bringup_scripts.sim_hsr_node", "--ros-args",
-             "-p", f"robot_config:={ROBOT_CONFIG}", "-p", f"world_file:={world}",
-             "-p", f"snapshot_dir:={snapshot_dir}"],
-            env=node_env(), stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+            [
+                sys.executable,
+                "-m",
+                "rlgp_bringup_scripts.sim_hsr_node",
+                "--ros-args",
+                "-p",
+                f"robot_config:={ROBOT_CONFIG}",
+                "-p",
+                f"world_file:={world}",
+                "-p",
+                f"snapshot_dir:={snapshot_dir}",
+            ],
+            env=node_env(),
+            stdout=subprocess.PIPE,
+            stderr=subprocess.STDOUT,
+            text=True,
+        )
         self.lines: list[str] = []
         self.reader = threading.Thread(target=self._read, daemon=True)
         self.reader.start()
@@ -357,6 +386,7 @@ class Probe:
         from rclpy.executors import SingleThreadedExecutor
         from sensor_msgs.msg import JointState
         from trajectory_msgs.msg import JointTrajectory
+
         from rlgp_interfaces.msg import SimState
 
         self.rclpy = rclpy
@@ -365,15 +395,30 @@ class Probe:
         self.node = rclpy.create_node("sim_hsr_test_probe", context=self.context)
         self.executor = SingleThreadedExecutor(context=self.context)
         self.executor.add_node(self.node)
-        self.messages: dict[str, list] = {"/joint_states": [], "/odom": [], "/omni_base_controller/wheel_odom": [],
-                                          "/sim/state": []}
-        kinds = {"/joint_states": JointState, "/odom": Odometry, "/omni_base_controller/wheel_odom": Odometry,
-                 "/sim/state": SimState}
+        self.messages: dict[str, list] = {
+            "/joint_states": [],
+            "/odom": [],
+            "/omni_base_controller/wheel_odom": [],
+            "/sim/state": [],
+        }
+        kinds = {
+            "/joint_states": JointState,
+            "/odom": Odometry,
+            "/omni_base_controller/wheel_odom": Odometry,
+            "/sim/state": SimState,
+        }
         for topic, kind in kinds.items():
-            self.node.create_subscription(kind, topic, lambda message, topic=topic: self.messages[topic].append(message), 50)
-        self.publishers = {group: self.node.create_publisher(JointTrajectory, topic, 10) for group, topic in (
-            ("base", "/omni_base_controller/joint_trajectory"), ("arm", "/arm_trajectory_controller/joint_trajectory"),
-            ("gripper", "/gripper_controller/joint_trajectory"))}
+            self.node.create_subscription(
+                kind, topic, lambda message, topic=topic: self.messages[topic].append(message), 50
+            )
+        self.publishers = {
+            group: self.node.create_publisher(JointTrajectory, topic, 10)
+            for group, topic in (
+                ("base", "/omni_base_controller/joint_trajectory"),
+                ("arm", "/arm_trajectory_controller/joint_trajectory"),
+                ("gripper", "/gripper_controller/joint_trajectory"),
+            )
+        }
         self._spinning = threading.Event()
         self._spinning.set()
         self.spinner = threading.Thread(target=self._spin, daemon=True)
@@ -403,9 +448,12 @@ class Probe:
         if delay is not None:
             message.header.stamp = (self.node.get_clock().now() + RosDuration(seconds=delay)).to_msg()
         for t, point in zip(times, points):
-            message.points.append(JointTrajectoryPoint(
-                positions=[float(v) for v in point],
-                time_from_start=Duration(sec=int(t), nanosec=int(round((t - int(t)) * 1e9)))))
+            message.points.append(
+                JointTrajectoryPoint(
+                    positions=[float(v) for v in point],
+                    time_from_start=Duration(sec=int(t), nanosec=int(round((t - int(t)) * 1e9))),
+                )
+            )
         self.publishers[group].publish(message)
 
     def joint_positions(self) -> dict[str, float]:
@@ -431,8 +479,11 @@ class Probe:
 
 def odom_pose(message) -> tuple[float, float, float]:
     q = message.pose.pose.orientation
-    return (message.pose.pose.position.x, message.pose.pose.position.y,
-            math.atan2(2 * (q.w * q.z + q.x * q.y), 1 - 2 * (q.y ** 2 + q.z ** 2)))
+    return (
+        message.pose.pose.position.x,
+        message.pose.pose.position.y,
+        math.atan2(2 * (q.w * q.z + q.x * q.y), 1 - 2 * (q.y**2 + q.z**2)),
+    )
 
 
 def stamp_seconds(stamp) -> float:
@@ -441,13 +492,18 @@ def stamp_seconds(stamp) -> float:
 
 @pytest.fixture(scope="module")
 def node(tmp_path_factory):
-    pytest.importorskip("rlgp_interfaces", reason="run rlgp_bringup_scripts/scripts/setup_env.sh to build the interfaces")
+    pytest.importorskip(
+        "rlgp_interfaces", reason="run rlgp_bringup_scripts/scripts/setup_env.sh to build the interfaces"
+    )
     snapshot_dir = tmp_path_factory.mktemp("snapshots")
     process = NodeProcess(WORLDS / "pick_and_place.yaml", snapshot_dir)
     probe = Probe()
     try:
-        probe.wait_for(lambda: probe.latest("/joint_states") is not None and probe.latest("/sim/state") is not None,
-                       60.0, "the first /joint_states and /sim/state")
+        probe.wait_for(
+            lambda: probe.latest("/joint_states") is not None and probe.latest("/sim/state") is not None,
+            60.0,
+            "the first /joint_states and /sim/state",
+        )
         yield process, probe, snapshot_dir
     finally:
         probe.close()
@@ -472,8 +528,9 @@ def test_node_follows_arm_and_base_trajectories(node, robot):
 
     def at_goal() -> bool:
         joints, odom = probe.joint_positions(), probe.latest("/odom")
-        return (all(abs(joints[n] - v) < 1e-3 for n, v in zip(ARM, arm_goal))
-                and np.allclose(odom_pose(odom), [0.3, 0.0, 1.0], atol=1e-3))
+        return all(abs(joints[n] - v) < 1e-3 for n, v in zip(ARM, arm_goal)) and np.allclose(
+            odom_pose(odom), [0.3, 0.0, 1.0], atol=1e-3
+        )
 
     probe.wait_for(at_goal, 15.0, "the arm and base to reach their goals")
     names = probe.latest("/joint_states").name
@@ -540,10 +597,25 @@ def test_snapshot_service_writes_a_png_of_the_scene(node):
 
 
 def test_node_with_a_missing_world_file_exits_with_a_message(tmp_path):
-    pytest.importorskip("rlgp_interfaces", reason="run rlgp_bringup_scripts/scripts/setup_env.sh to build the interfaces")
+    pytest.importorskip(
+        "rlgp_interfaces", reason="run rlgp_bringup_scripts/scripts/setup_env.sh to build the interfaces"
+    )
     missing = tmp_path / "no_such_world.yaml"
-    run = subprocess.run([sys.executable, "-m", "rlgp_bringup_scripts.sim_hsr_node", "--ros-args",
-                          "-p", f"robot_config:={ROBOT_CONFIG}", "-p", f"world_file:={missing}"],
-                         env=node_env(), capture_output=True, text=True, timeout=120)
+    run = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "rlgp_bringup_scripts.sim_hsr_node",
+            "--ros-args",
+            "-p",
+            f"robot_config:={ROBOT_CONFIG}",
+            "-p",
+            f"world_file:={missing}",
+        ],
+        env=node_env(),
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
     assert run.returncode == 2, run.stderr
     assert str(missing) in run.stderr and "Traceback" not in run.stderr

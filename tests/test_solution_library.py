@@ -1,4 +1,5 @@
 """Behaviour of the solution library (paper Eq. 4): quantised, sorted, bidirectional keys."""
+
 from __future__ import annotations
 
 import threading

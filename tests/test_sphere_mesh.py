@@ -1,6 +1,7 @@
 """Mesh links as spheres (sphere_model.cover_mesh): every vertex and surface point of the PR2's meshes inside some
 sphere, checked with coal distances; the overshoot bound holds where it is measured; fits are cached per mesh and a
 corrupt cache file is rebuilt."""
+
 from __future__ import annotations
 
 import time
@@ -8,10 +9,10 @@ import time
 import coal
 import numpy as np
 import pytest
-
-from rlgp_planner.sphere_model import cover_geometry, mesh_arrays, mesh_overshoot, _is_closed
-from rlgp_reachability_srv.robot_model import RobotModel, load_robot
 from robot_helpers import PR2_CONFIG
+
+from rlgp_planner.sphere_model import _is_closed, cover_geometry, mesh_arrays, mesh_overshoot
+from rlgp_reachability_srv.robot_model import RobotModel, load_robot
 
 
 @pytest.fixture(scope="module")
@@ -23,7 +24,9 @@ def geometry(robot: RobotModel, name: str):
     return robot.geometry_model.geometryObjects[robot.geometry_model.getGeometryId(name)].geometry
 
 
-def inside_some_sphere_by_coal(points: np.ndarray, centres: np.ndarray, radii: np.ndarray, tolerance: float) -> np.ndarray:
+def inside_some_sphere_by_coal(
+    points: np.ndarray, centres: np.ndarray, radii: np.ndarray, tolerance: float
+) -> np.ndarray:
     """Per point: does a tiny coal sphere there penetrate (or touch within tolerance) one of the covering spheres?"""
     probe = coal.Sphere(1e-6)
     request, result = coal.DistanceRequest(), coal.DistanceResult()
@@ -39,8 +42,15 @@ def inside_some_sphere_by_coal(points: np.ndarray, centres: np.ndarray, radii: n
     return found
 
 
-@pytest.mark.parametrize("name, overshoot", [("r_gripper_l_finger_tip_link_0", 0.02), ("r_gripper_palm_link_0", 0.02),
-                                             ("r_forearm_roll_link_0", 0.05), ("r_elbow_flex_link_0", 0.05)])
+@pytest.mark.parametrize(
+    "name, overshoot",
+    [
+        ("r_gripper_l_finger_tip_link_0", 0.02),
+        ("r_gripper_palm_link_0", 0.02),
+        ("r_forearm_roll_link_0", 0.05),
+        ("r_elbow_flex_link_0", 0.05),
+    ],
+)
 def test_mesh_covering_holds_every_vertex_and_surface_point_within_its_overshoot(pr2, tmp_path, name, overshoot):
     mesh = geometry(pr2, name)
     started = time.perf_counter()
@@ -55,14 +65,20 @@ def test_mesh_covering_holds_every_vertex_and_surface_point_within_its_overshoot
     u, v = rng.random((2, 400))
     flip = u + v > 1
     u, v = np.where(flip, 1 - u, u), np.where(flip, 1 - v, v)
-    surface = corners[:, 0] + u[:, None] * (corners[:, 1] - corners[:, 0]) + v[:, None] * (corners[:, 2] - corners[:, 0])
+    surface = (
+        corners[:, 0] + u[:, None] * (corners[:, 1] - corners[:, 0]) + v[:, None] * (corners[:, 2] - corners[:, 0])
+    )
     points = np.concatenate([vertices, surface])
     assert inside_some_sphere_by_coal(points, covering.centres, covering.radii, 1e-6).all()
     # the bound: no point of any sphere's surface is farther outside the mesh than the overshoot
-    measured = mesh_overshoot(covering.centres, covering.radii, vertices, triangles, _is_closed(triangles), directions=200)
+    measured = mesh_overshoot(
+        covering.centres, covering.radii, vertices, triangles, _is_closed(triangles), directions=200
+    )
     assert measured <= covering.overshoot + 1e-6
-    print(f"{name}: {len(covering.radii)} spheres, overshoot bound {covering.overshoot:.3f} m (measured "
-          f"{measured:.3f}), fitted in {fitted:.2f} s")
+    print(
+        f"{name}: {len(covering.radii)} spheres, overshoot bound {covering.overshoot:.3f} m (measured "
+        f"{measured:.3f}), fitted in {fitted:.2f} s"
+    )
 
 
 def test_the_mesh_fit_is_cached_and_a_corrupt_cache_file_is_rebuilt(pr2, tmp_path):
@@ -83,7 +99,7 @@ def test_the_mesh_fit_is_cached_and_a_corrupt_cache_file_is_rebuilt(pr2, tmp_pat
         files[0].write_bytes(garbage)
         rebuilt = cover_geometry(mesh, 32, 0.02, "palm", cache_dir=tmp_path)
         np.testing.assert_allclose(rebuilt.radii, first.radii)
-        with np.load(files[0]) as data:                # rewritten, valid again
+        with np.load(files[0]) as data:  # rewritten, valid again
             np.testing.assert_allclose(data["radii"], first.radii)
     # a valid file with a poisoned covering (radii negative) is not trusted either
     with np.load(files[0]) as data:

@@ -1,4 +1,5 @@
 """Symbolic level of the LGP planner: PDDL domain and problems, grounding, best-first search, cost providers."""
+
 from __future__ import annotations
 
 import math
@@ -10,8 +11,17 @@ import numpy as np
 import pytest
 
 from rlgp_planner.heuristics import CachedProvider, EuclideanHeuristic, NoHeuristic
-from rlgp_planner.pddl_model import (SWITCH_OF_ACTION, GroundAction, Problem, ground_actions, load_domain,
-                                     load_problem, parse_domain, parse_problem, problem_from_world)
+from rlgp_planner.pddl_model import (
+    SWITCH_OF_ACTION,
+    GroundAction,
+    Problem,
+    ground_actions,
+    load_domain,
+    load_problem,
+    parse_domain,
+    parse_problem,
+    problem_from_world,
+)
 from rlgp_planner.symbolic_search import CandidatePlan, RemainingCostBound, SearchStatus, SymbolicSearch
 from rlgp_reachability_srv.errors import ConfigError, QueryError
 
@@ -52,13 +62,24 @@ class Scene:
         return knob + KNOB_PULL if ("open", switch.object) in state else knob
 
 
-def scene(objects: dict[str, tuple[str, list[float]]], surfaces: dict[str, list[float]], goal: list[list[str]],
-          trays: tuple[str, ...] = (), cabinets: tuple[str, ...] = (), drawers: dict[str, list[float]] | None = None) -> Scene:
+def scene(
+    objects: dict[str, tuple[str, list[float]]],
+    surfaces: dict[str, list[float]],
+    goal: list[list[str]],
+    trays: tuple[str, ...] = (),
+    cabinets: tuple[str, ...] = (),
+    drawers: dict[str, list[float]] | None = None,
+) -> Scene:
     drawers = drawers or {}
-    world = {"name": "test-world",
-             "objects": [{"name": n, "support": s} for n, (s, _) in objects.items()],
-             "tables": [n for n in surfaces if n not in trays + cabinets], "trays": list(trays), "cabinets": list(cabinets),
-             "drawers": [{"name": n, "open": False} for n in drawers], "goal": goal}
+    world = {
+        "name": "test-world",
+        "objects": [{"name": n, "support": s} for n, (s, _) in objects.items()],
+        "tables": [n for n in surfaces if n not in trays + cabinets],
+        "trays": list(trays),
+        "cabinets": list(cabinets),
+        "drawers": [{"name": n, "open": False} for n in drawers],
+        "goal": goal,
+    }
     positions = {n: np.array(p, float) for n, (_, p) in objects.items()}
     positions.update({n: np.array(p, float) for n, p in {**surfaces, **drawers}.items()})
     return Scene(world, positions)
@@ -67,7 +88,12 @@ def scene(objects: dict[str, tuple[str, list[float]]], surfaces: dict[str, list[
 def paper_pick_and_place() -> Scene:
     """Toussaint's pr2-onTray layout: 4 boxes on table1, the tray on table2, goal 3 boxes on the tray."""
     boxes = {f"box{i}": ("table1", [x, 2.0, 0.7]) for i, x in enumerate((-0.3, -0.1, 0.1, 0.3), start=1)}
-    surfaces = {"table1": [0.0, 2.0, 0.7], "table2": [2.0, 0.0, 0.7], "table3": [0.0, -2.0, 0.7], "tray": [2.0, 0.0, 0.75]}
+    surfaces = {
+        "table1": [0.0, 2.0, 0.7],
+        "table2": [2.0, 0.0, 0.7],
+        "table3": [0.0, -2.0, 0.7],
+        "tray": [2.0, 0.0, 0.75],
+    }
     return scene(boxes, surfaces, [["on", f"box{i}", "tray"] for i in (1, 2, 3)], trays=("tray",))
 
 
@@ -80,9 +106,13 @@ def two_box_scene() -> Scene:
 
 def table_clearing() -> Scene:
     """The paper's real-robot task: a can on a step of the cabinet goes into the cabinet's drawer."""
-    return scene({"can1": ("cabinet", [1.44, -0.08, 0.35])}, {"cabinet": [1.3, 0.0, 0.3]},
-                 [["in", "can1", "drawer"], ["closed", "drawer"]], cabinets=("cabinet",),
-                 drawers={"drawer": [1.0, 0.37, 0.35]})
+    return scene(
+        {"can1": ("cabinet", [1.44, -0.08, 0.35])},
+        {"cabinet": [1.3, 0.0, 0.3]},
+        [["in", "can1", "drawer"], ["closed", "drawer"]],
+        cabinets=("cabinet",),
+        drawers={"drawer": [1.0, 0.37, 0.35]},
+    )
 
 
 def problem_of(domain, s: Scene) -> Problem:
@@ -123,8 +153,9 @@ class CountingProvider:
         return self.inner.costs(pairs)
 
 
-def enumerate_plans(problem: Problem, s: Scene, provider, action_cost: float, max_length: int,
-                    allow_undo: bool) -> list[tuple[float, tuple[str, ...]]]:
+def enumerate_plans(
+    problem: Problem, s: Scene, provider, action_cost: float, max_length: int, allow_undo: bool
+) -> list[tuple[float, tuple[str, ...]]]:
     """Brute force: every applicable sequence up to max_length that ends at its first goal state, with its cost.
 
     Without allow_undo, no action may return to the state before the previous action (the search's rule).
@@ -213,8 +244,12 @@ def test_user_written_problem_file_equals_the_generated_one(domain, tmp_path):
   (:goal (and (on box1 tray) (on box2 tray) (on box3 tray))))
 """)
     loaded, generated = load_problem(path, domain), problem_of(domain, s)
-    assert (loaded.name, dict(loaded.objects), loaded.init, loaded.goal_pos) == \
-        (generated.name, dict(generated.objects), generated.init, generated.goal_pos)
+    assert (loaded.name, dict(loaded.objects), loaded.init, loaded.goal_pos) == (
+        generated.name,
+        dict(generated.objects),
+        generated.init,
+        generated.goal_pos,
+    )
     assert loaded.source == str(path)
 
 
@@ -222,8 +257,14 @@ def test_grounding_binds_parameters_by_type_and_fills_the_switch(domain):
     problem = problem_of(domain, table_clearing())
     by_name = {str(a): a for a in ground_actions(problem)}
     # can1 is the only movable, the cabinet the only surface: type filtering leaves one pick, place and drop.
-    assert sorted(by_name) == ["close_drawer(drawer)", "drop(can1, drawer)", "open_drawer(drawer)",
-                               "pick(can1, cabinet)", "place(can1, cabinet)", "take_knob(drawer)"]
+    assert sorted(by_name) == [
+        "close_drawer(drawer)",
+        "drop(can1, drawer)",
+        "open_drawer(drawer)",
+        "pick(can1, cabinet)",
+        "place(can1, cabinet)",
+        "take_knob(drawer)",
+    ]
     drop = by_name["drop(can1, drawer)"]
     assert drop.pre_pos == {("holding", "can1"), ("open", "drawer")}
     assert drop.add == {("in", "can1", "drawer"), ("handempty",)} and drop.delete == {("holding", "can1")}
@@ -242,23 +283,37 @@ def test_apply_follows_strips_semantics_and_refuses_an_inapplicable_action(domai
     with pytest.raises(QueryError, match=r"drop\(can1, drawer\) is not applicable.*missing.*'open', 'drawer'"):
         by_name["drop(can1, drawer)"].apply(pick.apply(problem.init))
     # An atom both deleted and added stays true (deletes first).
-    regrasp = GroundAction("pick", ("can1", "cabinet"), frozenset(), frozenset(), frozenset({("holding", "can1")}),
-                           frozenset({("holding", "can1"), ("handempty",)}), pick.switch)
+    regrasp = GroundAction(
+        "pick",
+        ("can1", "cabinet"),
+        frozenset(),
+        frozenset(),
+        frozenset({("holding", "can1")}),
+        frozenset({("holding", "can1"), ("handempty",)}),
+        pick.switch,
+    )
     assert regrasp.apply(problem.init) == {("holding", "can1"), ("on", "can1", "cabinet"), ("closed", "drawer")}
 
 
 def test_negative_preconditions_are_parsed_and_respected():
-    domain = parse_domain("""(define (domain rlgp-mobile-manipulation)
+    domain = parse_domain(
+        """(define (domain rlgp-mobile-manipulation)
       (:requirements :strips :typing :negative-preconditions)
       (:types surface movable)
       (:predicates (handempty) (holding ?o - movable) (on ?o - movable ?s - surface) (heavy ?o - movable))
       (:action pick :parameters (?o - movable ?s - surface)
         :precondition (and (handempty) (on ?o ?s) (not (heavy ?o)))
-        :effect (and (holding ?o) (not (handempty)) (not (on ?o ?s)))))""", "neg.pddl")
-    problem = parse_problem("""(define (problem p) (:domain rlgp-mobile-manipulation)
+        :effect (and (holding ?o) (not (handempty)) (not (on ?o ?s)))))""",
+        "neg.pddl",
+    )
+    problem = parse_problem(
+        """(define (problem p) (:domain rlgp-mobile-manipulation)
       (:objects light heavy - movable t - surface)
       (:init (handempty) (on light t) (on heavy t) (heavy heavy))
-      (:goal (and (holding light) (not (on light t)))))""", domain, "p.pddl")
+      (:goal (and (holding light) (not (on light t)))))""",
+        domain,
+        "p.pddl",
+    )
     actions = {str(a): a for a in ground_actions(problem)}
     assert actions["pick(heavy, t)"].pre_neg == {("heavy", "heavy")}
     assert not actions["pick(heavy, t)"].applicable(problem.init)
@@ -270,14 +325,26 @@ def test_negative_preconditions_are_parsed_and_respected():
 BAD_FILES = [
     ("domain_unclosed_paren.pddl", 7, ["never closed", ":precondition at line 8"]),
     ("domain_extra_paren.pddl", 9, ["unexpected ')'", ":precondition at line 8"]),
-    ("domain_undefined_predicate.pddl", 8, ["undefined predicate 'clear'", "declared predicates: handempty, holding, on"]),
+    (
+        "domain_undefined_predicate.pddl",
+        8,
+        ["undefined predicate 'clear'", "declared predicates: handempty, holding, on"],
+    ),
     ("domain_wrong_arity.pddl", 9, ["'on' takes 2 argument(s)", "got 1 in (on ?o)"]),
     ("domain_unknown_type.pddl", 7, ["unknown type 'box'", "declared types: object, surface, movable"]),
-    ("domain_unsupported_requirement.pddl", 3, ["':conditional-effects'", "supported: :strips, :typing, :negative-preconditions"]),
+    (
+        "domain_unsupported_requirement.pddl",
+        3,
+        ["':conditional-effects'", "supported: :strips, :typing, :negative-preconditions"],
+    ),
     ("domain_negation_without_requirement.pddl", 8, ["(not (holding ?o))", ":negative-preconditions"]),
     ("problem_unknown_goal_object.pddl", 7, ["unknown object 'can9'", "valid objects: box1, box2, table1, tray_red"]),
     ("problem_wrong_arity.pddl", 6, ["'on' takes 2 argument(s)", "(on box1)"]),
-    ("problem_undefined_predicate.pddl", 6, ["undefined predicate 'stacked'", "declared predicates: closed, handempty"]),
+    (
+        "problem_undefined_predicate.pddl",
+        6,
+        ["undefined predicate 'stacked'", "declared predicates: closed, handempty"],
+    ),
     ("problem_type_mismatch.pddl", 6, ["'drawer' is a drawer", "argument 2 of 'on' must be a surface"]),
     ("problem_wrong_domain.pddl", 3, ["domain 'blocksworld'", "loaded domain is 'rlgp-mobile-manipulation'"]),
     ("problem_unclosed_paren.pddl", 4, ["never closed", ":init at line 5"]),
@@ -298,17 +365,34 @@ def test_malformed_pddl_is_rejected_naming_file_line_and_what_is_valid(domain, f
         assert fragment in message, message
 
 
-@pytest.mark.parametrize("body, line, fragment", [
-    ("(:objects box1 - movable table1 - table)\n(:init (handempty))\n(:goal (or (holding box1) (handempty)))",
-     5, "goal: 'or' is not supported; only (and ...), atoms and (not atom)"),
-    ("(:objects box1 - movable\n box1 - table)\n(:goal (holding box1))", 4, "object 'box1' is declared twice"),
-    ("(:objects box1 - movable)\n(:constraints (handempty))\n(:goal (holding box1))",
-     4, "unknown or unsupported section (:constraints (handempty)); valid sections: :domain, :objects, :init, :goal"),
-    ("(:objects box1 - movable)\n(:init (handempty))", 1, "problem 'p' has no :goal section"),
-    ("(:objects box1 - crate)\n(:goal (holding box1))", 3, "unknown type 'crate' for box1; declared types: object, table"),
-    ("(:objects box1 - movable)\n(:init (holding ?x))\n(:goal (holding box1))",
-     4, "init: each argument of 'holding' must be a name"),
-])
+@pytest.mark.parametrize(
+    "body, line, fragment",
+    [
+        (
+            "(:objects box1 - movable table1 - table)\n(:init (handempty))\n(:goal (or (holding box1) (handempty)))",
+            5,
+            "goal: 'or' is not supported; only (and ...), atoms and (not atom)",
+        ),
+        ("(:objects box1 - movable\n box1 - table)\n(:goal (holding box1))", 4, "object 'box1' is declared twice"),
+        (
+            "(:objects box1 - movable)\n(:constraints (handempty))\n(:goal (holding box1))",
+            4,
+            "unknown or unsupported section (:constraints (handempty)); "
+            "valid sections: :domain, :objects, :init, :goal",
+        ),
+        ("(:objects box1 - movable)\n(:init (handempty))", 1, "problem 'p' has no :goal section"),
+        (
+            "(:objects box1 - crate)\n(:goal (holding box1))",
+            3,
+            "unknown type 'crate' for box1; declared types: object, table",
+        ),
+        (
+            "(:objects box1 - movable)\n(:init (holding ?x))\n(:goal (holding box1))",
+            4,
+            "init: each argument of 'holding' must be a name",
+        ),
+    ],
+)
 def test_problem_errors_name_the_line_and_the_valid_choices(domain, body, line, fragment):
     text = f"(define (problem p)\n(:domain rlgp-mobile-manipulation)\n{body})"
     with pytest.raises(ConfigError) as caught:
@@ -317,16 +401,24 @@ def test_problem_errors_name_the_line_and_the_valid_choices(domain, body, line, 
 
 
 def test_asking_the_domain_about_an_unknown_type_is_a_query_error(domain):
-    with pytest.raises(QueryError, match="domain 'rlgp-mobile-manipulation' has no type 'crate'; its types: object, table"):
+    with pytest.raises(
+        QueryError, match="domain 'rlgp-mobile-manipulation' has no type 'crate'; its types: object, table"
+    ):
         domain.is_subtype("crate", "surface")
 
 
 def test_an_action_without_a_kinematic_switch_is_rejected_when_grounding():
     domain = load_domain(BAD_PDDL / "domain_action_without_switch.pddl")
-    problem = parse_problem("""(define (problem p) (:domain rlgp-mobile-manipulation) (:objects b - movable t u - surface)
-      (:init (handempty) (on b t)) (:goal (on b u)))""", domain)
-    with pytest.raises(ConfigError, match=r"domain_action_without_switch.pddl:6: action 'push' has no kinematic switch; "
-                                          r"actions the planner can turn into geometry: pick, place, drop"):
+    problem = parse_problem(
+        """(define (problem p) (:domain rlgp-mobile-manipulation) (:objects b - movable t u - surface)
+      (:init (handempty) (on b t)) (:goal (on b u)))""",
+        domain,
+    )
+    with pytest.raises(
+        ConfigError,
+        match=r"domain_action_without_switch.pddl:6: action 'push' has no kinematic switch; "
+        r"actions the planner can turn into geometry: pick, place, drop",
+    ):
         ground_actions(problem)
 
 
@@ -335,22 +427,32 @@ def test_a_missing_file_is_a_config_error_naming_it(domain, tmp_path):
         load_problem(tmp_path / "nowhere.pddl", domain)
 
 
-@pytest.mark.parametrize("change, fragments", [
-    (lambda w: w["goal"].append(["on", "can9", "cabinet"]),
-     ["world goal[2]", "unknown object 'can9'", "valid objects: can1, cabinet, drawer"]),
-    (lambda w: w["goal"].append(["on", "can1"]), ["world goal[2]", "'on' takes 2 argument(s)"]),
-    (lambda w: w["goal"].append(["inside", "can1", "drawer"]), ["world goal[2]", "undefined predicate 'inside'"]),
-    (lambda w: w["goal"].append(["on", "can1", "drawer"]), ["world goal[2]", "'drawer' is a drawer", "must be a surface"]),
-    (lambda w: w["objects"][0].update(support="floor"),
-     ["world objects 'can1'", "support 'floor'", "valid supports: cabinet, drawer"]),
-    (lambda w: w["objects"][0].pop("support"), ["world objects 'can1'", "missing field 'support'"]),
-    (lambda w: w.pop("goal"), ["world: missing field 'goal'"]),
-    (lambda w: w["goal"].clear(), ["world goal", "non-empty list"]),
-    (lambda w: w["tables"].append("can1"), ["body name 'can1' is used twice"]),
-    (lambda w: w["tables"].append("table 2"), ["'table 2' is not a valid PDDL name"]),
-    (lambda w: w["drawers"][0].update(open="yes"), ["world drawers 'drawer'", "'open' must be true or false"]),
-    (lambda w: w.update(trays=lambda: []), ["world trays: expected a list of names or entries", "got function"]),
-])
+@pytest.mark.parametrize(
+    "change, fragments",
+    [
+        (
+            lambda w: w["goal"].append(["on", "can9", "cabinet"]),
+            ["world goal[2]", "unknown object 'can9'", "valid objects: can1, cabinet, drawer"],
+        ),
+        (lambda w: w["goal"].append(["on", "can1"]), ["world goal[2]", "'on' takes 2 argument(s)"]),
+        (lambda w: w["goal"].append(["inside", "can1", "drawer"]), ["world goal[2]", "undefined predicate 'inside'"]),
+        (
+            lambda w: w["goal"].append(["on", "can1", "drawer"]),
+            ["world goal[2]", "'drawer' is a drawer", "must be a surface"],
+        ),
+        (
+            lambda w: w["objects"][0].update(support="floor"),
+            ["world objects 'can1'", "support 'floor'", "valid supports: cabinet, drawer"],
+        ),
+        (lambda w: w["objects"][0].pop("support"), ["world objects 'can1'", "missing field 'support'"]),
+        (lambda w: w.pop("goal"), ["world: missing field 'goal'"]),
+        (lambda w: w["goal"].clear(), ["world goal", "non-empty list"]),
+        (lambda w: w["tables"].append("can1"), ["body name 'can1' is used twice"]),
+        (lambda w: w["tables"].append("table 2"), ["'table 2' is not a valid PDDL name"]),
+        (lambda w: w["drawers"][0].update(open="yes"), ["world drawers 'drawer'", "'open' must be true or false"]),
+        (lambda w: w.update(trays=lambda: []), ["world trays: expected a list of names or entries", "got function"]),
+    ],
+)
 def test_bad_world_input_is_a_config_error_naming_the_field(domain, change, fragments):
     world = table_clearing().world
     change(world)
@@ -417,13 +519,28 @@ def test_pick_and_place_three_objects_takes_six_actions_and_reaches_the_goal(dom
 def test_table_clearing_gives_the_papers_sequence(domain):
     searcher = search(domain, table_clearing(), EuclideanHeuristic())
     plan = searcher.next_plan()
-    assert names(plan) == ["take_knob(drawer)", "open_drawer(drawer)", "pick(can1, cabinet)", "drop(can1, drawer)",
-                           "take_knob(drawer)", "close_drawer(drawer)"]
-    assert [sw.kind for sw in plan.switches] == ["grasp_knob", "open_drawer", "grasp", "drop", "grasp_knob", "close_drawer"]
+    assert names(plan) == [
+        "take_knob(drawer)",
+        "open_drawer(drawer)",
+        "pick(can1, cabinet)",
+        "drop(can1, drawer)",
+        "take_knob(drawer)",
+        "close_drawer(drawer)",
+    ]
+    assert [sw.kind for sw in plan.switches] == [
+        "grasp_knob",
+        "open_drawer",
+        "grasp",
+        "drop",
+        "grasp_knob",
+        "close_drawer",
+    ]
     assert searcher.problem.goal_pos <= replay(searcher.problem, plan.actions)
 
 
-@pytest.mark.parametrize("provider, action_cost", [(EuclideanHeuristic(), 0.1), (WeightedL1(), 0.1), (WeightedL1(), 3.0)])
+@pytest.mark.parametrize(
+    "provider, action_cost", [(EuclideanHeuristic(), 0.1), (WeightedL1(), 0.1), (WeightedL1(), 3.0)]
+)
 def test_first_plan_is_the_cheapest_of_a_brute_force_enumeration(domain, provider, action_cost):
     s = two_box_scene()
     problem = problem_of(domain, s)
@@ -455,8 +572,11 @@ RANKING_BOUND = RANKING_LENGTH + 1.0
 def test_plans_come_out_cheapest_first_exactly_as_brute_force_ranks_them(domain):
     s = ranked_scene()
     problem = problem_of(domain, s)
-    brute = [(c, n) for c, n in enumerate_plans(problem, s, SmallWeightedL1(), 1.0, RANKING_LENGTH, allow_undo=False)
-             if c < RANKING_BOUND]
+    brute = [
+        (c, n)
+        for c, n in enumerate_plans(problem, s, SmallWeightedL1(), 1.0, RANKING_LENGTH, allow_undo=False)
+        if c < RANKING_BOUND
+    ]
     searcher = SymbolicSearch(problem, SmallWeightedL1(), s.ee_target, EE_START, action_cost=1.0)
     found = []
     while (plan := searcher.next_plan()) is not None and plan.estimated_cost < RANKING_BOUND:
@@ -474,8 +594,10 @@ def test_the_provider_decides_which_object_is_picked_first(domain):
         """Reaching box_a from where the robot starts means driving around the table."""
 
         def costs(self, pairs):
-            return [math.dist(a, b) + (10.0 if np.array_equal(a, EE_START) and np.array_equal(b, box_a) else 0.0)
-                    for a, b in pairs]
+            return [
+                math.dist(a, b) + (10.0 if np.array_equal(a, EE_START) and np.array_equal(b, box_a) else 0.0)
+                for a, b in pairs
+            ]
 
     euclidean_plan = search(domain, s, EuclideanHeuristic()).next_plan()
     reachability_plan = search(domain, s, BoxAUnreachableFromStart()).next_plan()
@@ -543,8 +665,11 @@ def test_reject_prunes_every_plan_with_that_prefix(domain):
     while (plan := searcher.next_plan()) is not None and plan.estimated_cost < RANKING_BOUND:
         rest.append((plan.estimated_cost, tuple(names(plan))))
     rejected = tuple(str(a) for a in prefix)
-    brute = [(c, n) for c, n in enumerate_plans(problem, s, SmallWeightedL1(), 1.0, RANKING_LENGTH, allow_undo=False)
-             if c < RANKING_BOUND and n != tuple(names(first)) and n[:3] != rejected]
+    brute = [
+        (c, n)
+        for c, n in enumerate_plans(problem, s, SmallWeightedL1(), 1.0, RANKING_LENGTH, allow_undo=False)
+        if c < RANKING_BOUND and n != tuple(names(first)) and n[:3] != rejected
+    ]
     assert rest and all(n[:3] != rejected for _, n in rest)
     assert [c for c, _ in rest] == pytest.approx([c for c, _ in brute], rel=1e-12)
     assert sorted(n for _, n in rest) == sorted(n for _, n in brute)
@@ -653,12 +778,16 @@ class RandomCosts:
 def two_trays_scene() -> Scene:
     """Two boxes for two trays, a spare table: moves via a spare surface are possible, and with these costs may pay."""
     objects = {"box_a": ("table1", [1.0, 0.0, 0.7]), "box_b": ("table1", [1.2, 0.3, 0.7])}
-    surfaces = {"table1": [1.1, 0.0, 0.6], "table2": [0.0, 2.0, 0.6], "tray_a": [3.0, 0.0, 0.7],
-                "tray_b": [3.0, 0.5, 0.7]}
+    surfaces = {
+        "table1": [1.1, 0.0, 0.6],
+        "table2": [0.0, 2.0, 0.6],
+        "tray_a": [3.0, 0.0, 0.7],
+        "tray_b": [3.0, 0.5, 0.7],
+    }
     return scene(objects, surfaces, [["on", "box_a", "tray_a"], ["on", "box_b", "tray_b"]], trays=("tray_a", "tray_b"))
 
 
-BOUND_LENGTH = 10    # actions searched below each node by the brute force; with action_cost 1 see the exactness check
+BOUND_LENGTH = 10  # actions searched below each node by the brute force; with action_cost 1 see the exactness check
 
 
 @pytest.mark.parametrize("make_scene", [two_box_scene, two_trays_scene, table_clearing])
@@ -704,7 +833,7 @@ def test_remaining_cost_bound_never_exceeds_the_cheapest_completion(domain, make
                     visit(following, state, s.ee_target(action, state), depth + 1)
 
     visit(problem.init, None, EE_START, 0)
-    assert checked >= 6     # table clearing has few states; the box scenes give dozens
+    assert checked >= 6  # table clearing has few states; the box scenes give dozens
 
 
 @pytest.mark.parametrize("make_scene", [ranked_scene, two_trays_scene])
@@ -714,7 +843,7 @@ def test_weighted_search_stays_within_its_weight_of_the_optimum(domain, make_sce
     problem = problem_of(domain, s)
     provider = RandomCosts(provider_seed)
     optimum = enumerate_plans(problem, s, provider, 1.0, max_length=8, allow_undo=False)[0][0]
-    assert optimum <= 9.0     # a plan of more than 8 actions costs more than 9: the enumeration holds the optimum
+    assert optimum <= 9.0  # a plan of more than 8 actions costs more than 9: the enumeration holds the optimum
     for weight in (1.0, 1.25, 2.0, 5.0):
         plan = SymbolicSearch(problem, provider, s.ee_target, EE_START, action_cost=1.0, weight=weight).next_plan()
         assert plan.suboptimality_bound == weight
@@ -739,7 +868,7 @@ def test_an_impatient_weighted_search_raises_its_weight_and_reports_it(domain):
     assert round(math.log2((plan.suboptimality_bound - 1.0) / 0.1), 9).is_integer()
     assert optimum - 1e-9 <= plan.estimated_cost <= plan.suboptimality_bound * optimum + 1e-9
     exact = SymbolicSearch(problem, provider, s.ee_target, EE_START, action_cost=1.0, patience=3)
-    assert exact.next_plan().estimated_cost == pytest.approx(optimum) and exact.weight == 1.0   # exact stays exact
+    assert exact.next_plan().estimated_cost == pytest.approx(optimum) and exact.weight == 1.0  # exact stays exact
     with pytest.raises(ConfigError, match="patience must be at least 1"):
         SymbolicSearch(problem, provider, s.ee_target, EE_START, patience=0)
 
@@ -751,7 +880,7 @@ def test_a_penalised_action_costs_more_only_where_its_facts_hold(domain):
     problem = problem_of(domain, s)
     searcher = SymbolicSearch(problem, EuclideanHeuristic(), s.ee_target, EE_START, action_cost=0.1)
     unpenalised = searcher.next_plan()
-    assert names(unpenalised)[0] == "pick(box_a, table1)"       # A is nearer: taken first without the penalty
+    assert names(unpenalised)[0] == "pick(box_a, table1)"  # A is nearer: taken first without the penalty
     searcher = SymbolicSearch(problem, EuclideanHeuristic(), s.ee_target, EE_START, action_cost=0.1)
     pick_a = next(a for a in searcher.actions if str(a) == "pick(box_a, table1)")
     facts = frozenset({("on", "box_a", "table1"), ("on", "box_b", "table1")})
@@ -767,8 +896,10 @@ def test_a_penalised_action_costs_more_only_where_its_facts_hold(domain):
             state = (state - action.delete) | action.add
         return cost
 
-    brute = sorted((penalised_cost(n, c), n) for c, n in enumerate_plans(problem, s, EuclideanHeuristic(), 0.1, 4,
-                                                                        allow_undo=False))
+    brute = sorted(
+        (penalised_cost(n, c), n)
+        for c, n in enumerate_plans(problem, s, EuclideanHeuristic(), 0.1, 4, allow_undo=False)
+    )
     assert names(first)[0] == "pick(box_b, table1)"
     assert first.estimated_cost == pytest.approx(brute[0][0], rel=1e-12) and tuple(names(first)) == brute[0][1]
     with pytest.raises(QueryError, match="penalty"):

@@ -1,4 +1,5 @@
 """World model: scene files, coal and pybullet back ends, validation, seeded generators, top-down plot."""
+
 from __future__ import annotations
 
 import math
@@ -14,8 +15,17 @@ from matplotlib.figure import Figure
 from rlgp_bringup_scripts.plotting import plot_world_top_down, save_top_down
 from rlgp_reachability_srv import scenes
 from rlgp_reachability_srv.errors import ConfigError, QueryError
-from rlgp_reachability_srv.world import (PALETTE, X_from_xyz_rpy, World, load_into_pybullet, load_world,
-                                         rotation_from_rpy, rpy_from_rotation, save_world, world_from_dict)
+from rlgp_reachability_srv.world import (
+    PALETTE,
+    World,
+    X_from_xyz_rpy,
+    load_into_pybullet,
+    load_world,
+    rotation_from_rpy,
+    rpy_from_rotation,
+    save_world,
+    world_from_dict,
+)
 
 ROOT = Path(__file__).resolve().parents[1]
 WORLDS = ROOT / "rlgp_bringup_scripts" / "config" / "worlds"
@@ -42,17 +52,26 @@ def client():
 def coal_signed_distance(geometry, x_W: np.ndarray) -> float:
     """Signed distance from a point to one coal geometry, through coal's GJK/EPA on a tiny sphere."""
     sphere = coal.Sphere(PROBE_RADIUS)
-    distance = coal.distance(geometry.geometry, coal.Transform3s(geometry.X_WG[:3, :3], geometry.X_WG[:3, 3]),
-                             sphere, coal.Transform3s(np.eye(3), x_W), coal.DistanceRequest(), coal.DistanceResult())
+    distance = coal.distance(
+        geometry.geometry,
+        coal.Transform3s(geometry.X_WG[:3, :3], geometry.X_WG[:3, 3]),
+        sphere,
+        coal.Transform3s(np.eye(3), x_W),
+        coal.DistanceRequest(),
+        coal.DistanceResult(),
+    )
     return distance + PROBE_RADIUS
 
 
 # ----------------------------------------------------------------------------- files and back ends
 
+
 @pytest.mark.parametrize("kind", KINDS)
 def test_saved_scene_is_the_seed_0_generator_output(saved, kind):
-    assert saved[kind] == scenes.generate(kind, 0), f"{kind}.yaml is stale: regenerate with python -m " \
-                                                    "rlgp_reachability_srv.scenes rlgp_bringup_scripts/config/worlds"
+    assert saved[kind] == scenes.generate(kind, 0), (
+        f"{kind}.yaml is stale: regenerate with python -m "
+        "rlgp_reachability_srv.scenes rlgp_bringup_scripts/config/worlds"
+    )
 
 
 @pytest.mark.parametrize("kind", KINDS)
@@ -61,9 +80,11 @@ def test_every_geometry_appears_in_coal_and_pybullet_with_the_same_shape_and_pos
     scene = load_into_pybullet(world, client)
     geometries = world.collision_geometries()
     assert set(scene.geometry_links) == {g.name for g in geometries}
-    n_pybullet_shapes = sum(len(pybullet.getCollisionShapeData(body_id, link, physicsClientId=client))
-                            for body_id in scene.body_ids.values()
-                            for link in range(-1, pybullet.getNumJoints(body_id, physicsClientId=client)))
+    n_pybullet_shapes = sum(
+        len(pybullet.getCollisionShapeData(body_id, link, physicsClientId=client))
+        for body_id in scene.body_ids.values()
+        for link in range(-1, pybullet.getNumJoints(body_id, physicsClientId=client))
+    )
     assert n_pybullet_shapes == len(geometries)
     for geometry in geometries:
         primitive = geometry.primitive
@@ -79,8 +100,9 @@ def test_every_geometry_appears_in_coal_and_pybullet_with_the_same_shape_and_pos
         if link == -1:
             position, orientation = pybullet.getBasePositionAndOrientation(body_id, physicsClientId=client)
         else:
-            position, orientation = pybullet.getLinkState(body_id, link, computeForwardKinematics=True,
-                                                          physicsClientId=client)[4:6]
+            position, orientation = pybullet.getLinkState(
+                body_id, link, computeForwardKinematics=True, physicsClientId=client
+            )[4:6]
         matches = []
         for shape in pybullet.getCollisionShapeData(body_id, link, physicsClientId=client):
             pose = pybullet.multiplyTransforms(position, orientation, shape[5], shape[6])
@@ -88,8 +110,10 @@ def test_every_geometry_appears_in_coal_and_pybullet_with_the_same_shape_and_pos
             X_WS[:3, :3] = np.reshape(pybullet.getMatrixFromQuaternion(pose[1]), (3, 3))
             X_WS[:3, 3] = pose[0]
             same_frame = np.allclose(X_WS[:3, 3], geometry.X_WG[:3, 3], atol=1e-5) and (
-                np.allclose(X_WS[:3, :3], geometry.X_WG[:3, :3], atol=1e-5) if primitive.shape == "box"
-                else np.allclose(X_WS[:3, 2], geometry.X_WG[:3, 2], atol=1e-5))  # a cylinder's axis suffices
+                np.allclose(X_WS[:3, :3], geometry.X_WG[:3, :3], atol=1e-5)
+                if primitive.shape == "box"
+                else np.allclose(X_WS[:3, 2], geometry.X_WG[:3, 2], atol=1e-5)
+            )  # a cylinder's axis suffices
             if shape[2] == expected[0] and np.allclose(shape[3], expected[1], atol=1e-6) and same_frame:
                 matches.append(shape)
         assert len(matches) >= 1, f"{geometry.name} has no pybullet twin"
@@ -101,9 +125,11 @@ def test_point_in_obstacle_agrees_with_coal_and_pybullet(saved, client, kind):
     scene = load_into_pybullet(world, client)
     if kind == "table_clearing":
         pybullet.resetJointState(*scene.drawer_joint["drawer"], 0.15, physicsClientId=client)
-    probe = pybullet.createMultiBody(0.0, pybullet.createCollisionShape(pybullet.GEOM_SPHERE, radius=PROBE_RADIUS,
-                                                                        physicsClientId=client),
-                                     physicsClientId=client)
+    probe = pybullet.createMultiBody(
+        0.0,
+        pybullet.createCollisionShape(pybullet.GEOM_SPHERE, radius=PROBE_RADIUS, physicsClientId=client),
+        physicsClientId=client,
+    )
     rng = np.random.default_rng(7)
     geometries = world.collision_geometries()
     owner_of = {g.name: g.body for g in geometries}
@@ -111,17 +137,25 @@ def test_point_in_obstacle_agrees_with_coal_and_pybullet(saved, client, kind):
     n_points = 600
     for _ in range(n_points):
         target = geometries[rng.integers(len(geometries))]
-        half = np.array(target.primitive.size) / 2 if target.primitive.shape == "box" else \
-            np.array([target.primitive.size[0]] * 2 + [target.primitive.size[1] / 2])
+        half = (
+            np.array(target.primitive.size) / 2
+            if target.primitive.shape == "box"
+            else np.array([target.primitive.size[0]] * 2 + [target.primitive.size[1] / 2])
+        )
         x_W = target.X_WG[:3, :3] @ rng.uniform(-half - 0.02, half + 0.02) + target.X_WG[:3, 3]
         coal_distances = {g.name: coal_signed_distance(g, x_W) for g in geometries}
         nearest = min(coal_distances, key=coal_distances.get)
         exact = world.point_in_obstacle(x_W)
         coal_inside = coal_distances[nearest] <= 0.0
         pybullet.resetBasePositionAndOrientation(probe, x_W.tolist(), (0, 0, 0, 1), physicsClientId=client)
-        pybullet_distance = min([c[8] + PROBE_RADIUS for body_id in scene.body_ids.values()
-                                 for c in pybullet.getClosestPoints(probe, body_id, 0.05, physicsClientId=client)]
-                                or [0.05])
+        pybullet_distance = min(
+            [
+                c[8] + PROBE_RADIUS
+                for body_id in scene.body_ids.values()
+                for c in pybullet.getClosestPoints(probe, body_id, 0.05, physicsClientId=client)
+            ]
+            or [0.05]
+        )
         inside += coal_inside
         if abs(coal_distances[nearest]) < 1e-6:
             continue  # on a surface: both answers are right
@@ -134,14 +168,17 @@ def test_point_in_obstacle_agrees_with_coal_and_pybullet(saved, client, kind):
             near_surface += 1
             near_surface_disagree += (pybullet_distance <= 0.0) != coal_inside
             continue
-        assert (pybullet_distance <= 0.0) == coal_inside, f"{x_W}: pybullet {pybullet_distance}, coal " \
-                                                          f"{coal_distances[nearest]}"
+        assert (pybullet_distance <= 0.0) == coal_inside, (
+            f"{x_W}: pybullet {pybullet_distance}, coal {coal_distances[nearest]}"
+        )
         agree_pybullet += 1
     assert inside > n_points * 0.2 and n_points - inside > n_points * 0.2  # both answers are exercised
     assert agree_pybullet + near_surface >= agree_coal > n_points * 0.95
-    print(f"{kind}: exact == coal on {agree_coal} points; pybullet agrees on all {agree_pybullet} points farther "
-          f"than {PYBULLET_SURFACE_BAND * 1000:g} mm from a surface; of the {near_surface} nearer ones "
-          f"{near_surface_disagree} differ")
+    print(
+        f"{kind}: exact == coal on {agree_coal} points; pybullet agrees on all {agree_pybullet} points farther "
+        f"than {PYBULLET_SURFACE_BAND * 1000:g} mm from a surface; of the {near_surface} nearer ones "
+        f"{near_surface_disagree} differ"
+    )
 
 
 def test_margin_inflates_obstacles_by_the_euclidean_distance(saved):
@@ -224,6 +261,7 @@ def test_rpy_conversion_round_trips_including_gimbal_lock():
 
 # ----------------------------------------------------------------------------- derived worlds and surfaces
 
+
 def test_surface_heights_follow_the_file(saved):
     world = saved["pick_and_place"]
     spec = {b["name"]: b for b in world.to_dict()["bodies"]}
@@ -269,8 +307,9 @@ def test_an_object_in_the_drawer_rides_along_and_others_stay(saved):
     drawer = world.drawers["drawer"]
     can = world.objects()[0]
     height = can.primitives[0].size[2] if can.primitives[0].shape == "box" else can.primitives[0].size[1]
-    X_in = X_from_xyz_rpy(drawer.X_WD[:3, 3] + [0.0, 0.0, world.surface_height("drawer") - drawer.X_WD[2, 3]
-                                                + height / 2])
+    X_in = X_from_xyz_rpy(
+        drawer.X_WD[:3, 3] + [0.0, 0.0, world.surface_height("drawer") - drawer.X_WD[2, 3] + height / 2]
+    )
     loaded = world.with_object_pose(can.name, X_in)
     assert loaded.point_in_obstacle(X_in[:3, 3]) == can.name
     opened = loaded.with_drawer_opening("drawer", 0.25)
@@ -298,6 +337,7 @@ def test_with_object_pose_moves_only_that_object_and_checks_its_input(saved):
 
 # ----------------------------------------------------------------------------- pybullet dynamics
 
+
 def test_pybullet_drawer_joint_moves_the_drawer_link_and_stops_at_max_opening(saved, client):
     world = saved["table_clearing"]
     scene = load_into_pybullet(world, client)
@@ -308,13 +348,15 @@ def test_pybullet_drawer_joint_moves_the_drawer_link_and_stops_at_max_opening(sa
     for opening in (0.0, 0.1, 0.27):
         pybullet.resetJointState(body_id, joint, opening, physicsClientId=client)
         position = pybullet.getLinkState(body_id, joint, computeForwardKinematics=True, physicsClientId=client)[4]
-        np.testing.assert_allclose(position, world.with_drawer_opening("drawer", opening).drawers["drawer"].X_WD[:3, 3],
-                                   atol=1e-5)
+        np.testing.assert_allclose(
+            position, world.with_drawer_opening("drawer", opening).drawers["drawer"].X_WD[:3, 3], atol=1e-5
+        )
     # pulled hard past its travel, the drawer stops at max_opening
     pybullet.resetJointState(body_id, joint, 0.0, physicsClientId=client)
     pybullet.setGravity(0, 0, -9.81, physicsClientId=client)
-    pybullet.setJointMotorControl2(body_id, joint, pybullet.VELOCITY_CONTROL, targetVelocity=0.5, force=50.0,
-                                   physicsClientId=client)
+    pybullet.setJointMotorControl2(
+        body_id, joint, pybullet.VELOCITY_CONTROL, targetVelocity=0.5, force=50.0, physicsClientId=client
+    )
     for _ in range(480):
         pybullet.stepSimulation(physicsClientId=client)
     opening = pybullet.getJointState(body_id, joint, physicsClientId=client)[0]
@@ -422,8 +464,15 @@ def test_resting_contact_is_allowed_but_interpenetration_beyond_1mm_is_not():
 
 def test_a_wall_stands_on_the_floor_up_to_its_height():
     data = load_world(BAD / "valid_control.yaml").to_dict()
-    data["bodies"].append({"name": "wall1", "kind": "wall", "pose": {"xyz": [0.0, -1.5, 0.0], "rpy": [0.0, 0.0, 0.3]},
-                           "size": [2.0, 0.1, 1.2], "colour": "white"})
+    data["bodies"].append(
+        {
+            "name": "wall1",
+            "kind": "wall",
+            "pose": {"xyz": [0.0, -1.5, 0.0], "rpy": [0.0, 0.0, 0.3]},
+            "size": [2.0, 0.1, 1.2],
+            "colour": "white",
+        }
+    )
     world = world_from_dict(data, "with a wall")
     assert world.point_in_obstacle([0.0, -1.5, 1.19]) == "wall1"
     assert world.point_in_obstacle([0.0, -1.5, 1.21]) is None
@@ -434,6 +483,7 @@ def test_a_wall_stands_on_the_floor_up_to_its_height():
 
 
 # ----------------------------------------------------------------------------- generators
+
 
 def _floor_footprints(world: World) -> dict[str, tuple[np.ndarray, np.ndarray]]:
     """xy bounding boxes of furniture standing on the floor (tables, walls, cabinets), drawers fully open."""
@@ -461,7 +511,7 @@ def _check_common_layout(world: World) -> None:
     for i, a in enumerate(names):
         lo, hi = footprints[a]
         assert min(*(lo - world.workspace_lo[:2]), *(world.workspace_hi[:2] - hi)) >= scenes.CORRIDOR - 1e-9
-        for b in names[i + 1:]:
+        for b in names[i + 1 :]:
             assert _gap(footprints[a], footprints[b]) >= scenes.CORRIDOR - 1e-9, (a, b)
     # the base footprint at the start is clear of everything, drawers included at full opening
     opened = world
@@ -470,9 +520,14 @@ def _check_common_layout(world: World) -> None:
     x, y, _ = world.robot_start
     base = coal.Cylinder(scenes.BASE_FOOTPRINT_RADIUS, 1.5)
     for geometry in opened.collision_geometries():
-        distance = coal.distance(base, coal.Transform3s(np.eye(3), np.array([x, y, 0.75])), geometry.geometry,
-                                 coal.Transform3s(geometry.X_WG[:3, :3], geometry.X_WG[:3, 3]),
-                                 coal.DistanceRequest(), coal.DistanceResult())
+        distance = coal.distance(
+            base,
+            coal.Transform3s(np.eye(3), np.array([x, y, 0.75])),
+            geometry.geometry,
+            coal.Transform3s(geometry.X_WG[:3, :3], geometry.X_WG[:3, 3]),
+            coal.DistanceRequest(),
+            coal.DistanceResult(),
+        )
         assert distance > 0.05, geometry.name
     for region in world.regions:
         assert np.all(region.lo >= world.workspace_lo) and np.all(region.hi <= world.workspace_hi)
@@ -488,7 +543,7 @@ def _resting_height(body) -> float:
 def _check_objects_apart(world: World) -> None:
     centres = [b.X_WB[:2, 3] for b in world.objects()]
     for i, a in enumerate(centres):
-        for b in centres[i + 1:]:
+        for b in centres[i + 1 :]:
             assert np.linalg.norm(a - b) >= scenes.OBJECT_SPACING - 1e-9
 
 
@@ -515,7 +570,7 @@ def test_100_pick_and_place_scenes_are_valid():
         world = scenes.generate_pick_and_place(seed)
         _check_common_layout(world)
         _check_objects_apart(world)
-        table, = [b for b in world.tables() if b.name == "table1"]
+        (table,) = [b for b in world.tables() if b.name == "table1"]
         side = scenes.facing_side(table, world.robot_start[:2])
         assert len(world.objects()) == 3
         for body in world.objects():
@@ -566,7 +621,7 @@ def test_100_table_clearing_scenes_are_valid():
             assert world.point_in_obstacle(body.X_WB[:3, 3] - [0, 0, _resting_height(body) + 0.002]) == "cabinet"
             # the open drawer leaves room for the fingers beside it (seed 1 once put a box 8.1 cm from its side)
             drawer_v, drawer_width = cabinet["drawer"]["offset"][1], cabinet["drawer"]["size"][0]
-            cabinet_v = -(body.X_WB[1, 3] - cabinet["pose"]["xyz"][1])       # the cabinet is turned by pi
+            cabinet_v = -(body.X_WB[1, 3] - cabinet["pose"]["xyz"][1])  # the cabinet is turned by pi
             assert abs(cabinet_v - drawer_v) - drawer_width / 2 >= scenes.DRAWER_SIDE_GAP - 1e-9
         drawer = world.drawers["drawer"]
         assert drawer.opening == 0.0
@@ -610,14 +665,16 @@ def _footprint(body) -> tuple[np.ndarray, np.ndarray]:
 def test_sorting_and_pick_and_place_scale_to_eight_objects_on_trays_that_hold_them(n_objects):
     for seed in range(10):
         n_colours = min(2 + seed % 3, n_objects)
-        for world in (scenes.generate_sorting(seed, n_colours, n_objects),
-                      scenes.generate_pick_and_place(seed, n_objects)):
+        for world in (
+            scenes.generate_sorting(seed, n_colours, n_objects),
+            scenes.generate_pick_and_place(seed, n_objects),
+        ):
             _check_common_layout(world)
             _check_objects_apart(world)
             assert len(world.objects()) == len(world.goal) == n_objects
             table1, table2 = world.bodies["table1"], world.bodies["table2"]
             assert all(scenes.reachable_sides(table1, b.X_WB[:3, 3]) for b in world.objects())
-            top_lo, top_hi = _footprint(table2)   # the generators' tables stand unrotated
+            top_lo, top_hi = _footprint(table2)  # the generators' tables stand unrotated
             bounds = [_footprint(tray) for tray in world.trays()]
             for tray, (lo, hi) in zip(world.trays(), bounds):
                 wanted = sum(1 for _, _, target in world.goal if target == tray.name)
@@ -626,11 +683,12 @@ def test_sorting_and_pick_and_place_scale_to_eight_objects_on_trays_that_hold_th
                 # the tray's near edge stays within the hand's reach from table2's edge facing the robot
                 assert min(lo[1] - top_lo[1], top_hi[1] - hi[1]) <= scenes.REACH_FROM_EDGE
             for i, (lo_a, hi_a) in enumerate(bounds):
-                for lo_b, hi_b in bounds[i + 1:]:
-                    assert np.any(hi_a < lo_b) or np.any(hi_b < lo_a), world.source   # trays do not overlap
+                for lo_b, hi_b in bounds[i + 1 :]:
+                    assert np.any(hi_a < lo_b) or np.any(hi_b < lo_a), world.source  # trays do not overlap
 
 
 # ----------------------------------------------------------------------------- plotting
+
 
 def test_top_down_plot_paints_bodies_in_their_colours(saved):
     world = saved["sorting"]

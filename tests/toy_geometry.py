@@ -5,6 +5,7 @@ jumps across +-pi on the negative x axis, so C-space distances and interpolation
 IK succeeds iff x lies in a sampling region and outside every obstacle; its cost is a smooth
 function of x. Obstacles are closed axis-aligned boxes and can be added at run time.
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass, field
@@ -72,15 +73,20 @@ class ToyGeometry:
         box = self.regions[int(rng.choice(len(self.regions), p=volumes / volumes.sum()))]
         return rng.uniform(box.lo, box.hi)
 
-    def solve_ik(self, x: np.ndarray, rng: np.random.Generator,
-                 q_hint: np.ndarray | None = None) -> IkSolution | None:
+    def solve_ik(self, x: np.ndarray, rng: np.random.Generator, q_hint: np.ndarray | None = None) -> IkSolution | None:
         x = np.asarray(x, dtype=float)
         if not self.in_regions(x) or self.in_obstacle(x):
             return None
         return IkSolution(q=toy_configuration(x), cost=toy_ik_cost(x), x=x.copy())
 
-    def solve_ik_placements(self, x: np.ndarray, rng: np.random.Generator, count: int, min_separation: float,
-                            q_hint: np.ndarray | None = None) -> list[IkSolution]:
+    def solve_ik_placements(
+        self,
+        x: np.ndarray,
+        rng: np.random.Generator,
+        count: int,
+        min_separation: float,
+        q_hint: np.ndarray | None = None,
+    ) -> list[IkSolution]:
         """The point robot has one configuration per point."""
         solution = self.solve_ik(x, rng, q_hint)
         return [] if solution is None else [solution]
@@ -139,12 +145,15 @@ WORKSPACE = Box.of((-1.0, -1.0, 0.3), (1.0, 1.0, 1.1))
 
 def table_world() -> ToyGeometry:
     """The workspace with a table block in the middle and a wall the graph must go around (y > 0.5 is open)."""
-    return ToyGeometry(regions=[WORKSPACE], obstacles=[Box.of((-0.35, -0.35, 0.3), (0.35, 0.35, 0.7)),
-                                                       Box.of((0.45, -1.0, 0.3), (0.55, 0.5, 1.1))])
+    return ToyGeometry(
+        regions=[WORKSPACE],
+        obstacles=[Box.of((-0.35, -0.35, 0.3), (0.35, 0.35, 0.7)), Box.of((0.45, -1.0, 0.3), (0.55, 0.5, 1.1))],
+    )
 
 
-def add_hollow_box(geometry: ToyGeometry, center: np.ndarray, half_size: float, thickness: float,
-                   hole_half_size: float | None = None) -> list[Box]:
+def add_hollow_box(
+    geometry: ToyGeometry, center: np.ndarray, half_size: float, thickness: float, hole_half_size: float | None = None
+) -> list[Box]:
     """Six walls around an empty cube; with hole_half_size the +x wall has a square hole facing +x."""
     c = np.asarray(center, dtype=float)
     walls = []
@@ -157,10 +166,12 @@ def add_hollow_box(geometry: ToyGeometry, center: np.ndarray, half_size: float, 
                 lo[axis] = c[axis] + half_size
             if axis == 0 and side > 0 and hole_half_size is not None:
                 y, z, h = c[1], c[2], hole_half_size
-                walls += [geometry.add_obstacle((lo[0], lo[1], lo[2]), (hi[0], y - h, hi[2])),
-                          geometry.add_obstacle((lo[0], y + h, lo[2]), (hi[0], hi[1], hi[2])),
-                          geometry.add_obstacle((lo[0], y - h, lo[2]), (hi[0], y + h, z - h)),
-                          geometry.add_obstacle((lo[0], y - h, z + h), (hi[0], y + h, hi[2]))]
+                walls += [
+                    geometry.add_obstacle((lo[0], lo[1], lo[2]), (hi[0], y - h, hi[2])),
+                    geometry.add_obstacle((lo[0], y + h, lo[2]), (hi[0], hi[1], hi[2])),
+                    geometry.add_obstacle((lo[0], y - h, lo[2]), (hi[0], y + h, z - h)),
+                    geometry.add_obstacle((lo[0], y - h, z + h), (hi[0], y + h, hi[2])),
+                ]
             else:
                 walls.append(geometry.add_obstacle(tuple(lo), tuple(hi)))
     return walls

@@ -8,6 +8,7 @@ the level by the time of the cancel, is counted apart.
 
     python -m rlgp_bringup_scripts.bench_cancel --trials 5
 """
+
 from __future__ import annotations
 
 import argparse
@@ -23,15 +24,19 @@ from pathlib import Path
 from .paths import config_dir
 
 LEVELS = ("symbolic", "switch", "path")
-START_TIMEOUT = 180.0   # s for the service to build its graph and the planner to come up
+START_TIMEOUT = 180.0  # s for the service to build its graph and the planner to come up
 
 
 def _start(module: str, namespace: str, parameters: list[str], log: Path) -> subprocess.Popen:
     env = dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
     arguments = [item for parameter in parameters for item in ("-p", parameter)]
     with log.open("w") as output:
-        return subprocess.Popen([sys.executable, "-m", module, "--ros-args", "-r", f"__ns:={namespace}", *arguments],
-                                env=env, stdout=output, stderr=subprocess.STDOUT)
+        return subprocess.Popen(
+            [sys.executable, "-m", module, "--ros-args", "-r", f"__ns:={namespace}", *arguments],
+            env=env,
+            stdout=output,
+            stderr=subprocess.STDOUT,
+        )
 
 
 def _wait_for_level(commander, level: str, timeout: float) -> str | None:
@@ -51,11 +56,18 @@ def run(world_file: Path, robot_file: Path, trials: int, max_delay: float, seed:
 
     namespace = "/cancel_bench"
     logs = Path(tempfile.mkdtemp(prefix="bench_cancel_"))
-    service = _start("rlgp_reachability_srv.service_node", namespace,
-                     [f"robot_config:={robot_file}", f"world_file:={world_file}"], logs / "service.log")
-    planner = _start("rlgp_planner.planner_node", namespace,
-                     [f"robot_config:={robot_file}", f"reachability_service:={namespace}/reachability_service"],
-                     logs / "planner.log")
+    service = _start(
+        "rlgp_reachability_srv.service_node",
+        namespace,
+        [f"robot_config:={robot_file}", f"world_file:={world_file}"],
+        logs / "service.log",
+    )
+    planner = _start(
+        "rlgp_planner.planner_node",
+        namespace,
+        [f"robot_config:={robot_file}", f"reachability_service:={namespace}/reachability_service"],
+        logs / "planner.log",
+    )
     commander = PlannerCommander("bench_cancel_commander", plan_action=f"{namespace}/planner/plan_task")
     rng = random.Random(seed)
     ends: dict[str, list[float]] = {level: [] for level in LEVELS}
@@ -99,16 +111,19 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--world", default=str(config_dir() / "worlds" / "sorting.yaml"))
     parser.add_argument("--robot", default=str(config_dir() / "robots" / "hsrb.yaml"))
     parser.add_argument("--trials", type=int, default=5, help="cancels per level")
-    parser.add_argument("--max-delay", type=float, default=0.3,
-                        help="most seconds to wait after the level starts before cancelling")
+    parser.add_argument(
+        "--max-delay", type=float, default=0.3, help="most seconds to wait after the level starts before cancelling"
+    )
     parser.add_argument("--seed", type=int, default=0)
     args = parser.parse_args(argv)
     ends = run(Path(args.world).resolve(), Path(args.robot).resolve(), args.trials, args.max_delay, args.seed)
     print(f"cancel-to-end over ROS, {Path(args.world).name}:")
     for level, seconds in ends.items():
         if seconds:
-            print(f"  {level:8s}: median {statistics.median(seconds):.3f} s, max {max(seconds):.3f} s "
-                  f"({len(seconds)}/{args.trials} counted)")
+            print(
+                f"  {level:8s}: median {statistics.median(seconds):.3f} s, max {max(seconds):.3f} s "
+                f"({len(seconds)}/{args.trials} counted)"
+            )
         else:
             print(f"  {level:8s}: no trial counted")
     return 0

@@ -9,11 +9,11 @@ ROS_DOMAIN_ID of its own:
 
     python -m rlgp_bringup_scripts.bench_executor --goals 10 --duration 3
 """
+
 from __future__ import annotations
 
 import argparse
 import os
-import statistics
 import subprocess
 import sys
 import time
@@ -75,8 +75,11 @@ def stand_still_plan(duration: float):
     names = list(BASE_JOINTS + ARM_JOINTS + (GRIPPER_JOINT,))
     trajectory = JointTrajectory(joint_names=names)
     for t in (0.0, duration):
-        trajectory.points.append(JointTrajectoryPoint(
-            positions=[0.0] * len(names), time_from_start=Duration(sec=int(t), nanosec=int((t % 1) * 1e9))))
+        trajectory.points.append(
+            JointTrajectoryPoint(
+                positions=[0.0] * len(names), time_from_start=Duration(sec=int(t), nanosec=int((t % 1) * 1e9))
+            )
+        )
     return Plan(task="bench", actions=["stand"], trajectory=trajectory)
 
 
@@ -97,7 +100,7 @@ def run_goals(kind: str, goals: int, duration: float, idle: float) -> dict:
     try:
         if not client.wait_for_server(timeout_sec=30.0):
             raise RuntimeError("the executor's action server did not come up")
-        time.sleep(1.0)                      # discovery of the sensor topics
+        time.sleep(1.0)  # discovery of the sensor topics
         cpu_start = cpu_seconds(process.pid)
         time.sleep(idle)
         idle_cpu = (cpu_seconds(process.pid) - cpu_start) / idle
@@ -122,8 +125,14 @@ def run_goals(kind: str, goals: int, duration: float, idle: float) -> dict:
         rclpy.shutdown(context=context)
         process.terminate()
         process.wait(timeout=20.0)
-    return {"kind": kind, "succeeded": succeeded, "goals": goals, "idle_cpu": idle_cpu, "busy_cpu": busy_cpu,
-            "failures": messages}
+    return {
+        "kind": kind,
+        "succeeded": succeeded,
+        "goals": goals,
+        "idle_cpu": idle_cpu,
+        "busy_cpu": busy_cpu,
+        "failures": messages,
+    }
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -140,13 +149,17 @@ def main(argv: list[str] | None = None) -> int:
         sensors.wait(timeout=20.0)
     print(f"{'executor':<30} {'goals ok':>9} {'idle CPU':>9} {'busy CPU':>9}")
     for result in results:
-        print(f"{KINDS[result['kind']]:<30} {result['succeeded']:>4}/{result['goals']:<4} "
-              f"{100 * result['idle_cpu']:>8.0f}% {100 * result['busy_cpu']:>8.0f}%")
+        print(
+            f"{KINDS[result['kind']]:<30} {result['succeeded']:>4}/{result['goals']:<4} "
+            f"{100 * result['idle_cpu']:>8.0f}% {100 * result['busy_cpu']:>8.0f}%"
+        )
         for message in sorted(set(result["failures"])):
             print(f"    failed: {message[:150]}")
     baseline, ours = results
-    print(f"CPU ratio (CallbackPool / MultiThreadedExecutor): idle {ours['idle_cpu'] / baseline['idle_cpu']:.2f}, "
-          f"busy {ours['busy_cpu'] / baseline['busy_cpu']:.2f}")
+    print(
+        f"CPU ratio (CallbackPool / MultiThreadedExecutor): idle {ours['idle_cpu'] / baseline['idle_cpu']:.2f}, "
+        f"busy {ours['busy_cpu'] / baseline['busy_cpu']:.2f}"
+    )
     return 0 if ours["succeeded"] == ours["goals"] else 1
 
 

@@ -4,8 +4,10 @@ Prints medians over repeated runs on this machine, and baselines measured in the
 position IK (Eq. 2 without the collision term) through CasADi, against the projected Levenberg-Marquardt solver the
 graph uses; and uncached queries whose end points get one IK solution each, against the default base placements.
 `--loss N` times how long a client waiting on the service node takes to notice that the node was killed or frozen
-(N trials of each), against the 20 s in which DDS alone drops a killed participant. `--dds` also times the library hit as a service round trip between two processes over DDS.
+(N trials of each), against the 20 s in which DDS alone drops a killed participant. `--dds` also times the library
+hit as a service round trip between two processes over DDS.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -30,8 +32,9 @@ def median_ms(samples: list[float]) -> str:
     return f"{statistics.median(samples) * 1000:8.2f} ms (median of {len(samples)})"
 
 
-def bench_build(robot, world, builds: int, nodes: int, first_seed: int = 0,
-                **params) -> tuple[list[float], ReachabilityGraph]:
+def bench_build(
+    robot, world, builds: int, nodes: int, first_seed: int = 0, **params
+) -> tuple[list[float], ReachabilityGraph]:
     times, graph = [], None
     for seed in range(first_seed, first_seed + builds):
         geometry = RobotGraphGeometry(robot, world)
@@ -78,11 +81,23 @@ def bench_ik(robot, world, count: int) -> None:
 def bench_dds(world_file: Path, robot_file: Path, calls: int) -> None:
     import rclpy
     from geometry_msgs.msg import Point
+
     from rlgp_interfaces.srv import HeuristicCost
 
     env = dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
-    server = subprocess.Popen([sys.executable, "-m", "rlgp_reachability_srv.service_node", "--ros-args",
-                               "-p", f"robot_config:={robot_file}", "-p", f"world_file:={world_file}"], env=env)
+    server = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "rlgp_reachability_srv.service_node",
+            "--ros-args",
+            "-p",
+            f"robot_config:={robot_file}",
+            "-p",
+            f"world_file:={world_file}",
+        ],
+        env=env,
+    )
     rclpy.init()
     node = rclpy.create_node("bench_reachability_client")
     try:
@@ -100,8 +115,10 @@ def bench_dds(world_file: Path, robot_file: Path, calls: int) -> None:
             rclpy.spin_until_future_complete(node, future, timeout_sec=10.0)
             times.append(time.perf_counter() - started)
         answer = future.result()
-        print(f"library hit over DDS (service round trip, 2 processes): {median_ms(times)}; "
-              f"success={answer.success} from_library={answer.from_library} {answer.message}")
+        print(
+            f"library hit over DDS (service round trip, 2 processes): {median_ms(times)}; "
+            f"success={answer.success} from_library={answer.from_library} {answer.message}"
+        )
     finally:
         node.destroy_node()
         rclpy.shutdown()
@@ -116,7 +133,7 @@ def bench_queries(graph: ReachabilityGraph, pairs: list[tuple]) -> tuple[list[fl
         started = time.perf_counter()
         try:
             costs.append(graph.query(a, b).cost)
-        except Exception as error:      # a failed query counts, and is reported, but has no time
+        except Exception as error:  # a failed query counts, and is reported, but has no time
             costs.append(None)
             print(f"  query failed: {error}")
             continue
@@ -150,13 +167,24 @@ def bench_service_loss(world_file: Path, robot_file: Path, trials: int) -> None:
     import threading
 
     import rclpy
+
     from rlgp_planner.ros_reachability_client import RosReachabilityClient
     from rlgp_reachability_srv.errors import ServiceUnavailable
     from rlgp_reachability_srv.ros_node_runner import CallbackPool
 
     env = dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
-    command = [sys.executable, "-m", "rlgp_reachability_srv.service_node", "--ros-args", "-r", "__ns:=/loss_bench",
-               "-p", f"robot_config:={robot_file}", "-p", f"world_file:={world_file}"]
+    command = [
+        sys.executable,
+        "-m",
+        "rlgp_reachability_srv.service_node",
+        "--ros-args",
+        "-r",
+        "__ns:=/loss_bench",
+        "-p",
+        f"robot_config:={robot_file}",
+        "-p",
+        f"world_file:={world_file}",
+    ]
     rclpy.init()
     node = rclpy.create_node("bench_service_loss")
     executor = CallbackPool(2)
@@ -182,8 +210,10 @@ def bench_service_loss(world_file: Path, robot_file: Path, trials: int) -> None:
                     server.kill()
                     server.wait()
         for how, times in noticed.items():
-            print(f"service loss ({how}) noticed by a waiting client: {median_ms(times)}, {len(times)}/{trials} "
-                  f"noticed (DDS alone: 20 s participant lease)")
+            print(
+                f"service loss ({how}) noticed by a waiting client: {median_ms(times)}, {len(times)}/{trials} "
+                f"noticed (DDS alone: 20 s participant lease)"
+            )
     finally:
         executor.shutdown()
         node.destroy_node()
@@ -198,31 +228,44 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--builds", type=int, default=5)
     parser.add_argument("--queries", type=int, default=30)
     parser.add_argument("--dds", action="store_true", help="also time the service round trip over DDS")
-    parser.add_argument("--loss", type=int, default=0, metavar="N",
-                        help="also time N times how fast a client notices a killed or frozen service node")
+    parser.add_argument(
+        "--loss",
+        type=int,
+        default=0,
+        metavar="N",
+        help="also time N times how fast a client notices a killed or frozen service node",
+    )
     args = parser.parse_args(argv)
     robot, world = load_robot(args.robot), load_world(args.world)
     print(f"machine: {os.cpu_count()} cores; world '{world.name}', robot '{robot.config.name}', N_node {args.nodes}")
 
     build_times, graph = bench_build(robot, world, args.builds, args.nodes)
     stats = graph.stats()
-    print(f"build ({args.nodes} nodes, {stats.edges} lazy edges): "
-          f"{statistics.median(build_times):.3f} s median of {args.builds}  (paper: 14.2 s; target <= 2 s); "
-          f"attempts {stats.build.attempts}, rejections {dict(stats.build.rejections)}")
+    print(
+        f"build ({args.nodes} nodes, {stats.edges} lazy edges): "
+        f"{statistics.median(build_times):.3f} s median of {args.builds}  (paper: 14.2 s; target <= 2 s); "
+        f"attempts {stats.build.attempts}, rejections {dict(stats.build.rejections)}"
+    )
 
     pairs = query_points(graph.geometry, args.queries, seed=123)
     _, single = bench_build(robot, world, 1, args.nodes, args.builds - 1, endpoint_placements=1)
     uncached, hits, costs = bench_queries(graph, pairs)
-    print(f"uncached query, {graph.params.endpoint_placements} base placements per end point: {median_ms(uncached)}  "
-          f"(target <= 50 ms)")
+    print(
+        f"uncached query, {graph.params.endpoint_placements} base placements per end point: {median_ms(uncached)}  "
+        f"(target <= 50 ms)"
+    )
     print(f"library hit in-process (reversed pair): {median_ms(hits)}  (target <= 2 ms)")
     print(f"after the queries: {graph.stats()}")
     single_uncached, _, single_costs = bench_queries(single, pairs)
-    print(f"uncached query, 1 placement per end point (baseline): {median_ms(single_uncached)}; ratio "
-          f"{statistics.median(uncached) / statistics.median(single_uncached):.2f}x")
+    print(
+        f"uncached query, 1 placement per end point (baseline): {median_ms(single_uncached)}; ratio "
+        f"{statistics.median(uncached) / statistics.median(single_uncached):.2f}x"
+    )
     both = [(c, s) for c, s in zip(costs, single_costs) if c is not None and s is not None]
-    print(f"  median query cost with placements / with one: {statistics.median(c / s for c, s in both):.3f} "
-          f"over {len(both)} pairs answered by both")
+    print(
+        f"  median query cost with placements / with one: {statistics.median(c / s for c, s in both):.3f} "
+        f"over {len(both)} pairs answered by both"
+    )
     bench_ik(robot, world, 50)
     if args.dds:
         bench_dds(Path(args.world), Path(args.robot), 50)

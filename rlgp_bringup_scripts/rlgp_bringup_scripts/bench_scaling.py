@@ -14,6 +14,7 @@ Two sweeps over N objects per generated world, same seeds:
   geometric cost.
 Sorting worlds get ceil(N / 2) colours (2 to 4), so that colours have several boxes each.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -60,7 +61,7 @@ class ScalingRow:
     task: str
     n_objects: int
     seed: int
-    variant: str                  # planner variant (full) or provider and mode (symbolic)
+    variant: str  # planner variant (full) or provider and mode (symbolic)
     success: bool = False
     failure: str = ""
     planning_time: float = math.nan
@@ -110,7 +111,7 @@ def run_full(task: str, n_objects: int, seed: int, variant: str) -> dict:
             row.num_steps, row.cost, row.base_path_length = metrics.num_steps, metrics.cost, metrics.base_path_length
             row.success = check.ok
             row.failure = "; ".join(check.problems)
-    except Exception as error:                       # recorded, never dropped
+    except Exception as error:  # recorded, never dropped
         row.failure = f"{type(error).__name__}: {error} | {traceback.format_exc(limit=3)}"
     row.wall_time = time.perf_counter() - started
     return asdict(row)
@@ -119,11 +120,17 @@ def run_full(task: str, n_objects: int, seed: int, variant: str) -> dict:
 def full_sweep(args, emit) -> None:
     cache = Path(args.out) / "cache"
     cache.mkdir(parents=True, exist_ok=True)
-    jobs = [(task, n, seed, variant) for task in args.tasks for n in task_sizes(task, args)
-            for seed in range(args.seed0, args.seed0 + args.seeds) for variant in args.variants]
-    hard_limit = args.hard_limit or args.budget * 2 + 120     # a run past this is recorded as a timeout
-    pool = multiprocessing.get_context("spawn").Pool(args.workers, initializer=benchmark._worker_init,
-                                                     initargs=(args.robot, str(cache), args.budget))
+    jobs = [
+        (task, n, seed, variant)
+        for task in args.tasks
+        for n in task_sizes(task, args)
+        for seed in range(args.seed0, args.seed0 + args.seeds)
+        for variant in args.variants
+    ]
+    hard_limit = args.hard_limit or args.budget * 2 + 120  # a run past this is recorded as a timeout
+    pool = multiprocessing.get_context("spawn").Pool(
+        args.workers, initializer=benchmark._worker_init, initargs=(args.robot, str(cache), args.budget)
+    )
     try:
         pending = [(job, pool.apply_async(run_full, job)) for job in jobs]
         for job, future in pending:
@@ -131,7 +138,7 @@ def full_sweep(args, emit) -> None:
                 emit(future.get(timeout=hard_limit))
             except multiprocessing.TimeoutError:
                 emit(asdict(ScalingRow("full", *job, failure=f"timeout: no answer within {hard_limit:.0f} s")))
-            except Exception as error:             # a worker that died
+            except Exception as error:  # a worker that died
                 emit(asdict(ScalingRow("full", *job, failure=f"worker crashed: {error!r}")))
     finally:
         pool.terminate()
@@ -140,7 +147,6 @@ def full_sweep(args, emit) -> None:
 
 # ----- level 1 alone -----------------------------------------------------------------------------------------
 def symbolic_sweep(args, emit) -> None:
-    import numpy as np
 
     from rlgp_planner.heuristics import CachedProvider, EuclideanHeuristic, NoHeuristic
     from rlgp_planner.lgp import EndEffectorTargets, PlannerParams, problem_for_world
@@ -159,19 +165,32 @@ def symbolic_sweep(args, emit) -> None:
                 world = scaled_world(task, n, seed)
                 problem = problem_for_world(world, domain)
                 q_start = robot.home.copy()
-                q_start[:3] = world.robot_start           # where LgpPlanner starts the robot
+                q_start[:3] = world.robot_start  # where LgpPlanner starts the robot
                 goals = len(problem.goal_pos) + len(problem.goal_neg)
                 default_weight = 1.0 if goals <= defaults.exact_search_goals else defaults.search_weight
                 modes = [("default", default_weight), ("exact", 1.0)] + [(f"w{w:g}", w) for w in args.weights]
                 for provider_name in SYMBOLIC_PROVIDERS:
                     for mode, weight in modes:
-                        row = ScalingRow("symbolic", task, n, seed, f"{provider_name}/{mode}",
-                                         minimal_steps=minimal_actions(problem), suboptimality_bound=weight)
+                        row = ScalingRow(
+                            "symbolic",
+                            task,
+                            n,
+                            seed,
+                            f"{provider_name}/{mode}",
+                            minimal_steps=minimal_actions(problem),
+                            suboptimality_bound=weight,
+                        )
                         provider = EuclideanHeuristic() if provider_name == "euclidean" else NoHeuristic()
-                        search = SymbolicSearch(problem, CachedProvider(provider), EndEffectorTargets(world),
-                                                robot.ee_position(q_start), action_cost=defaults.action_cost,
-                                                node_budget=args.symbolic_budget, weight=weight,
-                                                patience=defaults.search_patience if mode == "default" else None)
+                        search = SymbolicSearch(
+                            problem,
+                            CachedProvider(provider),
+                            EndEffectorTargets(world),
+                            robot.ee_position(q_start),
+                            action_cost=defaults.action_cost,
+                            node_budget=args.symbolic_budget,
+                            weight=weight,
+                            patience=defaults.search_patience if mode == "default" else None,
+                        )
                         started = time.perf_counter()
                         plan = search.next_plan()
                         row.planning_time = row.symbolic_time = time.perf_counter() - started
@@ -202,14 +221,18 @@ def _mean(values: list[float]) -> float:
 def _groups(rows: list[dict], sweep: str):
     keys = dict.fromkeys((r["task"], r["variant"], r["n_objects"]) for r in rows if r["sweep"] == sweep)
     for task, variant, n in sorted(keys, key=lambda k: (k[0], k[1], k[2])):
-        group = [r for r in rows if r["sweep"] == sweep and (r["task"], r["variant"], r["n_objects"]) == (task, variant, n)]
+        group = [
+            r for r in rows if r["sweep"] == sweep and (r["task"], r["variant"], r["n_objects"]) == (task, variant, n)
+        ]
         yield task, variant, n, group, [r for r in group if r["success"]]
 
 
 def full_table(rows: list[dict]) -> str:
-    lines = ["| task | planner | N | runs | success | planning time median (s) | symbolic / switch / path median (s) | "
-             "expansions median (max) | actions / minimal (mean) | optimal count | base path mean (m) | bound |",
-             "|---|---|---|---|---|---|---|---|---|---|---|---|"]
+    lines = [
+        "| task | planner | N | runs | success | planning time median (s) | symbolic / switch / path median (s) | "
+        "expansions median (max) | actions / minimal (mean) | optimal count | base path mean (m) | bound |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|",
+    ]
     for task, variant, n, group, ok in _groups(rows, "full"):
         at_minimum = sum(r["num_steps"] == r["minimal_steps"] for r in ok)
         lines.append(
@@ -220,7 +243,8 @@ def full_table(rows: list[dict]) -> str:
             f"{_median([r['nodes_expanded'] for r in group]):.0f} ({max(r['nodes_expanded'] for r in group)}) | "
             f"{_mean([r['num_steps'] for r in ok]):.1f} / {_mean([r['minimal_steps'] for r in group]):.1f} | "
             f"{at_minimum}/{len(ok)} | {_mean([r['base_path_length'] for r in ok]):.2f} | "
-            f"{_median([r['suboptimality_bound'] for r in group]):g} |")
+            f"{_median([r['suboptimality_bound'] for r in group]):g} |"
+        )
     return "\n".join(lines)
 
 
@@ -228,17 +252,28 @@ FAILURE_COLUMNS = (("sweep", "sweep"), ("task", "task"), ("N", "n_objects"), ("s
 
 
 def symbolic_table(rows: list[dict]) -> str:
-    lines = ["| task | provider / mode | N | runs | solved | expansions median (max) | time median (s) | "
-             "cost over exact, mean |", "|---|---|---|---|---|---|---|---|"]
-    exact = {(r["task"], r["variant"].split("/")[0], r["n_objects"], r["seed"]): r["cost"]
-             for r in rows if r["sweep"] == "symbolic" and r["variant"].endswith("/exact") and r["success"]}
+    lines = [
+        "| task | provider / mode | N | runs | solved | expansions median (max) | time median (s) | "
+        "cost over exact, mean |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
+    exact = {
+        (r["task"], r["variant"].split("/")[0], r["n_objects"], r["seed"]): r["cost"]
+        for r in rows
+        if r["sweep"] == "symbolic" and r["variant"].endswith("/exact") and r["success"]
+    }
     for task, variant, n, group, ok in _groups(rows, "symbolic"):
-        ratios = [r["cost"] / exact[key] for r in ok
-                  if (key := (task, variant.split("/")[0], n, r["seed"])) in exact and exact[key] > 0]
-        lines.append(f"| {task} | {variant} | {n} | {len(group)} | {len(ok)}/{len(group)} | "
-                     f"{_median([r['nodes_expanded'] for r in group]):.0f} ({max(r['nodes_expanded'] for r in group)}) | "
-                     f"{_median([r['symbolic_time'] for r in ok]):.3f} | "
-                     f"{_mean(ratios):.4f} |")
+        ratios = [
+            r["cost"] / exact[key]
+            for r in ok
+            if (key := (task, variant.split("/")[0], n, r["seed"])) in exact and exact[key] > 0
+        ]
+        lines.append(
+            f"| {task} | {variant} | {n} | {len(group)} | {len(ok)}/{len(group)} | "
+            f"{_median([r['nodes_expanded'] for r in group]):.0f} ({max(r['nodes_expanded'] for r in group)}) | "
+            f"{_median([r['symbolic_time'] for r in ok]):.3f} | "
+            f"{_mean(ratios):.4f} |"
+        )
     return "\n".join(lines)
 
 
@@ -258,15 +293,28 @@ def render(directory: Path) -> str:
     for (sweep, task, variant), points in series.items():
         ns = [n for n, _, _ in points]
         label = f"{task} {variant}" + (" (level 1 only)" if sweep == "symbolic" else "")
-        expansion_axis.plot(ns, [_median([r["nodes_expanded"] for r in group]) for _, group, _ in points],
-                            "o-" if sweep == "full" else ".--", label=label)
+        expansion_axis.plot(
+            ns,
+            [_median([r["nodes_expanded"] for r in group]) for _, group, _ in points],
+            "o-" if sweep == "full" else ".--",
+            label=label,
+        )
         if sweep == "full":
-            for level, style in (("planning_time", "o-"), ("symbolic_time", "s:"), ("switch_time", "^:"),
-                                 ("path_time", "v:")):
-                time_axis.plot(ns, [_median([r[level] for r in ok]) for _, _, ok in points], style,
-                               label=f"{task} {variant}: {level.replace('_time', '')}")
-    expansion_axis.plot(list(BEFORE_EXPANSIONS), list(BEFORE_EXPANSIONS.values()), "kx-",
-                        label="sorting R-LGP before (issue 10)")
+            for level, style in (
+                ("planning_time", "o-"),
+                ("symbolic_time", "s:"),
+                ("switch_time", "^:"),
+                ("path_time", "v:"),
+            ):
+                time_axis.plot(
+                    ns,
+                    [_median([r[level] for r in ok]) for _, _, ok in points],
+                    style,
+                    label=f"{task} {variant}: {level.replace('_time', '')}",
+                )
+    expansion_axis.plot(
+        list(BEFORE_EXPANSIONS), list(BEFORE_EXPANSIONS.values()), "kx-", label="sorting R-LGP before (issue 10)"
+    )
     for axis, title in ((time_axis, "planning time, median of solved (s)"), (expansion_axis, "expansions, median")):
         axis.set_yscale("log")
         axis.set_xlabel("objects N")
@@ -277,10 +325,12 @@ def render(directory: Path) -> str:
     figure.tight_layout()
     figure.savefig(directory / "scaling.png", dpi=120)
     plt.close(figure)
-    text = (f"# Scaling benchmark\n\n{len(rows)} runs. Full: verified plans (plan_check). Symbolic: level 1 alone, "
-            f"no geometry.\n\n## Full planner\n\n{full_table(rows)}\n\n## Level 1 alone\n\n{symbolic_table(rows)}\n\n"
-            f"![time and expansions against N](scaling.png)\n\n## Failed runs\n\n"
-            f"{benchmark.failure_table(rows, FAILURE_COLUMNS)}\n")
+    text = (
+        f"# Scaling benchmark\n\n{len(rows)} runs. Full: verified plans (plan_check). Symbolic: level 1 alone, "
+        f"no geometry.\n\n## Full planner\n\n{full_table(rows)}\n\n## Level 1 alone\n\n{symbolic_table(rows)}\n\n"
+        f"![time and expansions against N](scaling.png)\n\n## Failed runs\n\n"
+        f"{benchmark.failure_table(rows, FAILURE_COLUMNS)}\n"
+    )
     (directory / "summary.md").write_text(text)
     return text
 
@@ -298,11 +348,20 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--variants", nargs="+", default=["R-LGP"], choices=list(benchmark.VARIANTS))
     parser.add_argument("--workers", type=int, default=1)
     parser.add_argument("--budget", type=float, default=60.0, help="planning time budget per full run (s)")
-    parser.add_argument("--hard-limit", type=float, default=0.0,
-                        help="seconds to wait for one full run before recording a timeout (0: 2 x budget + 120)")
+    parser.add_argument(
+        "--hard-limit",
+        type=float,
+        default=0.0,
+        help="seconds to wait for one full run before recording a timeout (0: 2 x budget + 120)",
+    )
     parser.add_argument("--symbolic-budget", type=int, default=50000, help="node budget of each level-1-only run")
-    parser.add_argument("--weights", type=float, nargs="*", default=[1.5],
-                        help="search weights the level-1-only sweep runs besides the default and exact modes")
+    parser.add_argument(
+        "--weights",
+        type=float,
+        nargs="*",
+        default=[1.5],
+        help="search weights the level-1-only sweep runs besides the default and exact modes",
+    )
     parser.add_argument("--robot", default=str(config_dir() / "robots" / "hsrb.yaml"))
     parser.add_argument("--out", default="out/bench_scaling")
     parser.add_argument("--render", metavar="DIR", help="only re-render the report from DIR/results.jsonl")
@@ -323,9 +382,12 @@ def main(argv: list[str] | None = None) -> int:
         count += 1
         with results.open("a") as stream:
             stream.write(json.dumps(row) + "\n")
-        print(f"[{count:4d}] {'ok  ' if row['success'] else 'FAIL'} {row['sweep']:8s} {row['task']:14s} "
-              f"N {row['n_objects']} seed {row['seed']:3d} {row['variant']:18s} {row['planning_time']:8.3f} s "
-              f"{row['nodes_expanded']:7d} exp  {row['failure'][:80]}", flush=True)
+        print(
+            f"[{count:4d}] {'ok  ' if row['success'] else 'FAIL'} {row['sweep']:8s} {row['task']:14s} "
+            f"N {row['n_objects']} seed {row['seed']:3d} {row['variant']:18s} {row['planning_time']:8.3f} s "
+            f"{row['nodes_expanded']:7d} exp  {row['failure'][:80]}",
+            flush=True,
+        )
 
     if "symbolic" in args.sweeps:
         symbolic_sweep(args, emit)

@@ -9,10 +9,12 @@ initialisation) and LGP without heuristic (linear initialisation). A run succeed
 that reaches the goal (effects replayed), keeps the limits and keeps at least half of each robot-furniture margin
 under pybullet (plan_check.py). With --execute each verified plan is also run on the pybullet simulator core as the
 executor streams it (sim_execute.py): the run then succeeds only if every goal holds in the simulation and the robot
-makes no furniture contact; the least clearance seen in the simulation is recorded. A run that raises, crashes its worker or overruns its budget is recorded as a failure, never dropped.
+makes no furniture contact; the least clearance seen in the simulation is recorded. A run that raises, crashes its
+worker or overruns its budget is recorded as a failure, never dropped.
 Planning time excludes building the reachability graph (built once per world, as in the paper); the build time is
 recorded per run.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -43,10 +45,30 @@ PAPER = {  # published figures (paper Sec. V) shown next to ours
     ("table_clearing", "R-LGP"): "17 s for 6 steps (real HSR), 9 m base travel",
     ("pick_and_place", "R-LGP"): "100% success",
 }
-RESULT_FIELDS = ("task", "seed", "variant", "success", "failure", "planning_time", "symbolic_time", "switch_time",
-                 "path_time", "base_path_length", "num_steps", "nodes_expanded", "replans", "graph_build_time",
-                 "wall_time", "plan_min_clearance", "plan_min_clearance_where", "executed", "sim_goal_met",
-                 "contact_events", "sim_min_clearance", "sim_min_clearance_where")
+RESULT_FIELDS = (
+    "task",
+    "seed",
+    "variant",
+    "success",
+    "failure",
+    "planning_time",
+    "symbolic_time",
+    "switch_time",
+    "path_time",
+    "base_path_length",
+    "num_steps",
+    "nodes_expanded",
+    "replans",
+    "graph_build_time",
+    "wall_time",
+    "plan_min_clearance",
+    "plan_min_clearance_where",
+    "executed",
+    "sim_goal_met",
+    "contact_events",
+    "sim_min_clearance",
+    "sim_min_clearance_where",
+)
 
 
 @dataclass
@@ -66,12 +88,12 @@ class RunResult:
     replans: int = 0
     graph_build_time: float = math.nan
     wall_time: float = math.nan
-    plan_min_clearance: float = math.nan     # m, pybullet's least robot-furniture distance along the plan
-    plan_min_clearance_where: str = ""       # "t = .. s, <robot link> - <furniture body>"
-    executed: bool = False                   # run on the simulator core (--execute)
+    plan_min_clearance: float = math.nan  # m, pybullet's least robot-furniture distance along the plan
+    plan_min_clearance_where: str = ""  # "t = .. s, <robot link> - <furniture body>"
+    executed: bool = False  # run on the simulator core (--execute)
     sim_goal_met: bool = False
     contact_events: int = 0
-    sim_min_clearance: float = math.nan      # m, least robot-furniture distance in the simulation
+    sim_min_clearance: float = math.nan  # m, least robot-furniture distance in the simulation
     sim_min_clearance_where: str = ""
 
 
@@ -86,10 +108,17 @@ def _worker_init(robot_config: str, cache_dir: str, budget: float, execute: bool
 
     from .paths import config_dir
 
-    service = ReachabilityService(ServiceSettings(Path(robot_config), None, Path(cache_dir), GraphParams()),
-                                  log=lambda text: None)
-    _WORKER.update(service=service, domain=load_domain(config_dir() / "tasks" / "domain.pddl"), budget=budget,
-                   planners={}, cache_dir=Path(cache_dir), execute=execute)
+    service = ReachabilityService(
+        ServiceSettings(Path(robot_config), None, Path(cache_dir), GraphParams()), log=lambda text: None
+    )
+    _WORKER.update(
+        service=service,
+        domain=load_domain(config_dir() / "tasks" / "domain.pddl"),
+        budget=budget,
+        planners={},
+        cache_dir=Path(cache_dir),
+        execute=execute,
+    )
 
 
 def _planner(variant: str):
@@ -97,7 +126,9 @@ def _planner(variant: str):
 
     if variant not in _WORKER["planners"]:
         params = PlannerParams(time_budget=_WORKER["budget"], **VARIANTS[variant])
-        _WORKER["planners"][variant] = LgpPlanner(_WORKER["service"].robot, _WORKER["domain"], params, _WORKER["service"])
+        _WORKER["planners"][variant] = LgpPlanner(
+            _WORKER["service"].robot, _WORKER["domain"], params, _WORKER["service"]
+        )
     return _WORKER["planners"][variant]
 
 
@@ -139,14 +170,16 @@ def run_one(task: str, seed: int, variant: str) -> dict:
                 run = execute_in_sim(service.robot, world, plan.trajectory)
                 result.executed, result.sim_goal_met, result.contact_events = True, run.goal_met, run.contact_events
                 result.sim_min_clearance = run.min_clearance
-                result.sim_min_clearance_where = (f"t = {run.min_clearance_time:.2f} s, {run.min_clearance_link} - "
-                                                  f"{run.min_clearance_body}")
+                result.sim_min_clearance_where = (
+                    f"t = {run.min_clearance_time:.2f} s, {run.min_clearance_link} - {run.min_clearance_body}"
+                )
                 result.success = run.ok
                 missed = [what for what, met, _ in run.goals if not met]
                 result.failure = "; ".join(
                     ([f"{run.contact_events} furniture contact events in simulation"] if run.contact_events else [])
-                    + ([f"goal not met in simulation: {', '.join(missed)}"] if missed else []))
-    except Exception as error:                       # recorded, never dropped
+                    + ([f"goal not met in simulation: {', '.join(missed)}"] if missed else [])
+                )
+    except Exception as error:  # recorded, never dropped
         result.failure = f"{type(error).__name__}: {error} | {traceback.format_exc(limit=3)}"
     result.wall_time = time.perf_counter() - started
     return asdict(result)
@@ -158,16 +191,23 @@ def run_suite(args) -> list[dict]:
     out.mkdir(parents=True, exist_ok=True)
     cache = out / "cache"
     cache.mkdir(exist_ok=True)
-    jobs = [(task, seed, variant) for task in args.tasks for seed in range(args.seed0, args.seed0 + args.runs)
-            for variant in args.variants]
+    jobs = [
+        (task, seed, variant)
+        for task in args.tasks
+        for seed in range(args.seed0, args.seed0 + args.runs)
+        for variant in args.variants
+    ]
     results_file = out / "results.jsonl"
     results_file.write_text("")
     context = multiprocessing.get_context("spawn")
-    hard_limit = args.hard_limit or args.budget * 2 + 120     # a run past this is recorded as a timeout
+    hard_limit = args.hard_limit or args.budget * 2 + 120  # a run past this is recorded as a timeout
     rows: list[dict] = []
-    pool = context.Pool(args.workers, initializer=_worker_init,
-                        initargs=(args.robot, str(cache), args.budget, args.execute),
-                        maxtasksperchild=None)
+    pool = context.Pool(
+        args.workers,
+        initializer=_worker_init,
+        initargs=(args.robot, str(cache), args.budget, args.execute),
+        maxtasksperchild=None,
+    )
     try:
         pending = [(job, pool.apply_async(run_one, job)) for job in jobs]
         for index, (job, future) in enumerate(pending, 1):
@@ -175,14 +215,17 @@ def run_suite(args) -> list[dict]:
                 row = future.get(timeout=hard_limit)
             except multiprocessing.TimeoutError:
                 row = asdict(RunResult(*job, failure=f"timeout: no answer within {hard_limit:.0f} s"))
-            except Exception as error:             # a worker that died
+            except Exception as error:  # a worker that died
                 row = asdict(RunResult(*job, failure=f"worker crashed: {error!r}"))
             rows.append(row)
             with results_file.open("a") as stream:
                 stream.write(json.dumps(row) + "\n")
             status = "ok  " if row["success"] else "FAIL"
-            print(f"[{index:4d}/{len(jobs)}] {status} {row['task']:15s} seed {row['seed']:3d} {row['variant']:8s} "
-                  f"{row['planning_time']:7.2f} s  {row['failure'][:90]}", flush=True)
+            print(
+                f"[{index:4d}/{len(jobs)}] {status} {row['task']:15s} seed {row['seed']:3d} {row['variant']:8s} "
+                f"{row['planning_time']:7.2f} s  {row['failure'][:90]}",
+                flush=True,
+            )
     finally:
         pool.terminate()
         pool.join()
@@ -203,10 +246,12 @@ def _least(rows: list[dict], key: str) -> float:
 
 
 def summary_table(rows: list[dict]) -> str:
-    lines = ["| task | planner | runs | success | planning time median / mean (s) | base path (m) | steps | "
-             "nodes expanded | graph build (s) | least plan clearance (m) | executed | goal met in sim | "
-             "contact events | least sim clearance (m) | paper |",
-             "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
+    lines = [
+        "| task | planner | runs | success | planning time median / mean (s) | base path (m) | steps | "
+        "nodes expanded | graph build (s) | least plan clearance (m) | executed | goal met in sim | "
+        "contact events | least sim clearance (m) | paper |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
+    ]
     tasks = list(dict.fromkeys(r["task"] for r in rows))
     variants = list(dict.fromkeys(r["variant"] for r in rows))
     for task in tasks:
@@ -229,21 +274,24 @@ def summary_table(rows: list[dict]) -> str:
                 f"{_least(group, 'plan_min_clearance'):.4f} | {len(executed)} | "
                 f"{sum(bool(r.get('sim_goal_met')) for r in executed)} | "
                 f"{sum(r.get('contact_events', 0) for r in executed)} | {_least(executed, 'sim_min_clearance'):.4f} | "
-                f"{PAPER.get((task, variant), '')} |")
+                f"{PAPER.get((task, variant), '')} |"
+            )
     return "\n".join(lines)
 
 
-def failure_table(rows: list[dict],
-                  columns: tuple[tuple[str, str], ...] = (("task", "task"), ("seed", "seed"), ("planner", "variant"))
-                  ) -> str:
+def failure_table(
+    rows: list[dict],
+    columns: tuple[tuple[str, str], ...] = (("task", "task"), ("seed", "seed"), ("planner", "variant")),
+) -> str:
     """A markdown row per failed run: the (header, key) columns, then the failure's first 160 characters."""
     failed = [r for r in rows if not r["success"]]
     if not failed:
         return "No failed runs."
     lines = ["| " + " | ".join(header for header, _ in columns) + " | reason |", "|---" * (len(columns) + 1) + "|"]
     for r in failed:
-        lines.append("| " + " | ".join(str(r[key]) for _, key in columns)
-                     + f" | {r['failure'][:160].replace('|', '/')} |")
+        lines.append(
+            "| " + " | ".join(str(r[key]) for _, key in columns) + f" | {r['failure'][:160].replace('|', '/')} |"
+        )
     return "\n".join(lines)
 
 
@@ -257,11 +305,15 @@ def render(directory: Path) -> str:
     rows = load_results(directory)
     tasks = list(dict.fromkeys(r["task"] for r in rows))
     variants = list(dict.fromkeys(r["variant"] for r in rows))
-    measures = [("success rate (%)", lambda g, ok: 100 * len(ok) / len(g) if g else math.nan),
-                ("planning time, median (s)", lambda g, ok: _median([r["planning_time"] for r in ok])),
-                ("base path length, mean (m)",
-                 lambda g, ok: statistics.fmean([r["base_path_length"] for r in ok]) if ok else math.nan),
-                ("steps, mean", lambda g, ok: statistics.fmean([r["num_steps"] for r in ok]) if ok else math.nan)]
+    measures = [
+        ("success rate (%)", lambda g, ok: 100 * len(ok) / len(g) if g else math.nan),
+        ("planning time, median (s)", lambda g, ok: _median([r["planning_time"] for r in ok])),
+        (
+            "base path length, mean (m)",
+            lambda g, ok: statistics.fmean([r["base_path_length"] for r in ok]) if ok else math.nan,
+        ),
+        ("steps, mean", lambda g, ok: statistics.fmean([r["num_steps"] for r in ok]) if ok else math.nan),
+    ]
     figure, axes = plt.subplots(1, len(measures), figsize=(4.2 * len(measures), 3.6))
     width = 0.8 / max(1, len(variants))
     for axis, (label, measure) in zip(axes, measures):
@@ -278,10 +330,12 @@ def render(directory: Path) -> str:
     figure.tight_layout()
     figure.savefig(directory / "benchmark.png", dpi=120)
     plt.close(figure)
-    text = (f"# Benchmark results\n\n{len(rows)} runs; success = verified plan (goal replayed, limits, pybullet "
-            f"clearance of at least half the margin) and, for executed runs, every goal met in the simulation with no "
-            f"furniture contact.\n\n{summary_table(rows)}\n\n![bar plots](benchmark.png)\n\n## Failed runs\n\n"
-            f"{failure_table(rows)}\n")
+    text = (
+        f"# Benchmark results\n\n{len(rows)} runs; success = verified plan (goal replayed, limits, pybullet "
+        f"clearance of at least half the margin) and, for executed runs, every goal met in the simulation with no "
+        f"furniture contact.\n\n{summary_table(rows)}\n\n![bar plots](benchmark.png)\n\n## Failed runs\n\n"
+        f"{failure_table(rows)}\n"
+    )
     (directory / "summary.md").write_text(text)
     return text
 
@@ -296,14 +350,21 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--variants", nargs="+", default=list(VARIANTS), choices=list(VARIANTS))
     parser.add_argument("--workers", type=int, default=os.cpu_count() or 1)
     parser.add_argument("--budget", type=float, default=60.0, help="planning time budget per run (s)")
-    parser.add_argument("--hard-limit", type=float, default=0.0,
-                        help="seconds to wait for one run's answer before recording a timeout (0: 2 x budget + 120)")
+    parser.add_argument(
+        "--hard-limit",
+        type=float,
+        default=0.0,
+        help="seconds to wait for one run's answer before recording a timeout (0: 2 x budget + 120)",
+    )
     parser.add_argument("--robot", default=str(config_dir() / "robots" / "hsrb.yaml"))
     parser.add_argument("--out", default="out/benchmark")
     parser.add_argument("--render", metavar="DIR", help="only re-render the report from DIR/results.jsonl")
-    parser.add_argument("--execute", action="store_true",
-                        help="run each verified plan on the pybullet simulator core as the executor streams it; a "
-                             "furniture contact or a goal not met there fails the run")
+    parser.add_argument(
+        "--execute",
+        action="store_true",
+        help="run each verified plan on the pybullet simulator core as the executor streams it; a "
+        "furniture contact or a goal not met there fails the run",
+    )
     args = parser.parse_args(argv)
     if args.render:
         print(render(Path(args.render)))

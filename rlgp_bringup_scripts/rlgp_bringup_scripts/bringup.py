@@ -5,6 +5,7 @@ all down on Ctrl-C, on SIGTERM, or as soon as one of them dies (no orphans).
     python -m rlgp_bringup_scripts.bringup --config real_hsr --nodes reachability_service planner executor
     python -m rlgp_bringup_scripts.bringup --world rlgp_bringup_scripts/config/worlds/sorting.yaml
 """
+
 from __future__ import annotations
 
 import argparse
@@ -34,9 +35,15 @@ WORLD_NODES = ("reachability_service", "sim_hsr")
 class Bringup:
     """The node processes of one bringup file; a context manager that always stops what it started."""
 
-    def __init__(self, config: str = "sim_hsr", nodes: Sequence[str] = tuple(NODE_MODULES), world: str | None = None,
-                 log: Callable[[str], None] = print, env: dict | None = None,
-                 overrides: dict[str, dict] | None = None):
+    def __init__(
+        self,
+        config: str = "sim_hsr",
+        nodes: Sequence[str] = tuple(NODE_MODULES),
+        world: str | None = None,
+        log: Callable[[str], None] = print,
+        env: dict | None = None,
+        overrides: dict[str, dict] | None = None,
+    ):
         """overrides: {node: {parameter: value}} on top of the file (e.g. the simulator's snapshot_dir)."""
         unknown = [n for n in nodes if n not in NODE_MODULES]
         if unknown:
@@ -69,8 +76,15 @@ class Bringup:
         for name in self.nodes:
             command = [sys.executable, "-m", NODE_MODULES[name], "--ros-args", "--params-file", str(self.params_file)]
             # a session of its own: the terminal's Ctrl-C reaches only us, and we stop the nodes in order
-            process = subprocess.Popen(command, env=self.env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
-                                       text=True, bufsize=1, start_new_session=True)
+            process = subprocess.Popen(
+                command,
+                env=self.env,
+                stdout=subprocess.PIPE,
+                stderr=subprocess.STDOUT,
+                text=True,
+                bufsize=1,
+                start_new_session=True,
+            )
             self.processes[name] = process
             reader = threading.Thread(target=self._forward, args=(name, process), daemon=True)
             reader.start()
@@ -137,8 +151,10 @@ def main(argv: list[str] | None = None) -> int:
     while not stop.wait(0.2):
         failed = bringup.first_exited()
         if failed is not None:
-            print(f"bringup: {failed} exited with code {bringup.processes[failed].returncode}; stopping the others",
-                  file=sys.stderr)
+            print(
+                f"bringup: {failed} exited with code {bringup.processes[failed].returncode}; stopping the others",
+                file=sys.stderr,
+            )
             break
     codes = bringup.stop()
     print(f"bringup: stopped; exit codes {codes}")

@@ -18,6 +18,7 @@ limits, the simulator rate-limits its joints with them):
     params=$(python3 -m rlgp_bringup_scripts.bringup_config resolve real_hsr [--namespace /rlgp] [--output FILE])
     ros2 run rlgp_planner executor_node --ros-args --params-file "$params"
 """
+
 from __future__ import annotations
 
 import argparse
@@ -44,15 +45,20 @@ from .paths import config_dir
 PARAMETERS = "ros__parameters"
 REQUIRED_NODES = ("reachability_service", "planner", "executor")
 OPTIONAL_NODES = ("sim_hsr",)
-FILE_KEYS = ("robot_config", "world_file", "domain_file")   # relative to the config folder
-DIRECTORY_KEYS = ("cache_dir", "snapshot_dir")      # absolute or ~/...
+FILE_KEYS = ("robot_config", "world_file", "domain_file")  # relative to the config folder
+DIRECTORY_KEYS = ("cache_dir", "snapshot_dir")  # absolute or ~/...
 
 # Hardware maxima of the HSR's joint velocities (HSR_FACTS.md, "max vel" column; the URDF's <limit velocity>).
 # No acceleration maxima are published, so accelerations are only checked to be positive.
 HSR_MAX_VELOCITY = {
-    "odom_x": 0.2, "odom_y": 0.2, "odom_t": 1.0,
-    "arm_lift_joint": 0.2, "arm_flex_joint": 1.2, "arm_roll_joint": 2.0,
-    "wrist_flex_joint": 1.5, "wrist_roll_joint": 1.5,
+    "odom_x": 0.2,
+    "odom_y": 0.2,
+    "odom_t": 1.0,
+    "arm_lift_joint": 0.2,
+    "arm_flex_joint": 1.2,
+    "arm_roll_joint": 2.0,
+    "wrist_flex_joint": 1.5,
+    "wrist_roll_joint": 1.5,
 }
 
 _NAME_TOKEN = r"[A-Za-z_][A-Za-z0-9_]*"
@@ -86,8 +92,10 @@ def _non_negative(unit: str) -> Rule:
 def _topic(value: Any, _: Path) -> str | None:
     if is_valid_topic_name(value):
         return None
-    return ("must be a valid ROS topic name (e.g. /arm_trajectory_controller/joint_trajectory: letters, digits, "
-            "underscores, single slashes, no token starting with a digit, no trailing slash)")
+    return (
+        "must be a valid ROS topic name (e.g. /arm_trajectory_controller/joint_trajectory: letters, digits, "
+        "underscores, single slashes, no token starting with a digit, no trailing slash)"
+    )
 
 
 def _frame(value: Any, _: Path) -> str | None:
@@ -106,8 +114,10 @@ def _existing_file(value: Any, config_root: Path) -> str | None:
 def _directory(value: Any, _: Path) -> str | None:
     if value == "" or value.startswith("~/") or Path(value).is_absolute():
         return None
-    return ("must be an absolute path, start with ~/, or be empty (a relative path would depend on the node's "
-            "working directory)")
+    return (
+        "must be an absolute path, start with ~/, or be empty (a relative path would depend on the node's "
+        "working directory)"
+    )
 
 
 def _at_least(minimum: float, unit: str) -> Rule:
@@ -122,7 +132,7 @@ def _xyz(value: Any, _: Path) -> str | None:
 class Key:
     """One parameter: the ROS type its node declares and what makes a value valid."""
 
-    kind: str                       # string, double, integer, bool, string_array, double_array
+    kind: str  # string, double, integer, bool, string_array, double_array
     rule: Rule = _no_rule
     required: bool = True
 
@@ -135,8 +145,9 @@ def _type_problem(kind: str, value: Any) -> str | None:
         return isinstance(item, int) and not isinstance(item, bool)
 
     if kind == "double" and not is_double(value):
-        return ("must be a finite floating-point number (write 1.0, not 1: ROS refuses an integer for a double "
-                "parameter)")
+        return (
+            "must be a finite floating-point number (write 1.0, not 1: ROS refuses an integer for a double parameter)"
+        )
     if kind == "integer" and not is_integer(value):
         return "must be an integer"
     if kind == "bool" and not isinstance(value, bool):
@@ -165,8 +176,9 @@ def _dataclass_keys(cls: type, required: tuple[str, ...], only: tuple[str, ...] 
 
 
 def _controller_topics(prefix: str = "") -> dict[str, Key]:
-    return {f"{prefix}{name}_topic": Key("string", _topic)
-            for name in ("base", "arm", "gripper", "joint_states", "odom")}
+    return {
+        f"{prefix}{name}_topic": Key("string", _topic) for name in ("base", "arm", "gripper", "joint_states", "odom")
+    }
 
 
 _COMMON = {"use_sim_time": Key("bool", required=False)}
@@ -190,9 +202,11 @@ NODE_KEYS: dict[str, dict[str, Key]] = {
         "domain_file": Key("string", _existing_file, required=False),
         "reachability_service": Key("string", _topic),
         # heuristic's choices and the ranges of the others are checked by PlannerParams itself
-        **_dataclass_keys(PlannerParams, required=("heuristic", "time_budget"),
-                          only=("heuristic", "time_budget", "seed", "search_weight", "exact_search_goals",
-                                "search_patience")),
+        **_dataclass_keys(
+            PlannerParams,
+            required=("heuristic", "time_budget"),
+            only=("heuristic", "time_budget", "seed", "search_weight", "exact_search_goals", "search_patience"),
+        ),
         # robot-furniture margins (clearance.Margins checks them)
         "base_margin": Key("double", _positive("m"), required=False),
         "arm_margin": Key("double", _positive("m"), required=False),
@@ -240,7 +254,7 @@ NODE_KEYS: dict[str, dict[str, Key]] = {
         **_COMMON,
     },
 }
-LIMIT_GROUPS = ("velocity_limits", "acceleration_limits")   # nested maps joint -> limit in the planner's section
+LIMIT_GROUPS = ("velocity_limits", "acceleration_limits")  # nested maps joint -> limit in the planner's section
 
 
 def flatten(parameters: dict, prefix: str = "") -> dict[str, Any]:
@@ -260,7 +274,7 @@ class BringupConfig:
 
     source: Path
     config_root: Path
-    sections: dict[str, dict[str, Any]]        # node -> ros__parameters as written
+    sections: dict[str, dict[str, Any]]  # node -> ros__parameters as written
 
     def parameters(self, node: str) -> dict[str, Any]:
         return flatten(self.sections[node])
@@ -308,7 +322,7 @@ class BringupConfig:
 
 def _absolute_from(config_path: Path, text: str) -> str:
     """A path of a robot config as the config's own loader reads it, but valid from anywhere."""
-    if "{" in text or Path(text).is_absolute():      # {example_robot_data} placeholders expand at load time
+    if "{" in text or Path(text).is_absolute():  # {example_robot_data} placeholders expand at load time
         return text
     return str((config_path.parent / text).resolve())
 
@@ -317,8 +331,9 @@ def diff(first: BringupConfig, second: BringupConfig) -> dict[str, tuple[Any, An
     """'node.name' -> (value in first, value in second) for every parameter that differs or is in one file only."""
     a, b = first.flat(), second.flat()
     missing = object()
-    return {key: (a.get(key), b.get(key)) for key in sorted(set(a) | set(b))
-            if a.get(key, missing) != b.get(key, missing)}
+    return {
+        key: (a.get(key), b.get(key)) for key in sorted(set(a) | set(b)) if a.get(key, missing) != b.get(key, missing)
+    }
 
 
 # ----- validation ----------------------------------------------------------------------------------------------
@@ -336,8 +351,11 @@ class _Problems:
     def raise_if_any(self) -> None:
         if self.items:
             count = len(self.items)
-            raise ConfigError("\n".join(self.items) if count == 1 else
-                              f"{count} problems in bringup file {self.source}:\n  " + "\n  ".join(self.items))
+            raise ConfigError(
+                "\n".join(self.items)
+                if count == 1
+                else f"{count} problems in bringup file {self.source}:\n  " + "\n  ".join(self.items)
+            )
 
 
 def _check_section(node: str, parameters: dict[str, Any], config_root: Path, problems: _Problems) -> None:
@@ -351,8 +369,9 @@ def _check_section(node: str, parameters: dict[str, Any], config_root: Path, pro
             if not (node == "planner" and key.split(".")[0] in LIMIT_GROUPS):
                 guess = difflib.get_close_matches(key, keys, n=1)
                 hint = f"did you mean '{guess[0]}'? " if guess else ""
-                problems.add(node, key, f"unknown key, which the node would silently ignore; {hint}"
-                                        f"valid keys: {sorted(keys)}")
+                problems.add(
+                    node, key, f"unknown key, which the node would silently ignore; {hint}valid keys: {sorted(keys)}"
+                )
             continue
         problem = _type_problem(spec.kind, value) or spec.rule(value, config_root)
         if problem:
@@ -382,13 +401,15 @@ def _check_limits(parameters: dict[str, Any], robot: RobotConfig, problems: _Pro
             elif value <= 0:
                 problems.add("planner", key, f"must be positive; got {value!r}")
             elif group == "velocity_limits" and joint not in HSR_MAX_VELOCITY:
-                problems.add("planner", key, f"no hardware maximum is known for '{joint}' "
-                                             f"(known: {sorted(HSR_MAX_VELOCITY)})")
+                problems.add(
+                    "planner", key, f"no hardware maximum is known for '{joint}' (known: {sorted(HSR_MAX_VELOCITY)})"
+                )
             elif group == "velocity_limits" and value > HSR_MAX_VELOCITY[joint]:
                 problems.add("planner", key, f"{value} is above the HSR's hardware maximum {HSR_MAX_VELOCITY[joint]}")
         for joint in sorted(set(given) - set(joints)):
-            problems.add("planner", f"{group}.{joint}",
-                         f"not a planning joint of robot '{robot.name}'; joints: {list(joints)}")
+            problems.add(
+                "planner", f"{group}.{joint}", f"not a planning joint of robot '{robot.name}'; joints: {list(joints)}"
+            )
 
 
 def _check_agreement(config: BringupConfig, problems: _Problems) -> None:
@@ -404,20 +425,30 @@ def _check_agreement(config: BringupConfig, problems: _Problems) -> None:
         return
     _check_limits(config.parameters("planner"), robot, problems)
     executor = config.parameters("executor")
-    expected = {"base_joints": list(robot.base_joints), "arm_joints": list(robot.arm_joints),
-                "gripper_joint": robot.gripper_joint}
+    expected = {
+        "base_joints": list(robot.base_joints),
+        "arm_joints": list(robot.arm_joints),
+        "gripper_joint": robot.gripper_joint,
+    }
     for key, value in expected.items():
         if executor[key] != value:
-            problems.add("executor", key, f"must be {value!r}, the joints of robot '{robot.name}' ({robot.source}); "
-                                          f"got {executor[key]!r}")
+            problems.add(
+                "executor",
+                key,
+                f"must be {value!r}, the joints of robot '{robot.name}' ({robot.source}); got {executor[key]!r}",
+            )
     if "sim_hsr" in config.sections:
         sim = config.parameters("sim_hsr")
         for key in ("base_topic", "arm_topic", "gripper_topic", "joint_states_topic"):
             if sim[key] != executor[key]:
                 problems.add("executor", key, f"{executor[key]!r} is not the simulator's {sim[key]!r}")
         if executor["odom_topic"] not in (sim["odom_topic"], sim["wheel_odom_topic"]):
-            problems.add("executor", "odom_topic", f"{executor['odom_topic']!r} is neither of the simulator's odometry "
-                                                   f"topics {sim['odom_topic']!r}, {sim['wheel_odom_topic']!r}")
+            problems.add(
+                "executor",
+                "odom_topic",
+                f"{executor['odom_topic']!r} is neither of the simulator's odometry "
+                f"topics {sim['odom_topic']!r}, {sim['wheel_odom_topic']!r}",
+            )
 
 
 def _read_sections(path: Path) -> dict[str, dict[str, Any]]:
@@ -453,10 +484,16 @@ def load_bringup(path: str | Path, config_root: str | Path | None = None) -> Bri
     service, planner = flatten(sections["reachability_service"]), flatten(sections["planner"])
     graph_fields = {field.name for field in dataclasses.fields(GraphParams)}
     planner_fields = {field.name for field in dataclasses.fields(PlannerParams)}
-    _check_with_parameter_class("reachability_service", lambda: GraphParams(
-        **{key: value for key, value in service.items() if key in graph_fields}), problems)
-    _check_with_parameter_class("planner", lambda: PlannerParams(
-        **{key: value for key, value in planner.items() if key in planner_fields}), problems)
+    _check_with_parameter_class(
+        "reachability_service",
+        lambda: GraphParams(**{key: value for key, value in service.items() if key in graph_fields}),
+        problems,
+    )
+    _check_with_parameter_class(
+        "planner",
+        lambda: PlannerParams(**{key: value for key, value in planner.items() if key in planner_fields}),
+        problems,
+    )
     problems.raise_if_any()
     config = BringupConfig(path, root, sections)
     _check_agreement(config, problems)
@@ -478,9 +515,12 @@ def write_resolved(config: BringupConfig, output: str | Path, namespace: str = "
     robot_config = output.with_suffix(".robot.yaml")
     output.parent.mkdir(parents=True, exist_ok=True)
     header = f"# Resolved from {config.source} by rlgp_bringup_scripts.bringup_config; do not edit.\n"
-    document = config.resolved(robot_config, namespace)      # checks the namespace before anything is written
-    robot_config.write_text(header + f"# The robot config {config.robot_path} with the bringup file's limits.\n"
-                            + yaml.safe_dump(config.robot_with_limits(), sort_keys=False))
+    document = config.resolved(robot_config, namespace)  # checks the namespace before anything is written
+    robot_config.write_text(
+        header
+        + f"# The robot config {config.robot_path} with the bringup file's limits.\n"
+        + yaml.safe_dump(config.robot_with_limits(), sort_keys=False)
+    )
     output.write_text(header + yaml.safe_dump(document, sort_keys=False))
     return output
 

@@ -5,6 +5,7 @@ for a plan through the blocking commander, executes it, checks the simulator's g
 goal, and saves a top-down picture of the scene with the base path and the reachability graph (as the paper's
 Fig. 5 and 6) plus rendered frames of the execution. Node logs go to <out>/nodes.log.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -54,26 +55,31 @@ def describe_planning(feedback) -> str:
     if feedback is None:
         return "planning: waiting for the planner"
     best = "-" if not math.isfinite(feedback.best_cost) else f"{feedback.best_cost:.2f}"
-    return (f"planning: level {feedback.level:8s} nodes expanded {feedback.nodes_expanded:6d}  "
-            f"best cost {best}  {feedback.elapsed:6.1f} s")
+    return (
+        f"planning: level {feedback.level:8s} nodes expanded {feedback.nodes_expanded:6d}  "
+        f"best cost {best}  {feedback.elapsed:6.1f} s"
+    )
 
 
 def describe_execution(feedback) -> str:
     if feedback is None:
         return "executing: starting"
     bar = "#" * int(30 * feedback.progress)
-    return (f"executing: [{bar:30s}] {100 * feedback.progress:5.1f}%  t = {feedback.time_from_start:6.1f} s  "
-            f"tracking error {feedback.tracking_error:.3f}")
+    return (
+        f"executing: [{bar:30s}] {100 * feedback.progress:5.1f}%  t = {feedback.time_from_start:6.1f} s  "
+        f"tracking error {feedback.tracking_error:.3f}"
+    )
 
 
 class SimObserver:
     """Reads the simulator's ground truth, snapshots and the graph markers (a small rclpy node)."""
 
     def __init__(self, node):
-        from rlgp_interfaces.msg import SimState
         from rclpy.qos import DurabilityPolicy, QoSProfile
         from std_srvs.srv import Trigger
         from visualization_msgs.msg import MarkerArray
+
+        from rlgp_interfaces.msg import SimState
 
         self.node = node
         self.state = None
@@ -110,8 +116,10 @@ class SimObserver:
     def object_positions(self) -> dict[str, np.ndarray]:
         if self.state is None:
             return {}
-        return {name: np.array([pose.position.x, pose.position.y, pose.position.z])
-                for name, pose in zip(self.state.object_names, self.state.object_poses)}
+        return {
+            name: np.array([pose.position.x, pose.position.y, pose.position.z])
+            for name, pose in zip(self.state.object_names, self.state.object_poses)
+        }
 
 
 def save_picture(world, trajectory_xy: np.ndarray, markers, path: Path) -> None:
@@ -178,9 +186,12 @@ def main(argv: list[str] | None = None) -> int:
             plan = result.plan
             metrics = plan.metrics
             print(f"plan ({len(plan.actions)} actions): {', '.join(plan.actions)}")
-            print(f"  planning time {metrics.planning_time:.2f} s (symbolic {metrics.symbolic_time:.2f}, switches "
-                  f"{metrics.switch_time:.2f}, full path {metrics.path_time:.2f}); base path {metrics.base_path_length:.2f} m; "
-                  f"{metrics.num_steps} steps; {metrics.nodes_expanded} nodes expanded; {metrics.replans} replans")
+            print(
+                f"  planning time {metrics.planning_time:.2f} s (symbolic {metrics.symbolic_time:.2f}, switches "
+                f"{metrics.switch_time:.2f}, full path {metrics.path_time:.2f}); "
+                f"base path {metrics.base_path_length:.2f} m; "
+                f"{metrics.num_steps} steps; {metrics.nodes_expanded} nodes expanded; {metrics.replans} replans"
+            )
             duration = plan.trajectory.points[-1].time_from_start.sec if plan.trajectory.points else 0
             frame_times = np.linspace(0.0, duration, args.frames) if args.frames > 0 else []
             frames = []
@@ -196,9 +207,11 @@ def main(argv: list[str] | None = None) -> int:
             sys.stdout.write("\r")
             executed = commander.result()
             frames.append(observer.save_snapshot())
-            print(f"execution: {'succeeded' if executed and executed.success else 'FAILED'} "
-                  f"{executed.message if executed else ''} (max tracking error "
-                  f"{executed.max_tracking_error if executed else float('nan'):.3f})")
+            print(
+                f"execution: {'succeeded' if executed and executed.success else 'FAILED'} "
+                f"{executed.message if executed else ''} (max tracking error "
+                f"{executed.max_tracking_error if executed else float('nan'):.3f})"
+            )
             observer.spin_for(1.0)
             report = goal_report(world, observer.object_positions())
             for what, ok, where in report:

@@ -7,10 +7,12 @@ asks every valid request of its set once for a baseline, then sends --requests r
 huge and out-of-workspace points; empty, mismatched and oversize batches; world files that are missing, a directory,
 a FIFO, binary, not UTF-8, oversize, an alias bomb, nested without end, plain text, outside the allow-list; and the
 valid requests again. With --planner, a planner node joins (it uses the fuzzed service) and gets malformed plan
-goals too: the bad world files, binary task files, NaN, negative and infinite budgets, unknown heuristics. Reported, and a non-zero exit on any: crashes (the process ended), hangs (no answer in 10 s),
+goals too: the bad world files, binary task files, NaN, negative and infinite budgets, unknown heuristics.
+Reported, and a non-zero exit on any: crashes (the process ended), hangs (no answer in 10 s),
 wrong answers (a valid request answered otherwise than at the start), success=true on invalid input, failures
 without a message.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -39,11 +41,11 @@ from rlgp_reachability_srv.world import World, load_world
 
 from .paths import config_dir
 
-ANSWER_TIMEOUT = 10.0      # s: a request unanswered for longer is a hang
-START_TIMEOUT = 120.0      # s for the service to build its graph and come up
-MAX_BATCH_PAIRS = 200      # the service's max_batch_pairs in the fuzz run
-PROGRESS_EVERY = 1000     # requests between progress lines on stderr
-MAX_HANGS = 20             # a node this stuck answers nothing more: the run ends instead of waiting out every request
+ANSWER_TIMEOUT = 10.0  # s: a request unanswered for longer is a hang
+START_TIMEOUT = 120.0  # s for the service to build its graph and come up
+MAX_BATCH_PAIRS = 200  # the service's max_batch_pairs in the fuzz run
+PROGRESS_EVERY = 1000  # requests between progress lines on stderr
+MAX_HANGS = 20  # a node this stuck answers nothing more: the run ends instead of waiting out every request
 
 
 class ServiceProcess:
@@ -56,8 +58,9 @@ class ServiceProcess:
         for argument in arguments:
             command += ["-p", argument]
         self._log = log_file.open("w")
-        self.process = subprocess.Popen(command, stdout=self._log, stderr=subprocess.STDOUT,
-                                        env={**os.environ, "PYTHONUNBUFFERED": "1"})
+        self.process = subprocess.Popen(
+            command, stdout=self._log, stderr=subprocess.STDOUT, env={**os.environ, "PYTHONUNBUFFERED": "1"}
+        )
 
     def alive(self) -> bool:
         return self.process.poll() is None
@@ -111,7 +114,7 @@ class Caller:
     def close(self) -> None:
         self.executor.shutdown()
         self.node.destroy_node()
-        if self._owns_context and rclpy.ok():     # Ctrl-C may have shut the context down already
+        if self._owns_context and rclpy.ok():  # Ctrl-C may have shut the context down already
             rclpy.shutdown()
 
 
@@ -181,20 +184,39 @@ class Tally:
         return self.crashes + len(self.hangs) + len(self.wrong) + len(self.accepted_invalid) + len(self.no_message)
 
     def summary(self) -> dict:
-        return {"requests": sum(self.sent.values()), "by_kind": dict(sorted(self.sent.items())),
-                "crashes": self.crashes, "hangs": len(self.hangs), "wrong_answers": len(self.wrong),
-                "success_on_invalid": len(self.accepted_invalid), "failures_without_message": len(self.no_message),
-                "slowest_answer_s": round(self.slowest, 3), "slowest_kind": self.slowest_kind,
-                "examples": (self.hangs + self.wrong + self.accepted_invalid + self.no_message)[:10]}
+        return {
+            "requests": sum(self.sent.values()),
+            "by_kind": dict(sorted(self.sent.items())),
+            "crashes": self.crashes,
+            "hangs": len(self.hangs),
+            "wrong_answers": len(self.wrong),
+            "success_on_invalid": len(self.accepted_invalid),
+            "failures_without_message": len(self.no_message),
+            "slowest_answer_s": round(self.slowest, 3),
+            "slowest_kind": self.slowest_kind,
+            "examples": (self.hangs + self.wrong + self.accepted_invalid + self.no_message)[:10],
+        }
 
 
-BAD_GOALS = {"nan_budget": dict(time_budget=math.nan), "negative_budget": dict(time_budget=-1.0),
-             "infinite_budget": dict(time_budget=math.inf), "unknown_heuristic": dict(heuristic="dijkstra")}
+BAD_GOALS = {
+    "nan_budget": dict(time_budget=math.nan),
+    "negative_budget": dict(time_budget=-1.0),
+    "infinite_budget": dict(time_budget=math.inf),
+    "unknown_heuristic": dict(heuristic="dijkstra"),
+}
 
 
 class Fuzzer:
-    def __init__(self, caller: Caller, prefix: str, world: World, bad_files: dict[str, str], seed: int,
-                 commander: PlannerCommander | None = None, world_file: str = ""):
+    def __init__(
+        self,
+        caller: Caller,
+        prefix: str,
+        world: World,
+        bad_files: dict[str, str],
+        seed: int,
+        commander: PlannerCommander | None = None,
+        world_file: str = "",
+    ):
         self.caller, self.prefix, self.rng = caller, prefix, np.random.default_rng(seed)
         self.commander, self.world_file = commander, world_file
         self.pairs, self.bad_files, self.world_name = valid_pairs(world), bad_files, world.name
@@ -220,20 +242,31 @@ class Fuzzer:
     # ----- valid requests: answered as at the start
     def single(self, index: int):
         a, b = self.pairs[index]
-        answer = self.ask("valid_single", HeuristicCost, "heuristic_cost", HeuristicCost.Request(start=point(a),
-                                                                                                   goal=point(b)))
+        answer = self.ask(
+            "valid_single", HeuristicCost, "heuristic_cost", HeuristicCost.Request(start=point(a), goal=point(b))
+        )
         return None if answer is None else (answer.success, answer.cost)
 
     def waypoints(self, index: int):
         a, b = self.pairs[index]
-        answer = self.ask("valid_waypoints", GetWaypoints, "get_waypoints",
-                          GetWaypoints.Request(start=point(a), goal=point(b)))
-        return None if answer is None else (answer.success, answer.cost,
-                                            [list(p.positions) for p in answer.waypoints.points])
+        answer = self.ask(
+            "valid_waypoints", GetWaypoints, "get_waypoints", GetWaypoints.Request(start=point(a), goal=point(b))
+        )
+        return (
+            None
+            if answer is None
+            else (answer.success, answer.cost, [list(p.positions) for p in answer.waypoints.points])
+        )
 
     def batch(self):
-        answer = self.ask("valid_batch", HeuristicCostBatch, "heuristic_cost_batch", HeuristicCostBatch.Request(
-            starts=[point(a) for a, _ in self.pairs], goals=[point(b) for _, b in self.pairs]))
+        answer = self.ask(
+            "valid_batch",
+            HeuristicCostBatch,
+            "heuristic_cost_batch",
+            HeuristicCostBatch.Request(
+                starts=[point(a) for a, _ in self.pairs], goals=[point(b) for _, b in self.pairs]
+            ),
+        )
         return None if answer is None else (answer.success, list(answer.costs))
 
     def stats(self):
@@ -241,7 +274,9 @@ class Fuzzer:
         return None if answer is None else (answer.success, answer.world)
 
     def valid(self) -> dict[str, Callable[[], Any]]:
-        checks: dict[str, Callable[[], Any]] = {f"single_{k}": (lambda k=k: self.single(k)) for k in range(len(self.pairs))}
+        checks: dict[str, Callable[[], Any]] = {
+            f"single_{k}": (lambda k=k: self.single(k)) for k in range(len(self.pairs))
+        }
         checks.update({f"waypoints_{k}": (lambda k=k: self.waypoints(k)) for k in range(len(self.pairs))})
         checks.update(batch=self.batch, stats=self.stats)
         return checks
@@ -269,14 +304,19 @@ class Fuzzer:
         a, b = self.bad_point(), list(self.pairs[0][1])
         if self.rng.random() < 0.5:
             a, b = b, a
-        answer = self.ask("bad_single", HeuristicCost, "heuristic_cost", HeuristicCost.Request(start=point(a),
-                                                                                                 goal=point(b)))
+        answer = self.ask(
+            "bad_single", HeuristicCost, "heuristic_cost", HeuristicCost.Request(start=point(a), goal=point(b))
+        )
         self.refused("bad_single", answer, f"{a} -> {b}")
 
     def bad_waypoints(self) -> None:
         a = self.bad_point()
-        answer = self.ask("bad_waypoints", GetWaypoints, "get_waypoints",
-                          GetWaypoints.Request(start=point(a), goal=point(self.pairs[0][1])))
+        answer = self.ask(
+            "bad_waypoints",
+            GetWaypoints,
+            "get_waypoints",
+            GetWaypoints.Request(start=point(a), goal=point(self.pairs[0][1])),
+        )
         self.refused("bad_waypoints", answer, f"{a}")
 
     def bad_batch(self) -> None:
@@ -288,12 +328,16 @@ class Fuzzer:
             many = [good[0]] * (MAX_BATCH_PAIRS + 1 + int(self.rng.integers(5000)))
             request = HeuristicCostBatch.Request(starts=many, goals=many)
         else:
-            request = HeuristicCostBatch.Request(starts=good + [point(self.bad_point())],
-                                                 goals=[point(b) for _, b in self.pairs] + [good[0]])
+            request = HeuristicCostBatch.Request(
+                starts=good + [point(self.bad_point())], goals=[point(b) for _, b in self.pairs] + [good[0]]
+            )
         answer = self.ask(f"bad_batch_{shape}", HeuristicCostBatch, "heuristic_cost_batch", request)
         self.refused(f"bad_batch_{shape}", answer, f"a {shape} batch")
-        if answer is not None and shape == "mixed" and (len(answer.reachable) != len(request.starts)
-                                                        or answer.reachable[-1] or not answer.messages[-1]):
+        if (
+            answer is not None
+            and shape == "mixed"
+            and (len(answer.reachable) != len(request.starts) or answer.reachable[-1] or not answer.messages[-1])
+        ):
             self.tally.wrong.append("bad_batch_mixed: the bad pair is not the one refused, or has no message")
 
     def empty_batch(self) -> None:
@@ -303,8 +347,12 @@ class Fuzzer:
 
     def bad_world(self) -> None:
         name = list(self.bad_files)[self.rng.integers(len(self.bad_files))]
-        answer = self.ask(f"load_world_{name}", LoadWorld, "load_world",
-                          LoadWorld.Request(world_file=self.bad_files[name], rebuild=bool(self.rng.random() < 0.2)))
+        answer = self.ask(
+            f"load_world_{name}",
+            LoadWorld,
+            "load_world",
+            LoadWorld.Request(world_file=self.bad_files[name], rebuild=bool(self.rng.random() < 0.2)),
+        )
         self.refused(f"load_world_{name}", answer, f"world file {name}")
         if answer is not None and len(answer.message) > 1000:
             self.tally.wrong.append(f"load_world_{name}: a message of {len(answer.message)} characters")
@@ -319,24 +367,30 @@ class Fuzzer:
         if name in BAD_GOALS:
             goal = {"world_file": self.world_file, "heuristic": "none", **BAD_GOALS[name]}
         elif name.startswith("world_"):
-            goal = dict(world_file=self.bad_files[name[len("world_"):]], heuristic="none")
+            goal = dict(world_file=self.bad_files[name[len("world_") :]], heuristic="none")
         else:
-            goal = dict(world_file=self.world_file, heuristic="none", task_file=self.bad_files[name[len("task_"):]])
+            goal = dict(world_file=self.world_file, heuristic="none", task_file=self.bad_files[name[len("task_") :]])
         if name == "task_empty":
-            return      # an empty task_file means the world's own goal: a valid goal
+            return  # an empty task_file means the world's own goal: a valid goal
         label = f"plan_goal_{name}"
         started = time.perf_counter()
         answer = self.commander.plan(**goal, timeout=ANSWER_TIMEOUT)
         elapsed = time.perf_counter() - started
         self.tally.answered(label, elapsed)
-        if elapsed >= ANSWER_TIMEOUT:       # the commander fabricates a failed result when none came
+        if elapsed >= ANSWER_TIMEOUT:  # the commander fabricates a failed result when none came
             self.tally.hangs.append(f"{label}: no result in {ANSWER_TIMEOUT:g} s")
         else:
             self.refused(label, answer, f"plan goal {name}")
 
     def run(self, requests: int, alive: Callable[[], bool]) -> None:
-        kinds = [(self.check_valid, 0.3), (self.bad_single, 0.2), (self.bad_waypoints, 0.1), (self.bad_batch, 0.1),
-                 (self.empty_batch, 0.05), (self.bad_world, 0.25)]
+        kinds = [
+            (self.check_valid, 0.3),
+            (self.bad_single, 0.2),
+            (self.bad_waypoints, 0.1),
+            (self.bad_batch, 0.1),
+            (self.empty_batch, 0.05),
+            (self.bad_world, 0.25),
+        ]
         if self.commander is not None:
             kinds.append((self.bad_goal, 0.1))
         actions, weights = zip(*kinds)
@@ -344,8 +398,12 @@ class Fuzzer:
         while (sent := sum(self.tally.sent.values())) < requests:
             if sent >= reported + PROGRESS_EVERY:
                 reported = sent
-                print(f"fuzz_services: {sent} requests, {self.tally.faults()} faults, "
-                      f"{time.perf_counter() - started:.0f} s", file=sys.stderr, flush=True)
+                print(
+                    f"fuzz_services: {sent} requests, {self.tally.faults()} faults, "
+                    f"{time.perf_counter() - started:.0f} s",
+                    file=sys.stderr,
+                    flush=True,
+                )
             actions[self.rng.choice(len(actions), p=np.asarray(weights) / sum(weights))]()
             if not alive():
                 self.tally.crashes += 1
@@ -353,7 +411,7 @@ class Fuzzer:
             if len(self.tally.hangs) >= MAX_HANGS:
                 break
         if alive():
-            for name in self.baseline:      # every valid request once more at the end
+            for name in self.baseline:  # every valid request once more at the end
                 self.check_valid_named(name)
 
     def check_valid_named(self, name: str) -> None:
@@ -368,16 +426,28 @@ def fuzz(requests: int, seed: int, n_nodes: int, work_dir: Path, with_planner: b
     bad_dir = work_dir / "worlds"
     bad_files = bad_world_files(bad_dir, world_file)
     namespace = f"/fuzz_{os.getpid()}"
-    service = ServiceProcess("rlgp_reachability_srv.service_node", {
-        "robot_config": config_dir() / "robots" / "hsrb.yaml", "world_file": world_file,
-        "cache_dir": work_dir / "cache", "n_nodes": n_nodes, "max_batch_pairs": MAX_BATCH_PAIRS,
-        "world_dirs": f"[{bad_dir}]"}, work_dir / "service.log", namespace)
+    service = ServiceProcess(
+        "rlgp_reachability_srv.service_node",
+        {
+            "robot_config": config_dir() / "robots" / "hsrb.yaml",
+            "world_file": world_file,
+            "cache_dir": work_dir / "cache",
+            "n_nodes": n_nodes,
+            "max_batch_pairs": MAX_BATCH_PAIRS,
+            "world_dirs": f"[{bad_dir}]",
+        },
+        work_dir / "service.log",
+        namespace,
+    )
     nodes = {"service": service}
     if with_planner:
         nodes["planner"] = ServiceProcess("rlgp_planner.planner_node", {}, work_dir / "planner.log", namespace)
     caller = Caller(f"fuzz_client_{os.getpid()}")
-    commander = PlannerCommander(f"fuzz_commander_{os.getpid()}", plan_action=f"{namespace}/planner/plan_task") \
-        if with_planner else None
+    commander = (
+        PlannerCommander(f"fuzz_commander_{os.getpid()}", plan_action=f"{namespace}/planner/plan_task")
+        if with_planner
+        else None
+    )
     prefix = f"{namespace}/reachability_service"
     try:
         if not caller.wait_for(GraphStats, f"{prefix}/graph_stats", START_TIMEOUT):
@@ -390,7 +460,7 @@ def fuzz(requests: int, seed: int, n_nodes: int, work_dir: Path, with_planner: b
         interrupted = False
         try:
             fuzzer.run(requests, lambda: all(node.alive() for node in nodes.values()))
-        except KeyboardInterrupt:       # Ctrl-C: the figures so far
+        except KeyboardInterrupt:  # Ctrl-C: the figures so far
             interrupted = True
         elapsed = time.perf_counter() - started
     finally:
@@ -401,8 +471,9 @@ def fuzz(requests: int, seed: int, n_nodes: int, work_dir: Path, with_planner: b
     summary = fuzzer.tally.summary()
     summary.update(seconds=round(elapsed, 1), exit_codes=codes, interrupted=interrupted)
     # a node crashed during the run, or its stop was not the clean Ctrl-C exit
-    crashed = {name: node.output()[-2000:] for name, node in nodes.items()
-               if codes[name] != 0 or "Traceback" in node.output()}
+    crashed = {
+        name: node.output()[-2000:] for name, node in nodes.items() if codes[name] != 0 or "Traceback" in node.output()
+    }
     summary["crashes"] = max(fuzzer.tally.crashes, len(crashed))
     if crashed:
         summary["log_tails"] = crashed
@@ -424,8 +495,13 @@ def main(argv: list[str] | None = None) -> int:
         if not args.keep:
             shutil.rmtree(work_dir, ignore_errors=True)
     print(json.dumps(summary, indent=2))
-    faults = (summary["crashes"] + summary["hangs"] + summary["wrong_answers"] + summary["success_on_invalid"]
-              + summary["failures_without_message"])
+    faults = (
+        summary["crashes"]
+        + summary["hangs"]
+        + summary["wrong_answers"]
+        + summary["success_on_invalid"]
+        + summary["failures_without_message"]
+    )
     return 1 if faults else 0
 
 

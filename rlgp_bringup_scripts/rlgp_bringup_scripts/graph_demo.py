@@ -4,6 +4,7 @@ Loads the robot and the world, prints a summary, builds (or loads from the cache
 for the heuristic cost and joint-space path from the robot's hand to every object and from every object to the tray
 of its colour, and saves a top-down picture of the scene with the graph and the paths (as the paper's Fig. 6).
 """
+
 from __future__ import annotations
 
 import argparse
@@ -43,7 +44,9 @@ def main(argv: list[str] | None = None) -> int:
     args = parse_args(argv)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    settings = ServiceSettings(Path(args.robot), None, out / "graph_cache", GraphParams(n_nodes=args.nodes, seed=args.seed))
+    settings = ServiceSettings(
+        Path(args.robot), None, out / "graph_cache", GraphParams(n_nodes=args.nodes, seed=args.seed)
+    )
     try:
         service = ReachabilityService(settings, log=lambda text: print(f"  {text}"))
         robot = service.robot
@@ -59,16 +62,21 @@ def main(argv: list[str] | None = None) -> int:
         print(f"  {body.kind:8s} {body.name:14s} at ({x:+.2f}, {y:+.2f}, {z:+.2f}) colour {body.colour}")
     print(f"  goal: {world.goal}")
     stats = service.stats()
-    print(f"reachability graph: {stats['nodes']} nodes, {stats['edges']} edges "
-          f"({'cache' if report.from_cache else 'built'} in {report.build_time:.2f} s)")
+    print(
+        f"reachability graph: {stats['nodes']} nodes, {stats['edges']} edges "
+        f"({'cache' if report.from_cache else 'built'} in {report.build_time:.2f} s)"
+    )
 
     start = np.array([world.robot_start[0], world.robot_start[1], world.robot_start[2]])
     q_start = robot.home.copy()
     q_start[:3] = start
     hand = robot.ee_position(q_start)
     pairs = [("hand", hand, fact[1], grasp_point(world, fact[1])) for fact in world.goal if fact[0] == "on"]
-    pairs += [(fact[1], grasp_point(world, fact[1]), fact[2], grasp_point(world, fact[2]))
-              for fact in world.goal if fact[0] == "on"]
+    pairs += [
+        (fact[1], grasp_point(world, fact[1]), fact[2], grasp_point(world, fact[2]))
+        for fact in world.goal
+        if fact[0] == "on"
+    ]
     paths = []
     print("heuristic costs (reachability graph) and straight-line distances:")
     for name_a, x_a, name_b, x_b in pairs:
@@ -81,8 +89,11 @@ def main(argv: list[str] | None = None) -> int:
         elapsed = (time.perf_counter() - started) * 1000
         base = result.configurations[:, :2]
         base_length = float(np.sum(np.linalg.norm(np.diff(base, axis=0), axis=1)))
-        print(f"  {name_a:>10s} -> {name_b:<10s} h = {result.cost:6.2f}   |x_a - x_b| = {np.linalg.norm(x_a - x_b):4.2f} m"
-              f"   base travel {base_length:4.2f} m   {len(result.configurations)} waypoints   {elapsed:6.1f} ms")
+        print(
+            f"  {name_a:>10s} -> {name_b:<10s} h = {result.cost:6.2f}   "
+            f"|x_a - x_b| = {np.linalg.norm(x_a - x_b):4.2f} m"
+            f"   base travel {base_length:4.2f} m   {len(result.configurations)} waypoints   {elapsed:6.1f} ms"
+        )
         paths.append(result)
     service.save()
 
@@ -104,10 +115,22 @@ def draw_scene_with_graph(world, graph, paths, picture: Path) -> None:
         alive = state.alive
         ax.scatter(points[alive, 0], points[alive, 1], s=5, color="tab:blue", zorder=4, label="graph nodes (EE)")
         for k, result in enumerate(paths):
-            ax.plot(result.configurations[:, 0], result.configurations[:, 1], color="gold", linewidth=2.0, zorder=5,
-                    label="base path" if k == 0 else None)
-            ax.plot(result.points[:, 0], result.points[:, 1], color="red", linewidth=1.2, zorder=6,
-                    label="hand path" if k == 0 else None)
+            ax.plot(
+                result.configurations[:, 0],
+                result.configurations[:, 1],
+                color="gold",
+                linewidth=2.0,
+                zorder=5,
+                label="base path" if k == 0 else None,
+            )
+            ax.plot(
+                result.points[:, 0],
+                result.points[:, 1],
+                color="red",
+                linewidth=1.2,
+                zorder=6,
+                label="hand path" if k == 0 else None,
+            )
         ax.legend(loc="upper right", fontsize=7)
 
     save_top_down(world, picture, title=f"{world.name}: reachability graph and guided paths", extra=overlay)

@@ -1,4 +1,5 @@
 """Where the configs (robots, worlds, tasks) live: the source tree, or the installed share folder."""
+
 from __future__ import annotations
 
 import os

@@ -2,6 +2,7 @@
 the same checked plan (execution.build_execution_plan), started from the measured state after the executor's
 start delay, split into the base, arm and gripper streams on one stamp. Records whether the goal holds in the
 simulation (objects where the goal says), the robot-furniture contact events and the least clearance seen."""
+
 from __future__ import annotations
 
 import math
@@ -17,21 +18,21 @@ from rlgp_reachability_srv.world import World
 
 from .sim_hsr import SimHsr
 
-START_DELAY = 0.5         # s, the executor node's default start_delay
-SETTLE_TIME = 1.0         # s simulated after the last point (objects come to rest)
-SAMPLE_PERIOD = 0.05      # s between clearance measurements (physics steps are counted for contacts anyway)
-CLEARANCE_REACH = 0.1     # m, farther furniture is not measured
-GOAL_HEIGHT = 0.15        # m, an object's centre at most this far above its support's surface (the tallest is 0.2 m)
-CLOSED_OPENING = 0.01     # m, a drawer counts as closed up to this opening
+START_DELAY = 0.5  # s, the executor node's default start_delay
+SETTLE_TIME = 1.0  # s simulated after the last point (objects come to rest)
+SAMPLE_PERIOD = 0.05  # s between clearance measurements (physics steps are counted for contacts anyway)
+CLEARANCE_REACH = 0.1  # m, farther furniture is not measured
+GOAL_HEIGHT = 0.15  # m, an object's centre at most this far above its support's surface (the tallest is 0.2 m)
+CLOSED_OPENING = 0.01  # m, a drawer counts as closed up to this opening
 
 
 @dataclass(frozen=True)
 class SimExecution:
     goal_met: bool
-    goals: tuple[tuple[str, bool, str], ...]   # (what, met, where the object is)
-    contact_events: int                        # robot-furniture contact episodes (SimHsr's count)
-    min_clearance: float                       # m, least robot-furniture distance measured (inf: none within reach)
-    min_clearance_time: float                  # s after the plan's start
+    goals: tuple[tuple[str, bool, str], ...]  # (what, met, where the object is)
+    contact_events: int  # robot-furniture contact episodes (SimHsr's count)
+    min_clearance: float  # m, least robot-furniture distance measured (inf: none within reach)
+    min_clearance_time: float  # s after the plan's start
     min_clearance_link: str
     min_clearance_body: str
 
@@ -40,8 +41,9 @@ class SimExecution:
         return self.goal_met and self.contact_events == 0
 
 
-def goal_report(world: World, positions: dict[str, np.ndarray],
-                openings: dict[str, float] | None = None) -> list[tuple[str, bool, str]]:
+def goal_report(
+    world: World, positions: dict[str, np.ndarray], openings: dict[str, float] | None = None
+) -> list[tuple[str, bool, str]]:
     """Each goal fact against the simulator's ground truth: 'on' / 'in' when the object's centre lies over the
     target's support region (a drawer's where the simulator left it) and 0 .. GOAL_HEIGHT above its surface;
     'open' / 'closed' from the drawer openings, when given."""
@@ -55,7 +57,9 @@ def goal_report(world: World, positions: dict[str, np.ndarray],
             if fact[1] not in openings:
                 continue
             opening = openings[fact[1]]
-            met = opening <= CLOSED_OPENING if fact[0] == "closed" else opening >= world.drawers[fact[1]].max_opening / 2
+            met = (
+                opening <= CLOSED_OPENING if fact[0] == "closed" else opening >= world.drawers[fact[1]].max_opening / 2
+            )
             report.append((f"{fact[1]} {fact[0]}", bool(met), f"opening {opening:.3f} m"))
             continue
         if fact[0] not in ("on", "in"):
@@ -87,8 +91,10 @@ def execute_in_sim(robot: RobotModel, world: World, trajectory) -> SimExecution:
         start = sim.time + START_DELAY
         for stream in split_plan(plan):
             sim.command(stream.group, stream.joint_names, stream.times, stream.positions, start_time=start)
-        link_names = {j: p.getJointInfo(sim.body, j, physicsClientId=sim.client)[12].decode()
-                      for j in range(p.getNumJoints(sim.body, physicsClientId=sim.client))}
+        link_names = {
+            j: p.getJointInfo(sim.body, j, physicsClientId=sim.client)[12].decode()
+            for j in range(p.getNumJoints(sim.body, physicsClientId=sim.client))
+        }
         link_names[-1] = p.getBodyInfo(sim.body, physicsClientId=sim.client)[0].decode()
         furniture = {body_id: name for name, body_id in sim.scene.body_ids.items() if not world.bodies[name].movable}
         drawer_of = {key: name for name, key in sim.scene.drawer_joint.items()}

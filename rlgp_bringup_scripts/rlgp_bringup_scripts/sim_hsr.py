@@ -24,6 +24,7 @@ Contacts: after each step, the robot's contact points with world bodies (the flo
 the bodies it touches; touching a piece of furniture (table, tray, wall, cabinet, drawer) again after CONTACT_GAP
 without touching it counts as a new contact event. Touching an object is a contact but not an event.
 """
+
 from __future__ import annotations
 
 import math
@@ -43,21 +44,21 @@ from rlgp_reachability_srv.robot_model import RobotModel
 from rlgp_reachability_srv.world import World, load_into_pybullet
 
 GRAVITY = 9.81
-BASE_FORCE = 5000.0         # N (N m for the yaw): far above what 30 kg at the velocity limits needs
-ARM_FORCE = 500.0           # N / N m: far above the arm's gravity and inertia loads
-FINGER_FORCE = 20.0         # N per finger, about what a parallel gripper of the HSR's size squeezes with
+BASE_FORCE = 5000.0  # N (N m for the yaw): far above what 30 kg at the velocity limits needs
+ARM_FORCE = 500.0  # N / N m: far above the arm's gravity and inertia loads
+FINGER_FORCE = 20.0  # N per finger, about what a parallel gripper of the HSR's size squeezes with
 # a motor's force (N, or N m over a lever up to 1 m) is at least this many times the weight of the links it carries
 LOAD_FACTOR = 4.0
-HOLD_FORCE = 500.0          # N the grasp constraint may apply: a held object follows the hand, a pulled drawer slides
-POSITION_GAIN = 1.0         # pybullet motor gain: reach the (rate-limited) command within one physics step
+HOLD_FORCE = 500.0  # N the grasp constraint may apply: a held object follows the hand, a pulled drawer slides
+POSITION_GAIN = 1.0  # pybullet motor gain: reach the (rate-limited) command within one physics step
 # Gripper command thresholds as fractions of the closed -> open range (HSR: below 0.30 closes, above 0.60 opens);
 # the gap between them keeps a grasp from flickering while the command passes through
 CLOSE_FRACTION = 0.28
 OPEN_FRACTION = 0.52
 GRASP_TOUCH_DISTANCE = 0.005  # m: a finger this close to a body touches it
-GRASP_MARGIN = 0.02           # m: the centre of a grasped body may lie this far beyond the finger pads' edges
-CONTACT_GAP = 0.1             # s without touching a body that end a contact episode
-LIMIT_TOLERANCE = 1e-3        # commands this far beyond a joint limit are clipped, farther ones rejected
+GRASP_MARGIN = 0.02  # m: the centre of a grasped body may lie this far beyond the finger pads' edges
+CONTACT_GAP = 0.1  # s without touching a body that end a contact episode
+LIMIT_TOLERANCE = 1e-3  # commands this far beyond a joint limit are clipped, farther ones rejected
 FLOOR_THICKNESS = 0.02
 FLOOR_RGBA = (0.82, 0.82, 0.80, 1.0)
 
@@ -65,6 +66,7 @@ FLOOR_RGBA = (0.82, 0.82, 0.80, 1.0)
 @dataclass(frozen=True)
 class Camera:
     """A pinhole camera for snapshots: position, point looked at (world frame, metres), image size, field of view."""
+
     eye: tuple[float, float, float]
     target: tuple[float, float, float]
     width: int = 640
@@ -82,8 +84,10 @@ class Camera:
                 raise ConfigError(f"camera: field '{name}' needs 3 finite numbers (x, y, z), got {value!r}")
         view = np.subtract(self.target, self.eye, dtype=float)
         if np.linalg.norm(view[:2]) < 1e-6 * max(1.0, float(np.linalg.norm(view))):
-            raise ConfigError(f"camera: eye {self.eye!r} and target {self.target!r} must differ horizontally "
-                              f"(the image's up is the world z axis)")
+            raise ConfigError(
+                f"camera: eye {self.eye!r} and target {self.target!r} must differ horizontally "
+                f"(the image's up is the world z axis)"
+            )
         if not (self.width > 0 and self.height > 0):
             raise ConfigError(f"camera: width and height must be > 0, got {self.width} x {self.height}")
         if not 0.0 < self.fov_deg < 180.0:
@@ -102,14 +106,15 @@ class Camera:
 @dataclass(frozen=True)
 class SimState:
     """Simulated sensors and ground truth at `time` (s since the start of the simulation)."""
+
     time: float
-    joint_positions: dict[str, float]     # every independent joint: base, arm, gripper (from the fingers), head
+    joint_positions: dict[str, float]  # every independent joint: base, arm, gripper (from the fingers), head
     joint_velocities: dict[str, float]
-    X_WB: np.ndarray                      # base_footprint in the world (odom) frame; yaw unwrapped in joint_positions
-    object_poses: dict[str, np.ndarray]   # movable object -> X_WO
-    held_object: str | None               # object or knob name
-    robot_contacts: tuple[str, ...]       # bodies / drawers touched now, without the floor and the held object
-    contact_events: int                   # robot-vs-furniture contact episodes since the start
+    X_WB: np.ndarray  # base_footprint in the world (odom) frame; yaw unwrapped in joint_positions
+    object_poses: dict[str, np.ndarray]  # movable object -> X_WO
+    held_object: str | None  # object or knob name
+    robot_contacts: tuple[str, ...]  # bodies / drawers touched now, without the floor and the held object
+    contact_events: int  # robot-vs-furniture contact episodes since the start
     drawer_openings: dict[str, float]
 
 
@@ -117,13 +122,14 @@ class SimState:
 class _Graspable:
     name: str
     body: int
-    link: int                       # -1: the base of a movable object; a cabinet's drawer link for a knob
+    link: int  # -1: the base of a movable object; a cabinet's drawer link for a knob
     X_LK: np.ndarray | None = None  # knobs only: the knob's pose in the drawer link frame
 
 
 @dataclass
 class _JointCommand:
     """One joint's active trajectory (absolute sim times) and its current rate-limited command."""
+
     times: np.ndarray
     positions: np.ndarray
     value: float
@@ -164,7 +170,10 @@ class SimHsr:
         self.dt = 1.0 / physics_rate
         self.time = 0.0
         self.groups: dict[str, tuple[str, ...]] = {
-            "base": tuple(config.base_joints), "arm": tuple(config.arm_joints), "gripper": (config.gripper_joint,)}
+            "base": tuple(config.base_joints),
+            "arm": tuple(config.arm_joints),
+            "gripper": (config.gripper_joint,),
+        }
         self.client = p.connect(p.DIRECT)
         try:
             self._build()
@@ -181,8 +190,9 @@ class SimHsr:
             urdf_file = Path(directory) / f"{config.name}.urdf"
             urdf_file.write_text(robot.urdf_text_for_loading_elsewhere())
             # implicit cylinders: Bullet otherwise replaces URDF cylinders by tessellated hulls
-            self.body = p.loadURDF(str(urdf_file), useFixedBase=True, flags=p.URDF_USE_IMPLICIT_CYLINDER,
-                                   physicsClientId=client)
+            self.body = p.loadURDF(
+                str(urdf_file), useFixedBase=True, flags=p.URDF_USE_IMPLICIT_CYLINDER, physicsClientId=client
+            )
         self.joint_index, self.link_index, self._joint_child = {}, {}, {}
         for index in range(p.getNumJoints(self.body, physicsClientId=client)):
             info = p.getJointInfo(self.body, index, physicsClientId=client)
@@ -221,18 +231,23 @@ class SimHsr:
             raise ConfigError(f"robot config {config.source}: joints {missing} are not movable joints in pybullet")
         gripper_joint = model.joints[model.getJointId(config.gripper_joint)]
         self._gripper_velocity_limit = float(model.velocityLimit[gripper_joint.idx_v])
-        self._gripper_limits = (float(model.lowerPositionLimit[gripper_joint.idx_q]),
-                                float(model.upperPositionLimit[gripper_joint.idx_q]))
+        self._gripper_limits = (
+            float(model.lowerPositionLimit[gripper_joint.idx_q]),
+            float(model.upperPositionLimit[gripper_joint.idx_q]),
+        )
         self._mimics = {rule.joint: rule for rule in robot.structure.mimics if rule.joint in self.joint_index}
         self.finger_joints = self._finger_pad_joints()
         if len(self.finger_joints) != 2:
-            raise ConfigError(f"robot config {config.source}: the simulator needs exactly 2 finger joints mimicking "
-                              f"'{config.gripper_joint}' whose links carry collision geometry and no other such "
-                              f"finger below them, the URDF has {list(self.finger_joints)}")
+            raise ConfigError(
+                f"robot config {config.source}: the simulator needs exactly 2 finger joints mimicking "
+                f"'{config.gripper_joint}' whose links carry collision geometry and no other such "
+                f"finger below them, the URDF has {list(self.finger_joints)}"
+            )
         controlled = set(robot.joint_names) | {config.gripper_joint} | set(self._mimics)
         # other joints (the head) hold their configured value
-        self._fixed_joints = {name: config.fixed_joint_values.get(name, 0.0)
-                             for name in self.joint_index if name not in controlled}
+        self._fixed_joints = {
+            name: config.fixed_joint_values.get(name, 0.0) for name in self.joint_index if name not in controlled
+        }
         self.reported_joints = (*robot.joint_names, config.gripper_joint, *self._fixed_joints)
         base, fingers = set(config.base_joints), set(self.finger_joints)
         self._motor_names = list(self.joint_index)
@@ -240,10 +255,14 @@ class SimHsr:
         # a heavy robot's joints carry more: the PR2's torso lifts 123 kg, which 500 N let sink to its stop
         subtree = model.createData()
         pin.computeSubtreeMasses(model, subtree)
-        carried = {n: LOAD_FACTOR * GRAVITY * subtree.mass[model.getJointId(n)] if model.existJointName(n) else 0.0
-                   for n in self._motor_names}
-        self._motor_forces = [FINGER_FORCE if n in fingers else max(BASE_FORCE if n in base else ARM_FORCE, carried[n])
-                              for n in self._motor_names]
+        carried = {
+            n: LOAD_FACTOR * GRAVITY * subtree.mass[model.getJointId(n)] if model.existJointName(n) else 0.0
+            for n in self._motor_names
+        }
+        self._motor_forces = [
+            FINGER_FORCE if n in fingers else max(BASE_FORCE if n in base else ARM_FORCE, carried[n])
+            for n in self._motor_names
+        ]
         self.palm_link = self.link_index[config.end_effector_frame]
         # pybullet: a joint's index is its child link's index
         self.finger_links = tuple(self.joint_index[name] for name in self.finger_joints)
@@ -264,9 +283,14 @@ class SimHsr:
                     return True
             return False
 
-        return tuple(name for name in driven if self._joint_child[name] in with_geometry and
-                     not any(hangs_below(self._joint_child[other], self._joint_child[name])
-                             for other in driven if other != name))
+        return tuple(
+            name
+            for name in driven
+            if self._joint_child[name] in with_geometry
+            and not any(
+                hangs_below(self._joint_child[other], self._joint_child[name]) for other in driven if other != name
+            )
+        )
 
     def _index_graspables(self) -> None:
         self._graspables = [_Graspable(body.name, self.scene.body_ids[body.name], -1) for body in self.world.objects()]
@@ -289,15 +313,29 @@ class SimHsr:
         robot = self.robot
         if name == robot.config.gripper_joint:
             lower, upper = self._gripper_limits
-            return _JointCommand(np.array([self.time]), np.array([value]), value, self._gripper_velocity_limit,
-                                 lower, upper, False)
+            return _JointCommand(
+                np.array([self.time]), np.array([value]), value, self._gripper_velocity_limit, lower, upper, False
+            )
         k = robot.joint_names.index(name)
-        return _JointCommand(np.array([self.time]), np.array([value]), value, float(robot.velocity_limits[k]),
-                             float(robot.lower[k]), float(robot.upper[k]), bool(robot.continuous[k]))
+        return _JointCommand(
+            np.array([self.time]),
+            np.array([value]),
+            value,
+            float(robot.velocity_limits[k]),
+            float(robot.lower[k]),
+            float(robot.upper[k]),
+            bool(robot.continuous[k]),
+        )
 
     # ----- commands ----------------------------------------------------------------------------------------
-    def command(self, group: str, joint_names: Sequence[str], times_from_start: Sequence[float],
-                positions: Sequence[Sequence[float]], start_time: float | None = None) -> None:
+    def command(
+        self,
+        group: str,
+        joint_names: Sequence[str],
+        times_from_start: Sequence[float],
+        positions: Sequence[Sequence[float]],
+        start_time: float | None = None,
+    ) -> None:
         """Replace the trajectory of `joint_names` (all of controller `group`, or some) with points
         `positions[k]` at `start_time + times_from_start[k]` (sim seconds; None: now). No points: stop there."""
         if group not in self.groups:
@@ -306,8 +344,10 @@ class SimHsr:
         allowed = self.groups[group]
         unknown = [n for n in names if n not in allowed]
         if unknown or not names or len(set(names)) != len(names):
-            raise QueryError(f"sim_hsr: {group} trajectory: joint names {names} must be distinct names of "
-                             f"{list(allowed)} (unknown: {unknown})")
+            raise QueryError(
+                f"sim_hsr: {group} trajectory: joint names {names} must be distinct names of "
+                f"{list(allowed)} (unknown: {unknown})"
+            )
         times = np.asarray(times_from_start, dtype=float).reshape(-1)
         rows = [list(row) for row in positions]
         if not rows and times.size == 0:
@@ -316,14 +356,18 @@ class SimHsr:
                 self._commands[name] = self._hold_command(name, measured[name])
             return
         if len(rows) != times.size or any(len(row) != len(names) for row in rows):
-            raise QueryError(f"sim_hsr: {group} trajectory: every point needs {len(names)} positions (one per joint "
-                             f"{names}) and a time; got {[len(row) for row in rows]} positions for {times.size} times")
+            raise QueryError(
+                f"sim_hsr: {group} trajectory: every point needs {len(names)} positions (one per joint "
+                f"{names}) and a time; got {[len(row) for row in rows]} positions for {times.size} times"
+            )
         values = np.array(rows, dtype=float).reshape(times.size, len(names))
         if not (np.all(np.isfinite(times)) and np.all(np.isfinite(values))):
             raise QueryError(f"sim_hsr: {group} trajectory: times and positions must be finite (no NaN or inf)")
         if times[0] < 0.0 or np.any(np.diff(times) <= 0.0):
-            raise QueryError(f"sim_hsr: {group} trajectory: times_from_start must be >= 0 and strictly increasing, "
-                             f"got {times.tolist()}")
+            raise QueryError(
+                f"sim_hsr: {group} trajectory: times_from_start must be >= 0 and strictly increasing, "
+                f"got {times.tolist()}"
+            )
         if start_time is not None and not math.isfinite(start_time):
             raise QueryError(f"sim_hsr: {group} trajectory: start time must be finite, got {start_time!r}")
         start = self.time if start_time is None else float(start_time)
@@ -335,15 +379,24 @@ class SimHsr:
                 series += 2 * math.pi * round((current.value - series[0]) / (2 * math.pi))
             beyond = (series < current.lower - LIMIT_TOLERANCE) | (series > current.upper + LIMIT_TOLERANCE)
             if np.any(beyond):
-                raise QueryError(f"sim_hsr: {group} trajectory: {name} = {series[beyond][0]!r} is outside its limits "
-                                 f"[{current.lower:g}, {current.upper:g}]")
+                raise QueryError(
+                    f"sim_hsr: {group} trajectory: {name} = {series[beyond][0]!r} is outside its limits "
+                    f"[{current.lower:g}, {current.upper:g}]"
+                )
             series = np.clip(series, current.lower, current.upper)
             absolute = start + times
             anchor = max(self.time, start)
             if absolute[0] > anchor:
                 absolute, series = np.r_[anchor, absolute], np.r_[current.value, series]
-            new_commands[name] = _JointCommand(absolute, series, current.value, current.velocity_limit,
-                                               current.lower, current.upper, current.continuous)
+            new_commands[name] = _JointCommand(
+                absolute,
+                series,
+                current.value,
+                current.velocity_limit,
+                current.lower,
+                current.upper,
+                current.continuous,
+            )
         self._commands.update(new_commands)  # all or nothing: a rejected trajectory leaves every joint as it was
 
     def gripper_command(self) -> float:
@@ -370,14 +423,20 @@ class SimHsr:
 
     def _apply_motor_targets(self) -> None:
         values = {name: command.value for name, command in self._commands.items()}
-        values.update(self._fixed_joints)      # first: a mimic may follow a held joint (the PR2's left gripper)
+        values.update(self._fixed_joints)  # first: a mimic may follow a held joint (the PR2's left gripper)
         for name, rule in self._mimics.items():
             values[name] = rule.multiplier * values[rule.source] + rule.offset
-        p.setJointMotorControlArray(self.body, self._motor_ids, p.POSITION_CONTROL,
-                                    targetPositions=[values[n] for n in self._motor_names],
-                                    targetVelocities=[0.0] * len(self._motor_ids), forces=self._motor_forces,
-                                    positionGains=[POSITION_GAIN] * len(self._motor_ids),
-                                    velocityGains=[1.0] * len(self._motor_ids), physicsClientId=self.client)
+        p.setJointMotorControlArray(
+            self.body,
+            self._motor_ids,
+            p.POSITION_CONTROL,
+            targetPositions=[values[n] for n in self._motor_names],
+            targetVelocities=[0.0] * len(self._motor_ids),
+            forces=self._motor_forces,
+            positionGains=[POSITION_GAIN] * len(self._motor_ids),
+            velocityGains=[1.0] * len(self._motor_ids),
+            physicsClientId=self.client,
+        )
 
     # ----- grasping ----------------------------------------------------------------------------------------
     def _gripper_thresholds(self) -> tuple[float, float]:
@@ -412,8 +471,9 @@ class SimHsr:
         X_PW = np.linalg.inv(self._link_frame_pose(self.body, self.palm_link))
         boxes = []
         for link in self.finger_links:
-            (_, _, _, size, _, position, quaternion), = p.getCollisionShapeData(self.body, link,
-                                                                               physicsClientId=self.client)
+            ((_, _, _, size, _, position, quaternion),) = p.getCollisionShapeData(
+                self.body, link, physicsClientId=self.client
+            )
             X_PF = X_PW @ self._link_com_pose(self.body, link) @ _pose_matrix(position, quaternion)
             half = np.abs(X_PF[:3, :3]) @ (np.asarray(size) / 2)
             boxes.append((X_PF[:3, 3] - half, X_PF[:3, 3] + half))
@@ -433,9 +493,17 @@ class SimHsr:
             centre_P = X_PW[:3, :3] @ self._graspable_centre(graspable) + X_PW[:3, 3]
             if not (np.all(centre_P >= lo) and np.all(centre_P <= hi)):
                 continue
-            if all(p.getClosestPoints(self.body, graspable.body, GRASP_TOUCH_DISTANCE, linkIndexA=finger,
-                                      linkIndexB=graspable.link, physicsClientId=self.client)
-                   for finger in self.finger_links):
+            if all(
+                p.getClosestPoints(
+                    self.body,
+                    graspable.body,
+                    GRASP_TOUCH_DISTANCE,
+                    linkIndexA=finger,
+                    linkIndexB=graspable.link,
+                    physicsClientId=self.client,
+                )
+                for finger in self.finger_links
+            ):
                 return graspable
         return None
 
@@ -445,9 +513,18 @@ class SimHsr:
         X_WG = self._link_com_pose(graspable.body, graspable.link)
         X_PG = np.linalg.inv(X_WP) @ X_WG
         quaternion = Rotation.from_matrix(X_PG[:3, :3]).as_quat().tolist()  # x, y, z, w: pybullet's order
-        constraint = p.createConstraint(self.body, self.palm_link, graspable.body, graspable.link, p.JOINT_FIXED,
-                                        [0.0, 0.0, 0.0], X_PG[:3, 3].tolist(), [0.0, 0.0, 0.0],
-                                        parentFrameOrientation=quaternion, physicsClientId=self.client)
+        constraint = p.createConstraint(
+            self.body,
+            self.palm_link,
+            graspable.body,
+            graspable.link,
+            p.JOINT_FIXED,
+            [0.0, 0.0, 0.0],
+            X_PG[:3, 3].tolist(),
+            [0.0, 0.0, 0.0],
+            parentFrameOrientation=quaternion,
+            physicsClientId=self.client,
+        )
         p.changeConstraint(constraint, maxForce=HOLD_FORCE, physicsClientId=self.client)
         return constraint
 
@@ -493,17 +570,24 @@ class SimHsr:
         X_WB = np.eye(4)
         X_WB[:3, :3] = [[math.cos(yaw), -math.sin(yaw), 0.0], [math.sin(yaw), math.cos(yaw), 0.0], [0.0, 0.0, 1.0]]
         X_WB[:3, 3] = (x, y, 0.0)
-        objects = {body.name: self._link_frame_pose(self.scene.body_ids[body.name], -1) for body in self.world.objects()}
-        openings = {name: p.getJointState(body, joint, physicsClientId=self.client)[0]
-                    for name, (body, joint) in self.scene.drawer_joint.items()}
+        objects = {
+            body.name: self._link_frame_pose(self.scene.body_ids[body.name], -1) for body in self.world.objects()
+        }
+        openings = {
+            name: p.getJointState(body, joint, physicsClientId=self.client)[0]
+            for name, (body, joint) in self.scene.drawer_joint.items()
+        }
         return SimState(
             time=self.time,
             joint_positions={n: positions[n] for n in self.reported_joints},
             joint_velocities={n: velocities[n] for n in self.reported_joints},
-            X_WB=X_WB, object_poses=objects,
+            X_WB=X_WB,
+            object_poses=objects,
             held_object=self._held[0].name if self._held is not None else None,
-            robot_contacts=self._contacts.touching, contact_events=self._contacts.events,
-            drawer_openings=openings)
+            robot_contacts=self._contacts.touching,
+            contact_events=self._contacts.events,
+            drawer_openings=openings,
+        )
 
     def planning_configuration(self) -> np.ndarray:
         """Measured q = [odom_x, odom_y, odom_t, arm joints] (yaw unwrapped)."""
@@ -520,8 +604,9 @@ class SimHsr:
                 p.resetJointState(self.body, self.joint_index[name], value, physicsClientId=self.client)
         for name, X_WO in state.object_poses.items():
             quaternion = Rotation.from_matrix(X_WO[:3, :3]).as_quat()
-            p.resetBasePositionAndOrientation(self.scene.body_ids[name], X_WO[:3, 3].tolist(), quaternion.tolist(),
-                                              physicsClientId=self.client)
+            p.resetBasePositionAndOrientation(
+                self.scene.body_ids[name], X_WO[:3, 3].tolist(), quaternion.tolist(), physicsClientId=self.client
+            )
         for name, opening in state.drawer_openings.items():
             body, joint = self.scene.drawer_joint[name]
             p.resetJointState(body, joint, opening, physicsClientId=self.client)
@@ -530,10 +615,12 @@ class SimHsr:
         """RGB image (height x width x 3, uint8) from pybullet's TinyRenderer (no display needed)."""
         camera = camera or self.camera
         view = p.computeViewMatrix(list(camera.eye), list(camera.target), [0.0, 0.0, 1.0], physicsClientId=self.client)
-        projection = p.computeProjectionMatrixFOV(camera.fov_deg, camera.width / camera.height, 0.05, 30.0,
-                                                  physicsClientId=self.client)
-        _, _, rgba, _, _ = p.getCameraImage(camera.width, camera.height, view, projection,
-                                            renderer=p.ER_TINY_RENDERER, physicsClientId=self.client)
+        projection = p.computeProjectionMatrixFOV(
+            camera.fov_deg, camera.width / camera.height, 0.05, 30.0, physicsClientId=self.client
+        )
+        _, _, rgba, _, _ = p.getCameraImage(
+            camera.width, camera.height, view, projection, renderer=p.ER_TINY_RENDERER, physicsClientId=self.client
+        )
         return np.reshape(np.asarray(rgba, dtype=np.uint8), (camera.height, camera.width, 4))[:, :, :3].copy()
 
     def save_snapshot(self, path: str | Path, camera: Camera | None = None) -> Path:

@@ -14,6 +14,7 @@ tracking error. A malformed trajectory is rejected with a warning and changes no
 Without robot_config or world_file (started bare, as `ros2 run` does) it simulates the packaged HSR in the packaged
 pick_and_place world.
 """
+
 from __future__ import annotations
 
 import math
@@ -32,8 +33,8 @@ from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
 from rclpy.node import Node
 from rclpy.time import Time
-from sensor_msgs.msg import JointState
 from scipy.spatial.transform import Rotation
+from sensor_msgs.msg import JointState
 from std_srvs.srv import Trigger
 from trajectory_msgs.msg import JointTrajectory
 
@@ -53,7 +54,12 @@ def pose_message(X) -> Pose:
     pose = Pose()
     pose.position.x, pose.position.y, pose.position.z = (float(v) for v in X[:3, 3])
     x, y, z, w = Rotation.from_matrix(X[:3, :3]).as_quat()
-    pose.orientation.x, pose.orientation.y, pose.orientation.z, pose.orientation.w = float(x), float(y), float(z), float(w)
+    pose.orientation.x, pose.orientation.y, pose.orientation.z, pose.orientation.w = (
+        float(x),
+        float(y),
+        float(z),
+        float(w),
+    )
     return pose
 
 
@@ -63,18 +69,25 @@ class SimHsrNode(Node):
         declare = self.declare_parameter
         declare("robot_config", "")
         declare("world_file", "")
-        for name, default in (("physics_rate", 240.0), ("publish_rate", 100.0), ("state_rate", 10.0),
-                              ("real_time_factor", 1.0)):
+        for name, default in (
+            ("physics_rate", 240.0),
+            ("publish_rate", 100.0),
+            ("state_rate", 10.0),
+            ("real_time_factor", 1.0),
+        ):
             declare(name, default)
-        for name, default in (("base_topic", "/omni_base_controller/joint_trajectory"),
-                              ("arm_topic", "/arm_trajectory_controller/joint_trajectory"),
-                              ("gripper_topic", "/gripper_controller/joint_trajectory"),
-                              ("joint_states_topic", "/joint_states"),
-                              ("wheel_odom_topic", "/omni_base_controller/wheel_odom"),
-                              ("odom_topic", "/odom"),
-                              ("sim_state_topic", "/sim/state"),
-                              ("odom_frame", "odom"), ("base_frame", "base_footprint"),
-                              ("snapshot_dir", str(Path(tempfile.gettempdir()) / "sim_hsr_snapshots"))):
+        for name, default in (
+            ("base_topic", "/omni_base_controller/joint_trajectory"),
+            ("arm_topic", "/arm_trajectory_controller/joint_trajectory"),
+            ("gripper_topic", "/gripper_controller/joint_trajectory"),
+            ("joint_states_topic", "/joint_states"),
+            ("wheel_odom_topic", "/omni_base_controller/wheel_odom"),
+            ("odom_topic", "/odom"),
+            ("sim_state_topic", "/sim/state"),
+            ("odom_frame", "odom"),
+            ("base_frame", "base_footprint"),
+            ("snapshot_dir", str(Path(tempfile.gettempdir()) / "sim_hsr_snapshots")),
+        ):
             declare(name, default)
         get = lambda name: self.get_parameter(name).value  # noqa: E731
         # started bare (as `ros2 run` does): the packaged HSR in the packaged world, as the reachability service
@@ -97,31 +110,38 @@ class SimHsrNode(Node):
         self.snapshot_dir = Path(get("snapshot_dir"))
         self.odom_frame, self.base_frame = get("odom_frame"), get("base_frame")
         self.base_joints = set(self.sim.groups["base"])
-        self._lock = threading.Lock()      # pybullet's client is not thread-safe
+        self._lock = threading.Lock()  # pybullet's client is not thread-safe
         self._snapshots = 0
         self._last_base: tuple[float, float, float, float] | None = None  # sim time, x, y, yaw of the last odometry
         self._twist = (0.0, 0.0, 0.0)  # base-frame vx, vy, yaw rate of the last odometry
 
         for group in ("base", "arm", "gripper"):
-            self.create_subscription(JointTrajectory, get(f"{group}_topic"),
-                                     lambda message, group=group: self.on_trajectory(group, message), 10)
+            self.create_subscription(
+                JointTrajectory,
+                get(f"{group}_topic"),
+                lambda message, group=group: self.on_trajectory(group, message),
+                10,
+            )
         self.joint_state_publisher = self.create_publisher(JointState, get("joint_states_topic"), 10)
-        self.odom_publishers = [self.create_publisher(Odometry, get(name), 10)
-                                for name in ("wheel_odom_topic", "odom_topic")]
+        self.odom_publishers = [
+            self.create_publisher(Odometry, get(name), 10) for name in ("wheel_odom_topic", "odom_topic")
+        ]
         self.state_publisher = self.create_publisher(SimStateMsg, get("sim_state_topic"), 10)
         # snapshots render in a process of their own (TinyRenderer holds the GIL for a good part of a second), and
         # the service waits for it in a callback group of its own, so commands keep arriving meanwhile
         self._renderer = SnapshotRenderer(robot_config, world_file, camera)
-        self.create_service(Trigger, "/sim/save_snapshot", self.on_save_snapshot,
-                            callback_group=MutuallyExclusiveCallbackGroup())
+        self.create_service(
+            Trigger, "/sim/save_snapshot", self.on_save_snapshot, callback_group=MutuallyExclusiveCallbackGroup()
+        )
         self.create_timer(1.0 / rates["state_rate"], self.publish_sim_state)
 
         self._set_clock_origin()
         self._stop = threading.Event()
         self._stepper = threading.Thread(target=self._step_in_real_time, name="sim_hsr_physics", daemon=True)
         self._stepper.start()
-        self.get_logger().info(f"sim_hsr ready: robot {robot.config.name}, world {world.name}, "
-                               f"physics {1.0 / self.sim.dt:g} Hz")
+        self.get_logger().info(
+            f"sim_hsr ready: robot {robot.config.name}, world {world.name}, physics {1.0 / self.sim.dt:g} Hz"
+        )
 
     # ----- physics thread ----------------------------------------------------------------------------------
     def _step_in_real_time(self) -> None:
@@ -130,8 +150,9 @@ class SimHsrNode(Node):
             now = time.monotonic()
             behind = self._sim_time_at(now) - self.sim.time
             if behind > MAX_LAG:
-                self.get_logger().warning(f"physics fell {behind:.2f} s behind the wall clock; skipping ahead",
-                                          throttle_duration_sec=5.0)
+                self.get_logger().warning(
+                    f"physics fell {behind:.2f} s behind the wall clock; skipping ahead", throttle_duration_sec=5.0
+                )
                 self._set_clock_origin()
             elif behind >= self.sim.dt:
                 with self._lock:
@@ -154,8 +175,10 @@ class SimHsrNode(Node):
     def _stamp_of(self, sim_time: float) -> Time:
         """The node-clock time at which the simulation is meant to be at `sim_time`."""
         _, clock, sim = self._origin
-        return Time(nanoseconds=int(round((clock + (sim_time - sim) / self.real_time_factor) * 1e9)),
-                    clock_type=self.get_clock().clock_type)
+        return Time(
+            nanoseconds=int(round((clock + (sim_time - sim) / self.real_time_factor) * 1e9)),
+            clock_type=self.get_clock().clock_type,
+        )
 
     def stop(self) -> None:
         self._stop.set()
@@ -163,7 +186,7 @@ class SimHsrNode(Node):
 
     def destroy_node(self) -> None:
         super().destroy_node()
-        self.sim.close()          # after the executor stopped: no callback touches pybullet any more
+        self.sim.close()  # after the executor stopped: no callback touches pybullet any more
         self._renderer.close()
 
     def _sim_time_of(self, stamp) -> float | None:
@@ -179,7 +202,9 @@ class SimHsrNode(Node):
         positions = [list(point.positions) for point in message.points]
         try:
             with self._lock:
-                self.sim.command(group, list(message.joint_names), times, positions, self._sim_time_of(message.header.stamp))
+                self.sim.command(
+                    group, list(message.joint_names), times, positions, self._sim_time_of(message.header.stamp)
+                )
         except RlgpError as error:
             self.get_logger().warning(f"rejected {group} trajectory: {error}")
 
@@ -208,8 +233,11 @@ class SimHsrNode(Node):
             dt = state.time - last_time
             vx_W, vy_W = (x - last_x) / dt, (y - last_y) / dt
             # the twist is expressed in the child (base) frame; the yaw is unwrapped, so its difference is the turn
-            self._twist = (math.cos(yaw) * vx_W + math.sin(yaw) * vy_W, -math.sin(yaw) * vx_W + math.cos(yaw) * vy_W,
-                           (yaw - last_yaw) / dt)
+            self._twist = (
+                math.cos(yaw) * vx_W + math.sin(yaw) * vy_W,
+                -math.sin(yaw) * vx_W + math.cos(yaw) * vy_W,
+                (yaw - last_yaw) / dt,
+            )
         if self._last_base is None or state.time > self._last_base[0]:
             self._last_base = (state.time, x, y, yaw)
         # no physics step since the last message: the base moves as it did
@@ -242,8 +270,8 @@ class SimHsrNode(Node):
 
 def _render_snapshots(connection, robot_config: str, world_file: str, camera: Camera) -> None:
     """The renderer process: its own pybullet copy of the scene, posed from each state it is sent."""
-    os.nice(10)      # a picture may wait; the simulation's joint states and odometry may not
-    signal.signal(signal.SIGINT, signal.SIG_IGN)     # a Ctrl-C to the group is the node's to handle: it closes us
+    os.nice(10)  # a picture may wait; the simulation's joint states and odometry may not
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # a Ctrl-C to the group is the node's to handle: it closes us
     sim = SimHsr(load_robot(robot_config), load_world(world_file), camera=camera)
     try:
         while True:
@@ -262,10 +290,11 @@ def _render_snapshots(connection, robot_config: str, world_file: str, camera: Ca
 
 class SnapshotRenderer:
     def __init__(self, robot_config: str, world_file: str, camera: Camera):
-        context = multiprocessing.get_context("spawn")     # no fork of a process that runs DDS threads
+        context = multiprocessing.get_context("spawn")  # no fork of a process that runs DDS threads
         self._connection, child = context.Pipe()
-        self._process = context.Process(target=_render_snapshots, args=(child, robot_config, world_file, camera),
-                                        daemon=True)
+        self._process = context.Process(
+            target=_render_snapshots, args=(child, robot_config, world_file, camera), daemon=True
+        )
         self._process.start()
         self._lock = threading.Lock()
 
@@ -290,6 +319,7 @@ def main(args: list[str] | None = None) -> int:
     # two threads: the snapshot service waits in one while the other takes commands; every pybullet call of the
     # simulation itself happens under the node's lock
     return run_node(SimHsrNode, "sim_hsr", args, threads=2)
+
 
 if __name__ == "__main__":
     sys.exit(main())

@@ -21,4 +21,4 @@ for candidate in tests rlgp_*/test; do
     fi
 done
 echo "[run_tests] ROS_DOMAIN_ID=$ROS_DOMAIN_ID, testing ${test_dirs[*]}"
-exec python -m pytest -q -rfER --timeout=600 "${test_dirs[@]}" "$@"
+exec python -m pytest -q -rfERs --timeout=600 "${test_dirs[@]}" "$@"

@@ -9,6 +9,7 @@ the ca.Functions built on them are fast to evaluate and differentiate.
 `IpoptPositionIk` solves position-only IK with IPOPT on these expressions: the reference the lead's benchmark
 compares the numeric IK (rlgp_reachability_srv.ik) against.
 """
+
 from __future__ import annotations
 
 import re
@@ -25,17 +26,23 @@ from rlgp_reachability_srv.robot_model import RobotModel
 Expression = ca.SX | ca.MX
 
 _AXIS_OF_SUFFIX = {"X": np.array([1.0, 0.0, 0.0]), "Y": np.array([0.0, 1.0, 0.0]), "Z": np.array([0.0, 0.0, 1.0])}
-_SUPPORTED_JOINTS = ("JointModelPX/PY/PZ", "JointModelRX/RY/RZ", "JointModelRUBX/RUBY/RUBZ",
-                     "JointModelRevoluteUnaligned", "JointModelPrismaticUnaligned")
+_SUPPORTED_JOINTS = (
+    "JointModelPX/PY/PZ",
+    "JointModelRX/RY/RZ",
+    "JointModelRUBX/RUBY/RUBZ",
+    "JointModelRevoluteUnaligned",
+    "JointModelPrismaticUnaligned",
+)
 
 
 @dataclass(frozen=True)
 class _JointMotion:
     """How one pinocchio joint moves: its kind, axis in its own frame, and its value as an SX expression."""
-    kind: str                 # "prismatic" or "revolute"
+
+    kind: str  # "prismatic" or "revolute"
     axis: np.ndarray
-    cos_sin: tuple[ca.SX, ca.SX] | None = None   # revolute
-    offset: ca.SX | None = None                  # prismatic
+    cos_sin: tuple[ca.SX, ca.SX] | None = None  # revolute
+    offset: ca.SX | None = None  # prismatic
 
 
 def _skew(v: np.ndarray) -> np.ndarray:
@@ -74,13 +81,21 @@ class SymbolicKinematics:
             return _JointMotion("prismatic", _AXIS_OF_SUFFIX[kind_name[-1]], offset=value)
         if kind_name == "JointModelPrismaticUnaligned":
             return _JointMotion("prismatic", np.asarray(joint.extract().axis, float), offset=value)
-        if kind_name in ("JointModelRX", "JointModelRY", "JointModelRZ",
-                         "JointModelRUBX", "JointModelRUBY", "JointModelRUBZ"):
+        if kind_name in (
+            "JointModelRX",
+            "JointModelRY",
+            "JointModelRZ",
+            "JointModelRUBX",
+            "JointModelRUBY",
+            "JointModelRUBZ",
+        ):
             return _JointMotion("revolute", _AXIS_OF_SUFFIX[kind_name[-1]], cos_sin=cos_sin)
         if kind_name == "JointModelRevoluteUnaligned":
             return _JointMotion("revolute", np.asarray(joint.extract().axis, float), cos_sin=cos_sin)
-        raise ConfigError(f"symbolic kinematics of robot {self.robot.config.name}: joint '{model.names[joint_id]}' has "
-                         f"type {kind_name}; supported: {', '.join(_SUPPORTED_JOINTS)}")
+        raise ConfigError(
+            f"symbolic kinematics of robot {self.robot.config.name}: joint '{model.names[joint_id]}' has "
+            f"type {kind_name}; supported: {', '.join(_SUPPORTED_JOINTS)}"
+        )
 
     def _joint_value(self, joint_id: int) -> tuple[ca.SX, tuple[ca.SX, ca.SX]]:
         """(value, (cos, sin)) of a joint in terms of self.q, mirroring RobotModel.full_configuration."""
@@ -95,7 +110,7 @@ class SymbolicKinematics:
         if rule is None and name in robot.joint_names:
             value = self.q[robot.joint_names.index(name)]
             return value, (ca.cos(value), ca.sin(value))
-        constant = self._q_full_constant[joint.idx_q: joint.idx_q + joint.nq]
+        constant = self._q_full_constant[joint.idx_q : joint.idx_q + joint.nq]
         if joint.nq == 2:
             return ca.SX(float(np.arctan2(constant[1], constant[0]))), (ca.SX(constant[0]), ca.SX(constant[1]))
         return ca.SX(float(constant[0])), (ca.SX(np.cos(constant[0])), ca.SX(np.sin(constant[0])))
@@ -134,8 +149,9 @@ class SymbolicKinematics:
         """ca.Function('pose_<frame>', [q], [R_WF (3x3), p_WF (3x1)]), cached."""
         if frame not in self._pose_functions:
             R_WF, p_WF = self._frame_pose_expression(frame)
-            self._pose_functions[frame] = ca.Function(_function_name("pose", frame), [self.q], [R_WF, p_WF],
-                                                      ["q"], ["R", "p"])
+            self._pose_functions[frame] = ca.Function(
+                _function_name("pose", frame), [self.q], [R_WF, p_WF], ["q"], ["R", "p"]
+            )
         return self._pose_functions[frame]
 
     def position_function(self, frame: str) -> ca.Function:
@@ -148,9 +164,11 @@ class SymbolicKinematics:
     def frame_pose(self, q_sym: Expression, frame: str) -> tuple[Expression, Expression]:
         """(R_WF 3x3, p_WF 3x1) of `frame` as expressions of q_sym (SX inlines the chain; MX calls the function)."""
         if not isinstance(q_sym, (ca.SX, ca.MX)) or q_sym.shape != (self.nq, 1):
-            raise QueryError(f"frame_pose of robot {self.robot.config.name}: q_sym must be a {self.nq}x1 ca.SX or "
-                             f"ca.MX (planning joints {list(self.robot.joint_names)}), got {type(q_sym).__name__} "
-                             f"{getattr(q_sym, 'shape', '')}")
+            raise QueryError(
+                f"frame_pose of robot {self.robot.config.name}: q_sym must be a {self.nq}x1 ca.SX or "
+                f"ca.MX (planning joints {list(self.robot.joint_names)}), got {type(q_sym).__name__} "
+                f"{getattr(q_sym, 'shape', '')}"
+            )
         R_WF, p_WF = self.pose_function(frame)(q_sym)
         return R_WF, p_WF
 
@@ -158,6 +176,7 @@ class SymbolicKinematics:
 @dataclass(frozen=True)
 class IkConstraint:
     """lower <= expression(q, x0) <= upper, added to the IPOPT IK (e.g. keep the base away from the target)."""
+
     expression: Callable[[ca.SX, ca.SX], ca.SX]
     lower: float | np.ndarray
     upper: float | np.ndarray
@@ -166,11 +185,17 @@ class IkConstraint:
 class IpoptPositionIk:
     """Position IK as an NLP, built once and solved per target:
 
-        min_q |q - q_init|^2   s.t.  fk_frame(q) = x0,  lower <= q <= upper,  extra constraints.
+    min_q |q - q_init|^2   s.t.  fk_frame(q) = x0,  lower <= q <= upper,  extra constraints.
     """
 
-    def __init__(self, kin: SymbolicKinematics, extra_constraints: Sequence[IkConstraint] | None = None,
-                 frame: str | None = None, position_tolerance: float = 1e-4, max_iterations: int = 200):
+    def __init__(
+        self,
+        kin: SymbolicKinematics,
+        extra_constraints: Sequence[IkConstraint] | None = None,
+        frame: str | None = None,
+        position_tolerance: float = 1e-4,
+        max_iterations: int = 200,
+    ):
         robot = kin.robot
         self.kin = kin
         self.position_tolerance = position_tolerance
@@ -198,11 +223,18 @@ class IpoptPositionIk:
         if x0.shape != (3,) or not np.all(np.isfinite(x0)):
             raise QueryError(f"IPOPT IK: target x0 must be 3 finite numbers, got {x0!r}")
         if q_init.shape != (robot.nq,) or not np.all(np.isfinite(q_init)):
-            raise QueryError(f"IPOPT IK: q_init must be {robot.nq} finite numbers ({list(robot.joint_names)}), "
-                             f"got {q_init!r}")
+            raise QueryError(
+                f"IPOPT IK: q_init must be {robot.nq} finite numbers ({list(robot.joint_names)}), got {q_init!r}"
+            )
         start = time.perf_counter()
-        solution = self._solver(x0=robot.clip(q_init), p=np.concatenate([x0, q_init]),
-                                lbx=self._lbx, ubx=self._ubx, lbg=self._lbg, ubg=self._ubg)
+        solution = self._solver(
+            x0=robot.clip(q_init),
+            p=np.concatenate([x0, q_init]),
+            lbx=self._lbx,
+            ubx=self._ubx,
+            lbg=self._lbg,
+            ubg=self._ubg,
+        )
         seconds = time.perf_counter() - start
         q = np.asarray(solution["x"]).ravel()
         residual = float(np.linalg.norm(np.asarray(self._fk(q)).ravel() - x0))
@@ -210,11 +242,18 @@ class IpoptPositionIk:
         return q, success, seconds
 
 
-def solve_position_ik_ipopt(robot: RobotModel, kin: SymbolicKinematics, x0: np.ndarray, q_init: np.ndarray,
-                            extra_constraints: Sequence[IkConstraint] | None = None) -> tuple[np.ndarray, bool, float]:
+def solve_position_ik_ipopt(
+    robot: RobotModel,
+    kin: SymbolicKinematics,
+    x0: np.ndarray,
+    q_init: np.ndarray,
+    extra_constraints: Sequence[IkConstraint] | None = None,
+) -> tuple[np.ndarray, bool, float]:
     """One-shot IPOPT position IK of the end effector; `seconds` times the solve only, not the NLP build.
     For many targets build an IpoptPositionIk once and call .solve()."""
     if kin.robot is not robot:
-        raise QueryError(f"solve_position_ik_ipopt: kin was built for robot {kin.robot.config.name}, "
-                         f"not for the RobotModel given ({robot.config.name})")
+        raise QueryError(
+            f"solve_position_ik_ipopt: kin was built for robot {kin.robot.config.name}, "
+            f"not for the RobotModel given ({robot.config.name})"
+        )
     return IpoptPositionIk(kin, extra_constraints).solve(x0, q_init)

@@ -22,6 +22,7 @@ joint; for a revolute one, a bound of the distance from its axis of any point it
 so checking at steps of at most `sweep_step` = min(base, arm) keeps every point within sweep_step / 2 of a checked
 placement: a motion whose checked configurations keep margin m keeps m - sweep_step / 2 >= m / 2 > 0 everywhere.
 """
+
 from __future__ import annotations
 
 import math
@@ -38,13 +39,13 @@ from rlgp_reachability_srv.robot_model import RobotModel
 
 @dataclass(frozen=True)
 class Margins:
-    base: float = 0.04                 # m, planar parts (base, column, shoulder, torso, head) to furniture
-    arm: float = 0.02                  # m, arm and hand to furniture
-    objects: float = 0.005             # m, robot spheres to movable objects in the NLPs (objects stand close
-                                       # together on a tray; coal only requires no contact)
-    carried: float = 0.015             # m, what the hand holds to the other movable objects in the NLPs (with 5 mm, a
-                                       # carried box grazed and tipped a box beside it in simulation)
-    contact_tolerance: float = 1e-3    # m, interpenetration accepted only where contact is by design
+    base: float = 0.04  # m, planar parts (base, column, shoulder, torso, head) to furniture
+    arm: float = 0.02  # m, arm and hand to furniture
+    objects: float = 0.005  # m, robot spheres to movable objects in the NLPs (objects stand close
+    # together on a tray; coal only requires no contact)
+    carried: float = 0.015  # m, what the hand holds to the other movable objects in the NLPs (with 5 mm, a
+    # carried box grazed and tipped a box beside it in simulation)
+    contact_tolerance: float = 1e-3  # m, interpenetration accepted only where contact is by design
 
     def __post_init__(self) -> None:
         for name in ("base", "arm", "objects", "carried"):
@@ -52,8 +53,9 @@ class Margins:
             if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
                 raise QueryError(f"Margins.{name} must be a finite number > 0 (metres), got {value!r}")
         if not (math.isfinite(self.contact_tolerance) and self.contact_tolerance >= 0):
-            raise QueryError(f"Margins.contact_tolerance must be a finite number >= 0 (metres), got "
-                             f"{self.contact_tolerance!r}")
+            raise QueryError(
+                f"Margins.contact_tolerance must be a finite number >= 0 (metres), got {self.contact_tolerance!r}"
+            )
 
     @property
     def sweep_step(self) -> float:
@@ -92,8 +94,10 @@ def lever_arms(robot: RobotModel, attached: Iterable[tuple[str, object, np.ndarr
     any point it carries, the sum of the joint offsets down the chain (plus the travel of prismatic joints on it)
     and the geometry's bounding radius (triangle inequality)."""
     model = robot.model
-    carried = [(o.parentJoint, float(np.linalg.norm(o.placement.translation)) + bounding_radius(o.geometry))
-               for o in robot.geometry_model.geometryObjects]
+    carried = [
+        (o.parentJoint, float(np.linalg.norm(o.placement.translation)) + bounding_radius(o.geometry))
+        for o in robot.geometry_model.geometryObjects
+    ]
     ee = model.frames[robot.ee_frame_id]
     for _, geometry, X_EG in attached:
         offset = (ee.placement * pin.SE3(np.asarray(X_EG, float))).translation

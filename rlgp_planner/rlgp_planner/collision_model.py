@@ -10,6 +10,7 @@ sphere_model holds the primitives this is built from (spheres covering one colli
 box or cylinder); this module puts them together into one robot in one world. Shared by switch_optimiser (level 2),
 path_optimisation (level 3) and floor_map.
 """
+
 from __future__ import annotations
 
 import math
@@ -29,13 +30,13 @@ from .casadi_kinematics import SymbolicKinematics
 from .clearance import Margins, bounding_radius, lever_arms, sweep_checks
 from .sphere_model import SphereModel, cover_geometry, mesh_arrays, sd_point_box, sd_point_cylinder
 
-
 E_Z = np.array([0.0, 0.0, 1.0])
-HELD_OBJECT_SPHERES = 8          # covering budget of a held object (it is small)
-HELD_OBJECT_OVERSHOOT = 0.02     # m
+HELD_OBJECT_SPHERES = 8  # covering budget of a held object (it is small)
+HELD_OBJECT_OVERSHOOT = 0.02  # m
 
 
 # ----------------------------------------------------------------------------------------------- obstacles
+
 
 def half_extent(geometry, R_WG: np.ndarray, direction: np.ndarray) -> float:
     """Half extent of a box or cylinder along a world direction (a mesh: the farthest vertex from its origin along
@@ -46,7 +47,7 @@ def half_extent(geometry, R_WG: np.ndarray, direction: np.ndarray) -> float:
     if isinstance(geometry, coal.Box):
         return float(np.abs(local) @ np.asarray(geometry.halfSide))
     axial = abs(local[2])
-    return float(axial * geometry.halfLength + geometry.radius * math.sqrt(max(0.0, 1.0 - axial ** 2)))
+    return float(axial * geometry.halfLength + geometry.radius * math.sqrt(max(0.0, 1.0 - axial**2)))
 
 
 def footprint(geometry, X_WG: np.ndarray) -> tuple[np.ndarray, np.ndarray, float | None]:
@@ -58,7 +59,7 @@ def footprint(geometry, X_WG: np.ndarray) -> tuple[np.ndarray, np.ndarray, float
     X_WF[:3, 3] = centre
     if isinstance(geometry, coal.Cylinder) and abs(R_WG[2, 2]) > 1 - 1e-9:
         return X_WF, np.zeros(2), float(geometry.radius)
-    if isinstance(geometry, coal.BVHModelBase):       # the vertices' bounding rectangle, centred on it
+    if isinstance(geometry, coal.BVHModelBase):  # the vertices' bounding rectangle, centred on it
         vertices_W = mesh_arrays(geometry)[0] @ R_WG.T + centre
         low, high = vertices_W.min(axis=0), vertices_W.max(axis=0)
         X_WF[:3, 3] = (low + high) / 2
@@ -79,6 +80,7 @@ class Obstacle:
     """A world box or cylinder: `sd(p)` its signed distance (3x1 -> 1; a 3xn argument maps over columns), `prism(p)`
     the signed distance in the plane to its outline seen from above (p's z is ignored), which is what a planar
     disc of the robot keeps off when the heights overlap; the obstacle spans world heights z_low .. z_high."""
+
     name: str
     body: str
     X_WG: np.ndarray
@@ -98,22 +100,35 @@ class Obstacle:
         # the plane distance is the distance to an upright prism, evaluated at the prism's own mid height
         X_WF, half_xy, radius = footprint(geometry, X_WG)
         level = ca.vertcat(p[0], p[1], X_WF[2, 3])
-        planar = sd_point_cylinder(level, X_WF, radius, 1.0) if radius is not None else \
-            sd_point_box(level, X_WF, np.append(half_xy, 1.0))
+        planar = (
+            sd_point_cylinder(level, X_WF, radius, 1.0)
+            if radius is not None
+            else sd_point_box(level, X_WF, np.append(half_xy, 1.0))
+        )
         vertical = half_extent(geometry, X_WG[:3, :3], E_Z)
-        return cls(item.name, item.body, X_WG, ca.Function("sd", [p], [expression]),
-                   ca.Function("prism", [p], [planar]), float(X_WG[2, 3] - vertical), float(X_WG[2, 3] + vertical))
+        return cls(
+            item.name,
+            item.body,
+            X_WG,
+            ca.Function("sd", [p], [expression]),
+            ca.Function("prism", [p], [planar]),
+            float(X_WG[2, 3] - vertical),
+            float(X_WG[2, 3] + vertical),
+        )
 
 
 def _bounding_radius(item: WorldGeometry) -> float:
     geometry = item.geometry
     if isinstance(geometry, (coal.Box, coal.Cylinder)):
         return bounding_radius(geometry)
-    raise QueryError(f"obstacle '{item.name}': only coal Box and Cylinder world geometries are supported, got "
-                     f"{type(geometry).__name__}")
+    raise QueryError(
+        f"obstacle '{item.name}': only coal Box and Cylinder world geometries are supported, got "
+        f"{type(geometry).__name__}"
+    )
 
 
 # ----------------------------------------------------------------------------------------------- what the hand holds
+
 
 @dataclass(frozen=True, eq=False)
 class Held:
@@ -123,15 +138,16 @@ class Held:
     `parts`: (name, coal geometry, X_EG) for the CollisionChecker's `attached=`; `bodies`: world bodies that move
     with the hand (left out of the world while held); `gripper`: gripper joint value with the fingers on it.
     """
+
     name: str
-    kind: str                     # "object" or "drawer"
-    grasp: str                    # "top", "side" or "knob"
+    kind: str  # "object" or "drawer"
+    grasp: str  # "top", "side" or "knob"
     X_EO: np.ndarray
     gripper: float
     parts: tuple[tuple[str, object, np.ndarray], ...]
     bodies: tuple[str, ...]
     up_axis_O: np.ndarray = field(default_factory=lambda: E_Z.copy())  # object axis that points up when upright
-    half_height: float = 0.0      # object half extent along up_axis_O
+    half_height: float = 0.0  # object half extent along up_axis_O
     footprint_O: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))  # xy outline corners (cylinder: none)
     footprint_radius: float = 0.0  # cylinder radius (0 for boxes: their corners are used)
 
@@ -141,6 +157,7 @@ class PhaseScene:
     """The world during one phase (objects where they are then), what the hand holds, and the geometries (or
     bodies) the hand may touch in it: in a path phase the knob it takes or lets go of (grasp_geometry.knob_geometry);
     at a knob switch itself, the drawer. switch_optimiser.phase_scenes makes them from a plan's keyframes."""
+
     world: World
     held: Held | None
     contact: frozenset[str] = frozenset()
@@ -166,6 +183,7 @@ def hand_links(robot: RobotModel) -> frozenset[str]:
 
 # ----------------------------------------------------------------------------------------------- spheres
 
+
 @dataclass(frozen=True)
 class PlanarDisc:
     """Part of a robot link that only turns about the vertical (HSR: base, column, shoulder, torso, head): an upright
@@ -173,6 +191,7 @@ class PlanarDisc:
     (link frame). Against an obstacle's upright prism the separation is max(distance in the plane - radius, vertical
     gap): exact in the plane for the base cylinder, so the base comes as close to a table as it really can (a sphere
     cover keeps it several cm further off), and a part above a table top (the shoulder) is free of it."""
+
     link: str
     centre_L: np.ndarray
     radius: float
@@ -205,7 +224,7 @@ def planar_discs(robot: RobotModel, max_overshoot: float) -> tuple[tuple[PlanarD
     high = np.where(np.isfinite(robot.upper), robot.upper, np.pi)
     samples = [low + f * (high - low) for f in (0.0, 0.3, 0.7, 1.0)] + [robot.home.copy()]
     for q in samples:
-        q[:3] = 0.0                  # the base at the origin
+        q[:3] = 0.0  # the base at the origin
     placements = []
     for q in samples:
         pin.updateGeometryPlacements(robot.model, robot.data, geometry_model, data, robot.full_configuration(q))
@@ -213,8 +232,10 @@ def planar_discs(robot: RobotModel, max_overshoot: float) -> tuple[tuple[PlanarD
     discs, names = [], set()
     for k, item in enumerate(geometry_model.geometryObjects):
         X_BG = placements[-1][k]
-        if not all(np.allclose(X[k][:3, :3], X_BG[:3, :3], atol=1e-9)
-                   and np.allclose(X[k][:2, 3], X_BG[:2, 3], atol=1e-9) for X in placements):
+        if not all(
+            np.allclose(X[k][:3, :3], X_BG[:3, :3], atol=1e-9) and np.allclose(X[k][:2, 3], X_BG[:2, 3], atol=1e-9)
+            for X in placements
+        ):
             continue
         X_BF, half_xy, radius = footprint(item.geometry, X_BG)
         if radius is not None:
@@ -240,20 +261,36 @@ class CollisionModel:
     sets of held objects are cached too, so NLPs of the same scene share their CasADi functions and derivatives.
     """
 
-    def __init__(self, robot: RobotModel, hand_overshoot: float = 0.02, arm_overshoot: float = 0.05,
-                 planar_overshoot: float = 0.03):
+    def __init__(
+        self,
+        robot: RobotModel,
+        hand_overshoot: float = 0.02,
+        arm_overshoot: float = 0.05,
+        planar_overshoot: float = 0.03,
+    ):
         self.robot = robot
         self.planar, planar_geometries = planar_discs(robot, planar_overshoot)
         self.planar_geometries = planar_geometries
         hand = hand_links(robot)
-        links = {robot.model.frames[o.parentFrame].name for o in robot.geometry_model.geometryObjects
-                 if o.name not in planar_geometries}
-        partial = sorted(link for link in links if any(
-            o.name in planar_geometries for o in robot.geometry_model.geometryObjects
-            if robot.model.frames[o.parentFrame].name == link))
+        links = {
+            robot.model.frames[o.parentFrame].name
+            for o in robot.geometry_model.geometryObjects
+            if o.name not in planar_geometries
+        }
+        partial = sorted(
+            link
+            for link in links
+            if any(
+                o.name in planar_geometries
+                for o in robot.geometry_model.geometryObjects
+                if robot.model.frames[o.parentFrame].name == link
+            )
+        )
         if partial:
-            raise ConfigError(f"collision model of robot {robot.config.name}: links {partial} have geometries that "
-                             f"move with the arm and others that do not; split them into separate links")
+            raise ConfigError(
+                f"collision model of robot {robot.config.name}: links {partial} have geometries that "
+                f"move with the arm and others that do not; split them into separate links"
+            )
         spheres, overshoots = [], {}
         for selection, overshoot in ((sorted(links & hand), hand_overshoot), (sorted(links - hand), arm_overshoot)):
             if selection:
@@ -262,11 +299,11 @@ class CollisionModel:
                 overshoots.update(part.overshoot)
         self.spheres = SphereModel(tuple(spheres), overshoots)
         self.radii = np.concatenate([self.spheres.radii, [d.radius for d in self.planar]])
-        self.is_hand = np.concatenate([[s.link in hand for s in self.spheres.spheres], np.zeros(len(self.planar))]
-                                      ).astype(bool)
+        self.is_hand = np.concatenate(
+            [[s.link in hand for s in self.spheres.spheres], np.zeros(len(self.planar))]
+        ).astype(bool)
         self.is_planar = np.arange(len(self.radii)) >= len(self.spheres.spheres)
-        self.half_heights = np.concatenate([np.zeros(len(self.spheres.spheres)),
-                                            [d.half_height for d in self.planar]])
+        self.half_heights = np.concatenate([np.zeros(len(self.spheres.spheres)), [d.half_height for d in self.planar]])
         self._kinematics: dict[float, tuple[SymbolicKinematics, ca.Function]] = {}
         self._sets: dict[tuple[float, Held | None, bool], SphereSet] = {}
         self._obstacles: dict[tuple, Obstacle] = {}
@@ -314,12 +351,18 @@ class CollisionModel:
                 kinds.append(np.full(len(centres_E), "held"))
                 planar.append(np.zeros(len(centres_E), bool))
                 half_heights.append(np.zeros(len(centres_E)))
-        self._sets[key] = SphereSet(ca.Function("centres", [q], [ca.horzcat(*blocks)]), np.concatenate(radii),
-                                    np.concatenate(kinds), np.concatenate(planar), np.concatenate(half_heights))
+        self._sets[key] = SphereSet(
+            ca.Function("centres", [q], [ca.horzcat(*blocks)]),
+            np.concatenate(radii),
+            np.concatenate(kinds),
+            np.concatenate(planar),
+            np.concatenate(half_heights),
+        )
         return self._sets[key]
 
-    def obstacles_near(self, world: World, base_xy: np.ndarray, reach: float,
-                       exclude: Sequence[str] = ()) -> list[Obstacle]:
+    def obstacles_near(
+        self, world: World, base_xy: np.ndarray, reach: float, exclude: Sequence[str] = ()
+    ) -> list[Obstacle]:
         """World geometries within `reach` (horizontally) of any of the base positions (rows of base_xy), minus the
         excluded bodies."""
         base_xy = np.atleast_2d(base_xy)
@@ -328,8 +371,12 @@ class CollisionModel:
             gap = np.min(np.linalg.norm(base_xy - item.X_WG[:2, 3], axis=1)) - _bounding_radius(item)
             if gap <= reach:
                 # the same name and pose may be another shape in another world
-                key = (item.name, np.round(np.asarray(item.X_WG, float), 9).tobytes(), item.primitive.shape,
-                       tuple(np.round(item.primitive.size, 9)))
+                key = (
+                    item.name,
+                    np.round(np.asarray(item.X_WG, float), 9).tobytes(),
+                    item.primitive.shape,
+                    tuple(np.round(item.primitive.size, 9)),
+                )
                 if key not in self._obstacles:
                     self._obstacles[key] = Obstacle.from_geometry(item)
                 result.append(self._obstacles[key])
@@ -355,8 +402,8 @@ class FurnitureClearance:
     def padding(self, world: World, contact: frozenset[str], robot_geometry: str, other: str) -> float | None:
         """Security margin of a checked pair (None: the checker's default, -contact_tolerance)."""
         if robot_geometry not in self._link or not other.startswith("world/"):
-            return None                          # self-collision or a held part
-        name = other[len("world/"):]
+            return None  # self-collision or a held part
+        name = other[len("world/") :]
         body = name.split("/")[0]
         hand = self._link[robot_geometry] in self._hand
         if body in world.bodies and world.bodies[body].movable:
@@ -369,7 +416,9 @@ class FurnitureClearance:
         held = scene.held
         checker = self.robot.collision_checker(
             scene.world.collision_geometries(exclude=held.bodies if held is not None else ()),
-            attached=held.parts if held is not None else (), padding=-self.margins.contact_tolerance)
+            attached=held.parts if held is not None else (),
+            padding=-self.margins.contact_tolerance,
+        )
         checker.pad_pairs(lambda first, second: self.padding(scene.world, scene.contact, first, second))
         return checker
 
@@ -385,6 +434,7 @@ class SphereSet:
     """Spheres of one NLP: `centres(q)` 3 x n (numeric or symbolic; a planar disc's centre for a disc), with each
     one's radius, kind ('hand' or 'body' for the robot, planar discs being 'body'; 'held' for a held object), whether
     it is a planar disc and that disc's half height."""
+
     centres: ca.Function
     radii: np.ndarray
     kinds: np.ndarray
@@ -397,15 +447,18 @@ class PairRules:
     """Sphere-obstacle pairs an NLP leaves out: contact the switch makes on purpose (fingers around the object,
     the held object on its support), which the pose constraints or an approach line handle instead.
     Entries are body names or geometry names ('table/top')."""
-    all_spheres: frozenset[str] = frozenset()   # obstacles no sphere is kept off
-    hand: frozenset[str] = frozenset()          # obstacles the hand spheres may touch
-    held: frozenset[str] = frozenset()          # obstacles the held object may touch
+
+    all_spheres: frozenset[str] = frozenset()  # obstacles no sphere is kept off
+    hand: frozenset[str] = frozenset()  # obstacles the hand spheres may touch
+    held: frozenset[str] = frozenset()  # obstacles the held object may touch
 
     def allowed(self, kind: str, obstacle: Obstacle) -> bool:
         def listed(names: frozenset[str]) -> bool:
             return obstacle.body in names or obstacle.name in names
-        return not (listed(self.all_spheres) or (kind == "hand" and listed(self.hand))
-                    or (kind == "held" and listed(self.held)))
+
+        return not (
+            listed(self.all_spheres) or (kind == "hand" and listed(self.hand)) or (kind == "held" and listed(self.held))
+        )
 
 
 def _separation(obstacle: Obstacle, centres, radii, half_heights):
@@ -415,10 +468,13 @@ def _separation(obstacle: Obstacle, centres, radii, half_heights):
     z = centres[2, :]
     if isinstance(plane, ca.DM):
         plane, z = np.asarray(plane).ravel(), np.asarray(z).ravel()
-        return np.maximum(plane - radii,
-                          np.maximum(obstacle.z_low - (z + half_heights), z - half_heights - obstacle.z_high))
-    return ca.fmax(ca.vec(plane) - ca.DM(radii), ca.fmax(obstacle.z_low - (ca.vec(z) + ca.DM(half_heights)),
-                                                         ca.vec(z) - ca.DM(half_heights) - obstacle.z_high))
+        return np.maximum(
+            plane - radii, np.maximum(obstacle.z_low - (z + half_heights), z - half_heights - obstacle.z_high)
+        )
+    return ca.fmax(
+        ca.vec(plane) - ca.DM(radii),
+        ca.fmax(obstacle.z_low - (ca.vec(z) + ca.DM(half_heights)), ca.vec(z) - ca.DM(half_heights) - obstacle.z_high),
+    )
 
 
 def clearances(spheres: SphereSet, obstacles: Sequence[Obstacle], q: np.ndarray) -> np.ndarray:
@@ -435,15 +491,26 @@ def clearances_along(spheres: SphereSet, obstacles: Sequence[Obstacle], qs: np.n
     count, radii = len(qs), spheres.radii
     if not obstacles or count == 0:
         return np.zeros((count, len(obstacles), len(radii)))
-    centres = spheres.centres.map(count)(qs.T) if count > 1 else spheres.centres(qs[0])   # 3 x (k * spheres)
+    centres = spheres.centres.map(count)(qs.T) if count > 1 else spheres.centres(qs[0])  # 3 x (k * spheres)
     tiled = [np.tile(values, count) for values in (radii, spheres.is_planar, spheres.half_heights)]
-    rows = np.array([np.where(tiled[1], _separation(o, centres, tiled[0], tiled[2]),
-                              np.asarray(o.sd(centres)).ravel() - tiled[0]) for o in obstacles])
+    rows = np.array(
+        [
+            np.where(
+                tiled[1], _separation(o, centres, tiled[0], tiled[2]), np.asarray(o.sd(centres)).ravel() - tiled[0]
+            )
+            for o in obstacles
+        ]
+    )
     return rows.reshape(len(obstacles), count, len(radii)).transpose(1, 0, 2)
 
 
-def active_pairs(spheres: SphereSet, obstacles: Sequence[Obstacle], guesses: Sequence[np.ndarray],
-                 activation: float, rules: PairRules) -> set[tuple[int, int]]:
+def active_pairs(
+    spheres: SphereSet,
+    obstacles: Sequence[Obstacle],
+    guesses: Sequence[np.ndarray],
+    activation: float,
+    rules: PairRules,
+) -> set[tuple[int, int]]:
     """(obstacle, sphere) pairs that come nearer than `activation` at any guess and are not left out by the rules."""
     kinds = spheres.kinds
     allowed = np.ones((len(obstacles), len(kinds)), dtype=bool)
@@ -455,8 +522,9 @@ def active_pairs(spheres: SphereSet, obstacles: Sequence[Obstacle], guesses: Seq
     return {(int(j), int(i)) for j, i in zip(*np.nonzero(near & allowed))}
 
 
-def pair_margins(spheres: SphereSet, obstacles: Sequence[Obstacle], world: World, margins: Margins,
-                 slack: float = 0.0) -> np.ndarray:
+def pair_margins(
+    spheres: SphereSet, obstacles: Sequence[Obstacle], world: World, margins: Margins, slack: float = 0.0
+) -> np.ndarray:
     """obstacles x spheres: the clearance each pair keeps (furniture: Margins.of the sphere plus `slack`; a movable
     object: Margins.objects from the robot, Margins.carried plus `slack` from what the hand holds)."""
     result = np.tile(margins.of(spheres.is_planar) + slack, (len(obstacles), 1))
@@ -467,8 +535,9 @@ def pair_margins(spheres: SphereSet, obstacles: Sequence[Obstacle], world: World
     return result
 
 
-def collision_rows(spheres: SphereSet, obstacles: Sequence[Obstacle], centres, pairs: set[tuple[int, int]],
-                   margins: np.ndarray):
+def collision_rows(
+    spheres: SphereSet, obstacles: Sequence[Obstacle], centres, pairs: set[tuple[int, int]], margins: np.ndarray
+):
     """sd - radius - margin (planar discs: the separation - margin) for the given pairs, as one column that must be
     >= 0, grouped by obstacle so each sd function maps once. `centres`: spheres.centres of a symbolic q; `margins`:
     obstacles x spheres (pair_margins)."""
@@ -481,6 +550,7 @@ def collision_rows(spheres: SphereSet, obstacles: Sequence[Obstacle], centres, p
         if spatial:
             rows.append(ca.vec(obstacle.sd(centres[:, spatial])) - ca.DM(radii[spatial] + margins[j, spatial]))
         if flat:
-            rows.append(_separation(obstacle, centres[:, flat], radii[flat], half_heights[flat])
-                        - ca.DM(margins[j, flat]))
+            rows.append(
+                _separation(obstacle, centres[:, flat], radii[flat], half_heights[flat]) - ca.DM(margins[j, flat])
+            )
     return ca.vertcat(*rows) if rows else type(centres)(0, 1)

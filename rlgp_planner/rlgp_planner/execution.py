@@ -7,6 +7,7 @@ desired state (`ExecutionPlan.desired_at`) with the measured one (`FeedbackCache
 from joint states by name) and decides: running -> succeeded | aborted | cancelled. executor_node.py turns messages
 into these values and back.
 """
+
 from __future__ import annotations
 
 import enum
@@ -22,9 +23,9 @@ from rlgp_reachability_srv.errors import ConfigError, QueryError
 BASE_JOINTS = ("odom_x", "odom_y", "odom_t")
 ARM_JOINTS = ("arm_lift_joint", "arm_flex_joint", "arm_roll_joint", "wrist_flex_joint", "wrist_roll_joint")
 GRIPPER_JOINT = "hand_motor_joint"
-SAME_INSTANT = 1e-6          # s: points closer in time than this are at one instant
-SAME_POSITION = 1e-9         # rad or m: a point this close to the one before at the same instant repeats it
-MAX_STAMP_DELAY = 0.5        # s: a header stamp older than this at arrival, or from the future, is a clock offset
+SAME_INSTANT = 1e-6  # s: points closer in time than this are at one instant
+SAME_POSITION = 1e-9  # rad or m: a point this close to the one before at the same instant repeats it
+MAX_STAMP_DELAY = 0.5  # s: a header stamp older than this at arrival, or from the future, is a clock offset
 
 
 def wrap_angle(angle: float) -> float:
@@ -97,8 +98,7 @@ class ExecutionPlan:
         row = np.array([np.interp(t, self.times, column) for column in self.positions.T])
         return self.state(row)
 
-    def starting_from(self, measured: RobotState, tolerances: Tolerances,
-                      speeds: StartSpeeds) -> ExecutionPlan:
+    def starting_from(self, measured: RobotState, tolerances: Tolerances, speeds: StartSpeeds) -> ExecutionPlan:
         """The plan as the controllers run it: when the first point lies after the start stamp, a controller moves
         there from where it is, so the measured state becomes the point at t = 0 (its yaw taken nearest the plan's
         first yaw, so that the motion does not turn a full circle; an unmeasured gripper keeps the first command),
@@ -111,8 +111,10 @@ class ExecutionPlan:
         errors = tracking_errors(self.state(first), measured, self.groups)
         violation = errors.violation(tolerances)
         if violation is not None:
-            raise QueryError(f"plan: the robot is not at the plan's start (its first point, at t = "
-                             f"{self.times[0]:.2f} s): {violation}")
+            raise QueryError(
+                f"plan: the robot is not at the plan's start (its first point, at t = "
+                f"{self.times[0]:.2f} s): {violation}"
+            )
         if self.times[0] <= SAME_INSTANT:
             return self
         yaw = first[2] - wrap_angle(first[2] - measured.base[2])
@@ -121,12 +123,20 @@ class ExecutionPlan:
             row.append(first[-1] if measured.gripper is None else measured.gripper)
         needed = max(errors.base_xy / speeds.base, errors.base_yaw / speeds.yaw, errors.arm / speeds.arm)
         delay = max(0.0, needed - float(self.times[0]))
-        return ExecutionPlan(self.groups, np.concatenate([[0.0], self.times + delay]),
-                             np.vstack([np.asarray(row, float), self.positions]), self.has_gripper)
+        return ExecutionPlan(
+            self.groups,
+            np.concatenate([[0.0], self.times + delay]),
+            np.vstack([np.asarray(row, float), self.positions]),
+            self.has_gripper,
+        )
 
 
-def build_execution_plan(joint_names: Sequence[str], times: Sequence[float], positions: Sequence[Sequence[float]],
-                         groups: JointGroups = JointGroups()) -> ExecutionPlan:
+def build_execution_plan(
+    joint_names: Sequence[str],
+    times: Sequence[float],
+    positions: Sequence[Sequence[float]],
+    groups: JointGroups = JointGroups(),
+) -> ExecutionPlan:
     """Checks a plan and puts its joints in controller order. The planning joints (base and arm) are required, the
     gripper is optional, other joints are refused. A point at the instant of the one before is dropped when it
     repeats it; any other time that does not increase is refused. Raises QueryError naming what is wrong."""
@@ -136,8 +146,10 @@ def build_execution_plan(joint_names: Sequence[str], times: Sequence[float], pos
         raise QueryError(f"plan: joint names repeat {duplicates}")
     missing = [name for name in groups.planning if name not in names]
     if missing:
-        raise QueryError(f"plan: joint names lack {missing}; a plan must command {list(groups.planning)} "
-                         f"(and optionally {groups.gripper})")
+        raise QueryError(
+            f"plan: joint names lack {missing}; a plan must command {list(groups.planning)} "
+            f"(and optionally {groups.gripper})"
+        )
     unknown = [name for name in names if name not in groups.planning and name != groups.gripper]
     if unknown:
         raise QueryError(f"plan: unknown joints {unknown}; valid: {list(groups.planning) + [groups.gripper]}")
@@ -168,11 +180,13 @@ def build_execution_plan(joint_names: Sequence[str], times: Sequence[float], pos
         if step > SAME_INSTANT:
             keep.append(index)
         elif abs(step) <= SAME_INSTANT and np.max(np.abs(matrix[index] - matrix[keep[-1]])) <= SAME_POSITION:
-            continue    # a repeated point: a zero-length segment
+            continue  # a repeated point: a zero-length segment
         else:
             jump = " with other positions (a jump)" if abs(step) <= SAME_INSTANT else ""
-            raise QueryError(f"plan: times must increase, but point {index} is at {times[index]} s after point "
-                             f"{keep[-1]} at {times[keep[-1]]} s{jump}")
+            raise QueryError(
+                f"plan: times must increase, but point {index} is at {times[index]} s after point "
+                f"{keep[-1]} at {times[keep[-1]]} s{jump}"
+            )
     return ExecutionPlan(groups, times[keep].copy(), matrix[keep].copy(), has_gripper)
 
 
@@ -180,7 +194,7 @@ def build_execution_plan(joint_names: Sequence[str], times: Sequence[float], pos
 class GroupTrajectory:
     """One controller's stream: `positions[k]` (columns in `joint_names` order) at `times[k]` after the shared stamp."""
 
-    group: str               # base | arm | gripper
+    group: str  # base | arm | gripper
     joint_names: tuple[str, ...]
     times: np.ndarray
     positions: np.ndarray
@@ -189,8 +203,10 @@ class GroupTrajectory:
 def split_plan(plan: ExecutionPlan) -> list[GroupTrajectory]:
     """The base, arm and (when commanded) gripper streams, all on the plan's time grid."""
     arm_end = 3 + len(plan.groups.arm)
-    streams = [GroupTrajectory("base", plan.groups.base, plan.times, plan.positions[:, :3]),
-               GroupTrajectory("arm", plan.groups.arm, plan.times, plan.positions[:, 3:arm_end])]
+    streams = [
+        GroupTrajectory("base", plan.groups.base, plan.times, plan.positions[:, :3]),
+        GroupTrajectory("arm", plan.groups.arm, plan.times, plan.positions[:, 3:arm_end]),
+    ]
     if plan.has_gripper:
         streams.append(GroupTrajectory("gripper", (plan.groups.gripper,), plan.times, plan.positions[:, arm_end:]))
     return streams
@@ -201,9 +217,9 @@ class Tolerances:
     """Largest tracking errors accepted; a gripper closed on an object cannot reach its command, so it is checked
     only when max_gripper_error is set."""
 
-    max_base_error: float = 0.15           # m, xy distance
-    max_yaw_error: float = 0.3             # rad
-    max_arm_error: float = 0.25            # rad (m for arm_lift_joint)
+    max_base_error: float = 0.15  # m, xy distance
+    max_yaw_error: float = 0.3  # rad
+    max_arm_error: float = 0.25  # rad (m for arm_lift_joint)
     max_gripper_error: float | None = None  # rad
 
     def __post_init__(self) -> None:
@@ -220,9 +236,9 @@ class StartSpeeds:
     """Speeds of the move from the measured state to a plan's first point (HSR defaults: HSR_FACTS.md, the limits
     Toyota's planners use; one arm speed, the slowest arm joint's, since the move is short)."""
 
-    base: float = 0.2       # m/s
-    yaw: float = 1.0        # rad/s
-    arm: float = 0.15       # rad/s or m/s
+    base: float = 0.2  # m/s
+    yaw: float = 1.0  # rad/s
+    arm: float = 0.15  # rad/s or m/s
 
     def __post_init__(self) -> None:
         for name in ("base", "yaw", "arm"):
@@ -233,11 +249,11 @@ class StartSpeeds:
 
 @dataclass(frozen=True)
 class TrackingErrors:
-    base_xy: float           # m
-    base_yaw: float          # rad, wrapped
-    arm: float               # largest |error| over the arm joints
-    arm_joint: str           # the joint with that error
-    gripper: float | None    # None: not measured or not commanded
+    base_xy: float  # m
+    base_yaw: float  # rad, wrapped
+    arm: float  # largest |error| over the arm joints
+    arm_joint: str  # the joint with that error
+    gripper: float | None  # None: not measured or not commanded
 
     def largest(self, tolerances: Tolerances) -> float:
         """The largest of the checked errors (mixed units, like the thresholds)."""
@@ -254,8 +270,11 @@ class TrackingErrors:
             return f"base yaw error {self.base_yaw:.3f} rad > max_yaw_error {tolerances.max_yaw_error:.3f} rad"
         if self.arm > tolerances.max_arm_error:
             return f"arm error {self.arm:.3f} at {self.arm_joint} > max_arm_error {tolerances.max_arm_error:.3f}"
-        if tolerances.max_gripper_error is not None and self.gripper is not None \
-                and self.gripper > tolerances.max_gripper_error:
+        if (
+            tolerances.max_gripper_error is not None
+            and self.gripper is not None
+            and self.gripper > tolerances.max_gripper_error
+        ):
             return f"gripper error {self.gripper:.3f} rad > max_gripper_error {tolerances.max_gripper_error:.3f} rad"
         return None
 
@@ -267,7 +286,10 @@ def tracking_errors(desired: RobotState, measured: RobotState, groups: JointGrou
     return TrackingErrors(
         base_xy=float(math.hypot(desired.base[0] - measured.base[0], desired.base[1] - measured.base[1])),
         base_yaw=abs(wrap_angle(desired.base[2] - measured.base[2])),
-        arm=float(arm_errors[worst]), arm_joint=groups.arm[worst], gripper=gripper)
+        arm=float(arm_errors[worst]),
+        arm_joint=groups.arm[worst],
+        gripper=gripper,
+    )
 
 
 def hold_state(desired: RobotState, measured: RobotState) -> RobotState:
@@ -275,8 +297,9 @@ def hold_state(desired: RobotState, measured: RobotState) -> RobotState:
     base controller does not turn a full circle; the gripper keeps its command, since a gripper closed on an object
     measures the object's width and commanding that would loosen the grasp."""
     yaw = desired.base[2] - wrap_angle(desired.base[2] - measured.base[2])
-    return RobotState(np.array([measured.base[0], measured.base[1], yaw]), np.array(measured.arm, float),
-                      desired.gripper)
+    return RobotState(
+        np.array([measured.base[0], measured.base[1], yaw]), np.array(measured.arm, float), desired.gripper
+    )
 
 
 def yaw_from_quaternion(x: float, y: float, z: float, w: float) -> float:
@@ -289,14 +312,19 @@ class FeedbackCache:
     the time it was taken (its header stamp; for comparing with the plan, so that transport and scheduling delays do
     not count as tracking error). Callbacks on other threads write it while the monitor reads, hence the lock."""
 
-    def __init__(self, groups: JointGroups, track_gripper: bool, joint_states_topic: str = "/joint_states",
-                 odometry_topic: str = "odometry"):
+    def __init__(
+        self,
+        groups: JointGroups,
+        track_gripper: bool,
+        joint_states_topic: str = "/joint_states",
+        odometry_topic: str = "odometry",
+    ):
         self.groups = groups
         self.track_gripper = track_gripper
         self.joint_states_topic = joint_states_topic
         self.odometry_topic = odometry_topic
-        self._joints: dict[str, tuple[float, float, float]] = {}   # name -> (position, received, taken)
-        self._base: tuple[np.ndarray, float, float] | None = None   # (x, y, yaw), received, taken
+        self._joints: dict[str, tuple[float, float, float]] = {}  # name -> (position, received, taken)
+        self._base: tuple[np.ndarray, float, float] | None = None  # (x, y, yaw), received, taken
         self._lock = threading.Lock()
 
     @property
@@ -310,8 +338,9 @@ class FeedbackCache:
             return received
         return stamp
 
-    def on_joint_state(self, names: Sequence[str], positions: Sequence[float], received: float,
-                       stamp: float | None = None) -> None:
+    def on_joint_state(
+        self, names: Sequence[str], positions: Sequence[float], received: float, stamp: float | None = None
+    ) -> None:
         """Joints not tracked are ignored, and so are non-finite positions (they say nothing about the robot)."""
         wanted = set(self.groups.arm) | {self.groups.gripper}
         taken = self._taken(received, stamp)
@@ -337,10 +366,14 @@ class FeedbackCache:
             joints, base = dict(self._joints), self._base
         if fallback is None and (base is None or any(name not in joints for name in self.groups.arm)):
             return None
-        arm = np.array([joints[name][0] if name in joints else fallback.arm[k]
-                        for k, name in enumerate(self.groups.arm)])
-        gripper = joints[self.groups.gripper][0] if self.groups.gripper in joints else \
-            (fallback.gripper if fallback is not None else None)
+        arm = np.array(
+            [joints[name][0] if name in joints else fallback.arm[k] for k, name in enumerate(self.groups.arm)]
+        )
+        gripper = (
+            joints[self.groups.gripper][0]
+            if self.groups.gripper in joints
+            else (fallback.gripper if fallback is not None else None)
+        )
         return RobotState(base[0].copy() if base is not None else np.array(fallback.base, float), arm, gripper)
 
     def staleness(self, now: float, timeout: float, waiting_since: float) -> str | None:
@@ -356,11 +389,17 @@ class FeedbackCache:
             return None
         odometry = self._describe("odometry", self.odometry_topic, base is not None, base_age, base_age > timeout)
         if old:
-            joint_part = self._describe(f"joint states for {old}", self.joint_states_topic,
-                                        all(name in joints for name in old), max(age_of(name) for name in old), True)
+            joint_part = self._describe(
+                f"joint states for {old}",
+                self.joint_states_topic,
+                all(name in joints for name in old),
+                max(age_of(name) for name in old),
+                True,
+            )
         else:
-            joint_part = self._describe("joint states", self.joint_states_topic, True,
-                                        max(age_of(name) for name in self.tracked_joints), False)
+            joint_part = self._describe(
+                "joint states", self.joint_states_topic, True, max(age_of(name) for name in self.tracked_joints), False
+            )
         stale_first = [part for part, stale in ((odometry, base_age > timeout), (joint_part, bool(old))) if stale]
         fresh = [part for part in (odometry, joint_part) if part not in stale_first]
         return "; ".join(stale_first + fresh) + f" (joint_state_timeout {timeout:.2f} s)"
@@ -382,9 +421,9 @@ class Status(enum.Enum):
 @dataclass(frozen=True)
 class MonitorSettings:
     tolerances: Tolerances = field(default_factory=Tolerances)
-    joint_state_timeout: float = 0.5   # s: older feedback aborts
-    timeout_margin: float = 10.0       # s after the plan's end to settle within tolerance
-    settle_time: float = 0.3           # s within tolerance after the end before the plan counts as executed
+    joint_state_timeout: float = 0.5  # s: older feedback aborts
+    timeout_margin: float = 10.0  # s after the plan's end to settle within tolerance
+    settle_time: float = 0.3  # s within tolerance after the end before the plan counts as executed
 
     def __post_init__(self) -> None:
         for name in ("joint_state_timeout", "timeout_margin", "settle_time"):
@@ -432,7 +471,7 @@ class ExecutionMonitor:
             return self._finish(Status.ABORTED, f"feedback lost at t = {t:.2f} s: {stale}")
         measured = feedback.measured()
         if measured is None:
-            return self.status      # still waiting for the first feedback (not yet joint_state_timeout)
+            return self.status  # still waiting for the first feedback (not yet joint_state_timeout)
         # each measurement against the plan at the time it was taken
         base_taken, joints_taken = feedback.measurement_times()
         at_joints = self.plan.desired_at(joints_taken - self.start_time)
@@ -454,20 +493,27 @@ class ExecutionMonitor:
         elif self._within_since is None:
             self._within_since = now
         if self._within_since is not None and now - self._within_since >= self.settings.settle_time:
-            return self._finish(Status.SUCCEEDED, f"plan executed in {t:.2f} s (duration {duration:.2f} s); "
-                                                  f"largest tracking error {self.max_tracking_error:.3f}")
+            return self._finish(
+                Status.SUCCEEDED,
+                f"plan executed in {t:.2f} s (duration {duration:.2f} s); "
+                f"largest tracking error {self.max_tracking_error:.3f}",
+            )
         deadline = duration + self.settings.timeout_margin
         if t > deadline:
-            return self._finish(Status.ABORTED, f"timeout: not within tolerance for settle_time "
-                                                f"{self.settings.settle_time:.2f} s by duration {duration:.2f} s + "
-                                                f"timeout_margin {self.settings.timeout_margin:.2f} s = "
-                                                f"{deadline:.2f} s: {violation or 'settling'}")
+            return self._finish(
+                Status.ABORTED,
+                f"timeout: not within tolerance for settle_time "
+                f"{self.settings.settle_time:.2f} s by duration {duration:.2f} s + "
+                f"timeout_margin {self.settings.timeout_margin:.2f} s = "
+                f"{deadline:.2f} s: {violation or 'settling'}",
+            )
         return self.status
 
     def cancel(self, now: float) -> Status:
         if self.status is Status.RUNNING:
-            self._finish(Status.CANCELLED, f"cancelled at t = {now - self.start_time:.2f} s of "
-                                           f"{self.plan.duration:.2f} s")
+            self._finish(
+                Status.CANCELLED, f"cancelled at t = {now - self.start_time:.2f} s of {self.plan.duration:.2f} s"
+            )
         return self.status
 
     def abort(self, reason: str) -> Status:

@@ -11,6 +11,7 @@ position (the gripper keeps its current command, so a grasp holds). A bad plan e
 message; the node keeps serving; a goal while another runs is refused the same way. Subscriptions and the action
 run in a reentrant group on a multi-threaded executor, so feedback keeps flowing during an execution.
 """
+
 from __future__ import annotations
 
 import math
@@ -31,13 +32,26 @@ from rlgp_interfaces.action import ExecutePlan
 from rlgp_reachability_srv.errors import ConfigError, QueryError
 from rlgp_reachability_srv.ros_node_runner import run_node
 
-from .execution import (ExecutionMonitor, ExecutionPlan, FeedbackCache, GroupTrajectory, JointGroups, MonitorSettings,
-                        RobotState, StartSpeeds, Status, Tolerances, build_execution_plan, hold_state, split_plan,
-                        yaw_from_quaternion)
+from .execution import (
+    ExecutionMonitor,
+    ExecutionPlan,
+    FeedbackCache,
+    GroupTrajectory,
+    JointGroups,
+    MonitorSettings,
+    RobotState,
+    StartSpeeds,
+    Status,
+    Tolerances,
+    build_execution_plan,
+    hold_state,
+    split_plan,
+    yaw_from_quaternion,
+)
 
-HOLD_TIME_FROM_START = 0.1    # s: the hold point is where the robot already is, so it is reached at once
-FEEDBACK_WAIT_STEP = 0.02     # s between looks for the first fresh feedback of a goal
-SHUTDOWN_WAIT = 3.0           # s for a running goal to publish its holds when the node stops
+HOLD_TIME_FROM_START = 0.1  # s: the hold point is where the robot already is, so it is reached at once
+FEEDBACK_WAIT_STEP = 0.02  # s between looks for the first fresh feedback of a goal
+SHUTDOWN_WAIT = 3.0  # s for a running goal to publish its holds when the node stops
 
 
 def stamp_seconds(stamp) -> float:
@@ -46,23 +60,31 @@ def stamp_seconds(stamp) -> float:
 
 def plan_from_message(trajectory: JointTrajectory, groups: JointGroups) -> ExecutionPlan:
     times = [stamp_seconds(point.time_from_start) for point in trajectory.points]
-    return build_execution_plan(list(trajectory.joint_names), times, [list(point.positions) for point in
-                                                                      trajectory.points], groups)
+    return build_execution_plan(
+        list(trajectory.joint_names), times, [list(point.positions) for point in trajectory.points], groups
+    )
 
 
 def stream_message(stream: GroupTrajectory, stamp: Time) -> JointTrajectory:
     message = JointTrajectory(joint_names=list(stream.joint_names))
     message.header.stamp = stamp.to_msg()
-    message.points = [JointTrajectoryPoint(positions=[float(v) for v in row],
-                                           time_from_start=Duration(seconds=float(t)).to_msg())
-                      for t, row in zip(stream.times, stream.positions)]
+    message.points = [
+        JointTrajectoryPoint(positions=[float(v) for v in row], time_from_start=Duration(seconds=float(t)).to_msg())
+        for t, row in zip(stream.times, stream.positions)
+    ]
     return message
 
 
 def hold_message(joint_names: tuple[str, ...], positions: list[float]) -> JointTrajectory:
     """A single point with a zero stamp: the controller goes (stays) there now."""
-    return JointTrajectory(joint_names=list(joint_names), points=[JointTrajectoryPoint(
-        positions=[float(v) for v in positions], time_from_start=Duration(seconds=HOLD_TIME_FROM_START).to_msg())])
+    return JointTrajectory(
+        joint_names=list(joint_names),
+        points=[
+            JointTrajectoryPoint(
+                positions=[float(v) for v in positions], time_from_start=Duration(seconds=HOLD_TIME_FROM_START).to_msg()
+            )
+        ],
+    )
 
 
 class ExecutorNode(Node):
@@ -93,13 +115,19 @@ class ExecutorNode(Node):
         self.groups = JointGroups(tuple(get("base_joints")), tuple(get("arm_joints")), get("gripper_joint"))
         check_gripper = bool(get("check_gripper"))
         # the gripper's threshold is the arm's: both are joint angles
-        tolerances = Tolerances(float(get("max_base_error")), float(get("max_yaw_error")), float(get("max_arm_error")),
-                                float(get("max_arm_error")) if check_gripper else None)
-        self.settings = MonitorSettings(tolerances, float(get("joint_state_timeout")), float(get("timeout_margin")),
-                                        float(get("settle_time")))
+        tolerances = Tolerances(
+            float(get("max_base_error")),
+            float(get("max_yaw_error")),
+            float(get("max_arm_error")),
+            float(get("max_arm_error")) if check_gripper else None,
+        )
+        self.settings = MonitorSettings(
+            tolerances, float(get("joint_state_timeout")), float(get("timeout_margin")), float(get("settle_time"))
+        )
         self.start_delay = float(get("start_delay"))
-        self.start_speeds = StartSpeeds(float(get("start_base_speed")), float(get("start_yaw_speed")),
-                                        float(get("start_arm_speed")))
+        self.start_speeds = StartSpeeds(
+            float(get("start_base_speed")), float(get("start_yaw_speed")), float(get("start_arm_speed"))
+        )
         feedback_rate = float(get("feedback_rate"))
         if not (math.isfinite(self.start_delay) and self.start_delay >= 0):
             raise ConfigError(f"start_delay must be a non-negative number of seconds, got {self.start_delay}")
@@ -112,18 +140,22 @@ class ExecutorNode(Node):
         self.publishers_by_group = {
             "base": self.create_publisher(JointTrajectory, get("base_topic"), 10),
             "arm": self.create_publisher(JointTrajectory, get("arm_topic"), 10),
-            "gripper": self.create_publisher(JointTrajectory, get("gripper_topic"), 10)}
+            "gripper": self.create_publisher(JointTrajectory, get("gripper_topic"), 10),
+        }
         # best effort matches both reliable and best-effort publishers of sensor streams
-        self.create_subscription(JointState, get("joint_states_topic"), self.on_joint_state, qos_profile_sensor_data,
-                                 callback_group=group)
-        self.create_subscription(Odometry, get("odom_topic"), self.on_odometry, qos_profile_sensor_data,
-                                 callback_group=group)
+        self.create_subscription(
+            JointState, get("joint_states_topic"), self.on_joint_state, qos_profile_sensor_data, callback_group=group
+        )
+        self.create_subscription(
+            Odometry, get("odom_topic"), self.on_odometry, qos_profile_sensor_data, callback_group=group
+        )
         self._busy = threading.Lock()
         self._stopping = threading.Event()
         self._wake = threading.Event()
         # under the node's name, so a namespace moves it with the node (default /executor/execute_plan)
-        self.action_server = ActionServer(self, ExecutePlan, "~/execute_plan", self.execute,
-                                          callback_group=group, cancel_callback=self.on_cancel)
+        self.action_server = ActionServer(
+            self, ExecutePlan, "~/execute_plan", self.execute, callback_group=group, cancel_callback=self.on_cancel
+        )
         self.get_logger().info(f"executor ready on {self.get_fully_qualified_name()}/execute_plan")
 
     def now(self) -> float:
@@ -136,8 +168,13 @@ class ExecutorNode(Node):
     def on_odometry(self, message: Odometry) -> None:
         pose = message.pose.pose
         q = pose.orientation
-        self.feedback.on_odometry(pose.position.x, pose.position.y, yaw_from_quaternion(q.x, q.y, q.z, q.w),
-                                  self.now(), stamp_seconds(message.header.stamp))
+        self.feedback.on_odometry(
+            pose.position.x,
+            pose.position.y,
+            yaw_from_quaternion(q.x, q.y, q.z, q.w),
+            self.now(),
+            stamp_seconds(message.header.stamp),
+        )
 
     # ----- the action ------------------------------------------------------------------------------------------
     def on_cancel(self, goal_handle) -> CancelResponse:
@@ -164,7 +201,7 @@ class ExecutorNode(Node):
             plan = plan_from_message(goal_handle.request.plan.trajectory, self.groups)
         except QueryError as error:
             goal_handle.abort()
-            return False, f"rejected {error}", 0.0     # "rejected plan: <what is wrong>"
+            return False, f"rejected {error}", 0.0  # "rejected plan: <what is wrong>"
         # a goal right after start-up may come before the first feedback: wait for it up to joint_state_timeout
         while self.feedback.measured() is None and self.now() - accepted <= self.settings.joint_state_timeout:
             self._stopping.wait(FEEDBACK_WAIT_STEP)
@@ -201,9 +238,13 @@ class ExecutorNode(Node):
             elif self._stopping.is_set():
                 monitor.abort(f"the executor is shutting down at t = {self.now() - monitor.start_time:.2f} s")
             elif monitor.update(self.now(), self.feedback) is Status.RUNNING:
-                goal_handle.publish_feedback(ExecutePlan.Feedback(
-                    progress=monitor.progress, time_from_start=monitor.time_from_start,
-                    tracking_error=monitor.tracking_error))
+                goal_handle.publish_feedback(
+                    ExecutePlan.Feedback(
+                        progress=monitor.progress,
+                        time_from_start=monitor.time_from_start,
+                        tracking_error=monitor.tracking_error,
+                    )
+                )
             if monitor.status is not Status.RUNNING:
                 return
             self._wake.wait(self.feedback_period)
@@ -227,6 +268,7 @@ class ExecutorNode(Node):
 
 def main(args: list[str] | None = None) -> int:
     return run_node(ExecutorNode, "executor", args)
+
 
 if __name__ == "__main__":
     sys.exit(main())

@@ -4,6 +4,7 @@ furniture (the arm aside), and a way around the furniture when it cannot (A* on 
 Level 3 (path_optimisation) asks it before each phase's NLP and guides the NLP along the way it finds. It is built
 from collision_model's planar discs (base, column, shoulder, torso, head) and the obstacles' outlines.
 """
+
 from __future__ import annotations
 
 import heapq
@@ -58,8 +59,10 @@ class FloorMap:
             if radius is not None:
                 distance = np.hypot(px, py) - radius
             else:
-                u, v = np.abs(R_WF[0, 0] * px + R_WF[1, 0] * py) - half_xy[0], \
-                    np.abs(R_WF[0, 1] * px + R_WF[1, 1] * py) - half_xy[1]
+                u, v = (
+                    np.abs(R_WF[0, 0] * px + R_WF[1, 0] * py) - half_xy[0],
+                    np.abs(R_WF[0, 1] * px + R_WF[1, 1] * py) - half_xy[1],
+                )
                 distance = np.hypot(np.maximum(u, 0.0), np.maximum(v, 0.0)) + np.minimum(np.maximum(u, v), 0.0)
             if np.any(distance < self._radii[overlap] + self.margin):
                 return False
@@ -83,8 +86,9 @@ class FloorMap:
         """The base's outline radius: the farthest any planar disc reaches from the base axis."""
         return float(np.max(np.linalg.norm(self._centres_B, axis=1) + self._radii))
 
-    def _grid_route(self, q_from: np.ndarray, q_to: np.ndarray, cell: float, exit_radius: float,
-                    margin: float) -> np.ndarray | None:
+    def _grid_route(
+        self, q_from: np.ndarray, q_to: np.ndarray, cell: float, exit_radius: float, margin: float
+    ) -> np.ndarray | None:
         """Cell centres (n x 2) of a shortest 8-connected grid path whose cells keep the outline radius plus
         `margin` off every outline, except within exit_radius of either end; None when there is none."""
         lo, hi = self.world.workspace_lo[:2], self.world.workspace_hi[:2]
@@ -98,22 +102,31 @@ class FloorMap:
         cells = _grid_path(free, tuple(start), tuple(goal))
         return None if cells is None else lo + (np.array(cells, float) + 0.5) * cell
 
-    def narrow_passage(self, q_from: np.ndarray, q_to: np.ndarray, cell: float = 0.05,
-                       exit_radius: float = 0.2) -> list[str]:
+    def narrow_passage(
+        self, q_from: np.ndarray, q_to: np.ndarray, cell: float = 0.05, exit_radius: float = 0.2
+    ) -> list[str]:
         """When no grid route keeps the margin: the bodies the shortest route without the margin passes nearer than
         the margin (plus a cell) to, away from the ends: what the passage is between; empty when the base cannot
         get through even touching."""
         points = self._grid_route(q_from, q_to, cell, exit_radius, 0.0)
         if points is None:
             return []
-        away = np.minimum(np.linalg.norm(points - q_from[:2], axis=1),
-                          np.linalg.norm(points - q_to[:2], axis=1)) > exit_radius
+        away = (
+            np.minimum(np.linalg.norm(points - q_from[:2], axis=1), np.linalg.norm(points - q_to[:2], axis=1))
+            > exit_radius
+        )
         # a cell's width of slack: the grid route may run a cell off the passage's middle
         tight = self._outline_distances(points[away]) < self._reach + self.margin + cell
         return sorted({self._bodies[j] for j in np.flatnonzero(tight.any(axis=0))})
 
-    def route(self, q_from: np.ndarray, q_to: np.ndarray, cell: float = 0.05, exit_radius: float = 0.2,
-              posture: np.ndarray | None = None) -> list[np.ndarray] | None:
+    def route(
+        self,
+        q_from: np.ndarray,
+        q_to: np.ndarray,
+        cell: float = 0.05,
+        exit_radius: float = 0.2,
+        posture: np.ndarray | None = None,
+    ) -> list[np.ndarray] | None:
         """Configurations (the arm in `posture`, default the home posture; yaw blended from q_from's to q_to's)
         along a shortest 8-connected grid path between the two base positions that keeps the base's outline radius
         plus the margin off every outline, except within exit_radius of either end (keyframes stand close to
@@ -138,8 +151,9 @@ class FloorMap:
         path = [q_from] + list(via) + [q_to]
         kept, current = [], 0
         while current < len(path) - 1:
-            reach = next((j for j in range(len(path) - 1, current, -1) if self.free(path[current], path[j])),
-                         current + 1)
+            reach = next(
+                (j for j in range(len(path) - 1, current, -1) if self.free(path[current], path[j])), current + 1
+            )
             if reach < len(path) - 1:
                 kept.append(path[reach])
             current = reach

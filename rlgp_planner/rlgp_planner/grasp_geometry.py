@@ -6,6 +6,7 @@ configurations that put the palm on a pose (pose_configuration, displaced_config
 The switch optimiser (level 2) builds and seeds its problems from these; path optimisation (level 3) uses the pose
 configurations for its initial guesses, and the simulator's execution and plan checks use support_region.
 """
+
 from __future__ import annotations
 
 import math
@@ -23,13 +24,17 @@ from rlgp_reachability_srv.world import Drawer, World
 from .clearance import is_prismatic
 from .collision_model import E_Z, Held
 
-
 # ----------------------------------------------------------------------------------------------- gripper geometry
 
+
 def _finger_rules(robot: RobotModel) -> list[MimicRule]:
-    return [rule for rule in robot.structure.mimics
-            if rule.source == robot.config.gripper_joint and robot.model.existJointName(rule.joint)
-            and is_prismatic(robot, rule.joint)]
+    return [
+        rule
+        for rule in robot.structure.mimics
+        if rule.source == robot.config.gripper_joint
+        and robot.model.existJointName(rule.joint)
+        and is_prismatic(robot, rule.joint)
+    ]
 
 
 def finger_gap(robot: RobotModel, gripper: float) -> float:
@@ -53,6 +58,7 @@ def gripper_for_gap(robot: RobotModel, gap: float) -> float:
 
 # ----------------------------------------------------------------------------------------------- support regions
 
+
 def support_region(world: World, target: str) -> tuple[np.ndarray, np.ndarray]:
     """(X_WS, half_xy): frame S at the centre of the surface an object may stand on (z up) and the half extents of
     the region its footprint must stay in (a tray or drawer floor inside its walls, a table top, a box's top)."""
@@ -71,9 +77,11 @@ def support_region(world: World, target: str) -> tuple[np.ndarray, np.ndarray]:
     else:
         boxes = [g for g in world.collision_geometries() if g.name == target and isinstance(g.geometry, coal.Box)]
         if not boxes:
-            raise QueryError(f"world '{world.name}': '{target}' is no support: valid targets are tables "
-                             f"{[b.name for b in world.tables()]}, trays {[b.name for b in world.trays()]}, drawers "
-                             f"{list(world.drawers)} or a box geometry name like 'cabinet/step1'")
+            raise QueryError(
+                f"world '{world.name}': '{target}' is no support: valid targets are tables "
+                f"{[b.name for b in world.tables()]}, trays {[b.name for b in world.trays()]}, drawers "
+                f"{list(world.drawers)} or a box geometry name like 'cabinet/step1'"
+            )
         X_WS = np.asarray(boxes[0].X_WG, float)
         half = np.asarray(boxes[0].geometry.halfSide, float)[:2]
     X_WS = X_WS.copy()
@@ -88,13 +96,14 @@ def knob_geometry(drawer: Drawer) -> str:
 
 # ----------------------------------------------------------------------------------------------- palm poses
 
+
 def alignment(v: ca.SX, axes: Sequence[np.ndarray], tolerance: float) -> tuple[ca.SX, float, float]:
     """v parallel (either sign) to one axis, or - for two orthogonal axes - to either of them."""
     if len(axes) == 1:
         return ca.dot(v, ca.DM(axes[0])) ** 2, math.cos(tolerance) ** 2, 1.0
     c1, c2 = ca.dot(v, ca.DM(axes[0])), ca.dot(v, ca.DM(axes[1]))
     # for a unit v in the plane of the axes, c1^2 - c2^2 = cos(2 angle): +-1 exactly when aligned with one
-    return (c1 ** 2 - c2 ** 2) ** 2, math.cos(2 * tolerance) ** 2, 1.0
+    return (c1**2 - c2**2) ** 2, math.cos(2 * tolerance) ** 2, 1.0
 
 
 def settled_pose(X_WO: np.ndarray, held: Held, surface: float) -> np.ndarray:
@@ -115,9 +124,19 @@ def settled_pose(X_WO: np.ndarray, held: Held, surface: float) -> np.ndarray:
     return settled
 
 
-def release_poses(world: World, held: Held, X_WS: np.ndarray, half: np.ndarray, half_inner: np.ndarray,
-                   X_WO_carried: np.ndarray, centre_height: float, finger_reach: float, spacing: float = 0.08,
-                   grid: int = 9, central: float = 0.15) -> list[np.ndarray]:
+def release_poses(
+    world: World,
+    held: Held,
+    X_WS: np.ndarray,
+    half: np.ndarray,
+    half_inner: np.ndarray,
+    X_WO_carried: np.ndarray,
+    centre_height: float,
+    finger_reach: float,
+    spacing: float = 0.08,
+    grid: int = 9,
+    central: float = 0.15,
+) -> list[np.ndarray]:
     """Palm poses for releasing `held` on a support, best first: the object upright at a spot of a grid over the
     region's central part, turned about the vertical by 0, 1, 2 or 3 quarter turns from how it is carried. A spot
     should keep `spacing` from the objects already there and leave room inside the region for the open fingertips
@@ -135,23 +154,36 @@ def release_poses(world: World, held: Held, X_WS: np.ndarray, half: np.ndarray, 
     others = np.array(others).reshape(-1, 2)
     u, v = np.meshgrid(np.linspace(-room[0], room[0], grid), np.linspace(-room[1], room[1], grid), indexing="ij")
     spots = np.column_stack([u.ravel(), v.ravel()])
-    gap = np.min(np.linalg.norm(spots[:, None] - others[None], axis=2), axis=1) if len(others) \
+    gap = (
+        np.min(np.linalg.norm(spots[:, None] - others[None], axis=2), axis=1)
+        if len(others)
         else np.full(len(spots), 1.0)
+    )
     X_EO_inverse = np.linalg.inv(held.X_EO)
     options = []
     for turns in range(4):
         angle = turns * math.pi / 2
-        R_turn = np.array([[math.cos(angle), -math.sin(angle), 0.0], [math.sin(angle), math.cos(angle), 0.0],
-                           [0.0, 0.0, 1.0]])
+        R_turn = np.array(
+            [[math.cos(angle), -math.sin(angle), 0.0], [math.sin(angle), math.cos(angle), 0.0], [0.0, 0.0, 1.0]]
+        )
         X_WO = X_WO_carried.copy()
         X_WO[:3, :3] = R_turn @ X_WO_carried[:3, :3]
         palm_y_S = (X_SW[:3, :3] @ (X_WO @ X_EO_inverse)[:3, :3][:, 1])[:2]
         tips = [spots + sign * finger_reach * palm_y_S for sign in (1, -1)]
         fingers_inside = np.all([np.all(np.abs(t) <= half, axis=1) for t in tips], axis=0)
-        fingers_apart = np.all([np.min(np.linalg.norm(t[:, None] - others[None], axis=2), axis=1) >= spacing / 2
-                                for t in tips], axis=0) if len(others) else np.ones(len(spots), bool)
-        score = np.where(fingers_inside & fingers_apart & (gap >= spacing), 0.0, -1.0) + np.minimum(gap, spacing) \
-            - 0.1 * np.linalg.norm(spots, axis=1) - 0.01 * min(turns, 4 - turns)
+        fingers_apart = (
+            np.all(
+                [np.min(np.linalg.norm(t[:, None] - others[None], axis=2), axis=1) >= spacing / 2 for t in tips], axis=0
+            )
+            if len(others)
+            else np.ones(len(spots), bool)
+        )
+        score = (
+            np.where(fingers_inside & fingers_apart & (gap >= spacing), 0.0, -1.0)
+            + np.minimum(gap, spacing)
+            - 0.1 * np.linalg.norm(spots, axis=1)
+            - 0.01 * min(turns, 4 - turns)
+        )
         for k in np.argsort(-score)[:1]:
             X = X_WO.copy()
             X[:3, 3] = X_WS[:3, :3] @ np.array([spots[k, 0], spots[k, 1], centre_height]) + X_WS[:3, 3]
@@ -169,8 +201,14 @@ def palm_to_object(held: Held, centre_W: np.ndarray, q_near: np.ndarray) -> np.n
     return np.append(towards / max(float(np.linalg.norm(towards)), 1e-9), 0.0) * depth
 
 
-def pose_configuration(robot: RobotModel, q: np.ndarray, X_WE: np.ndarray, iterations: int = 60,
-                       base_weight: float = 10.0, step_limit: float = 0.3) -> np.ndarray:
+def pose_configuration(
+    robot: RobotModel,
+    q: np.ndarray,
+    X_WE: np.ndarray,
+    iterations: int = 60,
+    base_weight: float = 10.0,
+    step_limit: float = 0.3,
+) -> np.ndarray:
     """A configuration near q whose end effector is at pose X_WE, as far as the joint limits allow (damped least
     squares on pinocchio's Jacobian, steps capped at step_limit; the base moves only when the arm cannot)."""
     weights = np.ones(robot.nq)
@@ -196,8 +234,9 @@ def pose_configuration(robot: RobotModel, q: np.ndarray, X_WE: np.ndarray, itera
     return q
 
 
-def displaced_configuration(robot: RobotModel, q: np.ndarray, delta_W: np.ndarray, iterations: int = 30,
-                            base_weight: float = 10.0) -> np.ndarray:
+def displaced_configuration(
+    robot: RobotModel, q: np.ndarray, delta_W: np.ndarray, iterations: int = 30, base_weight: float = 10.0
+) -> np.ndarray:
     """A configuration whose end effector is translated by delta_W with the same orientation: a pre-pose, or where
     a drawer pull ends."""
     target = robot.frame_pose(q)
@@ -209,8 +248,9 @@ def _rotation_angle(R_a: np.ndarray, R_b: np.ndarray) -> float:
     return float(np.linalg.norm(pin.log3(R_a.T @ R_b)))
 
 
-def palm_poses_nearest_first(R_seed: np.ndarray, axes: Sequence[tuple[np.ndarray, np.ndarray]], point: np.ndarray,
-                              depth: float) -> list[np.ndarray]:
+def palm_poses_nearest_first(
+    R_seed: np.ndarray, axes: Sequence[tuple[np.ndarray, np.ndarray]], point: np.ndarray, depth: float
+) -> list[np.ndarray]:
     """Palm poses with z along each pair's first axis and the fingers closing along its second (normalised),
     standing `depth` back from `point`, the one that turns least from R_seed first."""
     poses = []

@@ -4,6 +4,7 @@ A provider prices the move of the end effector between consecutive actions. Pair
 of one expanded node) so a provider behind a service answers one request per expansion. The reachability-graph
 provider (in-process graph or ROS client) implements the same Protocol.
 """
+
 from __future__ import annotations
 
 from typing import Protocol, Sequence
@@ -25,7 +26,9 @@ def _pair_arrays(pairs: Sequence[PointPair]) -> tuple[np.ndarray, np.ndarray]:
     starts = np.array([np.asarray(a, dtype=float).ravel() for a, _ in pairs])
     goals = np.array([np.asarray(b, dtype=float).ravel() for _, b in pairs])
     if starts.ndim != 2 or starts.shape != goals.shape:
-        raise QueryError(f"cost pairs must be points of one dimension each, got shapes {starts.shape} and {goals.shape}")
+        raise QueryError(
+            f"cost pairs must be points of one dimension each, got shapes {starts.shape} and {goals.shape}"
+        )
     if not (np.isfinite(starts).all() and np.isfinite(goals).all()):
         bad = int(np.flatnonzero(~(np.isfinite(starts).all(axis=1) & np.isfinite(goals).all(axis=1)))[0])
         raise QueryError(f"cost pair {bad} holds a non-finite point: {starts[bad]} -> {goals[bad]}")

@@ -10,6 +10,7 @@ caller's time budget, and prunes the prefix up to the failing phase: keyframes a
 call, so a candidate with that prefix would fail the same way. A candidate that comes back to a symbolic state it
 was in (take the knob, open, take it, close) is pruned before any geometry is solved.
 """
+
 from __future__ import annotations
 
 import math
@@ -24,17 +25,18 @@ from rlgp_reachability_srv.robot_model import RobotModel
 from rlgp_reachability_srv.world import World
 
 from .heuristics import CachedProvider, EuclideanHeuristic, HeuristicProvider, NoHeuristic
-from .switch_optimiser import KeyframeParams, SwitchOptimiser, SwitchResult
 from .path_optimisation import PathOptimiser, PathParams
 from .pddl_model import Domain, GroundAction, Problem, State, parse_problem, problem_from_world, with_capacities
+from .switch_optimiser import KeyframeParams, SwitchOptimiser, SwitchResult
 from .symbolic_search import SymbolicSearch
 from .trajectory import Trajectory
 
 HEURISTICS = ("reachability", "euclidean", "none")
-KNOB_STANDOFF = 0.1      # m the palm stays in front of the knob along the drawer axis (the knob itself is an obstacle)
-ABOVE_SUPPORT = 0.15     # m above a tray floor / table top / drawer floor where a placing hand is, for the heuristic
-# m above an object's centre where a grasping hand is by default (a top grasp's palm; the HSR's grasp.depth): the object's
-# centre itself puts the fingers into the surface under a small object, which the graph's IK rightly calls unreachable
+KNOB_STANDOFF = 0.1  # m the palm stays in front of the knob along the drawer axis (the knob itself is an obstacle)
+ABOVE_SUPPORT = 0.15  # m above a tray floor / table top / drawer floor where a placing hand is, for the heuristic
+# m above an object's centre where a grasping hand is by default (a top grasp's palm; the HSR's grasp.depth): the
+# object's centre itself puts the fingers into the surface under a small object, which the graph's IK rightly calls
+# unreachable
 GRASP_STANDOFF = 0.08
 # cost of a move the reachability graph could not confirm (see ReachabilityHeuristic): above the graph's own costs
 # for a move across a room (Eq. 3 costs of 4-12 in the paper's worlds), so confirmed plans come first
@@ -49,9 +51,9 @@ BLOCKING_RADIUS = 0.6
 class ReachabilityQueries(Protocol):
     """What the planner needs of the reachability graph: in-process ReachabilityService or the ROS client."""
 
-    def heuristic_costs(self, pairs: Sequence[tuple[np.ndarray, np.ndarray]]) -> list: ...   # items with .cost, .ok
+    def heuristic_costs(self, pairs: Sequence[tuple[np.ndarray, np.ndarray]]) -> list: ...  # items with .cost, .ok
 
-    def path(self, start: np.ndarray, goal: np.ndarray): ...          # .configurations (n, nq), .cost
+    def path(self, start: np.ndarray, goal: np.ndarray): ...  # .configurations (n, nq), .cost
 
 
 class ReachabilityHeuristic:
@@ -70,12 +72,15 @@ class ReachabilityHeuristic:
     def costs(self, pairs: Sequence[tuple[np.ndarray, np.ndarray]]) -> list[float]:
         pairs = list(pairs)
         answers = self.queries.heuristic_costs(pairs)
-        return [answer.cost if answer.ok else self._unconfirmed(start, goal)
-                for (start, goal), answer in zip(pairs, answers)]
+        return [
+            answer.cost if answer.ok else self._unconfirmed(start, goal)
+            for (start, goal), answer in zip(pairs, answers)
+        ]
 
     def _unconfirmed(self, start: np.ndarray, goal: np.ndarray) -> float:
-        if self.world is None or any(self.world.point_in_obstacle(p, include_objects=False) is not None
-                                     for p in (start, goal)):
+        if self.world is None or any(
+            self.world.point_in_obstacle(p, include_objects=False) is not None for p in (start, goal)
+        ):
             return math.inf
         distance = float(np.linalg.norm(np.asarray(goal, float) - np.asarray(start, float)))
         return UNCONFIRMED_PENALTY + UNCONFIRMED_COST_PER_METRE * distance
@@ -84,10 +89,10 @@ class ReachabilityHeuristic:
 @dataclass(frozen=True)
 class PlannerParams:
     heuristic: str = "reachability"
-    init: str | None = None          # level-3 initialisation; None: waypoints with the graph, linear without
-    time_budget: float = 60.0        # s for the whole plan() call
-    node_budget: int = 50000         # symbolic expansions
-    action_cost: float = 2.0         # per action, in heuristic-cost units: a grasp or release is not free
+    init: str | None = None  # level-3 initialisation; None: waypoints with the graph, linear without
+    time_budget: float = 60.0  # s for the whole plan() call
+    node_budget: int = 50000  # symbolic expansions
+    action_cost: float = 2.0  # per action, in heuristic-cost units: a grasp or release is not free
     max_candidates: int = 100
     # Level 1 is exact A* for tasks of at most exact_search_goals goal atoms (up to 4 objects: under 100 expansions)
     # and weighted A* with search_weight beyond, where exact search grows 4-5x per object (sorting, 8 objects: about
@@ -112,16 +117,19 @@ class PlannerParams:
         if self.max_candidates < 1 or self.node_budget < 1:
             raise ConfigError("planner: max_candidates and node_budget must be at least 1")
         if not (math.isfinite(self.search_weight) and self.search_weight >= 1.0):
-            raise ConfigError(f"planner: search_weight must be a finite number >= 1 (1 = exact search), "
-                              f"got {self.search_weight}")
+            raise ConfigError(
+                f"planner: search_weight must be a finite number >= 1 (1 = exact search), got {self.search_weight}"
+            )
         if self.exact_search_goals < 0:
             raise ConfigError(f"planner: exact_search_goals must be >= 0, got {self.exact_search_goals}")
         if self.search_patience < 1:
             raise ConfigError(f"planner: search_patience must be at least 1, got {self.search_patience}")
         if self.keyframes.margins != self.path.margins:
             # level 3 starts and ends at level 2's keyframes: with other margins they would violate its constraints
-            raise ConfigError(f"planner: keyframes.margins ({self.keyframes.margins}) and path.margins "
-                              f"({self.path.margins}) must be the same")
+            raise ConfigError(
+                f"planner: keyframes.margins ({self.keyframes.margins}) and path.margins "
+                f"({self.path.margins}) must be the same"
+            )
 
     @property
     def path_init(self) -> str:
@@ -158,7 +166,7 @@ class Plan:
         return [str(a) for a in self.actions]
 
 
-ProgressCallback = Callable[[str, int, float, float], None]   # (level, nodes expanded, best cost, elapsed s)
+ProgressCallback = Callable[[str, int, float, float], None]  # (level, nodes expanded, best cost, elapsed s)
 
 
 def half_height(body) -> float:
@@ -172,8 +180,10 @@ def support_of(world: World, name: str) -> str:
     below = body.X_WB[:3, 3] - np.array([0.0, 0.0, half_height(body) + 0.01])
     support = world.point_in_obstacle(below, include_objects=False)
     if support is None:
-        raise ConfigError(f"world '{world.name}' ({world.source}): object '{name}' rests on nothing "
-                          f"(no table, tray, cabinet or drawer under {np.round(below, 3).tolist()})")
+        raise ConfigError(
+            f"world '{world.name}' ({world.source}): object '{name}' rests on nothing "
+            f"(no table, tray, cabinet or drawer under {np.round(below, 3).tolist()})"
+        )
     return support
 
 
@@ -198,8 +208,9 @@ def container_capacities(world: World, problem: Problem) -> dict[str, int]:
     return {name: world.capacity(name) for name in containers if name in problem.objects}
 
 
-def _penalise_blocked_grasp(search: SymbolicSearch, problem: Problem, world: World, candidate,
-                            failure: SwitchResult) -> None:
+def _penalise_blocked_grasp(
+    search: SymbolicSearch, problem: Problem, world: World, candidate, failure: SwitchResult
+) -> None:
     """After level 2 found a grasp of an object where it started infeasible: the same grasp in any state where the
     objects near it (BLOCKING_RADIUS) still stand where they started, and the drawers are as they were, is
     penalised (more obstacles only make a grasp harder). Measured on 6-object sorting, seed 0: 5 candidates in a
@@ -246,22 +257,29 @@ class EndEffectorTargets:
     def __init__(self, world: World, grasp_standoff: float = GRASP_STANDOFF):
         """grasp_standoff: palm above the object's centre in a top grasp (the robot config's grasp.depth)."""
         self.world = world
-        self._initial = {o.name: (o.X_WB[:3, 3] + (0.0, 0.0, grasp_standoff), support_of(world, o.name))
-                         for o in world.objects()}
-        self._above = {b.name: self._above_support(world, b.name) for b in world.bodies.values()
-                       if b.kind in ("table", "tray")}
+        self._initial = {
+            o.name: (o.X_WB[:3, 3] + (0.0, 0.0, grasp_standoff), support_of(world, o.name)) for o in world.objects()
+        }
+        self._above = {
+            b.name: self._above_support(world, b.name) for b in world.bodies.values() if b.kind in ("table", "tray")
+        }
         # where the hand grasps an object that an earlier action put on a table or tray: at its palm height above
         # the surface, not at the placing hand's point, so taking it out again is priced as the motion it is
-        self._placed = {(o.name, support): np.array([above[0], above[1], world.surface_height(support)
-                                                      + half_height(o) + grasp_standoff])
-                        for o in world.objects() for support, above in self._above.items()}
+        self._placed = {
+            (o.name, support): np.array(
+                [above[0], above[1], world.surface_height(support) + half_height(o) + grasp_standoff]
+            )
+            for o in world.objects()
+            for support, above in self._above.items()
+        }
         self._knob: dict[tuple[str, bool], np.ndarray] = {}
         for drawer in world.drawers.values():
             opened = world.with_drawer_opening(drawer.name, drawer.max_opening)
             self._above[drawer.name] = self._above_support(opened, drawer.name)
             for is_open, state_world in ((False, world.with_drawer_opening(drawer.name, 0.0)), (True, opened)):
-                self._knob[drawer.name, is_open] = (state_world.knob_position(drawer.name)
-                                                    + KNOB_STANDOFF * np.asarray(drawer.axis_W, float))
+                self._knob[drawer.name, is_open] = state_world.knob_position(drawer.name) + KNOB_STANDOFF * np.asarray(
+                    drawer.axis_W, float
+                )
 
     @staticmethod
     def _above_support(world: World, target: str) -> np.ndarray:
@@ -274,7 +292,7 @@ class EndEffectorTargets:
             position, initial_support = self._initial[switch.object]
             moved_to = [atom[2] for atom in state if atom[0] == "on" and atom[1] == switch.object]
             if moved_to and moved_to[0] != initial_support and moved_to[0] in self._above:
-                return self._placed[switch.object, moved_to[0]]       # re-picked where an earlier action put it
+                return self._placed[switch.object, moved_to[0]]  # re-picked where an earlier action put it
             return position
         if switch.kind in ("place", "drop"):
             return self._above[switch.target]
@@ -289,11 +307,18 @@ class EndEffectorTargets:
 class LgpPlanner:
     """Algorithm 1. Build once per robot (CasADi models are compiled here), then plan() many tasks."""
 
-    def __init__(self, robot: RobotModel, domain: Domain, params: PlannerParams = PlannerParams(),
-                 reachability: ReachabilityQueries | None = None):
+    def __init__(
+        self,
+        robot: RobotModel,
+        domain: Domain,
+        params: PlannerParams = PlannerParams(),
+        reachability: ReachabilityQueries | None = None,
+    ):
         if (params.heuristic == "reachability" or params.path_init == "waypoints") and reachability is None:
-            raise ConfigError("planner: the reachability heuristic and waypoint initialisation need a reachability "
-                              "graph (service or in-process)")
+            raise ConfigError(
+                "planner: the reachability heuristic and waypoint initialisation need a reachability "
+                "graph (service or in-process)"
+            )
         self.robot, self.domain, self.params = robot, domain, params
         self.reachability = reachability
         self.switches = SwitchOptimiser(robot, params.keyframes)
@@ -309,25 +334,44 @@ class LgpPlanner:
         q[:3] = world.robot_start
         return q
 
-    def plan(self, world: World, problem: Problem | None = None, q_start: np.ndarray | None = None,
-             progress: ProgressCallback | None = None, should_cancel: Callable[[], bool] | None = None,
-             log: Callable[[str], None] | None = None) -> Plan:
+    def plan(
+        self,
+        world: World,
+        problem: Problem | None = None,
+        q_start: np.ndarray | None = None,
+        progress: ProgressCallback | None = None,
+        should_cancel: Callable[[], bool] | None = None,
+        log: Callable[[str], None] | None = None,
+    ) -> Plan:
         """A verified plan, or success=False with a message saying what failed; never raises on a bad task."""
         started = time.perf_counter()
         params = self.params
         deadline = time.monotonic() + params.time_budget
         try:
-            problem = problem_for_world(world, self.domain) if problem is None else \
-                problem if problem.capacities else with_capacities(problem, container_capacities(world, problem))
+            problem = (
+                problem_for_world(world, self.domain)
+                if problem is None
+                else problem
+                if problem.capacities
+                else with_capacities(problem, container_capacities(world, problem))
+            )
         except RlgpError as error:
             return Plan(False, f"task not understood: {error}", world.name)
         q_start = self.start_configuration(world) if q_start is None else np.asarray(q_start, float)
         ee_targets = EndEffectorTargets(world, self.robot.config.grasp_depth)
         exact = len(problem.goal_pos) + len(problem.goal_neg) <= params.exact_search_goals
-        search = SymbolicSearch(problem, self._provider(world), ee_targets, self.robot.ee_position(q_start),
-                                action_cost=params.action_cost, node_budget=params.node_budget, deadline=deadline,
-                                weight=1.0 if exact else params.search_weight, patience=params.search_patience,
-                                should_stop=should_cancel)
+        search = SymbolicSearch(
+            problem,
+            self._provider(world),
+            ee_targets,
+            self.robot.ee_position(q_start),
+            action_cost=params.action_cost,
+            node_budget=params.node_budget,
+            deadline=deadline,
+            weight=1.0 if exact else params.search_weight,
+            patience=params.search_patience,
+            should_stop=should_cancel,
+        )
         rng = np.random.default_rng(params.seed)
         # candidates share prefixes: a switch or phase solved (or failed) for one is not solved again for the next
         keyframe_cache: dict = {}
@@ -338,10 +382,16 @@ class LgpPlanner:
         say = log or (lambda text: None)
 
         def metrics(**extra) -> PlanMetrics:
-            return PlanMetrics(planning_time=time.perf_counter() - started, symbolic_time=times["symbolic"],
-                               switch_time=times["switch"], path_time=times["path"],
-                               nodes_expanded=search.nodes_expanded, replans=replans,
-                               suboptimality_bound=search.weight, **extra)
+            return PlanMetrics(
+                planning_time=time.perf_counter() - started,
+                symbolic_time=times["symbolic"],
+                switch_time=times["switch"],
+                path_time=times["path"],
+                nodes_expanded=search.nodes_expanded,
+                replans=replans,
+                suboptimality_bound=search.weight,
+                **extra,
+            )
 
         level = "symbolic"
         try:
@@ -349,8 +399,13 @@ class LgpPlanner:
                 if should_cancel is not None and should_cancel():
                     return Plan(False, "cancelled", world.name, metrics=metrics())
                 if time.monotonic() > deadline:
-                    return Plan(False, f"time budget of {params.time_budget:.1f} s used up after {replans} replans; "
-                                f"last failure: {last_failure}", world.name, metrics=metrics())
+                    return Plan(
+                        False,
+                        f"time budget of {params.time_budget:.1f} s used up after {replans} replans; "
+                        f"last failure: {last_failure}",
+                        world.name,
+                        metrics=metrics(),
+                    )
                 level = "symbolic"
                 report(level, search.nodes_expanded, math.inf, time.perf_counter() - started)
                 t0 = time.perf_counter()
@@ -362,11 +417,20 @@ class LgpPlanner:
                     return Plan(False, f"symbolic search failed: {error}", world.name, metrics=metrics())
                 times["symbolic"] += time.perf_counter() - t0
                 if candidate is None:
-                    return Plan(False, f"no feasible action sequence ({search.status.value}) after {replans} replans; "
-                                f"last failure: {last_failure}", world.name, metrics=metrics())
+                    return Plan(
+                        False,
+                        f"no feasible action sequence ({search.status.value}) after {replans} replans; "
+                        f"last failure: {last_failure}",
+                        world.name,
+                        metrics=metrics(),
+                    )
                 if not math.isfinite(candidate.estimated_cost):
-                    return Plan(False, "every action sequence has an unreachable step (infinite heuristic cost)",
-                                world.name, metrics=metrics())
+                    return Plan(
+                        False,
+                        "every action sequence has an unreachable step (infinite heuristic cost)",
+                        world.name,
+                        metrics=metrics(),
+                    )
                 loop = _first_repeat(candidate.states)
                 if loop is not None:
                     # the actions between two visits of one symbolic state undo each other (take the knob, open the
@@ -378,11 +442,12 @@ class LgpPlanner:
                 t0 = time.perf_counter()
                 # level 2 seeds itself by IK at each grasp/placement pose; the graph's node reaches the bare EE point
                 # (palm at the object centre), a poorer start for the pose-constrained NLP
-                switch_result = self.switches.solve(world, candidate.switches, q_start, rng, cache=keyframe_cache,
-                                                    should_stop=should_cancel)
+                switch_result = self.switches.solve(
+                    world, candidate.switches, q_start, rng, cache=keyframe_cache, should_stop=should_cancel
+                )
                 times["switch"] += time.perf_counter() - t0
                 if not switch_result.success:
-                    search.reject(candidate.actions[:switch_result.failed_index + 1])
+                    search.reject(candidate.actions[: switch_result.failed_index + 1])
                     _penalise_blocked_grasp(search, problem, world, candidate, switch_result)
                     replans += 1
                     last_failure = switch_result.reason
@@ -395,29 +460,53 @@ class LgpPlanner:
                 except ServiceUnavailable as error:
                     # not an unreachable pair: planning on without the graph would hide it
                     return Plan(False, f"getWaypoints failed: {error}", world.name, metrics=metrics())
-                guidance = [path[1:-1] if path is not None and len(path) > 2 else None
-                            for path in guidance_paths] if guidance_paths else None
+                guidance = (
+                    [path[1:-1] if path is not None and len(path) > 2 else None for path in guidance_paths]
+                    if guidance_paths
+                    else None
+                )
                 t0 = time.perf_counter()
-                path_result = self.paths.solve(world, q_start, switch_result.keyframes, guidance=guidance,
-                                               init=params.path_init, cache=phase_cache, deadline=deadline,
-                                               should_stop=should_cancel)
+                path_result = self.paths.solve(
+                    world,
+                    q_start,
+                    switch_result.keyframes,
+                    guidance=guidance,
+                    init=params.path_init,
+                    cache=phase_cache,
+                    deadline=deadline,
+                    should_stop=should_cancel,
+                )
                 times["path"] += time.perf_counter() - t0
                 if not path_result.success:
                     replans += 1
                     last_failure = f"full-path optimisation: {path_result.reason}"
                     if path_result.failed_phase is not None and time.monotonic() <= deadline:
                         # the same prefix gives the same keyframes, guidance and so the same failing phase
-                        search.reject(candidate.actions[:path_result.failed_phase + 1])
+                        search.reject(candidate.actions[: path_result.failed_phase + 1])
                     say(f"candidate {[str(a) for a in candidate.actions]} replanned: {last_failure}")
                     continue
                 trajectory = path_result.trajectory
-                return Plan(True, "", world.name, candidate.actions, candidate.states, trajectory,
-                            metrics(base_path_length=trajectory.base_path_length(), num_steps=len(candidate.actions),
-                                    cost=candidate.estimated_cost))
-        except Cancelled as stopped:     # a cancel seen inside a level's work (IPOPT, search, a service call)
+                return Plan(
+                    True,
+                    "",
+                    world.name,
+                    candidate.actions,
+                    candidate.states,
+                    trajectory,
+                    metrics(
+                        base_path_length=trajectory.base_path_length(),
+                        num_steps=len(candidate.actions),
+                        cost=candidate.estimated_cost,
+                    ),
+                )
+        except Cancelled as stopped:  # a cancel seen inside a level's work (IPOPT, search, a service call)
             return Plan(False, f"cancelled in the {level} level ({stopped})", world.name, metrics=metrics())
-        return Plan(False, f"gave up after {params.max_candidates} candidates; last failure: {last_failure}",
-                    world.name, metrics=metrics())
+        return Plan(
+            False,
+            f"gave up after {params.max_candidates} candidates; last failure: {last_failure}",
+            world.name,
+            metrics=metrics(),
+        )
 
     def _waypoints(self, ee_points: Sequence[np.ndarray]) -> list[np.ndarray | None]:
         """getWaypoints(RG, n): the graph's joint-space path between consecutive end-effector points."""

@@ -4,6 +4,7 @@ iterations).
 
 Kept apart from the switch (switch_optimiser) and path (path_optimisation) problems so both call IPOPT one way.
 """
+
 from __future__ import annotations
 
 import time
@@ -16,7 +17,7 @@ import numpy as np
 from rlgp_reachability_srv.errors import Cancelled
 
 StopCondition = Callable[[], bool]
-USER_STOP = "User_Requested_Stop"       # IPOPT's status when its intermediate callback asks it to stop
+USER_STOP = "User_Requested_Stop"  # IPOPT's status when its intermediate callback asks it to stop
 
 
 @dataclass
@@ -90,20 +91,39 @@ class NlpProgram:
         ubg = np.concatenate(self._upper) if self._upper else np.zeros(0)
         return g, lbg, ubg
 
-    def solve(self, objective, x0: np.ndarray, lbx: np.ndarray, ubx: np.ndarray, *, max_cpu_time: float,
-              hessian: str, tolerance: float, max_iter: int = 500, warm: bool = False,
-              should_stop: StopCondition | None = None) -> NlpSolution:
+    def solve(
+        self,
+        objective,
+        x0: np.ndarray,
+        lbx: np.ndarray,
+        ubx: np.ndarray,
+        *,
+        max_cpu_time: float,
+        hessian: str,
+        tolerance: float,
+        max_iter: int = 500,
+        warm: bool = False,
+        should_stop: StopCondition | None = None,
+    ) -> NlpSolution:
         """`warm`: x0 is nearly the answer (a feasible-looking path): start IPOPT's barrier small and x0 close to
         the bounds it sits at, which saves about a third of the iterations. `should_stop` is asked before the solve
         and at every IPOPT iteration; once it is true the solve raises Cancelled."""
         if should_stop is not None and should_stop():
             raise Cancelled("optimisation stopped before IPOPT started")
         g, lbg, ubg = self.stacked()
-        ipopt = {"print_level": 0, "sb": "yes", "max_cpu_time": max_cpu_time, "max_iter": max_iter,
-                 "hessian_approximation": hessian, "tol": 1e-6, "constr_viol_tol": tolerance / 10}
+        ipopt = {
+            "print_level": 0,
+            "sb": "yes",
+            "max_cpu_time": max_cpu_time,
+            "max_iter": max_iter,
+            "hessian_approximation": hessian,
+            "tol": 1e-6,
+            "constr_viol_tol": tolerance / 10,
+        }
         if warm:
-            ipopt.update(mu_init=1e-4, warm_start_init_point="yes", warm_start_bound_push=1e-6,
-                         warm_start_mult_bound_push=1e-6)
+            ipopt.update(
+                mu_init=1e-4, warm_start_init_point="yes", warm_start_bound_push=1e-6, warm_start_mult_bound_push=1e-6
+            )
         options = {"print_time": False, "ipopt": ipopt}
         if should_stop is not None:
             # `options` holds the callback for as long as the solver lives: CasADi keeps no Python reference
@@ -114,8 +134,14 @@ class NlpProgram:
         seconds = time.perf_counter() - start
         x = np.asarray(result["x"]).ravel()
         values = np.asarray(result["g"]).ravel()
-        violation = float(max(np.max(lbg - values, initial=0.0), np.max(values - ubg, initial=0.0),
-                              np.max(lbx - x, initial=0.0), np.max(x - ubx, initial=0.0)))
+        violation = float(
+            max(
+                np.max(lbg - values, initial=0.0),
+                np.max(values - ubg, initial=0.0),
+                np.max(lbx - x, initial=0.0),
+                np.max(x - ubx, initial=0.0),
+            )
+        )
         stats = solver.stats()
         status = str(stats["return_status"])
         if status == USER_STOP:

@@ -30,6 +30,7 @@ dt follows from the guess and the velocity limits, so |dq| <= v_max dt is satisf
 The NLP calls the CasADi functions of the collision model (sphere centres, obstacle distances) on MX symbols, so
 their derivatives are generated once per function and shared by every phase and candidate plan of a scene.
 """
+
 from __future__ import annotations
 
 import dataclasses
@@ -47,8 +48,19 @@ from rlgp_reachability_srv.robot_model import RobotModel
 from rlgp_reachability_srv.world import World
 
 from .clearance import Margins, is_prismatic
-from .collision_model import (CollisionModel, FurnitureClearance, Held, Obstacle, PhaseScene, SphereSet,
-                              clearances, clearances_along, collision_rows, pair_margins, planar_discs)
+from .collision_model import (
+    CollisionModel,
+    FurnitureClearance,
+    Held,
+    Obstacle,
+    PhaseScene,
+    SphereSet,
+    clearances,
+    clearances_along,
+    collision_rows,
+    pair_margins,
+    planar_discs,
+)
 from .floor_map import FloorMap
 from .grasp_geometry import displaced_configuration, pose_configuration
 from .nlp import NlpProgram, StopCondition
@@ -60,36 +72,36 @@ INITIALISATIONS = ("waypoints", "linear")
 
 @dataclass(frozen=True)
 class PathParams:
-    steps: int = 12                    # fewest steps T per phase
+    steps: int = 12  # fewest steps T per phase
     max_steps: int = 40
-    step_translation: float = 0.1      # m a prismatic joint moves per step of the guess (sets T)
-    step_rotation: float = 0.25        # rad, the same for revolute joints
-    window_steps: int = 4              # steps on the approach / retreat line at each switch
-    approach_distance: float = 0.1     # m the palm travels on that line
-    line_tolerance: float = 0.005      # m, palm distance from the line
+    step_translation: float = 0.1  # m a prismatic joint moves per step of the guess (sets T)
+    step_rotation: float = 0.25  # rad, the same for revolute joints
+    window_steps: int = 4  # steps on the approach / retreat line at each switch
+    approach_distance: float = 0.1  # m the palm travels on that line
+    line_tolerance: float = 0.005  # m, palm distance from the line
     drawer_line_tolerance: float = 0.002  # m, palm distance from the drawer axis (the drawer has 5 mm play)
-    orientation_tolerance: float = 0.1    # rad, palm z on an approach line; 0.1 x this for a held drawer
+    orientation_tolerance: float = 0.1  # rad, palm z on an approach line; 0.1 x this for a held drawer
     margins: Margins = field(default_factory=Margins)  # robot to furniture, as level 2 (KeyframeParams.margins)
-    step_slack: float = 0.01           # m the NLP keeps beyond each furniture margin at its steps: the motion between
-                                       # steps, which coal checks finely, passes nearer (it cuts corners)
-    activation_distance: float = 0.1   # m; a pair the trust region lets a round come nearer than this is added
-                                       # by the next round when coal finds the collision
-    trust_translation: float = 0.15    # m a prismatic joint may move away from the guess (or the last round's answer)
-    trust_rotation: float = 0.3        # rad, the same for revolute joints: the solution stays where the active set
-                                       # was taken, instead of cutting corners through obstacles it does not see
-    linear_trust_factor: float = 5.0   # the trust region around a straight-line guess is this much wider: the line
-                                       # misses the approach lines and crosses furniture by more than the graph does
-    reach_radius: float = 1.5          # m, obstacles farther from every guess base position are left out
-    base_weight: float = 4.0           # smoothness weight of base x, y (the arm moves before the base does)
+    step_slack: float = 0.01  # m the NLP keeps beyond each furniture margin at its steps: the motion between
+    # steps, which coal checks finely, passes nearer (it cuts corners)
+    activation_distance: float = 0.1  # m; a pair the trust region lets a round come nearer than this is added
+    # by the next round when coal finds the collision
+    trust_translation: float = 0.15  # m a prismatic joint may move away from the guess (or the last round's answer)
+    trust_rotation: float = 0.3  # rad, the same for revolute joints: the solution stays where the active set
+    # was taken, instead of cutting corners through obstacles it does not see
+    linear_trust_factor: float = 5.0  # the trust region around a straight-line guess is this much wider: the line
+    # misses the approach lines and crosses furniture by more than the graph does
+    reach_radius: float = 1.5  # m, obstacles farther from every guess base position are left out
+    base_weight: float = 4.0  # smoothness weight of base x, y (the arm moves before the base does)
     yaw_weight: float = 1.0
     acceleration_weight: float = 0.5
-    time_slack: float = 1.5            # dt = time_slack x the least dt at which the guess keeps the velocity limits
-    min_step_time: float = 0.05        # s
-    switch_duration: float = 1.0       # s the robot stands still while the gripper closes or opens
-    max_cpu_time: float = 5.0          # s per IPOPT call
-    max_iterations: int = 300          # IPOPT iterations per call
+    time_slack: float = 1.5  # dt = time_slack x the least dt at which the guess keeps the velocity limits
+    min_step_time: float = 0.05  # s
+    switch_duration: float = 1.0  # s the robot stands still while the gripper closes or opens
+    max_cpu_time: float = 5.0  # s per IPOPT call
+    max_iterations: int = 300  # IPOPT iterations per call
     max_rounds: int = 4
-    accept_valid_guess: bool = True    # a guess that already meets the phase's constraints is kept as it is
+    accept_valid_guess: bool = True  # a guess that already meets the phase's constraints is kept as it is
     constraint_tolerance: float = 1e-4
     hessian: str = "exact"
 
@@ -99,12 +111,27 @@ class PathParams:
         if not (isinstance(self.max_steps, int) and self.max_steps >= self.steps):
             raise QueryError(f"PathParams.max_steps must be an integer >= steps ({self.steps}), got {self.max_steps!r}")
         if not (isinstance(self.window_steps, int) and 1 <= self.window_steps <= (self.steps - 2) // 2):
-            raise QueryError(f"PathParams.window_steps must be an integer in 1 .. (steps - 2) / 2 = "
-                             f"{(self.steps - 2) // 2}, got {self.window_steps!r}")
-        for name in ("step_translation", "step_rotation", "approach_distance", "line_tolerance",
-                     "drawer_line_tolerance", "orientation_tolerance", "activation_distance", "trust_translation",
-                     "trust_rotation", "linear_trust_factor", "reach_radius", "time_slack", "min_step_time",
-                     "max_cpu_time", "constraint_tolerance"):
+            raise QueryError(
+                f"PathParams.window_steps must be an integer in 1 .. (steps - 2) / 2 = "
+                f"{(self.steps - 2) // 2}, got {self.window_steps!r}"
+            )
+        for name in (
+            "step_translation",
+            "step_rotation",
+            "approach_distance",
+            "line_tolerance",
+            "drawer_line_tolerance",
+            "orientation_tolerance",
+            "activation_distance",
+            "trust_translation",
+            "trust_rotation",
+            "linear_trust_factor",
+            "reach_radius",
+            "time_slack",
+            "min_step_time",
+            "max_cpu_time",
+            "constraint_tolerance",
+        ):
             value = getattr(self, name)
             if not (math.isfinite(value) and value > 0):
                 raise QueryError(f"PathParams.{name} must be a finite number > 0, got {value!r}")
@@ -113,11 +140,14 @@ class PathParams:
             if not (math.isfinite(value) and value >= 0):
                 raise QueryError(f"PathParams.{name} must be a finite number >= 0, got {value!r}")
         if self.time_slack < 1.0:
-            raise QueryError(f"PathParams.time_slack must be >= 1 (the guess must keep the velocity limits), got "
-                             f"{self.time_slack}")
+            raise QueryError(
+                f"PathParams.time_slack must be >= 1 (the guess must keep the velocity limits), got {self.time_slack}"
+            )
         if self.max_rounds < 1 or self.max_iterations < 1:
-            raise QueryError(f"PathParams.max_rounds and max_iterations must be >= 1, got {self.max_rounds} and "
-                             f"{self.max_iterations}")
+            raise QueryError(
+                f"PathParams.max_rounds and max_iterations must be >= 1, got {self.max_rounds} and "
+                f"{self.max_iterations}"
+            )
         if self.hessian not in ("exact", "limited-memory"):
             raise QueryError(f"PathParams.hessian must be 'exact' or 'limited-memory', got {self.hessian!r}")
         if not isinstance(self.margins, Margins):
@@ -126,8 +156,8 @@ class PathParams:
 
 class Verification(NamedTuple):
     ok: bool
-    time: float | None                 # first colliding time stamp (s), None when free
-    pairs: list[tuple[str, str]]       # colliding geometry names there
+    time: float | None  # first colliding time stamp (s), None when free
+    pairs: list[tuple[str, str]]  # colliding geometry names there
     phase: int | None
 
 
@@ -135,23 +165,23 @@ class Verification(NamedTuple):
 class PhaseReport:
     index: int
     step_time: float
-    seconds: float           # IPOPT time over all rounds
+    seconds: float  # IPOPT time over all rounds
     rounds: int
-    constraints: int         # rows of the last NLP
+    constraints: int  # rows of the last NLP
     status: str
-    steps: int = 0           # T of the phase
-    cached: bool = False     # the same phase was solved for an earlier candidate
+    steps: int = 0  # T of the phase
+    cached: bool = False  # the same phase was solved for an earlier candidate
 
 
 @dataclass(frozen=True, eq=False)
 class PathResult:
     success: bool
     reason: str
-    trajectory: Trajectory | None     # on failure: the phases up to the failing one, for inspection
+    trajectory: Trajectory | None  # on failure: the phases up to the failing one, for inspection
     phases: tuple[PhaseReport, ...]
     verification: Verification | None
     seconds: float
-    failed_phase: int | None = None   # the phase that failed (it ends at keyframe failed_phase)
+    failed_phase: int | None = None  # the phase that failed (it ends at keyframe failed_phase)
 
 
 PhaseCache = dict
@@ -161,13 +191,15 @@ dict to several PathOptimiser.solve calls on one world so candidates with a comm
 
 # ----------------------------------------------------------------------------------------------- verification
 
+
 def prismatic_mask(robot: RobotModel) -> np.ndarray:
     """Which planning joints are prismatic (their resolution is in metres, the others' in radians)."""
     return np.array([is_prismatic(robot, name) for name in robot.joint_names])
 
 
-def _colliding_points(clearance: FurnitureClearance, scene: PhaseScene, checker, path: np.ndarray,
-                      every: bool) -> list[tuple[int, float]]:
+def _colliding_points(
+    clearance: FurnitureClearance, scene: PhaseScene, checker, path: np.ndarray, every: bool
+) -> list[tuple[int, float]]:
     """(k, s): configurations path[k] + s (path[k+1] - path[k]) that collide, checked every sweep_step of motion
     (clearance.sweep_checks); the first collision of each segment when `every`, else only the first of all.
     (0, 0.0) is path[0] itself."""
@@ -187,19 +219,24 @@ def _colliding_points(clearance: FurnitureClearance, scene: PhaseScene, checker,
     return hits
 
 
-def verify_trajectory(robot: RobotModel, scenes: Sequence[PhaseScene], trajectory: Trajectory,
-                      margins: Margins = Margins()) -> Verification:
+def verify_trajectory(
+    robot: RobotModel, scenes: Sequence[PhaseScene], trajectory: Trajectory, margins: Margins = Margins()
+) -> Verification:
     """Exact coal check of the whole motion against the margins (FurnitureClearance): between samples,
     configurations are interpolated so that no point of the robot moves more than margins.sweep_step between
     checks, so the motion keeps at least half of each margin everywhere. The motion into sample k is checked in
     scenes[phase_index[k]]: that phase's world (objects where they are then) with its held object attached and the
     fingers at its gripper value."""
     if trajectory.q.shape[1] != robot.nq:
-        raise QueryError(f"verify_trajectory: the trajectory has {trajectory.q.shape[1]} joints, robot "
-                         f"{robot.config.name} has {robot.nq}")
+        raise QueryError(
+            f"verify_trajectory: the trajectory has {trajectory.q.shape[1]} joints, robot "
+            f"{robot.config.name} has {robot.nq}"
+        )
     if trajectory.num_phases > len(scenes):
-        raise QueryError(f"verify_trajectory: the trajectory has phases 0 .. {trajectory.num_phases - 1} but only "
-                         f"{len(scenes)} scenes were given (one per phase)")
+        raise QueryError(
+            f"verify_trajectory: the trajectory has phases 0 .. {trajectory.num_phases - 1} but only "
+            f"{len(scenes)} scenes were given (one per phase)"
+        )
     clearance = FurnitureClearance(robot, margins, planar_discs(robot, 0.03)[1])
     checkers: dict[int, object] = {}
 
@@ -227,6 +264,7 @@ def verify_trajectory(robot: RobotModel, scenes: Sequence[PhaseScene], trajector
 
 # ----------------------------------------------------------------------------------------------- guesses
 
+
 def resample_by_time(robot: RobotModel, path: np.ndarray, steps: int) -> np.ndarray:
     """steps + 1 configurations along the polyline `path` (rows; continuous joints already unwrapped), equally
     spaced in the least time each segment needs at the velocity limits (max_i |dq_i| / v_max,i)."""
@@ -249,10 +287,12 @@ def unwrap_path(robot: RobotModel, path: Sequence[np.ndarray]) -> np.ndarray:
 
 # ----------------------------------------------------------------------------------------------- the optimiser
 
+
 @dataclass(frozen=True)
 class _Line:
     """The palm stays within `tolerance` of the line through `origin` along `direction` at the given steps, at
     least `distance` out at `far_step`, with its z axis within `angle` of `palm_z`."""
+
     steps: tuple[int, ...]
     far_step: int
     origin: np.ndarray
@@ -261,12 +301,13 @@ class _Line:
     palm_z: np.ndarray
     tolerance: float
     angle: float
-    excluded: frozenset[tuple[int, int]]   # (obstacle, sphere) pairs in contact at the switch: free on the line
+    excluded: frozenset[tuple[int, int]]  # (obstacle, sphere) pairs in contact at the switch: free on the line
 
 
 @dataclass(frozen=True)
 class _DrawerMotion:
     """A held drawer: the palm on the segment start -> end, orientation fixed."""
+
     start: np.ndarray
     end: np.ndarray
     R_WE: np.ndarray
@@ -280,6 +321,7 @@ class _Phase:
     step and at points between steps (segment k, fraction s), the lines and the drawer motion, and the clearance
     each obstacle-sphere pair keeps in the NLP (pair_margins, with the step slack) and in a guess kept as it is
     (without)."""
+
     q_from: np.ndarray
     q_to: np.ndarray
     steps: int
@@ -297,8 +339,9 @@ class _Phase:
 class PathOptimiser:
     """Build once per robot (it shares the sphere model with the switch optimiser), then `solve` plans."""
 
-    def __init__(self, robot: RobotModel, params: PathParams = PathParams(),
-                 collision_model: CollisionModel | None = None):
+    def __init__(
+        self, robot: RobotModel, params: PathParams = PathParams(), collision_model: CollisionModel | None = None
+    ):
         self.robot, self.params = robot, params
         self.model = collision_model if collision_model is not None else CollisionModel(robot)
         weights = np.ones(robot.nq)
@@ -309,10 +352,18 @@ class PathOptimiser:
         self._step_length = np.where(self._prismatic, params.step_translation, params.step_rotation)
         self.clearance = FurnitureClearance(robot, params.margins, self.model.planar_geometries)
 
-    def solve(self, world: World, q_start: np.ndarray, keyframes: Sequence[Keyframe],
-              guidance: Sequence[np.ndarray | None] | None = None, init: str = "waypoints",
-              held: Held | None = None, cache: PhaseCache | None = None,
-              deadline: float | None = None, should_stop: StopCondition | None = None) -> PathResult:
+    def solve(
+        self,
+        world: World,
+        q_start: np.ndarray,
+        keyframes: Sequence[Keyframe],
+        guidance: Sequence[np.ndarray | None] | None = None,
+        init: str = "waypoints",
+        held: Held | None = None,
+        cache: PhaseCache | None = None,
+        deadline: float | None = None,
+        should_stop: StopCondition | None = None,
+    ) -> PathResult:
         """Optimise every phase of a plan; `guidance[k]` holds configurations between the ends of phase k (the
         reachability graph's path; None: straight line); `held` is carried from the start. Every phase is verified
         with coal in its scene of switch_optimiser.phase_scenes. `cache` (see PhaseCache) reuses phases solved before;
@@ -335,8 +386,10 @@ class PathOptimiser:
             if path_guidance is not None:
                 path_guidance = np.atleast_2d(np.asarray(path_guidance, float))
                 if path_guidance.shape[1] != robot.nq or not np.all(np.isfinite(path_guidance)):
-                    raise QueryError(f"path optimisation: guidance[{index}] must be rows of {robot.nq} finite numbers, "
-                                     f"got shape {path_guidance.shape}")
+                    raise QueryError(
+                        f"path optimisation: guidance[{index}] must be rows of {robot.nq} finite numbers, "
+                        f"got shape {path_guidance.shape}"
+                    )
             checked.append(path_guidance)
         scenes = phase_scenes(world, keyframes, held)
         blocks, reports = [], []
@@ -344,8 +397,13 @@ class PathOptimiser:
         failure, failed = "", None
         for index, keyframe in enumerate(keyframes):
             previous = keyframes[index - 1] if index > 0 else None
-            key = (np.round(q_from, 9).tobytes(), previous, keyframe,
-                   None if checked[index] is None else np.round(checked[index], 9).tobytes(), init)
+            key = (
+                np.round(q_from, 9).tobytes(),
+                previous,
+                keyframe,
+                None if checked[index] is None else np.round(checked[index], 9).tobytes(),
+                init,
+            )
             if cache is not None and key in cache:
                 Q, dt, report, failure = cache[key]
                 report = dataclasses.replace(report, cached=True)
@@ -354,13 +412,15 @@ class PathOptimiser:
                     failure = f"phase {index} (-> {_describe(keyframe)}): the time budget ran out"
                     failed = index
                     break
-                Q, dt, report, failure = self._solve_phase(index, scenes[index], q_from, previous, keyframe,
-                                                          checked[index], init, deadline, should_stop)
+                Q, dt, report, failure = self._solve_phase(
+                    index, scenes[index], q_from, previous, keyframe, checked[index], init, deadline, should_stop
+                )
                 if failure and init == "waypoints" and (deadline is None or time.monotonic() < deadline):
                     # the graph's guidance can lead IPOPT into a corner a straight start avoids (measured: the drop
                     # into an open drawer in 5 of 100 generated table-clearing worlds); only this phase starts over
                     Q_line, dt_line, report_line, failure_line = self._solve_phase(
-                        index, scenes[index], q_from, previous, keyframe, None, "linear", deadline, should_stop)
+                        index, scenes[index], q_from, previous, keyframe, None, "linear", deadline, should_stop
+                    )
                     if not failure_line:
                         status = f"{report_line.status} (straight start after: {failure})"
                         Q, dt, report, failure = Q_line, dt_line, dataclasses.replace(report_line, status=status), ""
@@ -375,17 +435,28 @@ class PathOptimiser:
         # the budget may run out before the first phase: then there is nothing to show
         trajectory = self._assemble(blocks, scenes) if blocks else None
         if failure:
-            return PathResult(False, failure, trajectory, tuple(reports), None, time.perf_counter() - start_time,
-                              failed)
+            return PathResult(
+                False, failure, trajectory, tuple(reports), None, time.perf_counter() - start_time, failed
+            )
         # every phase passed the same check in its own scene (the switch samples stand still at a keyframe, which
         # level 2 checked in both scenes)
-        return PathResult(True, "", trajectory, tuple(reports), Verification(True, None, [], None),
-                          time.perf_counter() - start_time)
+        return PathResult(
+            True, "", trajectory, tuple(reports), Verification(True, None, [], None), time.perf_counter() - start_time
+        )
 
     # ----- one phase --------------------------------------------------------------------------------------
-    def _solve_phase(self, index: int, scene: PhaseScene, q_from: np.ndarray, previous: Keyframe | None,
-                     keyframe: Keyframe, guidance: np.ndarray | None, init: str, deadline: float | None,
-                     should_stop: StopCondition | None):
+    def _solve_phase(
+        self,
+        index: int,
+        scene: PhaseScene,
+        q_from: np.ndarray,
+        previous: Keyframe | None,
+        keyframe: Keyframe,
+        guidance: np.ndarray | None,
+        init: str,
+        deadline: float | None,
+        should_stop: StopCondition | None,
+    ):
         """(path (T+1) x nq, dt, report, failure reason or "")."""
         robot, params = self.robot, self.params
         held = scene.held
@@ -404,19 +475,39 @@ class PathOptimiser:
         else:
             guess = self._guess(q_from, q_to, retreat, approach, via, init)
         T = len(guess) - 1
-        dt = max(params.time_slack * float(np.max(np.abs(np.diff(guess, axis=0)) / robot.velocity_limits)),
-                 params.min_step_time)
-        obstacles = self.model.obstacles_near(scene.world, guess[:, :2], params.reach_radius,
-                                              held.bodies if held is not None else ())
+        dt = max(
+            params.time_slack * float(np.max(np.abs(np.diff(guess, axis=0)) / robot.velocity_limits)),
+            params.min_step_time,
+        )
+        obstacles = self.model.obstacles_near(
+            scene.world, guess[:, :2], params.reach_radius, held.bodies if held is not None else ()
+        )
         margins = pair_margins(spheres, obstacles, scene.world, params.margins, params.step_slack)
         lines = self._lines(spheres, obstacles, margins, q_from, q_to, retreat, approach, T)
         drawer = None
         if drawer_phase:
             X_from, X_to = robot.frame_pose(q_from), robot.frame_pose(q_to)
-            drawer = _DrawerMotion(X_from[:3, 3], X_to[:3, 3], X_from[:3, :3], params.drawer_line_tolerance,
-                                   0.1 * params.orientation_tolerance)
-        phase = _Phase(q_from, q_to, T, dt, spheres, obstacles, self._near_pairs(spheres, obstacles, guess, range(T + 1), lines),
-                       {}, lines, drawer, margins, pair_margins(spheres, obstacles, scene.world, params.margins))
+            drawer = _DrawerMotion(
+                X_from[:3, 3],
+                X_to[:3, 3],
+                X_from[:3, :3],
+                params.drawer_line_tolerance,
+                0.1 * params.orientation_tolerance,
+            )
+        phase = _Phase(
+            q_from,
+            q_to,
+            T,
+            dt,
+            spheres,
+            obstacles,
+            self._near_pairs(spheres, obstacles, guess, range(T + 1), lines),
+            {},
+            lines,
+            drawer,
+            margins,
+            pair_margins(spheres, obstacles, scene.world, params.margins),
+        )
         checker = self.clearance.checker(scene)
         gripper = scene.gripper(robot)
         where = f"phase {index} (-> {_describe(keyframe)})" + (f" [{passage}]" if passage else "")
@@ -433,36 +524,59 @@ class PathOptimiser:
             if budget <= 0:
                 return path, dt, report, f"{where}: the time budget ran out after {round_index} rounds"
             X, program, objective = self._program(phase)
-            solution = program.solve(objective, x0, np.maximum(lower, x0 - trust), np.minimum(upper, x0 + trust),
-                                     max_cpu_time=budget, hessian=params.hessian,
-                                     tolerance=params.constraint_tolerance, max_iter=params.max_iterations,
-                                     warm=init == "waypoints", should_stop=should_stop)
+            solution = program.solve(
+                objective,
+                x0,
+                np.maximum(lower, x0 - trust),
+                np.minimum(upper, x0 + trust),
+                max_cpu_time=budget,
+                hessian=params.hessian,
+                tolerance=params.constraint_tolerance,
+                max_iter=params.max_iterations,
+                warm=init == "waypoints",
+                should_stop=should_stop,
+            )
             seconds += solution.seconds
             path = np.vstack([q_from, solution.x.reshape(T - 1, robot.nq), q_to])
             report = PhaseReport(index, dt, seconds, round_index + 1, program.num_constraints, solution.status, T)
             if not solution.success:
-                return path, dt, report, (f"{where}: IPOPT {solution.status}, constraint violation "
-                                          f"{solution.violation:.2g}")
+                return (
+                    path,
+                    dt,
+                    report,
+                    (f"{where}: IPOPT {solution.status}, constraint violation {solution.violation:.2g}"),
+                )
             hits = _colliding_points(self.clearance, scene, checker, path, every=True)
             if not hits:
                 return path, dt, report, ""
             if not self._refine(phase, path, hits):
                 k, s = hits[0]
                 pairs = checker.colliding_pairs(path[k] + s * (path[min(k + 1, T)] - path[k]), gripper)
-                return path, dt, report, (f"{where}: coal finds {pairs[:3]} at t = {(k + s) * dt:.2f} s that the "
-                                          f"sphere model does not see")
+                return (
+                    path,
+                    dt,
+                    report,
+                    (f"{where}: coal finds {pairs[:3]} at t = {(k + s) * dt:.2f} s that the sphere model does not see"),
+                )
             x0 = solution.x
         k, s = hits[0]
         pairs = checker.colliding_pairs(path[k] + s * (path[min(k + 1, T)] - path[k]), gripper)
-        return path, dt, report, (f"{where}: still colliding after {params.max_rounds} active-set rounds "
-                                  f"({pairs[:3]} at t = {(k + s) * dt:.2f} s)")
+        return (
+            path,
+            dt,
+            report,
+            (
+                f"{where}: still colliding after {params.max_rounds} active-set rounds "
+                f"({pairs[:3]} at t = {(k + s) * dt:.2f} s)"
+            ),
+        )
 
     def _acceptable(self, phase: _Phase, path: np.ndarray, scene: PhaseScene, checker) -> bool:
         """Whether a path already meets the constraints of the phase NLP: joint limits, every sphere-obstacle pair
         (not only the active ones) at least its margin apart at every step, the palm on its approach and
         retreat lines and on the drawer's axis (the velocity limits hold by the choice of dt); and coal finds it
         free between the steps too."""
-        robot, params = self.robot, self.params
+        robot = self.robot
         finite = np.isfinite(robot.lower)
         if np.any(path[:, finite] < robot.lower[finite] - 1e-9) or np.any(path[:, finite] > robot.upper[finite] + 1e-9):
             return False
@@ -482,8 +596,11 @@ class PathOptimiser:
             for t in line.steps:
                 X = robot.frame_pose(path[t])
                 offset = X[:3, 3] - line.origin
-                if np.any(np.abs(basis @ offset) > line.tolerance) or X[:3, 2] @ line.palm_z < math.cos(line.angle) \
-                        or offset @ line.direction < (line.distance if t == line.far_step else 0.0) - 1e-9:
+                if (
+                    np.any(np.abs(basis @ offset) > line.tolerance)
+                    or X[:3, 2] @ line.palm_z < math.cos(line.angle)
+                    or offset @ line.direction < (line.distance if t == line.far_step else 0.0) - 1e-9
+                ):
                     return False
         if phase.drawer is not None:
             drawer = phase.drawer
@@ -495,13 +612,17 @@ class PathOptimiser:
                 offset = X[:3, 3] - drawer.start
                 along = offset @ direction
                 off_axis = np.linalg.norm(offset - along * direction)
-                if off_axis > drawer.tolerance or not -1e-9 <= along <= length + 1e-9 \
-                        or np.linalg.norm(pin_log3(drawer.R_WE.T @ X[:3, :3])) > drawer.angle:
+                if (
+                    off_axis > drawer.tolerance
+                    or not -1e-9 <= along <= length + 1e-9
+                    or np.linalg.norm(pin_log3(drawer.R_WE.T @ X[:3, :3])) > drawer.angle
+                ):
                     return False
         return not _colliding_points(self.clearance, scene, checker, path, every=False)
 
-    def _repaired(self, scene: PhaseScene, q_from: np.ndarray, via: list[np.ndarray], q_to: np.ndarray
-                  ) -> tuple[list[np.ndarray], str]:
+    def _repaired(
+        self, scene: PhaseScene, q_from: np.ndarray, via: list[np.ndarray], q_to: np.ndarray
+    ) -> tuple[list[np.ndarray], str]:
         """The guidance shortcut (FloorMap.shortcut: the graph's path runs between IK solutions for the bare
         end-effector points, which may stand on another side of a table than the keyframes do, so this drops the
         detour to the graph's ends and the graph's zig-zags but keeps its way around furniture); where the base
@@ -509,8 +630,9 @@ class PathOptimiser:
         furniture than the keyframe), a grid route around the furniture instead, if there is one. Also a note
         naming the passage when no grid route keeps the base margin (for the failure message, should the NLP not
         find a way either)."""
-        floor = FloorMap(self.model, scene.world, scene.held.bodies if scene.held is not None else (),
-                         self.params.margins.base)
+        floor = FloorMap(
+            self.model, scene.world, scene.held.bodies if scene.held is not None else (), self.params.margins.base
+        )
         via = floor.shortcut(q_from, via, q_to)
         rows = [q_from] + via + [q_to]
         if all(floor.free(a, b) for a, b in zip(rows[:-1], rows[1:])):
@@ -520,9 +642,11 @@ class PathOptimiser:
             return route, ""
         bodies = floor.narrow_passage(q_from, q_to)
         where = f"between {', '.join(repr(b) for b in bodies)}" if bodies else "(the base does not fit through at all)"
-        return via, (f"the floor map has no route from base {np.round(q_from[:2], 2).tolist()} to "
-                     f"{np.round(q_to[:2], 2).tolist()} that keeps the base margin {self.params.margins.base} m: "
-                     f"the passage {where} is too narrow")
+        return via, (
+            f"the floor map has no route from base {np.round(q_from[:2], 2).tolist()} to "
+            f"{np.round(q_to[:2], 2).tolist()} that keeps the base margin {self.params.margins.base} m: "
+            f"the passage {where} is too narrow"
+        )
 
     def _refine(self, phase: _Phase, path: np.ndarray, hits: list[tuple[int, float]]) -> bool:
         """Adds the pairs near the solution at every step and at the colliding points between steps; False when
@@ -537,7 +661,7 @@ class PathOptimiser:
         points = set()
         for k, s in hits:
             if (k == 0 and s == 0.0) or (k == T - 1 and s == 1.0):
-                continue                       # a fixed end collides: no variable to move
+                continue  # a fixed end collides: no variable to move
             # the solution moves the cut to the next segment otherwise (a base rounding a table corner): the
             # neighbouring segments' midpoints are held too
             points.add((k, s))
@@ -546,31 +670,41 @@ class PathOptimiser:
         between = np.array([path[k] + s * (path[k + 1] - path[k]) for k, s in points]).reshape(-1, self.robot.nq)
         # a point inside a switch's window keeps the window's allowed contacts
         nearest_steps = [k if s < 0.5 else k + 1 for k, s in points]
-        for (k, s), more in zip(points, self._near_pairs(phase.spheres, phase.obstacles, between, nearest_steps,
-                                                        phase.lines)):
+        for (k, s), more in zip(
+            points, self._near_pairs(phase.spheres, phase.obstacles, between, nearest_steps, phase.lines)
+        ):
             known = phase.between.setdefault((k, s), set())
             if not more <= known:
                 known |= more
                 added = True
         return added
 
-    def _guess(self, q_from: np.ndarray, q_to: np.ndarray, retreat: np.ndarray | None, approach: np.ndarray | None,
-               via: list[np.ndarray], init: str) -> np.ndarray:
+    def _guess(
+        self,
+        q_from: np.ndarray,
+        q_to: np.ndarray,
+        retreat: np.ndarray | None,
+        approach: np.ndarray | None,
+        via: list[np.ndarray],
+        init: str,
+    ) -> np.ndarray:
         """(T+1) x nq initial path: 'linear' the straight line; 'waypoints' out along the retreat line, through the
         guidance (resampled by time), in along the approach line. T from the path's length (see PathParams)."""
         robot, params = self.robot, self.params
         window, d = params.window_steps, params.approach_distance
         if init == "linear":
-            return robot.interpolate(q_from, q_to, self._step_count(np.vstack([q_from, q_to]), params.steps,
-                                                                    params.max_steps))
+            return robot.interpolate(
+                q_from, q_to, self._step_count(np.vstack([q_from, q_to]), params.steps, params.max_steps)
+            )
         q_after = displaced_configuration(robot, q_from, d * retreat) if retreat is not None else q_from
         q_before = displaced_configuration(robot, q_to, -d * approach) if approach is not None else q_to
         start_steps = window if retreat is not None else 0
         end_steps = window if approach is not None else 0
         middle = unwrap_path(robot, [q_after] + via + [q_before])
         middle[-1] = q_to + robot.difference(q_to, q_before)  # the same turn as q_to's unwrapping
-        middle_steps = self._step_count(middle, max(params.steps - start_steps - end_steps, 2),
-                                        params.max_steps - start_steps - end_steps)
+        middle_steps = self._step_count(
+            middle, max(params.steps - start_steps - end_steps, 2), params.max_steps - start_steps - end_steps
+        )
         middle = resample_by_time(robot, middle, middle_steps)
         parts = [robot.interpolate(q_from, middle[0], start_steps)[:-1]] if start_steps else []
         parts.append(middle)
@@ -598,8 +732,17 @@ class PathOptimiser:
         length = np.sum(np.abs(np.diff(polyline, axis=0)), axis=0)
         return int(np.clip(math.ceil(float(np.max(length / self._step_length))), fewest, most))
 
-    def _lines(self, spheres: SphereSet, obstacles: Sequence[Obstacle], margins: np.ndarray, q_from: np.ndarray,
-               q_to: np.ndarray, retreat: np.ndarray | None, approach: np.ndarray | None, T: int) -> list[_Line]:
+    def _lines(
+        self,
+        spheres: SphereSet,
+        obstacles: Sequence[Obstacle],
+        margins: np.ndarray,
+        q_from: np.ndarray,
+        q_to: np.ndarray,
+        retreat: np.ndarray | None,
+        approach: np.ndarray | None,
+        T: int,
+    ) -> list[_Line]:
         """The retreat window after the start switch and the approach window before the end switch. Hand and held
         pairs nearer than their margin at a switch (fingers around the object, the object on its support, the
         fingers at a knob) are free in its window: the line keeps that motion straight instead; the keyframe keeps
@@ -608,22 +751,37 @@ class PathOptimiser:
         window = params.window_steps
         lines = []
         # (window steps, the step farthest from the switch, the switch configuration, direction away from it)
-        for steps, far, q_end, direction in ((range(1, window + 1), window, q_from, retreat),
-                                             (range(T - window, T), T - window, q_to,
-                                              None if approach is None else -approach)):
+        for steps, far, q_end, direction in (
+            (range(1, window + 1), window, q_from, retreat),
+            (range(T - window, T), T - window, q_to, None if approach is None else -approach),
+        ):
             # contact by design: only the hand and what it holds come near things at a switch
             touching = (clearances(spheres, obstacles, q_end) < margins) & np.isin(spheres.kinds, ("hand", "held"))
             in_contact = np.nonzero(touching)
             X_end = self.robot.frame_pose(q_end)
-            lines.append(_Line(tuple(steps), far, X_end[:3, 3],
-                               direction if direction is not None else np.zeros(3),
-                               params.approach_distance if direction is not None else 0.0, X_end[:3, 2],
-                               params.line_tolerance, params.orientation_tolerance,
-                               frozenset((int(j), int(i)) for j, i in zip(*in_contact))))
+            lines.append(
+                _Line(
+                    tuple(steps),
+                    far,
+                    X_end[:3, 3],
+                    direction if direction is not None else np.zeros(3),
+                    params.approach_distance if direction is not None else 0.0,
+                    X_end[:3, 2],
+                    params.line_tolerance,
+                    params.orientation_tolerance,
+                    frozenset((int(j), int(i)) for j, i in zip(*in_contact)),
+                )
+            )
         return lines
 
-    def _near_pairs(self, spheres: SphereSet, obstacles: Sequence[Obstacle], configurations: np.ndarray,
-                    steps: Sequence[int], lines: list[_Line]) -> list[set[tuple[int, int]]]:
+    def _near_pairs(
+        self,
+        spheres: SphereSet,
+        obstacles: Sequence[Obstacle],
+        configurations: np.ndarray,
+        steps: Sequence[int],
+        lines: list[_Line],
+    ) -> list[set[tuple[int, int]]]:
         """For each configuration, the pairs nearer than the activation distance, less those the lines of its step
         exempt."""
         near = clearances_along(spheres, obstacles, configurations) < self.params.activation_distance
@@ -640,13 +798,15 @@ class PathOptimiser:
         weights = ca.DM(self._weights)
         velocity = Q[:, 1:] - Q[:, :-1]
         acceleration = Q[:, 2:] - 2 * Q[:, 1:-1] + Q[:, :-2]
-        return (ca.sum2(ca.sum1(weights * velocity ** 2)) / dt
-                + self.params.acceleration_weight * ca.sum2(ca.sum1(weights * acceleration ** 2)) / dt ** 3)
+        return (
+            ca.sum2(ca.sum1(weights * velocity**2)) / dt
+            + self.params.acceleration_weight * ca.sum2(ca.sum1(weights * acceleration**2)) / dt**3
+        )
 
     def _program(self, phase: _Phase) -> tuple[ca.MX, NlpProgram, ca.MX]:
         """(X, the NLP's rows, objective): velocity limits, then per step its collision, line and drawer rows, then
         the points between steps, all as calls of the collision model's cached functions."""
-        robot, params = self.robot, self.params
+        robot = self.robot
         T = phase.steps
         X = ca.MX.sym("q", robot.nq, T - 1)
         Q = ca.horzcat(ca.DM(phase.q_from), X, ca.DM(phase.q_to))
@@ -656,8 +816,9 @@ class PathOptimiser:
         spheres, obstacles = phase.spheres, phase.obstacles
         for t in range(1, T):
             q = Q[:, t]
-            program.constrain(collision_rows(spheres, obstacles, spheres.centres(q), phase.step_pairs[t],
-                                             phase.margins), 0.0, np.inf)
+            program.constrain(
+                collision_rows(spheres, obstacles, spheres.centres(q), phase.step_pairs[t], phase.margins), 0.0, np.inf
+            )
             for line in phase.lines:
                 if line.distance and t in line.steps:
                     self._line_rows(program, q, line, t)
@@ -665,8 +826,7 @@ class PathOptimiser:
                 self._drawer_rows(program, q, phase.drawer)
         for (k, s), pairs in sorted(phase.between.items()):
             q = (1 - s) * Q[:, k] + s * Q[:, k + 1]
-            program.constrain(collision_rows(spheres, obstacles, spheres.centres(q), pairs, phase.margins),
-                              0.0, np.inf)
+            program.constrain(collision_rows(spheres, obstacles, spheres.centres(q), pairs, phase.margins), 0.0, np.inf)
         return X, program, self._smoothness(Q, phase.dt)
 
     def _line_rows(self, rows: NlpProgram, q: ca.MX, line: _Line, t: int) -> None:
@@ -702,8 +862,11 @@ class PathOptimiser:
                 gripper.append(command[index])
                 phase.append(index)
             if index + 1 < len(scenes):
-                times.append(times[-1] + self.params.switch_duration if self.params.switch_duration > 0
-                             else times[-1] + self.params.min_step_time)
+                times.append(
+                    times[-1] + self.params.switch_duration
+                    if self.params.switch_duration > 0
+                    else times[-1] + self.params.min_step_time
+                )
                 rows.append(path[-1])
                 gripper.append(command[index + 1])
                 phase.append(index + 1)

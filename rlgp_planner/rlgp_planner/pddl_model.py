@@ -7,6 +7,7 @@ case-sensitive, so world body names come back from a plan unchanged. Containers 
 
 A ground atom is a tuple ("on", "box1", "tray_red"); a symbolic `State` is a frozenset of ground atoms.
 """
+
 from __future__ import annotations
 
 import dataclasses
@@ -26,7 +27,7 @@ State = frozenset[Atom]
 SUPPORTED_REQUIREMENTS = (":strips", ":typing", ":negative-preconditions")
 ROOT_TYPE = "object"
 
-CONTAINMENT = ("on", "in")    # predicates (object, container) a capacity counts
+CONTAINMENT = ("on", "in")  # predicates (object, container) a capacity counts
 
 SwitchKind = Literal["grasp", "place", "drop", "grasp_knob", "open_drawer", "close_drawer"]
 
@@ -83,7 +84,9 @@ _NAME = re.compile(r"[A-Za-z][A-Za-z0-9_\-]*\Z")
 _VARIABLE = re.compile(r"\?[A-Za-z][A-Za-z0-9_\-]*\Z")
 
 
-_SECTION_KEYWORDS = frozenset({":requirements", ":types", ":predicates", ":action", ":domain", ":objects", ":init", ":goal"})
+_SECTION_KEYWORDS = frozenset(
+    {":requirements", ":types", ":predicates", ":action", ":domain", ":objects", ":init", ":goal"}
+)
 _ACTION_PART_KEYWORDS = frozenset({":parameters", ":precondition", ":effect"})
 
 
@@ -105,26 +108,37 @@ def _read_sexpr(text: str, source: str) -> _List:
             continue
         if token == ")":
             if not stack:
-                hint = f"; {misplaced[0]} at line {misplaced[1]} is outside its list, so a ')' before it closes too early" if misplaced else ""
+                hint = (
+                    f"; {misplaced[0]} at line {misplaced[1]} is outside its list, so a ')' before it closes too early"
+                    if misplaced
+                    else ""
+                )
                 raise ConfigError(f"{source}:{line}: unexpected ')' without a matching '('{hint}")
             opened_at, items = stack.pop()
             expr: _Expr = _List(tuple(items), opened_at)
         else:
             expr = _Symbol(token, line)
             keyword = token.lower()
-            if misplaced is None and keyword in _ACTION_PART_KEYWORDS and not (
-                    stack and stack[-1][1] and _keyword(stack[-1][1][0]) == ":action"):
+            if (
+                misplaced is None
+                and keyword in _ACTION_PART_KEYWORDS
+                and not (stack and stack[-1][1] and _keyword(stack[-1][1][0]) == ":action")
+            ):
                 misplaced = (keyword, line, stack[-1][0] if stack else None)
             elif misplaced is None and keyword in _SECTION_KEYWORDS and stack and not stack[-1][1] and len(stack) != 2:
                 misplaced = (keyword, line, stack[-2][0] if len(stack) > 2 else None)
         (stack[-1][1] if stack else top).append(expr)
     if stack:
         if misplaced is not None and misplaced[2] is not None:
-            raise ConfigError(f"{source}:{misplaced[2]}: '(' opened here is never closed (missing ')'): "
-                              f"{misplaced[0]} at line {misplaced[1]} sits inside it")
+            raise ConfigError(
+                f"{source}:{misplaced[2]}: '(' opened here is never closed (missing ')'): "
+                f"{misplaced[0]} at line {misplaced[1]} sits inside it"
+            )
         raise ConfigError(f"{source}:{stack[-1][0]}: '(' opened here is never closed (missing ')')")
     if len(top) != 1 or not isinstance(top[0], _List):
-        raise ConfigError(f"{source}: expected exactly one (define ...) expression, found {len(top)} top-level elements")
+        raise ConfigError(
+            f"{source}: expected exactly one (define ...) expression, found {len(top)} top-level elements"
+        )
     return top[0]
 
 
@@ -158,16 +172,27 @@ def _define_header(root: _List, kind: str, source: str) -> tuple[str, tuple[_Exp
     items = root.items
     if not items or _keyword(items[0]) != "define":
         raise _error(source, root, f"a PDDL {kind} starts with (define ({kind} NAME) ...), got {_describe(root)[:60]}")
-    if len(items) < 2 or not isinstance(items[1], _List) or len(items[1].items) != 2 or _keyword(items[1].items[0]) != kind:
+    if (
+        len(items) < 2
+        or not isinstance(items[1], _List)
+        or len(items[1].items) != 2
+        or _keyword(items[1].items[0]) != kind
+    ):
         raise _error(source, items[1] if len(items) > 1 else root, f"expected ({kind} NAME) after define")
     return _name(items[1].items[1], source, f"the {kind} name"), items[2:]
 
 
-def _sections(exprs: Iterable[_Expr], source: str, valid: Sequence[str], repeatable: Sequence[str] = ()) -> dict[str, list[_List]]:
+def _sections(
+    exprs: Iterable[_Expr], source: str, valid: Sequence[str], repeatable: Sequence[str] = ()
+) -> dict[str, list[_List]]:
     sections: dict[str, list[_List]] = {}
     for expr in exprs:
         if not (isinstance(expr, _List) and expr.items and _keyword(expr.items[0]) in valid):
-            raise _error(source, expr, f"unknown or unsupported section {_describe(expr)[:40]}; valid sections: {', '.join(valid)}")
+            raise _error(
+                source,
+                expr,
+                f"unknown or unsupported section {_describe(expr)[:40]}; valid sections: {', '.join(valid)}",
+            )
         keyword = expr.items[0].text.lower()
         if keyword in sections and keyword not in repeatable:
             raise _error(source, expr, f"section {keyword} appears twice")
@@ -175,8 +200,9 @@ def _sections(exprs: Iterable[_Expr], source: str, valid: Sequence[str], repeata
     return sections
 
 
-def _typed_list(exprs: Sequence[_Expr], source: str, what: str, typing: bool,
-                pattern: re.Pattern[str] = _NAME) -> list[tuple[_Symbol, str]]:
+def _typed_list(
+    exprs: Sequence[_Expr], source: str, what: str, typing: bool, pattern: re.Pattern[str] = _NAME
+) -> list[tuple[_Symbol, str]]:
     """Parses `a b - t1 c - t2 d` into (a, t1), (b, t1), (c, t2), (d, object)."""
     result: list[tuple[_Symbol, str]] = []
     pending: list[_Symbol] = []
@@ -207,25 +233,39 @@ def _is_subtype(type_parents: Mapping[str, str], type_name: str, ancestor: str) 
         type_name = type_parents[type_name]
 
 
-def _check_atom(type_parents: Mapping[str, str], predicates: Mapping[str, tuple[str, ...]], atom: Atom,
-                term_types: Mapping[str, str], where: str, term_kind: str) -> Atom:
+def _check_atom(
+    type_parents: Mapping[str, str],
+    predicates: Mapping[str, tuple[str, ...]],
+    atom: Atom,
+    term_types: Mapping[str, str],
+    where: str,
+    term_kind: str,
+) -> Atom:
     """Checks that the atom uses a declared predicate with the right arity and terms of fitting types."""
     predicate, terms = atom[0], atom[1:]
     if predicate not in predicates:
-        raise ConfigError(f"{where}: undefined predicate '{predicate}' in ({' '.join(atom)}); "
-                          f"declared predicates: {', '.join(sorted(predicates))}")
+        raise ConfigError(
+            f"{where}: undefined predicate '{predicate}' in ({' '.join(atom)}); "
+            f"declared predicates: {', '.join(sorted(predicates))}"
+        )
     parameter_types = predicates[predicate]
     if len(terms) != len(parameter_types):
         signature = " ".join([predicate, *(f"?{t}" for t in parameter_types)])
-        raise ConfigError(f"{where}: predicate '{predicate}' takes {len(parameter_types)} argument(s) ({signature}), "
-                          f"got {len(terms)} in ({' '.join(atom)})")
+        raise ConfigError(
+            f"{where}: predicate '{predicate}' takes {len(parameter_types)} argument(s) ({signature}), "
+            f"got {len(terms)} in ({' '.join(atom)})"
+        )
     for position, (term, expected) in enumerate(zip(terms, parameter_types), start=1):
         if term not in term_types:
-            raise ConfigError(f"{where}: unknown {term_kind} '{term}' in ({' '.join(atom)}); "
-                              f"valid {term_kind}s: {', '.join(term_types) or '(none)'}")
+            raise ConfigError(
+                f"{where}: unknown {term_kind} '{term}' in ({' '.join(atom)}); "
+                f"valid {term_kind}s: {', '.join(term_types) or '(none)'}"
+            )
         if not _is_subtype(type_parents, term_types[term], expected):
-            raise ConfigError(f"{where}: {term_kind} '{term}' is a {term_types[term]}, but argument {position} of "
-                              f"'{predicate}' must be a {expected}, in ({' '.join(atom)})")
+            raise ConfigError(
+                f"{where}: {term_kind} '{term}' is a {term_types[term]}, but argument {position} of "
+                f"'{predicate}' must be a {expected}, in ({' '.join(atom)})"
+            )
     return atom
 
 
@@ -233,11 +273,15 @@ def _atom_expr(expr: _Expr, source: str, what: str, pattern: re.Pattern[str]) ->
     if not isinstance(expr, _List) or not expr.items:
         raise _error(source, expr, f"{what}: expected an atom (predicate term ...), got {_describe(expr)}")
     predicate = _name(expr.items[0], source, f"{what}: the predicate")
-    return (predicate, *(_name(term, source, f"{what}: each argument of '{predicate}'", pattern) for term in expr.items[1:]))
+    return (
+        predicate,
+        *(_name(term, source, f"{what}: each argument of '{predicate}'", pattern) for term in expr.items[1:]),
+    )
 
 
-def _literals(expr: _Expr, source: str, what: str, allow_negative: bool, negative_hint: str,
-              pattern: re.Pattern[str]) -> list[tuple[bool, Atom, _Expr]]:
+def _literals(
+    expr: _Expr, source: str, what: str, allow_negative: bool, negative_hint: str, pattern: re.Pattern[str]
+) -> list[tuple[bool, Atom, _Expr]]:
     """Flattens a conjunction of literals into (positive, atom, expression) triples."""
     if isinstance(expr, _Symbol):
         raise _error(source, expr, f"{what}: expected an atom, (not atom) or (and ...), got {_describe(expr)}")
@@ -245,7 +289,11 @@ def _literals(expr: _Expr, source: str, what: str, allow_negative: bool, negativ
         return []
     keyword = _keyword(expr.items[0])
     if keyword == "and":
-        return [lit for part in expr.items[1:] for lit in _literals(part, source, what, allow_negative, negative_hint, pattern)]
+        return [
+            lit
+            for part in expr.items[1:]
+            for lit in _literals(part, source, what, allow_negative, negative_hint, pattern)
+        ]
     if keyword == "not":
         if not allow_negative:
             raise _error(source, expr, f"{what}: a negated atom {_describe(expr)} {negative_hint}")
@@ -285,7 +333,10 @@ class Domain:
     def is_subtype(self, type_name: str, ancestor: str) -> bool:
         for name in (type_name, ancestor):
             if name != ROOT_TYPE and name not in self.type_parents:
-                raise QueryError(f"domain '{self.name}' has no type '{name}'; its types: {', '.join([ROOT_TYPE, *self.type_parents])}")
+                raise QueryError(
+                    f"domain '{self.name}' has no type '{name}'; "
+                    f"its types: {', '.join([ROOT_TYPE, *self.type_parents])}"
+                )
         return _is_subtype(self.type_parents, type_name, ancestor)
 
     def check_atom(self, atom: Atom, object_types: Mapping[str, str], where: str) -> Atom:
@@ -303,7 +354,11 @@ def parse_domain(text: str, source: str = "<domain>") -> Domain:
         for expr in section.items[1:]:
             keyword = _keyword(expr)
             if keyword not in SUPPORTED_REQUIREMENTS:
-                raise _error(source, expr, f"unsupported requirement {_describe(expr)}; supported: {', '.join(SUPPORTED_REQUIREMENTS)}")
+                raise _error(
+                    source,
+                    expr,
+                    f"unsupported requirement {_describe(expr)}; supported: {', '.join(SUPPORTED_REQUIREMENTS)}",
+                )
             requirements.add(keyword)
     typing = ":typing" in requirements
 
@@ -348,17 +403,24 @@ def _parse_types(sections: list[_List], source: str, typing: bool) -> dict[str, 
 
 def _known_type(type_name: str, where: _Symbol, source: str, type_parents: Mapping[str, str]) -> str:
     if type_name != ROOT_TYPE and type_name not in type_parents:
-        raise _error(source, where, f"unknown type '{type_name}' for {where.text}; declared types: "
-                     f"{', '.join([ROOT_TYPE, *type_parents])}")
+        raise _error(
+            source,
+            where,
+            f"unknown type '{type_name}' for {where.text}; declared types: {', '.join([ROOT_TYPE, *type_parents])}",
+        )
     return type_name
 
 
-def _parse_predicates(sections: list[_List], source: str, typing: bool, type_parents: Mapping[str, str]) -> dict[str, tuple[str, ...]]:
+def _parse_predicates(
+    sections: list[_List], source: str, typing: bool, type_parents: Mapping[str, str]
+) -> dict[str, tuple[str, ...]]:
     predicates: dict[str, tuple[str, ...]] = {}
     for section in sections:
         for expr in section.items[1:]:
             if not isinstance(expr, _List) or not expr.items:
-                raise _error(source, expr, f"a predicate declaration looks like (name ?x - type ...), got {_describe(expr)}")
+                raise _error(
+                    source, expr, f"a predicate declaration looks like (name ?x - type ...), got {_describe(expr)}"
+                )
             name = _name(expr.items[0], source, "a predicate name")
             if name in predicates:
                 raise _error(source, expr, f"predicate '{name}' is declared twice")
@@ -367,11 +429,18 @@ def _parse_predicates(sections: list[_List], source: str, typing: bool, type_par
     return predicates
 
 
-def _parse_action(section: _List, source: str, requirements: set[str], type_parents: Mapping[str, str],
-                  predicates: Mapping[str, tuple[str, ...]]) -> ActionSchema:
+def _parse_action(
+    section: _List,
+    source: str,
+    requirements: set[str],
+    type_parents: Mapping[str, str],
+    predicates: Mapping[str, tuple[str, ...]],
+) -> ActionSchema:
     items = section.items
     if len(items) < 2:
-        raise _error(source, section, "an action looks like (:action NAME :parameters (...) :precondition ... :effect ...)")
+        raise _error(
+            source, section, "an action looks like (:action NAME :parameters (...) :precondition ... :effect ...)"
+        )
     name = _name(items[1], source, "an action name")
     parts: dict[str, _Expr] = {}
     valid_parts = (":parameters", ":precondition", ":effect")
@@ -379,7 +448,11 @@ def _parse_action(section: _List, source: str, requirements: set[str], type_pare
     for index in range(0, len(rest), 2):
         key = _keyword(rest[index])
         if key not in valid_parts:
-            raise _error(source, rest[index], f"action '{name}': unknown part {_describe(rest[index])}; valid parts: {', '.join(valid_parts)}")
+            raise _error(
+                source,
+                rest[index],
+                f"action '{name}': unknown part {_describe(rest[index])}; valid parts: {', '.join(valid_parts)}",
+            )
         if index + 1 == len(rest):
             raise _error(source, rest[index], f"action '{name}': {key} has no value")
         if key in parts:
@@ -392,21 +465,40 @@ def _parse_action(section: _List, source: str, requirements: set[str], type_pare
     if not isinstance(parameter_expr, _List):
         raise _error(source, parameter_expr, f"action '{name}': :parameters must be a list (?x - type ...)")
     parameters: dict[str, str] = {}
-    for symbol, type_name in _typed_list(parameter_expr.items, source, f"parameters of action '{name}'",
-                                         ":typing" in requirements, _VARIABLE):
+    for symbol, type_name in _typed_list(
+        parameter_expr.items, source, f"parameters of action '{name}'", ":typing" in requirements, _VARIABLE
+    ):
         if symbol.text in parameters:
             raise _error(source, symbol, f"action '{name}': parameter {symbol.text} appears twice")
         parameters[symbol.text] = _known_type(type_name, symbol, source, type_parents)
 
     def checked(literals: list[tuple[bool, Atom, _Expr]], positive: bool) -> tuple[Atom, ...]:
-        return tuple(_check_atom(type_parents, predicates, atom, parameters, f"{source}:{expr.line}: action '{name}'", "parameter")
-                     for is_positive, atom, expr in literals if is_positive == positive)
+        return tuple(
+            _check_atom(
+                type_parents, predicates, atom, parameters, f"{source}:{expr.line}: action '{name}'", "parameter"
+            )
+            for is_positive, atom, expr in literals
+            if is_positive == positive
+        )
 
-    precondition = _literals(parts.get(":precondition", _List((), section.line)), source, f"precondition of '{name}'",
-                             ":negative-preconditions" in requirements, "needs the requirement :negative-preconditions", _VARIABLE)
+    precondition = _literals(
+        parts.get(":precondition", _List((), section.line)),
+        source,
+        f"precondition of '{name}'",
+        ":negative-preconditions" in requirements,
+        "needs the requirement :negative-preconditions",
+        _VARIABLE,
+    )
     effect = _literals(parts[":effect"], source, f"effect of '{name}'", True, "", _VARIABLE)
-    return ActionSchema(name, tuple(parameters.items()), checked(precondition, True), checked(precondition, False),
-                        checked(effect, True), checked(effect, False), section.line)
+    return ActionSchema(
+        name,
+        tuple(parameters.items()),
+        checked(precondition, True),
+        checked(precondition, False),
+        checked(effect, True),
+        checked(effect, False),
+        section.line,
+    )
 
 
 def load_domain(path: str | Path) -> Domain:
@@ -447,8 +539,12 @@ def parse_problem(text: str, domain: Domain, source: str = "<problem>") -> Probl
         raise _error(source, domain_expr, "expected (:domain NAME)")
     domain_name = _name(domain_expr.items[1], source, "the domain name")
     if domain_name != domain.name:
-        raise _error(source, domain_expr, f"problem '{name}' is for domain '{domain_name}', "
-                     f"but the loaded domain is '{domain.name}' ({domain.source})")
+        raise _error(
+            source,
+            domain_expr,
+            f"problem '{name}' is for domain '{domain_name}', "
+            f"but the loaded domain is '{domain.name}' ({domain.source})",
+        )
 
     objects: dict[str, str] = {}
     for section in sections.get(":objects", []):
@@ -466,12 +562,26 @@ def parse_problem(text: str, domain: Domain, source: str = "<problem>") -> Probl
     goal = sections[":goal"][0]
     if len(goal.items) != 2:
         raise _error(source, goal, "(:goal ...) takes exactly one formula, e.g. (and (on box1 tray) ...)")
-    literals = _literals(goal.items[1], source, "goal", ":negative-preconditions" in domain.requirements,
-                         "needs the requirement :negative-preconditions in the domain", _NAME)
-    checked = [(positive, domain.check_atom(atom, objects, f"{source}:{expr.line}: goal")) for positive, atom, expr in literals]
-    return Problem(name, domain, objects, frozenset(init),
-                   frozenset(a for positive, a in checked if positive), frozenset(a for positive, a in checked if not positive),
-                   source)
+    literals = _literals(
+        goal.items[1],
+        source,
+        "goal",
+        ":negative-preconditions" in domain.requirements,
+        "needs the requirement :negative-preconditions in the domain",
+        _NAME,
+    )
+    checked = [
+        (positive, domain.check_atom(atom, objects, f"{source}:{expr.line}: goal")) for positive, atom, expr in literals
+    ]
+    return Problem(
+        name,
+        domain,
+        objects,
+        frozenset(init),
+        frozenset(a for positive, a in checked if positive),
+        frozenset(a for positive, a in checked if not positive),
+        source,
+    )
 
 
 def load_problem(path: str | Path, domain: Domain) -> Problem:
@@ -482,15 +592,20 @@ def with_capacities(problem: Problem, capacities: Mapping[str, int]) -> Problem:
     """The problem with container capacities (e.g. World.capacity of its trays and drawers)."""
     for name, capacity in capacities.items():
         if name not in problem.objects:
-            raise ConfigError(f"problem '{problem.name}' ({problem.source}): capacity given for {name!r}, which is "
-                              f"not one of its objects")
+            raise ConfigError(
+                f"problem '{problem.name}' ({problem.source}): capacity given for {name!r}, which is "
+                f"not one of its objects"
+            )
         if isinstance(capacity, bool) or not isinstance(capacity, int) or capacity < 1:
-            raise ConfigError(f"problem '{problem.name}': capacity of {name!r} must be an integer >= 1, got "
-                              f"{capacity!r}")
+            raise ConfigError(
+                f"problem '{problem.name}': capacity of {name!r} must be an integer >= 1, got {capacity!r}"
+            )
     for name, count in Counter(atom[2] for atom in problem.goal_pos if atom[0] in CONTAINMENT).items():
         if count > capacities.get(name, count):
-            raise ConfigError(f"problem '{problem.name}' ({problem.source}): the goal puts {count} objects into "
-                              f"{name!r}, whose capacity is {capacities[name]}")
+            raise ConfigError(
+                f"problem '{problem.name}' ({problem.source}): the goal puts {count} objects into "
+                f"{name!r}, whose capacity is {capacities[name]}"
+            )
     return dataclasses.replace(problem, capacities=dict(capacities))
 
 
@@ -515,20 +630,27 @@ def _field(container: Any, name: str, where: str, default: Any = _MISSING) -> An
 
 
 def _world_entries(world_like: Any, category: str) -> list[tuple[str, Any]]:
-    """(name, entry) pairs of one category: a mapping name -> entry, or a sequence of names or of entries with 'name'."""
+    """(name, entry) pairs of one category: a mapping name -> entry, or a sequence of names or of entries with
+    'name'."""
     collection = _field(world_like, category, "world", [] if category != "objects" else _MISSING)
     if isinstance(collection, Mapping):
         pairs = list(collection.items())
     elif isinstance(collection, str) or not isinstance(collection, Sequence):
-        raise ConfigError(f"world {category}: expected a list of names or entries, or a mapping name -> entry, "
-                          f"got {type(collection).__name__}")
+        raise ConfigError(
+            f"world {category}: expected a list of names or entries, or a mapping name -> entry, "
+            f"got {type(collection).__name__}"
+        )
     else:
-        pairs = [(entry, entry) if isinstance(entry, str) else (_field(entry, "name", f"world {category}[{i}]"), entry)
-                 for i, entry in enumerate(collection)]
+        pairs = [
+            (entry, entry) if isinstance(entry, str) else (_field(entry, "name", f"world {category}[{i}]"), entry)
+            for i, entry in enumerate(collection)
+        ]
     for name, _ in pairs:
         if not isinstance(name, str) or not _NAME.match(name):
-            raise ConfigError(f"world {category}: body name {name!r} is not a valid PDDL name "
-                              f"(a letter, then letters, digits, '_' or '-')")
+            raise ConfigError(
+                f"world {category}: body name {name!r} is not a valid PDDL name "
+                f"(a letter, then letters, digits, '_' or '-')"
+            )
     return pairs
 
 
@@ -545,7 +667,9 @@ def problem_from_world(world_like: Any, domain: Domain) -> str:
     entries: dict[str, list[tuple[str, Any]]] = {}
     for category, type_name in _WORLD_TYPES.items():
         if type_name not in domain.type_parents:
-            raise ConfigError(f"domain '{domain.name}' ({domain.source}) has no type '{type_name}' for world {category}")
+            raise ConfigError(
+                f"domain '{domain.name}' ({domain.source}) has no type '{type_name}' for world {category}"
+            )
         entries[category] = _world_entries(world_like, category)
         for name, _ in entries[category]:
             if name in body_types:
@@ -555,12 +679,16 @@ def problem_from_world(world_like: Any, domain: Domain) -> str:
     init: list[Atom] = [("handempty",)]
     for name, entry in entries["objects"]:
         if isinstance(entry, str):
-            raise ConfigError(f"world objects '{name}': an object needs an entry with a 'support' field, got a bare name")
+            raise ConfigError(
+                f"world objects '{name}': an object needs an entry with a 'support' field, got a bare name"
+            )
         support = _field(entry, "support", f"world objects '{name}'")
         if not isinstance(support, str) or body_types.get(support) not in _SUPPORT_TYPES:
             supports = [n for n, t in body_types.items() if t in _SUPPORT_TYPES]
-            raise ConfigError(f"world objects '{name}': support {support!r} is not a table, tray, cabinet or drawer "
-                              f"of the world; valid supports: {', '.join(supports) or '(none)'}")
+            raise ConfigError(
+                f"world objects '{name}': support {support!r} is not a table, tray, cabinet or drawer "
+                f"of the world; valid supports: {', '.join(supports) or '(none)'}"
+            )
         init.append(("in" if body_types[support] == "drawer" else "on", name, support))
     for name, entry in entries["drawers"]:
         is_open = not isinstance(entry, str) and _field(entry, "open", f"world drawers '{name}'", False)
@@ -570,20 +698,35 @@ def problem_from_world(world_like: Any, domain: Domain) -> str:
 
     goal_entries = _field(world_like, "goal", "world")
     if isinstance(goal_entries, (str, Mapping)) or not isinstance(goal_entries, Sequence) or not goal_entries:
-        raise ConfigError(f"world goal: expected a non-empty list of facts like ['on', 'box1', 'tray'], got {goal_entries!r}")
+        raise ConfigError(
+            f"world goal: expected a non-empty list of facts like ['on', 'box1', 'tray'], got {goal_entries!r}"
+        )
     goal: list[Atom] = []
     for index, fact in enumerate(goal_entries):
-        if isinstance(fact, str) or not isinstance(fact, Sequence) or not fact or not all(isinstance(t, str) for t in fact):
-            raise ConfigError(f"world goal[{index}]: expected a list of names like ['on', 'box1', 'tray'], got {fact!r}")
+        if (
+            isinstance(fact, str)
+            or not isinstance(fact, Sequence)
+            or not fact
+            or not all(isinstance(t, str) for t in fact)
+        ):
+            raise ConfigError(
+                f"world goal[{index}]: expected a list of names like ['on', 'box1', 'tray'], got {fact!r}"
+            )
         goal.append(domain.check_atom(tuple(fact), body_types, f"world goal[{index}]"))
 
     problem_name = _field(world_like, "name", "world", "world")
     if not isinstance(problem_name, str) or not _NAME.match(problem_name):
-        raise ConfigError(f"world name {problem_name!r} is not a valid PDDL name (a letter, then letters, digits, '_' or '-')")
-    objects = "\n    ".join(f"{' '.join(n for n, _ in entries[c])} - {t}" for c, t in _WORLD_TYPES.items() if entries[c])
-    return (f"(define (problem {problem_name})\n  (:domain {domain.name})\n  (:objects\n    {objects})\n"
-            f"  (:init\n    {' '.join(_atom_text(a) for a in init)})\n"
-            f"  (:goal (and {' '.join(_atom_text(a) for a in goal)})))\n")
+        raise ConfigError(
+            f"world name {problem_name!r} is not a valid PDDL name (a letter, then letters, digits, '_' or '-')"
+        )
+    objects = "\n    ".join(
+        f"{' '.join(n for n, _ in entries[c])} - {t}" for c, t in _WORLD_TYPES.items() if entries[c]
+    )
+    return (
+        f"(define (problem {problem_name})\n  (:domain {domain.name})\n  (:objects\n    {objects})\n"
+        f"  (:init\n    {' '.join(_atom_text(a) for a in init)})\n"
+        f"  (:goal (and {' '.join(_atom_text(a) for a in goal)})))\n"
+    )
 
 
 def _atom_text(atom: Atom) -> str:
@@ -602,7 +745,7 @@ class GroundAction:
     add: frozenset[Atom]
     delete: frozenset[Atom]
     switch: Switch
-    capacity: int | None = None      # of the container this action puts an object into, if it has one
+    capacity: int | None = None  # of the container this action puts an object into, if it has one
 
     def applicable(self, state: State) -> bool:
         return self.pre_pos <= state and self.pre_neg.isdisjoint(state) and not self._container_full(state)
@@ -614,9 +757,12 @@ class GroundAction:
         if not self.applicable(state):
             missing = sorted(self.pre_pos - state)
             forbidden = sorted(self.pre_neg & state)
-            full = f", and {self.switch.target} is full ({self.capacity} objects)" if self._container_full(state) else ""
-            raise QueryError(f"action {self} is not applicable: missing {missing}, forbidden but true {forbidden}"
-                             f"{full}")
+            full = (
+                f", and {self.switch.target} is full ({self.capacity} objects)" if self._container_full(state) else ""
+            )
+            raise QueryError(
+                f"action {self} is not applicable: missing {missing}, forbidden but true {forbidden}{full}"
+            )
         # STRIPS: deletes first, so an atom both deleted and added stays true.
         return (state - self.delete) | self.add
 
@@ -631,14 +777,20 @@ def ground_actions(problem: Problem) -> tuple[GroundAction, ...]:
     for schema in domain.actions:
         rule = SWITCH_OF_ACTION.get(schema.name)
         if rule is None:
-            raise ConfigError(f"{domain.source}:{schema.line}: action '{schema.name}' has no kinematic switch; "
-                              f"actions the planner can turn into geometry: {', '.join(SWITCH_OF_ACTION)}")
+            raise ConfigError(
+                f"{domain.source}:{schema.line}: action '{schema.name}' has no kinematic switch; "
+                f"actions the planner can turn into geometry: {', '.join(SWITCH_OF_ACTION)}"
+            )
         needed = max(rule.object_parameter, rule.target_parameter or 0) + 1
         if len(schema.parameters) < needed:
-            raise ConfigError(f"{domain.source}:{schema.line}: action '{schema.name}' needs at least {needed} parameter(s) "
-                              f"for its '{rule.kind}' switch, has {len(schema.parameters)}")
-        candidates = [[o for o, t in problem.objects.items() if domain.is_subtype(t, type_name)]
-                      for _, type_name in schema.parameters]
+            raise ConfigError(
+                f"{domain.source}:{schema.line}: action '{schema.name}' needs at least {needed} parameter(s) "
+                f"for its '{rule.kind}' switch, has {len(schema.parameters)}"
+            )
+        candidates = [
+            [o for o, t in problem.objects.items() if domain.is_subtype(t, type_name)]
+            for _, type_name in schema.parameters
+        ]
         variables = [v for v, _ in schema.parameters]
         for args in itertools.product(*candidates):
             binding = dict(zip(variables, args))
@@ -646,11 +798,23 @@ def ground_actions(problem: Problem) -> tuple[GroundAction, ...]:
             def bind(atoms: tuple[Atom, ...]) -> frozenset[Atom]:
                 return frozenset((a[0], *(binding[t] for t in a[1:])) for a in atoms)
 
-            switch = Switch(rule.kind, args[rule.object_parameter],
-                            None if rule.target_parameter is None else args[rule.target_parameter])
+            switch = Switch(
+                rule.kind,
+                args[rule.object_parameter],
+                None if rule.target_parameter is None else args[rule.target_parameter],
+            )
             add = bind(schema.add)
             fills = any(atom[0] in CONTAINMENT and atom[2] == switch.target for atom in add if len(atom) == 3)
-            grounded.append(GroundAction(schema.name, tuple(args), bind(schema.pre_pos), bind(schema.pre_neg),
-                                         add, bind(schema.delete), switch,
-                                         problem.capacities.get(switch.target) if fills else None))
+            grounded.append(
+                GroundAction(
+                    schema.name,
+                    tuple(args),
+                    bind(schema.pre_pos),
+                    bind(schema.pre_neg),
+                    add,
+                    bind(schema.delete),
+                    switch,
+                    problem.capacities.get(switch.target) if fills else None,
+                )
+            )
     return tuple(grounded)

@@ -22,6 +22,7 @@ reachability_service (prefix), heuristic, time_budget, seed, search_weight, exac
 (level 1: weighted A* beyond that many goal atoms, see PlannerParams), service_timeout (s per query), load_timeout (s
 for a world load), service_wait (s to wait for the service to appear), frame_id (of the trajectory and markers).
 """
+
 from __future__ import annotations
 
 import sys
@@ -50,15 +51,15 @@ from rlgp_reachability_srv.ros_node_runner import run_node
 from rlgp_reachability_srv.world import World, load_world
 
 from .clearance import Margins
-from .switch_optimiser import KeyframeParams
 from .lgp import LgpPlanner, Plan, PlannerParams
 from .path_optimisation import PathParams
 from .pddl_model import Problem, load_domain, load_problem
 from .ros_reachability_client import RosReachabilityClient
+from .switch_optimiser import KeyframeParams
 
-SHUTDOWN_WAIT = 15.0       # s for a running plan to notice the shutdown (the planner checks between candidates)
-BASE_PATH_HEIGHT = 0.02    # m above the floor where the base path is drawn
-KEYFRAME_DIAMETER = 0.06   # m
+SHUTDOWN_WAIT = 15.0  # s for a running plan to notice the shutdown (the planner checks between candidates)
+BASE_PATH_HEIGHT = 0.02  # m above the floor where the base path is drawn
+KEYFRAME_DIAMETER = 0.06  # m
 
 
 @dataclass(frozen=True)
@@ -80,15 +81,23 @@ def default_config_file(*parts: str) -> Path:
 def checked_goal(goal: PlanTask.Goal, defaults: PlannerParams) -> PlanGoal:
     """The goal's fields with the node's defaults filled in; ConfigError says which field is wrong."""
     if not goal.world_file:
-        raise ConfigError("goal: world_file is empty; give the path of a world YAML file "
-                          "(e.g. rlgp_bringup_scripts/config/worlds/pick_and_place.yaml)")
+        raise ConfigError(
+            "goal: world_file is empty; give the path of a world YAML file "
+            "(e.g. rlgp_bringup_scripts/config/worlds/pick_and_place.yaml)"
+        )
     # PlannerParams checks the heuristic's name and the budget's value, and says what is valid
-    params = replace(defaults, heuristic=goal.heuristic or defaults.heuristic,
-                     time_budget=goal.time_budget if goal.time_budget != 0.0 else defaults.time_budget,
-                     seed=goal.seed or defaults.seed)
+    params = replace(
+        defaults,
+        heuristic=goal.heuristic or defaults.heuristic,
+        time_budget=goal.time_budget if goal.time_budget != 0.0 else defaults.time_budget,
+        seed=goal.seed or defaults.seed,
+    )
     # the service node runs elsewhere: it must get the same file whatever its working directory
-    return PlanGoal(Path(goal.world_file).expanduser().resolve(),
-                    Path(goal.task_file).expanduser().resolve() if goal.task_file else None, params)
+    return PlanGoal(
+        Path(goal.world_file).expanduser().resolve(),
+        Path(goal.task_file).expanduser().resolve() if goal.task_file else None,
+        params,
+    )
 
 
 def check_task_fits_world(problem: Problem, world: World) -> None:
@@ -96,8 +105,10 @@ def check_task_fits_world(problem: Problem, world: World) -> None:
     known = set(world.bodies) | set(world.drawers)
     unknown = sorted(set(problem.objects) - known)
     if unknown:
-        raise ConfigError(f"task {problem.source}: object(s) {unknown} are not in world '{world.name}' "
-                          f"({world.source}); its bodies and drawers: {sorted(known)}")
+        raise ConfigError(
+            f"task {problem.source}: object(s) {unknown} are not in world '{world.name}' "
+            f"({world.source}); its bodies and drawers: {sorted(known)}"
+        )
 
 
 def plan_message(plan: Plan, robot: RobotModel, frame_id: str) -> PlanMessage:
@@ -111,8 +122,9 @@ def plan_message(plan: Plan, robot: RobotModel, frame_id: str) -> PlanMessage:
     message.trajectory.joint_names = list(robot.joint_names) + ([gripper_joint] if gripper_joint else [])
     for t, q, gripper in zip(trajectory.times, trajectory.q, trajectory.gripper):
         positions = [float(v) for v in q] + ([float(gripper)] if gripper_joint else [])
-        message.trajectory.points.append(JointTrajectoryPoint(positions=positions,
-                                                              time_from_start=Duration(seconds=float(t)).to_msg()))
+        message.trajectory.points.append(
+            JointTrajectoryPoint(positions=positions, time_from_start=Duration(seconds=float(t)).to_msg())
+        )
     return message
 
 
@@ -137,7 +149,7 @@ def plan_markers(plan: Plan, robot: RobotModel, frame_id: str, stamp) -> MarkerA
     for index in keyframe_indices(trajectory.phase_index):
         x = robot.ee_position(trajectory.q[index])
         keyframes.points.append(Point(x=float(x[0]), y=float(x[1]), z=float(x[2])))
-    clear = Marker(action=Marker.DELETEALL)       # an earlier plan's markers go
+    clear = Marker(action=Marker.DELETEALL)  # an earlier plan's markers go
     return MarkerArray(markers=[clear, base, keyframes])
 
 
@@ -166,26 +178,46 @@ class PlannerNode(Node):
         self.robot = RobotModel(RobotConfig.from_yaml(robot_config))
         self.domain = load_domain(domain_file)
         margins = Margins(base=float(get("base_margin")), arm=float(get("arm_margin")))
-        self.defaults = PlannerParams(heuristic=get("heuristic"), time_budget=float(get("time_budget")),
-                                      seed=int(get("seed")), search_weight=float(get("search_weight")),
-                                      exact_search_goals=int(get("exact_search_goals")),
-                                      search_patience=int(get("search_patience")),
-                                      keyframes=KeyframeParams(margins=margins), path=PathParams(margins=margins))
+        self.defaults = PlannerParams(
+            heuristic=get("heuristic"),
+            time_budget=float(get("time_budget")),
+            seed=int(get("seed")),
+            search_weight=float(get("search_weight")),
+            exact_search_goals=int(get("exact_search_goals")),
+            search_patience=int(get("search_patience")),
+            keyframes=KeyframeParams(margins=margins),
+            path=PathParams(margins=margins),
+        )
         self.frame_id = get("frame_id")
         self.service_wait = float(get("service_wait"))
         self._stopping = threading.Event()
         self._busy = threading.Lock()
         self._goal_handle = None
         group = ReentrantCallbackGroup()
-        self.reachability = RosReachabilityClient(self, get("reachability_service"), float(get("service_timeout")),
-                                                  float(get("load_timeout")), interrupted=self._interrupted)
-        latched = QoSProfile(depth=1, durability=DurabilityPolicy.TRANSIENT_LOCAL, reliability=ReliabilityPolicy.RELIABLE)
+        self.reachability = RosReachabilityClient(
+            self,
+            get("reachability_service"),
+            float(get("service_timeout")),
+            float(get("load_timeout")),
+            interrupted=self._interrupted,
+        )
+        latched = QoSProfile(
+            depth=1, durability=DurabilityPolicy.TRANSIENT_LOCAL, reliability=ReliabilityPolicy.RELIABLE
+        )
         self.plan_publisher = self.create_publisher(PlanMessage, "~/plan", latched)
         self.marker_publisher = self.create_publisher(MarkerArray, "~/markers", latched)
-        self.action_server = ActionServer(self, PlanTask, "~/plan_task", self.execute, callback_group=group,
-                                          goal_callback=self.on_goal, cancel_callback=self.on_cancel)
-        self.get_logger().info(f"planner ready for robot '{self.robot.config.name}' on "
-                               f"{self.get_fully_qualified_name()}/plan_task")
+        self.action_server = ActionServer(
+            self,
+            PlanTask,
+            "~/plan_task",
+            self.execute,
+            callback_group=group,
+            goal_callback=self.on_goal,
+            cancel_callback=self.on_cancel,
+        )
+        self.get_logger().info(
+            f"planner ready for robot '{self.robot.config.name}' on {self.get_fully_qualified_name()}/plan_task"
+        )
 
     # ----- goal admission --------------------------------------------------------------------------------------
     def on_goal(self, goal: PlanTask.Goal) -> GoalResponse:
@@ -229,8 +261,9 @@ class PlannerNode(Node):
             result.plan = plan_message(plan, self.robot, self.frame_id)
             if success:
                 self.plan_publisher.publish(result.plan)
-                self.marker_publisher.publish(plan_markers(plan, self.robot, self.frame_id,
-                                                           self.get_clock().now().to_msg()))
+                self.marker_publisher.publish(
+                    plan_markers(plan, self.robot, self.frame_id, self.get_clock().now().to_msg())
+                )
         if success:
             self.get_logger().info(f"plan for {goal_handle.request.world_file}: {plan.action_names}")
         else:
@@ -252,16 +285,22 @@ class PlannerNode(Node):
         except RlgpError as error:
             return False, str(error), None
         params = goal.params
-        self.get_logger().info(f"planning '{world.name}' ({goal.task_file or 'the world goal'}) with heuristic "
-                               f"'{params.heuristic}', budget {params.time_budget:.1f} s, seed {params.seed}")
+        self.get_logger().info(
+            f"planning '{world.name}' ({goal.task_file or 'the world goal'}) with heuristic "
+            f"'{params.heuristic}', budget {params.time_budget:.1f} s, seed {params.seed}"
+        )
 
         def progress(level: str, nodes_expanded: int, best_cost: float, elapsed: float) -> None:
-            goal_handle.publish_feedback(PlanTask.Feedback(level=level, nodes_expanded=int(nodes_expanded),
-                                                           best_cost=float(best_cost), elapsed=float(elapsed)))
+            goal_handle.publish_feedback(
+                PlanTask.Feedback(
+                    level=level, nodes_expanded=int(nodes_expanded), best_cost=float(best_cost), elapsed=float(elapsed)
+                )
+            )
 
         try:
-            plan = planner.plan(world, problem, progress=progress, should_cancel=self._interrupted,
-                                log=self.get_logger().info)
+            plan = planner.plan(
+                world, problem, progress=progress, should_cancel=self._interrupted, log=self.get_logger().info
+            )
         except Exception as error:  # noqa: BLE001 -- a planner bug must not take the node down; the trace is logged
             self.get_logger().error(traceback.format_exc())
             return False, f"internal planner error ({type(error).__name__}: {error})", None
@@ -271,19 +310,25 @@ class PlannerNode(Node):
         """The service client, after making sure the service is up, plans for this robot and holds this world."""
         client = self.reachability
         if not client.wait_until_ready(self.service_wait):
-            raise QueryError(f"heuristic 'reachability': the reachability service '{client.prefix}' is not available "
-                             f"within {self.service_wait:.1f} s; start rlgp_reachability_srv.service_node or use the "
-                             f"heuristic 'euclidean' or 'none'")
+            raise QueryError(
+                f"heuristic 'reachability': the reachability service '{client.prefix}' is not available "
+                f"within {self.service_wait:.1f} s; start rlgp_reachability_srv.service_node or use the "
+                f"heuristic 'euclidean' or 'none'"
+            )
         try:
             status = client.graph_stats()
         except QueryError:
-            status = None          # the service has no world yet
+            status = None  # the service has no world yet
         if status is not None and status.robot != self.robot.config.name:
-            raise QueryError(f"the reachability service '{client.prefix}' holds a graph for robot '{status.robot}', "
-                             f"this planner plans for '{self.robot.config.name}'")
+            raise QueryError(
+                f"the reachability service '{client.prefix}' holds a graph for robot '{status.robot}', "
+                f"this planner plans for '{self.robot.config.name}'"
+            )
         if status is None or status.world != world.name:
-            self.get_logger().info(f"asking {client.prefix} to load world '{world.name}' ({world_file}); it held "
-                                   f"'{status.world if status else 'none'}'")
+            self.get_logger().info(
+                f"asking {client.prefix} to load world '{world.name}' ({world_file}); it held "
+                f"'{status.world if status else 'none'}'"
+            )
             loaded = client.load_world(str(world_file))
             self.get_logger().info(f"service loaded '{world.name}': {loaded.num_nodes} nodes, {loaded.message}")
         return client
@@ -297,6 +342,7 @@ class PlannerNode(Node):
 
 def main(args: list[str] | None = None) -> int:
     return run_node(PlannerNode, "planner", args)
+
 
 if __name__ == "__main__":
     sys.exit(main())

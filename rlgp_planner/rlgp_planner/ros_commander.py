@@ -13,6 +13,7 @@ rejects or that gets no result in time comes back as a result with success=false
 The commander is an rclpy Node; it calls rclpy.init() itself when rclpy is not initialised yet (and shuts it down in
 destroy()), and it spins only while one of its methods runs.
 """
+
 from __future__ import annotations
 
 import math
@@ -27,15 +28,19 @@ from rlgp_interfaces.action import ExecutePlan, PlanTask
 from rlgp_interfaces.msg import Plan
 from rlgp_reachability_srv.errors import QueryError
 
-NODE_DEFAULT_BUDGET = 60.0     # s: the planner node's default time_budget, assumed when a goal leaves it to the node
-RESULT_MARGIN = 120.0          # s on top of the budget or plan duration: world loading, a last candidate, start-up
-SEND_TIMEOUT = 10.0            # s for the server to accept or reject a goal
-POLL_PERIOD = 0.1              # s is_task_complete() spins for
+NODE_DEFAULT_BUDGET = 60.0  # s: the planner node's default time_budget, assumed when a goal leaves it to the node
+RESULT_MARGIN = 120.0  # s on top of the budget or plan duration: world loading, a last candidate, start-up
+SEND_TIMEOUT = 10.0  # s for the server to accept or reject a goal
+POLL_PERIOD = 0.1  # s is_task_complete() spins for
 
 
 class PlannerCommander(Node):
-    def __init__(self, node_name: str = "planner_commander", plan_action: str = "/planner/plan_task",
-                 execute_action: str = "/executor/execute_plan"):
+    def __init__(
+        self,
+        node_name: str = "planner_commander",
+        plan_action: str = "/planner/plan_task",
+        execute_action: str = "/executor/execute_plan",
+    ):
         self._owns_rclpy = not rclpy.ok()
         if self._owns_rclpy:
             rclpy.init()
@@ -60,12 +65,25 @@ class PlannerCommander(Node):
         return not missing
 
     # ----- tasks -----------------------------------------------------------------------------------------------
-    def plan(self, world_file: str, task_file: str = "", heuristic: str = "reachability", time_budget: float = 60.0,
-             seed: int = 0, wait: bool = True, timeout: float | None = None) -> PlanTask.Result | None:
+    def plan(
+        self,
+        world_file: str,
+        task_file: str = "",
+        heuristic: str = "reachability",
+        time_budget: float = 60.0,
+        seed: int = 0,
+        wait: bool = True,
+        timeout: float | None = None,
+    ) -> PlanTask.Result | None:
         """Plans a task on the planner node. An empty heuristic, a zero budget or a zero seed take the node's
         defaults. timeout None: the budget (the node's default assumed for 0) plus RESULT_MARGIN."""
-        goal = PlanTask.Goal(world_file=str(world_file), task_file=str(task_file), heuristic=heuristic,
-                             time_budget=float(time_budget), seed=int(seed))
+        goal = PlanTask.Goal(
+            world_file=str(world_file),
+            task_file=str(task_file),
+            heuristic=heuristic,
+            time_budget=float(time_budget),
+            seed=int(seed),
+        )
         if timeout is None:
             budget = time_budget if math.isfinite(time_budget) and time_budget > 0 else NODE_DEFAULT_BUDGET
             timeout = budget + RESULT_MARGIN
@@ -138,8 +156,9 @@ class PlannerCommander(Node):
             return self._fail(kind, f"{name} did not answer the goal within {SEND_TIMEOUT:.0f} s", wait)
         handle = sent.result()
         if not handle.accepted:
-            return self._fail(kind, f"{name} rejected the goal: it serves one goal at a time, is another one "
-                                    f"running?", wait)
+            return self._fail(
+                kind, f"{name} rejected the goal: it serves one goal at a time, is another one running?", wait
+            )
         self._goal_handle, self._result_future = handle, handle.get_result_async()
         if not wait:
             return None

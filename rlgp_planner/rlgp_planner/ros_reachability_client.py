@@ -11,6 +11,7 @@ reentrant callback group so the answers are handled while the caller waits. A se
 the timeout raises ServiceUnavailable, an answer with success=false QueryError, each naming the service and what went
 wrong. A service node that comes back is used again at the next call.
 """
+
 from __future__ import annotations
 
 import math
@@ -31,9 +32,9 @@ from rlgp_reachability_srv.errors import Cancelled, QueryError, ServiceUnavailab
 from rlgp_reachability_srv.reachability_service import PairAnswer
 from rlgp_reachability_srv.ros_node_runner import ALIVE_TOPIC, LIVELINESS_LEASE, liveliness_qos
 
-POLL_PERIOD = 0.05      # s between looks at `interrupted` while waiting for an answer
-REVIVAL_WAIT = 5.0      # s a call waits for a lost service's liveliness to return: a restarted node is matched a
-                        # moment after it is up (seen: 0.1-3 s on a loaded machine)
+POLL_PERIOD = 0.05  # s between looks at `interrupted` while waiting for an answer
+REVIVAL_WAIT = 5.0  # s a call waits for a lost service's liveliness to return: a restarted node is matched a
+# moment after it is up (seen: 0.1-3 s on a loaded machine)
 
 
 @dataclass(frozen=True)
@@ -49,7 +50,7 @@ class WaypointPath:
 @dataclass(frozen=True)
 class GraphStatus:
     robot: str
-    world: str            # the name of the world the graph is built for
+    world: str  # the name of the world the graph is built for
     num_nodes: int
     num_edges: int
     library_size: int
@@ -72,25 +73,43 @@ def _point(x: Sequence[float]) -> Point:
 
 
 class RosReachabilityClient:
-    def __init__(self, node: Node, prefix: str = "/reachability_service", timeout: float = 30.0,
-                 load_timeout: float = 300.0, interrupted: Callable[[], bool] = lambda: False):
+    def __init__(
+        self,
+        node: Node,
+        prefix: str = "/reachability_service",
+        timeout: float = 30.0,
+        load_timeout: float = 300.0,
+        interrupted: Callable[[], bool] = lambda: False,
+    ):
         if not (math.isfinite(timeout) and timeout > 0 and math.isfinite(load_timeout) and load_timeout > 0):
-            raise QueryError(f"reachability client: timeouts must be positive seconds, got timeout={timeout}, "
-                             f"load_timeout={load_timeout}")
+            raise QueryError(
+                f"reachability client: timeouts must be positive seconds, got timeout={timeout}, "
+                f"load_timeout={load_timeout}"
+            )
         self.node = node
         self.prefix = prefix.rstrip("/")
         self.timeout, self.load_timeout = timeout, load_timeout
         self.interrupted = interrupted
         group = ReentrantCallbackGroup()
-        self._clients = {kind: node.create_client(kind, f"{self.prefix}/{name}", callback_group=group)
-                         for kind, name in ((HeuristicCostBatch, "heuristic_cost_batch"),
-                                            (GetWaypoints, "get_waypoints"), (GraphStats, "graph_stats"),
-                                            (LoadWorld, "load_world"))}
+        self._clients = {
+            kind: node.create_client(kind, f"{self.prefix}/{name}", callback_group=group)
+            for kind, name in (
+                (HeuristicCostBatch, "heuristic_cost_batch"),
+                (GetWaypoints, "get_waypoints"),
+                (GraphStats, "graph_stats"),
+                (LoadWorld, "load_world"),
+            )
+        }
         # None until the service's liveliness is first seen (a service without the topic falls back to timeouts)
         self._alive_count: int | None = None
-        node.create_subscription(Empty, f"{self.prefix}/{ALIVE_TOPIC}", lambda _: None, liveliness_qos(),
-                                 callback_group=group,
-                                 event_callbacks=SubscriptionEventCallbacks(liveliness=self._on_liveliness))
+        node.create_subscription(
+            Empty,
+            f"{self.prefix}/{ALIVE_TOPIC}",
+            lambda _: None,
+            liveliness_qos(),
+            callback_group=group,
+            event_callbacks=SubscriptionEventCallbacks(liveliness=self._on_liveliness),
+        )
 
     def _on_liveliness(self, info) -> None:
         # a drop counts even when the rise was not seen (it may have come before the first wait)
@@ -116,32 +135,47 @@ class RosReachabilityClient:
         request = HeuristicCostBatch.Request(starts=[_point(a) for a, _ in pairs], goals=[_point(b) for _, b in pairs])
         response = self._call(HeuristicCostBatch, request, self.timeout)
         if not (len(response.costs) == len(response.reachable) == len(response.messages) == len(pairs)):
-            raise QueryError(f"{self._name(HeuristicCostBatch)} answered {len(response.costs)} costs for "
-                             f"{len(pairs)} pairs: {response.message}")
+            raise QueryError(
+                f"{self._name(HeuristicCostBatch)} answered {len(response.costs)} costs for "
+                f"{len(pairs)} pairs: {response.message}"
+            )
         # the batch answer does not say which costs came from the library
-        return [PairAnswer(cost if ok else math.inf, False, message if not ok else "")
-                for cost, ok, message in zip(response.costs, response.reachable, response.messages)]
+        return [
+            PairAnswer(cost if ok else math.inf, False, message if not ok else "")
+            for cost, ok, message in zip(response.costs, response.reachable, response.messages)
+        ]
 
     def path(self, start: Sequence[float], goal: Sequence[float]) -> WaypointPath:
         response = self._call(GetWaypoints, GetWaypoints.Request(start=_point(start), goal=_point(goal)), self.timeout)
         if not response.success:
             raise QueryError(f"{self._name(GetWaypoints)}: {response.message}")
         waypoints = response.waypoints
-        return WaypointPath(np.array([list(p.positions) for p in waypoints.points], float), response.cost,
-                            tuple(waypoints.joint_names), response.message == "from library")
+        return WaypointPath(
+            np.array([list(p.positions) for p in waypoints.points], float),
+            response.cost,
+            tuple(waypoints.joint_names),
+            response.message == "from library",
+        )
 
     # ----- the graph's world ---------------------------------------------------------------------------------
     def graph_stats(self) -> GraphStatus:
         response = self._call(GraphStats, GraphStats.Request(), self.timeout)
         if not response.success:
             raise QueryError(f"{self._name(GraphStats)}: {response.message}")
-        return GraphStatus(response.robot, response.world, response.num_nodes, response.num_edges,
-                           response.library_size, response.cache_file)
+        return GraphStatus(
+            response.robot,
+            response.world,
+            response.num_nodes,
+            response.num_edges,
+            response.library_size,
+            response.cache_file,
+        )
 
     def load_world(self, world_file: str, rebuild: bool = False) -> WorldLoad:
         """Makes the service build (or load from its cache) the graph of another world; waits up to load_timeout."""
-        response = self._call(LoadWorld, LoadWorld.Request(world_file=str(world_file), rebuild=rebuild),
-                              self.load_timeout)
+        response = self._call(
+            LoadWorld, LoadWorld.Request(world_file=str(world_file), rebuild=rebuild), self.load_timeout
+        )
         if not response.success:
             raise QueryError(f"{self._name(LoadWorld)}: {response.message}")
         return WorldLoad(response.message, response.num_nodes, response.build_time, response.from_cache)
@@ -152,16 +186,20 @@ class RosReachabilityClient:
 
     def _call(self, kind: type, request, timeout: float):
         client = self._clients[kind]
-        lost = (f"{self._name(kind)}: the reachability service node stopped answering (its liveliness lapsed "
-                f"{LIVELINESS_LEASE:.0f} s after its last sign of life: killed, crashed or frozen)")
+        lost = (
+            f"{self._name(kind)}: the reachability service node stopped answering (its liveliness lapsed "
+            f"{LIVELINESS_LEASE:.0f} s after its last sign of life: killed, crashed or frozen)"
+        )
         revival_deadline = time.monotonic() + REVIVAL_WAIT
         while self._lost() and time.monotonic() < revival_deadline:
             time.sleep(POLL_PERIOD)
         if self._lost():
             raise ServiceUnavailable(lost)
         if not client.service_is_ready() and not client.wait_for_service(timeout_sec=min(timeout, 5.0)):
-            raise ServiceUnavailable(f"{self._name(kind)} is not available: is the reachability service node running "
-                             f"(its prefix here is '{self.prefix}')?")
+            raise ServiceUnavailable(
+                f"{self._name(kind)} is not available: is the reachability service node running "
+                f"(its prefix here is '{self.prefix}')?"
+            )
         answered = threading.Event()
         future = client.call_async(request)
         future.add_done_callback(lambda _: answered.set())

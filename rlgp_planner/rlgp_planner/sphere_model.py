@@ -20,6 +20,7 @@ by `gap`, and the fewest spheres within `max_overshoot` are kept (overshoot meas
 surface: how far outside the mesh they are). Every vertex and every surface point lies inside some sphere. Fits are
 slow (tenths of a second per link), so SphereModel.from_robot keeps them in a cache file per robot (sphere_cache).
 """
+
 from __future__ import annotations
 
 import hashlib
@@ -46,18 +47,19 @@ _MAX_SECTORS = 64
 
 @dataclass(frozen=True)
 class Sphere:
-    link: str                 # frame the centre is expressed in
-    centre: np.ndarray        # p_LS, metres
+    link: str  # frame the centre is expressed in
+    centre: np.ndarray  # p_LS, metres
     radius: float
-    geometry: str             # the collision geometry it helps cover
+    geometry: str  # the collision geometry it helps cover
 
 
 @dataclass(frozen=True)
 class Covering:
     """Spheres covering one primitive, in the primitive's own frame."""
-    centres: np.ndarray       # N x 3
-    radii: np.ndarray         # N
-    overshoot: float          # farthest any sphere reaches beyond the primitive
+
+    centres: np.ndarray  # N x 3
+    radii: np.ndarray  # N
+    overshoot: float  # farthest any sphere reaches beyond the primitive
 
 
 # ----- coverings of primitives (in their own frame) ---------------------------------------------------------
@@ -114,8 +116,9 @@ def _sector_circle(rho0: float, rho1: float, sectors: int) -> tuple[float, float
     return rho_c, radius(rho_c)
 
 
-def _cylinder_layout(radius: float, half_length: float, slabs: int, rings: int, max_overshoot: float,
-                     max_sectors: int) -> tuple[int, float, list[tuple[int, float, float]]]:
+def _cylinder_layout(
+    radius: float, half_length: float, slabs: int, rings: int, max_overshoot: float, max_sectors: int
+) -> tuple[int, float, list[tuple[int, float, float]]]:
     """(count, overshoot, per ring (sectors, rho_c, r)), each ring's sector count chosen for the bound."""
     half_height = half_length / slabs
     width = radius / rings
@@ -129,7 +132,7 @@ def _cylinder_layout(radius: float, half_length: float, slabs: int, rings: int, 
             reach = max(rho_c + r - radius, r - half_height)
             options.append((sectors, reach, (sectors, rho_c, r, reach)))
             if reach <= max_overshoot:
-                break   # more sectors only cost more spheres
+                break  # more sectors only cost more spheres
         sectors, rho_c, r, reach = _pick(options, max_overshoot)
         layout.append((sectors, rho_c, r))
         overshoot = max(overshoot, reach)
@@ -140,8 +143,9 @@ def cover_cylinder(radius: float, half_length: float, max_spheres: int, max_over
     """z-axis cylinder: slabs along z; in each, concentric rings cut into annular sectors."""
     _validate_budget(max_spheres, max_overshoot)
     if not (math.isfinite(radius) and radius > 0 and math.isfinite(half_length) and half_length > 0):
-        raise ConfigError(f"sphere model: cylinder radius and half length must be finite and > 0, "
-                          f"got {radius!r}, {half_length!r}")
+        raise ConfigError(
+            f"sphere model: cylinder radius and half length must be finite and > 0, got {radius!r}, {half_length!r}"
+        )
     candidates = []
     for rings in range(1, _MAX_RINGS + 1):
         for slabs in range(1, max_spheres // rings + 1):
@@ -163,18 +167,19 @@ def cover_cylinder(radius: float, half_length: float, max_spheres: int, max_over
 
 
 # ----- coverings of meshes ----------------------------------------------------------------------------------
-MESH_FIT_VERSION = 1          # part of the cache key: bump when the fit changes
-_SPHERE_DIRECTIONS = 48       # points per sphere surface where the overshoot is measured
-_SURFACE_POINTS = 2000     # about this many surface samples per mesh (more when the overshoot bound needs it)
-_SURFACE_CANDIDATE_STRIDE = 3   # every third surface sample is a candidate centre too
-_INTERIOR_POINTS = 800     # grid points in a closed mesh's bounding box (candidate centres)
+MESH_FIT_VERSION = 1  # part of the cache key: bump when the fit changes
+_SPHERE_DIRECTIONS = 48  # points per sphere surface where the overshoot is measured
+_SURFACE_POINTS = 2000  # about this many surface samples per mesh (more when the overshoot bound needs it)
+_SURFACE_CANDIDATE_STRIDE = 3  # every third surface sample is a candidate centre too
+_INTERIOR_POINTS = 800  # grid points in a closed mesh's bounding box (candidate centres)
 
 
 def mesh_arrays(geometry: object) -> tuple[np.ndarray, np.ndarray]:
     """(vertices n x 3, triangles m x 3 vertex indices) of a coal BVH mesh, in its own frame (scale applied)."""
     vertices = np.array(geometry.vertices(), float).reshape(-1, 3)
-    triangles = np.array([[t[0], t[1], t[2]] for t in (geometry.tri_indices(k) for k in range(geometry.num_tris))],
-                         int).reshape(-1, 3)
+    triangles = np.array(
+        [[t[0], t[1], t[2]] for t in (geometry.tri_indices(k) for k in range(geometry.num_tris))], int
+    ).reshape(-1, 3)
     return vertices, triangles
 
 
@@ -225,20 +230,28 @@ def distance_to_triangles(points: np.ndarray, vertices: np.ndarray, triangles: n
     a, b, c = (vertices[triangles[:, k]][None] for k in range(3))
     p = points[:, None, :]
     ab, ac, ap = b - a, c - a, p - a
-    d1, d2 = np.einsum("pik,pik->pi", np.broadcast_to(ab, ap.shape), ap), \
-        np.einsum("pik,pik->pi", np.broadcast_to(ac, ap.shape), ap)
+    d1, d2 = (
+        np.einsum("pik,pik->pi", np.broadcast_to(ab, ap.shape), ap),
+        np.einsum("pik,pik->pi", np.broadcast_to(ac, ap.shape), ap),
+    )
     bp, cp = p - b, p - c
-    d3, d4 = np.einsum("pik,pik->pi", np.broadcast_to(ab, bp.shape), bp), \
-        np.einsum("pik,pik->pi", np.broadcast_to(ac, bp.shape), bp)
-    d5, d6 = np.einsum("pik,pik->pi", np.broadcast_to(ab, cp.shape), cp), \
-        np.einsum("pik,pik->pi", np.broadcast_to(ac, cp.shape), cp)
+    d3, d4 = (
+        np.einsum("pik,pik->pi", np.broadcast_to(ab, bp.shape), bp),
+        np.einsum("pik,pik->pi", np.broadcast_to(ac, bp.shape), bp),
+    )
+    d5, d6 = (
+        np.einsum("pik,pik->pi", np.broadcast_to(ab, cp.shape), cp),
+        np.einsum("pik,pik->pi", np.broadcast_to(ac, cp.shape), cp),
+    )
     va, vb, vc = d3 * d6 - d5 * d4, d5 * d2 - d1 * d6, d1 * d4 - d3 * d2
     total = va + vb + vc
     safe = np.where(np.abs(total) > 1e-300, total, 1.0)
     v, w = vb / safe, vc / safe
-    closest = a + ab * v[..., None] + ac * w[..., None]                    # interior of the face
+    closest = a + ab * v[..., None] + ac * w[..., None]  # interior of the face
+
     def ratio(num, den):
         return np.clip(num / np.where(np.abs(den) > 1e-300, den, 1.0), 0.0, 1.0)[..., None]
+
     regions = [  # (condition, closest point), later ones take precedence only where earlier ones did not hold
         ((d1 <= 0) & (d2 <= 0), np.broadcast_to(a, p.shape[:1] + a.shape[1:])),
         ((d3 >= 0) & (d4 <= d3), np.broadcast_to(b, p.shape[:1] + b.shape[1:])),
@@ -264,8 +277,14 @@ def _fibonacci_directions(n: int) -> np.ndarray:
     return np.column_stack([rho * np.cos(angle), rho * np.sin(angle), z])
 
 
-def mesh_overshoot(centres: np.ndarray, radii: np.ndarray, vertices: np.ndarray, triangles: np.ndarray,
-                   closed: bool, directions: int = _SPHERE_DIRECTIONS) -> float:
+def mesh_overshoot(
+    centres: np.ndarray,
+    radii: np.ndarray,
+    vertices: np.ndarray,
+    triangles: np.ndarray,
+    closed: bool,
+    directions: int = _SPHERE_DIRECTIONS,
+) -> float:
     """Farthest that points on the spheres' surfaces lie outside the mesh (a closed mesh's inside counts 0)."""
     probes = (centres[:, None, :] + radii[:, None, None] * _fibonacci_directions(directions)[None]).reshape(-1, 3)
     distance = distance_to_triangles(probes, vertices, triangles)
@@ -274,16 +293,17 @@ def mesh_overshoot(centres: np.ndarray, radii: np.ndarray, vertices: np.ndarray,
     return float(distance.max())
 
 
-def _greedy_cover(samples: np.ndarray, gap: float, candidates: np.ndarray, depth: np.ndarray, reach: float
-                  ) -> tuple[np.ndarray, np.ndarray] | None:
+def _greedy_cover(
+    samples: np.ndarray, gap: float, candidates: np.ndarray, depth: np.ndarray, reach: float
+) -> tuple[np.ndarray, np.ndarray] | None:
     """Greedy set cover of the samples by balls B(c_j, depth_j + reach) (each within `reach` of the solid, which
     holds B(c_j, depth_j)), a sample counting as covered with `gap` to spare; then each ball shrunk to the samples
     it was picked for. (centres, radii), or None if some sample is out of every ball."""
     radius = depth + reach
     covers = np.zeros((len(candidates), len(samples)), bool)
     for chunk in range(0, len(candidates), 256):
-        d = np.linalg.norm(candidates[chunk:chunk + 256, None, :] - samples[None], axis=2)
-        covers[chunk:chunk + 256] = d + gap <= radius[chunk:chunk + 256, None]
+        d = np.linalg.norm(candidates[chunk : chunk + 256, None, :] - samples[None], axis=2)
+        covers[chunk : chunk + 256] = d + gap <= radius[chunk : chunk + 256, None]
     if not covers.any(axis=0).all():
         return None
     counts = covers.sum(axis=1)
@@ -309,11 +329,21 @@ def cover_mesh(vertices: np.ndarray, triangles: np.ndarray, max_spheres: int, ma
     _validate_budget(max_spheres, max_overshoot)
     vertices = np.asarray(vertices, float)
     triangles = np.asarray(triangles, int)
-    if vertices.ndim != 2 or vertices.shape[1] != 3 or len(vertices) == 0 or not np.all(np.isfinite(vertices)) \
-            or triangles.ndim != 2 or triangles.shape[1] != 3 or len(triangles) == 0 \
-            or triangles.min() < 0 or triangles.max() >= len(vertices):
-        raise ConfigError(f"sphere model: a mesh needs finite n x 3 vertices and m x 3 triangle indices into them, "
-                          f"got shapes {vertices.shape} and {triangles.shape}")
+    if (
+        vertices.ndim != 2
+        or vertices.shape[1] != 3
+        or len(vertices) == 0
+        or not np.all(np.isfinite(vertices))
+        or triangles.ndim != 2
+        or triangles.shape[1] != 3
+        or len(triangles) == 0
+        or triangles.min() < 0
+        or triangles.max() >= len(vertices)
+    ):
+        raise ConfigError(
+            f"sphere model: a mesh needs finite n x 3 vertices and m x 3 triangle indices into them, "
+            f"got shapes {vertices.shape} and {triangles.shape}"
+        )
     low, high = vertices.min(axis=0), vertices.max(axis=0)
     extent = float(np.linalg.norm(high - low))
     # about _SURFACE_POINTS samples; the gap (at most 0.58 spacing) stays below the overshoot bound
@@ -344,7 +374,7 @@ def cover_mesh(vertices: np.ndarray, triangles: np.ndarray, max_spheres: int, ma
         return best
     low_reach, high_reach = reach, max(reach, extent)
     best = covering(high_reach)
-    for _ in range(6):       # reach within 1.6 % of the interval
+    for _ in range(6):  # reach within 1.6 % of the interval
         middle = (low_reach + high_reach) / 2
         found = covering(middle)
         if found is not None and len(found.radii) <= max_spheres:
@@ -380,13 +410,26 @@ def _load_cached(path: Path, key: str) -> Covering | None:
     try:
         with np.load(path, allow_pickle=False) as data:
             stored_key = str(data["key"])
-            centres, radii, overshoot = np.array(data["centres"], float), np.array(data["radii"], float), \
-                float(data["overshoot"])
-    except Exception:        # a truncated or foreign file: rebuilt, never trusted
+            centres, radii, overshoot = (
+                np.array(data["centres"], float),
+                np.array(data["radii"], float),
+                float(data["overshoot"]),
+            )
+    except Exception:  # a truncated or foreign file: rebuilt, never trusted
         return None
-    if stored_key != key or centres.ndim != 2 or centres.shape[1:] != (3,) or radii.shape != (len(centres),) \
-            or len(centres) == 0 or not (np.all(np.isfinite(centres)) and np.all(np.isfinite(radii))
-                                         and np.all(radii > 0) and math.isfinite(overshoot)):
+    if (
+        stored_key != key
+        or centres.ndim != 2
+        or centres.shape[1:] != (3,)
+        or radii.shape != (len(centres),)
+        or len(centres) == 0
+        or not (
+            np.all(np.isfinite(centres))
+            and np.all(np.isfinite(radii))
+            and np.all(radii > 0)
+            and math.isfinite(overshoot)
+        )
+    ):
         return None
     return Covering(centres, radii, overshoot)
 
@@ -400,16 +443,22 @@ def _store(path: Path, key: str, covering: Covering) -> None:
         return
     try:
         with os.fdopen(descriptor, "wb") as stream:
-            np.savez(stream, key=np.array(key), centres=covering.centres, radii=covering.radii,
-                     overshoot=np.array(covering.overshoot))
+            np.savez(
+                stream,
+                key=np.array(key),
+                centres=covering.centres,
+                radii=covering.radii,
+                overshoot=np.array(covering.overshoot),
+            )
         os.replace(temporary, path)
     except OSError:
         if os.path.exists(temporary):
             os.unlink(temporary)
 
 
-def cover_mesh_cached(vertices: np.ndarray, triangles: np.ndarray, max_spheres: int, max_overshoot: float,
-                      cache_dir: Path | None) -> Covering:
+def cover_mesh_cached(
+    vertices: np.ndarray, triangles: np.ndarray, max_spheres: int, max_overshoot: float, cache_dir: Path | None
+) -> Covering:
     """cover_mesh, kept in cache_dir/mesh-<key>.npz (None: no cache)."""
     if cache_dir is None:
         return cover_mesh(vertices, triangles, max_spheres, max_overshoot)
@@ -425,8 +474,13 @@ def cover_mesh_cached(vertices: np.ndarray, triangles: np.ndarray, max_spheres: 
 _DEFAULT_CACHE = object()
 
 
-def cover_geometry(geometry: object, max_spheres: int, max_overshoot: float, name: str,
-                   cache_dir: Path | None | object = _DEFAULT_CACHE) -> Covering:
+def cover_geometry(
+    geometry: object,
+    max_spheres: int,
+    max_overshoot: float,
+    name: str,
+    cache_dir: Path | None | object = _DEFAULT_CACHE,
+) -> Covering:
     """The covering of one coal geometry; a mesh's fit comes from (and goes to) cache_dir (default
     sphere_cache_dir(); None: fitted every time)."""
     if isinstance(geometry, coal.BVHModelBase):
@@ -438,20 +492,27 @@ def cover_geometry(geometry: object, max_spheres: int, max_overshoot: float, nam
         return cover_cylinder(float(geometry.radius), float(geometry.halfLength), max_spheres, max_overshoot)
     if isinstance(geometry, coal.Sphere):
         return Covering(np.zeros((1, 3)), np.array([float(geometry.radius)]), 0.0)
-    raise ConfigError(f"sphere model: collision geometry '{name}' is a {type(geometry).__name__}; only coal Box, "
-                      f"Cylinder, Sphere and BVH meshes can be covered (leave its link out with links=...)")
+    raise ConfigError(
+        f"sphere model: collision geometry '{name}' is a {type(geometry).__name__}; only coal Box, "
+        f"Cylinder, Sphere and BVH meshes can be covered (leave its link out with links=...)"
+    )
 
 
 # ----- the robot's sphere model --------------------------------------------------------------------------------
 @dataclass(frozen=True)
 class SphereModel:
     spheres: tuple[Sphere, ...]
-    overshoot: dict[str, float]      # per collision geometry name
+    overshoot: dict[str, float]  # per collision geometry name
 
     @classmethod
-    def from_robot(cls, robot: RobotModel, max_spheres_per_geometry: int = 64, max_overshoot: float = 0.035,
-                   links: Iterable[str] | None = None, cache_dir: Path | None | object = _DEFAULT_CACHE
-                   ) -> "SphereModel":
+    def from_robot(
+        cls,
+        robot: RobotModel,
+        max_spheres_per_geometry: int = 64,
+        max_overshoot: float = 0.035,
+        links: Iterable[str] | None = None,
+        cache_dir: Path | None | object = _DEFAULT_CACHE,
+    ) -> "SphereModel":
         """Covers the collision geometries of `links` (default: all links with geometry); mesh fits are cached in
         cache_dir (see cover_geometry)."""
         model = robot.model
@@ -460,8 +521,10 @@ class SphereModel:
         wanted = set(links_with_geometry if links is None else links)
         unknown = wanted - set(links_with_geometry)
         if unknown:
-            raise ConfigError(f"sphere model of robot {robot.config.name}: links {sorted(unknown)} have no collision "
-                              f"geometry; links with geometry: {links_with_geometry}")
+            raise ConfigError(
+                f"sphere model of robot {robot.config.name}: links {sorted(unknown)} have no collision "
+                f"geometry; links with geometry: {links_with_geometry}"
+            )
         spheres, overshoot = [], {}
         for obj in objects:
             frame = model.frames[obj.parentFrame]

@@ -26,6 +26,7 @@ consistency: X_WO = X_WE(q) X_EO). The NLP building blocks are shared with level
 collision model (obstacles, sphere sets, active pairs) in collision_model, the IPOPT program in nlp; the geometry of
 grasps and releases (finger gaps, support regions, ideal palm poses) is in grasp_geometry.
 """
+
 from __future__ import annotations
 
 import dataclasses
@@ -44,14 +45,37 @@ from rlgp_reachability_srv.robot_model import RobotModel
 from rlgp_reachability_srv.world import Body, Drawer, World
 
 from .clearance import Margins
-from .collision_model import (E_Z, CollisionModel, FurnitureClearance, Held, Obstacle, PairRules, PhaseScene,
-                              SphereSet, active_pairs, clearances, collision_rows, half_extent, pair_margins)
-from .grasp_geometry import (alignment, displaced_configuration, finger_gap, gripper_for_gap, knob_geometry,
-                             palm_poses_nearest_first, palm_to_object, pose_configuration, release_poses,
-                             settled_pose, support_region, unwrapped_near)
+from .collision_model import (
+    E_Z,
+    CollisionModel,
+    FurnitureClearance,
+    Held,
+    Obstacle,
+    PairRules,
+    PhaseScene,
+    SphereSet,
+    active_pairs,
+    clearances,
+    collision_rows,
+    half_extent,
+    pair_margins,
+)
+from .grasp_geometry import (
+    alignment,
+    displaced_configuration,
+    finger_gap,
+    gripper_for_gap,
+    knob_geometry,
+    palm_poses_nearest_first,
+    palm_to_object,
+    pose_configuration,
+    release_poses,
+    settled_pose,
+    support_region,
+    unwrapped_near,
+)
 from .nlp import NlpProgram, StopCondition
 from .pddl_model import Switch
-
 
 # switches whose keyframe level 3 enters along an approach line (a held drawer moves on its axis instead)
 APPROACHED_SWITCHES = ("grasp", "place", "drop", "grasp_knob")
@@ -60,65 +84,90 @@ APPROACHED_SWITCHES = ("grasp", "place", "drop", "grasp_knob")
 @dataclass(frozen=True)
 class KeyframeParams:
     grasp_approaches: tuple[str, ...] = ("top", "side")  # tried in turn; the first feasible grasp is kept
-    grasp_depth: float | None = None   # m, palm -> object centre along the approach (centre between the fingers);
-                                       # None: the robot config's grasp.depth (HSR 0.08)
-    palm_clearance: float = 0.01       # m, palm face to the object (tall objects are grasped nearer the top)
+    grasp_depth: float | None = None  # m, palm -> object centre along the approach (centre between the fingers);
+    # None: the robot config's grasp.depth (HSR 0.08)
+    palm_clearance: float = 0.01  # m, palm face to the object (tall objects are grasped nearer the top)
     fingertip_length: float | None = None  # m, fingertips along palm +z; None: the config's (HSR 0.094)
-    finger_clearance: float = 0.01     # m per side between an object and the open fingers
-    approach_tolerance: float = 0.25   # rad, palm z vs the approach direction (and finger axis vs an object face)
-    knob_alignment: float = 0.05       # rad, palm z vs the drawer axis (a tilted hand's fingertips reach the front)
-    knob_standoff: float = 0.025       # m, fingertips short of the drawer front (beyond the finger spheres' reach)
+    finger_clearance: float = 0.01  # m per side between an object and the open fingers
+    approach_tolerance: float = 0.25  # rad, palm z vs the approach direction (and finger axis vs an object face)
+    knob_alignment: float = 0.05  # rad, palm z vs the drawer axis (a tilted hand's fingertips reach the front)
+    knob_standoff: float = 0.025  # m, fingertips short of the drawer front (beyond the finger spheres' reach)
     side_grasp_from_top: float = 0.025  # m from an object's top down to the palm axis of a side grasp (the wrist
-                                        # stays clear of the support)
-    side_cone: float = 1.05            # rad, a side approach points within this of the robot -> object direction
-    upright_tolerance: float = 0.03    # rad, a placed object's tilt
+    # stays clear of the support)
+    side_cone: float = 1.05  # rad, a side approach points within this of the robot -> object direction
+    upright_tolerance: float = 0.03  # rad, a placed object's tilt
     drop_tilt_tolerance: float = 0.17  # rad
-    place_lift: float = 0.005          # m, object bottom above the surface when it is released
-    support_margin: float = 0.01       # m, object footprint inside the support's inner region
+    place_lift: float = 0.005  # m, object bottom above the surface when it is released
+    support_margin: float = 0.01  # m, object footprint inside the support's inner region
     drop_height: tuple[float, float] = (0.02, 0.15)  # m, object bottom above the drawer floor
     margins: Margins = field(default_factory=Margins)  # robot to furniture, kept by the NLP and checked by coal
-    pre_distance: float = 0.1          # m, IK seeds also try the palm this far back along the approach, and the hand
-                                       # must be free there (level 3 enters along that line: PathParams.approach_distance)
-    approach_slack: float = 0.005      # m the hand there may fall short of its margins (PathParams.line_tolerance)
-    ik_candidates: int = 2             # IK solutions (distinct base positions) per IK target that seed the NLP
-    reach_radius: float = 1.5          # m, obstacles farther than this from the seed's base are left out
+    pre_distance: float = 0.1  # m, IK seeds also try the palm this far back along the approach, and the hand
+    # must be free there (level 3 enters along that line: PathParams.approach_distance)
+    approach_slack: float = 0.005  # m the hand there may fall short of its margins (PathParams.line_tolerance)
+    ik_candidates: int = 2  # IK solutions (distinct base positions) per IK target that seed the NLP
+    reach_radius: float = 1.5  # m, obstacles farther than this from the seed's base are left out
     activation_distance: float = 0.15  # m, sphere-obstacle pairs nearer than this at a guess enter the NLP
-    base_weight: float = 1.0           # per m^2 of base translation away from the seed
-    yaw_weight: float = 0.3            # per rad^2
-    arm_weight: float = 0.1            # per rad^2 (m^2): the arm adjusts before the base does
-    posture_weight: float = 0.001      # towards the home posture: keeps the arm away from odd elbow flips
-    max_cpu_time: float = 1.0          # s per IPOPT call
-    max_rounds: int = 3                # active-set rounds after a coal collision
+    base_weight: float = 1.0  # per m^2 of base translation away from the seed
+    yaw_weight: float = 0.3  # per rad^2
+    arm_weight: float = 0.1  # per rad^2 (m^2): the arm adjusts before the base does
+    posture_weight: float = 0.001  # towards the home posture: keeps the arm away from odd elbow flips
+    max_cpu_time: float = 1.0  # s per IPOPT call
+    max_rounds: int = 3  # active-set rounds after a coal collision
     constraint_tolerance: float = 1e-4
-    hessian: str = "exact"             # quasi-Newton needs hundreds of iterations between crowded obstacles
-    max_iterations: int = 150          # IPOPT iterations per call: a start that needs more rarely converges
+    hessian: str = "exact"  # quasi-Newton needs hundreds of iterations between crowded obstacles
+    max_iterations: int = 150  # IPOPT iterations per call: a start that needs more rarely converges
 
     def __post_init__(self) -> None:
-        for name in ("grasp_depth", "fingertip_length", "approach_tolerance", "knob_alignment", "side_cone",
-                     "upright_tolerance",
-                     "drop_tilt_tolerance", "reach_radius", "activation_distance", "max_cpu_time",
-                     "constraint_tolerance", "approach_slack"):
+        for name in (
+            "grasp_depth",
+            "fingertip_length",
+            "approach_tolerance",
+            "knob_alignment",
+            "side_cone",
+            "upright_tolerance",
+            "drop_tilt_tolerance",
+            "reach_radius",
+            "activation_distance",
+            "max_cpu_time",
+            "constraint_tolerance",
+            "approach_slack",
+        ):
             value = getattr(self, name)
             if value is None and name in ("grasp_depth", "fingertip_length"):
                 continue
             if not (math.isfinite(value) and value > 0):
                 raise QueryError(f"KeyframeParams.{name} must be a finite number > 0, got {value!r}")
-        for name in ("palm_clearance", "finger_clearance", "knob_standoff", "side_grasp_from_top", "place_lift",
-                     "support_margin", "pre_distance",
-                     "base_weight", "yaw_weight", "arm_weight", "posture_weight"):
+        for name in (
+            "palm_clearance",
+            "finger_clearance",
+            "knob_standoff",
+            "side_grasp_from_top",
+            "place_lift",
+            "support_margin",
+            "pre_distance",
+            "base_weight",
+            "yaw_weight",
+            "arm_weight",
+            "posture_weight",
+        ):
             value = getattr(self, name)
             if not (math.isfinite(value) and value >= 0):
                 raise QueryError(f"KeyframeParams.{name} must be a finite number >= 0, got {value!r}")
         low, high = self.drop_height
         if not (0 <= low < high):
-            raise QueryError(f"KeyframeParams.drop_height must be (low, high) with 0 <= low < high, got "
-                             f"{self.drop_height}")
+            raise QueryError(
+                f"KeyframeParams.drop_height must be (low, high) with 0 <= low < high, got {self.drop_height}"
+            )
         if self.max_rounds < 1 or self.max_iterations < 1 or self.ik_candidates < 1:
-            raise QueryError(f"KeyframeParams.max_rounds, max_iterations and ik_candidates must be >= 1, got "
-                             f"{self.max_rounds}, {self.max_iterations} and {self.ik_candidates}")
+            raise QueryError(
+                f"KeyframeParams.max_rounds, max_iterations and ik_candidates must be >= 1, got "
+                f"{self.max_rounds}, {self.max_iterations} and {self.ik_candidates}"
+            )
         if not self.grasp_approaches or not set(self.grasp_approaches) <= {"top", "side"}:
-            raise QueryError(f"KeyframeParams.grasp_approaches must be a non-empty selection of 'top' and 'side', "
-                             f"got {self.grasp_approaches!r}")
+            raise QueryError(
+                f"KeyframeParams.grasp_approaches must be a non-empty selection of 'top' and 'side', "
+                f"got {self.grasp_approaches!r}"
+            )
         if self.hessian not in ("exact", "limited-memory"):
             raise QueryError(f"KeyframeParams.hessian must be 'exact' or 'limited-memory', got {self.hessian!r}")
         if not isinstance(self.margins, Margins):
@@ -127,6 +176,7 @@ class KeyframeParams:
 
 # ----------------------------------------------------------------------------------------------- results
 
+
 @dataclass(frozen=True, eq=False)
 class Keyframe:
     """The configuration of one switch and what it changes.
@@ -134,13 +184,14 @@ class Keyframe:
     `approach_W`: direction the palm travels at the end of the phase into this keyframe; `retreat_W`: direction it
     leaves in at the start of the next phase (level 3 keeps the palm on these lines near the switch).
     """
+
     switch: Switch
     q: np.ndarray
-    cost: float                # weighted squared motion from the previous keyframe (base first)
-    held: Held | None          # carried in the phase after the switch (None after a release)
+    cost: float  # weighted squared motion from the previous keyframe (base first)
+    held: Held | None  # carried in the phase after the switch (None after a release)
     world_after: World
-    grasp: str | None          # "top", "side" or "knob" for grasps
-    X_EO: np.ndarray | None    # grasps: the grasped body in the palm frame
+    grasp: str | None  # "top", "side" or "knob" for grasps
+    X_EO: np.ndarray | None  # grasps: the grasped body in the palm frame
     approach_W: np.ndarray
     retreat_W: np.ndarray
     seconds: float
@@ -155,13 +206,13 @@ plans with a common prefix solve it once, and a switch found infeasible fails at
 @dataclass(frozen=True, eq=False)
 class SwitchResult:
     success: bool
-    keyframes: tuple[Keyframe, ...]   # the feasible prefix when a switch failed
-    failed_index: int | None          # the switch that is infeasible: prune switches[:failed_index + 1]
+    keyframes: tuple[Keyframe, ...]  # the feasible prefix when a switch failed
+    failed_index: int | None  # the switch that is infeasible: prune switches[:failed_index + 1]
     reason: str
     seconds: float
 
 
-KNOB_TAKING = ("grasp_knob",)                    # the hand comes to a knob at this switch
+KNOB_TAKING = ("grasp_knob",)  # the hand comes to a knob at this switch
 
 
 KNOB_RELEASING = ("open_drawer", "close_drawer")  # ... and leaves it after this one
@@ -177,31 +228,36 @@ def phase_scenes(world: World, keyframes: Sequence[Keyframe], held: Held | None 
     for index in range(len(worlds)):
         ending = keyframes[index].switch if index < len(keyframes) else None
         starting = keyframes[index - 1].switch if index > 0 else None
-        contact = {knob_geometry(worlds[index].drawers[s.object])
-                   for s, kinds in ((ending, KNOB_TAKING), (starting, KNOB_RELEASING)) if s is not None and s.kind in kinds}
+        contact = {
+            knob_geometry(worlds[index].drawers[s.object])
+            for s, kinds in ((ending, KNOB_TAKING), (starting, KNOB_RELEASING))
+            if s is not None and s.kind in kinds
+        }
         scenes.append(PhaseScene(worlds[index], helds[index], frozenset(contact)))
     return scenes
 
 
 # ----------------------------------------------------------------------------------------------- switch problems
 
+
 @dataclass
 class _SwitchProblem:
     """One switch as an NLP recipe: obstacles, pose constraints, the IK target for seeding, the exact check."""
+
     label: str
-    world: World                  # world state the keyframe lives in (obstacles)
-    exclude: tuple[str, ...]      # bodies that are not obstacles at all (they ride on the hand)
+    world: World  # world state the keyframe lives in (obstacles)
+    exclude: tuple[str, ...]  # bodies that are not obstacles at all (they ride on the hand)
     rules: PairRules
-    gripper: float                # gripper value of the robot spheres
-    held: Held | None             # held-object spheres
+    gripper: float  # gripper value of the robot spheres
+    held: Held | None  # held-object spheres
     pose_constraints: Callable[[ca.SX, ca.SX], list[tuple[ca.SX, object, object]]]  # (R_WE, p_WE) -> rows
     palm_target: np.ndarray
-    approach_W: np.ndarray        # the palm comes in along this: IK seeds also try palm_target - pre_distance * it
+    approach_W: np.ndarray  # the palm comes in along this: IK seeds also try palm_target - pre_distance * it
     check: Callable[[np.ndarray], list[tuple[str, str]]]
     finish: Callable[[np.ndarray], tuple[Held | None, World, str | None, np.ndarray | None, np.ndarray, np.ndarray]]
     # a guess made from the previous keyframe (a drawer moves the hand a few cm from where it grasped the knob)
     from_previous: Callable[[np.ndarray], np.ndarray] | None = None
-    release: bool = False         # the gripper opens at this switch: its open fingers must be free too
+    release: bool = False  # the gripper opens at this switch: its open fingers must be free too
     # ideal palm poses for a seed configuration, best first: a seed moved onto one satisfies the pose constraints
     palm_poses: Callable[[np.ndarray], list[np.ndarray]] = lambda q: []
 
@@ -209,25 +265,39 @@ class _SwitchProblem:
 class SwitchOptimiser:
     """Build once per robot (sphere model, symbolic kinematics), then `solve` switch sequences in any world."""
 
-    def __init__(self, robot: RobotModel, params: KeyframeParams = KeyframeParams(),
-                 collision_model: CollisionModel | None = None, ik_params: IkParams = IkParams()):
+    def __init__(
+        self,
+        robot: RobotModel,
+        params: KeyframeParams = KeyframeParams(),
+        collision_model: CollisionModel | None = None,
+        ik_params: IkParams = IkParams(),
+    ):
         self.robot, self.params = robot, params
         self.model = collision_model if collision_model is not None else CollisionModel(robot)
         self.clearance = FurnitureClearance(robot, params.margins, self.model.planar_geometries)
         self.ik_params = ik_params
         self._gap_open = finger_gap(robot, robot.config.gripper_open)
         self._grasp_depth = robot.config.grasp_depth if params.grasp_depth is None else params.grasp_depth
-        self._fingertip_length = robot.config.fingertip_length if params.fingertip_length is None \
-            else params.fingertip_length
+        self._fingertip_length = (
+            robot.config.fingertip_length if params.fingertip_length is None else params.fingertip_length
+        )
         self._arm = slice(3, robot.nq)
         weights = np.full(robot.nq, params.arm_weight)
         weights[:2], weights[2] = params.base_weight, params.yaw_weight
         self._weights = weights
 
     # ----- public -----------------------------------------------------------------------------------------
-    def solve(self, world: World, switches: Sequence[Switch], q_start: np.ndarray, rng: np.random.Generator,
-              seeds: Sequence[np.ndarray | None] | None = None, held: Held | None = None,
-              cache: KeyframeCache | None = None, should_stop: StopCondition | None = None) -> SwitchResult:
+    def solve(
+        self,
+        world: World,
+        switches: Sequence[Switch],
+        q_start: np.ndarray,
+        rng: np.random.Generator,
+        seeds: Sequence[np.ndarray | None] | None = None,
+        held: Held | None = None,
+        cache: KeyframeCache | None = None,
+        should_stop: StopCondition | None = None,
+    ) -> SwitchResult:
         """One keyframe per switch, in order; stops at the first infeasible switch (failed_index names it).
 
         seeds[k] (optional) is a configuration near switch k's end-effector point (the reachability graph's node);
@@ -246,22 +316,27 @@ class SwitchOptimiser:
             seed = None if seeds[index] is None else self._checked_q(seeds[index], f"seeds[{index}]")
             target = f" -> {switch.target}" if switch.target else ""
             label = f"switch {index} ({switch.kind} {switch.object}{target})"
-            key = (switch, _state_key(world), held, None if seed is None else seed.tobytes(),
-                   np.round(q_previous, 9).tobytes())
+            key = (
+                switch,
+                _state_key(world),
+                held,
+                None if seed is None else seed.tobytes(),
+                np.round(q_previous, 9).tobytes(),
+            )
             if cache is not None and key in cache:
                 outcome = cache[key]
             else:
                 try:
-                    problems = self._problems(world, switch, held, label, seed if seed is not None else q_previous,
-                                              rng)
+                    problems = self._problems(world, switch, held, label, seed if seed is not None else q_previous, rng)
                     outcome = self._solve_best(switch, problems, seed, q_previous, rng, should_stop)
                 except _Infeasible as failure:
                     outcome = str(failure)
                 if cache is not None:
                     cache[key] = outcome
             if isinstance(outcome, str):
-                return SwitchResult(False, tuple(keyframes), index, f"{label} is infeasible: {outcome}",
-                                    time.perf_counter() - start)
+                return SwitchResult(
+                    False, tuple(keyframes), index, f"{label} is infeasible: {outcome}", time.perf_counter() - start
+                )
             keyframes.append(outcome)
             world, held, q_previous = outcome.world_after, outcome.held, outcome.q
         return SwitchResult(True, tuple(keyframes), None, "", time.perf_counter() - start)
@@ -270,25 +345,31 @@ class SwitchOptimiser:
     def _checked_q(self, q, what: str) -> np.ndarray:
         q = np.asarray(q, float)
         if q.shape != (self.robot.nq,) or not np.all(np.isfinite(q)):
-            raise QueryError(f"switch optimisation: {what} must be {self.robot.nq} finite numbers "
-                             f"({list(self.robot.joint_names)}), got {np.ravel(q).tolist()}")
+            raise QueryError(
+                f"switch optimisation: {what} must be {self.robot.nq} finite numbers "
+                f"({list(self.robot.joint_names)}), got {np.ravel(q).tolist()}"
+            )
         return q
 
     def _object(self, world: World, name: str, label: str) -> Body:
         if name not in world.bodies or not world.bodies[name].movable:
-            raise QueryError(f"{label}: '{name}' is not a movable object of world '{world.name}'; objects: "
-                             f"{[b.name for b in world.objects()]}")
+            raise QueryError(
+                f"{label}: '{name}' is not a movable object of world '{world.name}'; objects: "
+                f"{[b.name for b in world.objects()]}"
+            )
         return world.bodies[name]
 
     def _drawer(self, world: World, name: str, label: str) -> Drawer:
         if name not in world.drawers:
-            raise QueryError(f"{label}: '{name}' is not a drawer of world '{world.name}'; drawers: "
-                             f"{list(world.drawers)}")
+            raise QueryError(
+                f"{label}: '{name}' is not a drawer of world '{world.name}'; drawers: {list(world.drawers)}"
+            )
         return world.drawers[name]
 
     # ----- dispatch ---------------------------------------------------------------------------------------
-    def _problems(self, world: World, switch: Switch, held: Held | None, label: str,
-                  q_near: np.ndarray, rng: np.random.Generator) -> list[Callable[[], _SwitchProblem]]:
+    def _problems(
+        self, world: World, switch: Switch, held: Held | None, label: str, q_near: np.ndarray, rng: np.random.Generator
+    ) -> list[Callable[[], _SwitchProblem]]:
         """The switch's problem variants, in the order to try them, each built only when it is tried."""
         kind = switch.kind
         approaches = self.params.grasp_approaches
@@ -311,6 +392,7 @@ class SwitchOptimiser:
                         standing = self._ik_solutions(self._ik(world, ()), above, rng, q_near, q_near)[0]
                         q_stand = standing[0] if standing else q_near
                     return self._grasp_problem(world, body, approach, label, q_stand)
+
                 return make
 
             return [grasp(approach) for approach in approaches]
@@ -328,8 +410,9 @@ class SwitchOptimiser:
             drawer = self._drawer(world, switch.object, label)
             opening = drawer.max_opening if kind == "open_drawer" else 0.0
             return [lambda: self._drawer_problem(world, held, drawer, opening, label)]
-        raise QueryError(f"{label}: unknown switch kind '{kind}'; valid: grasp, place, drop, grasp_knob, "
-                         f"open_drawer, close_drawer")
+        raise QueryError(
+            f"{label}: unknown switch kind '{kind}'; valid: grasp, place, drop, grasp_knob, open_drawer, close_drawer"
+        )
 
     # ----- grasp ------------------------------------------------------------------------------------------
     def _grasp_problem(self, world: World, body: Body, approach: str, label: str, q_near: np.ndarray) -> _SwitchProblem:
@@ -348,16 +431,19 @@ class SwitchOptimiser:
             # top: the fingers (palm y) close along a fitting axis; side: the palm z meets the face whose
             # perpendicular horizontal axis fits
             aligned_axes = [R_WO[:, k] for k, other in ((a, b), (b, a)) if fits[k if approach == "top" else other]]
-            footprint_O = np.array([sa * half[a] * np.eye(3)[a] + sb * half[b] * np.eye(3)[b]
-                                    for sa in (-1, 1) for sb in (-1, 1)])
+            footprint_O = np.array(
+                [sa * half[a] * np.eye(3)[a] + sb * half[b] * np.eye(3)[b] for sa in (-1, 1) for sb in (-1, 1)]
+            )
             footprint_radius = 0.0
             feasible = bool(aligned_axes)
         else:
             aligned_axes, footprint_O, footprint_radius = [], np.zeros((0, 3)), float(geometry.radius)
             feasible = 2 * float(geometry.radius) <= room
         if not feasible:
-            raise _Infeasible(f"'{body.name}' is wider than the open gripper ({self._gap_open:.3f} m, "
-                              f"{params.finger_clearance} m clearance per side)")
+            raise _Infeasible(
+                f"'{body.name}' is wider than the open gripper ({self._gap_open:.3f} m, "
+                f"{params.finger_clearance} m clearance per side)"
+            )
         half_height = half_extent(geometry, R_WO, E_Z)
         towards = c_WO[:2] - q_near[:2]
         u = np.append(towards / max(float(np.linalg.norm(towards)), 1e-9), 0.0)
@@ -379,8 +465,9 @@ class SwitchOptimiser:
             else:
                 faces = [sign * axis for axis in aligned_axes for sign in (1, -1)] or [u]
                 frames = [(n, np.cross(n, E_Z)) for n in faces if n @ u >= math.cos(params.side_cone)]
-            return palm_poses_nearest_first(R_seed, [(z_axis, y_axis - (y_axis @ z_axis) * z_axis)
-                                                      for z_axis, y_axis in frames], grasp_point, depth)
+            return palm_poses_nearest_first(
+                R_seed, [(z_axis, y_axis - (y_axis @ z_axis) * z_axis) for z_axis, y_axis in frames], grasp_point, depth
+            )
 
         def pose_constraints(R_WE, p_WE):
             rows = [(p_WE + depth * R_WE[:, 2] - ca.DM(grasp_point), 0.0, 0.0)]
@@ -388,9 +475,11 @@ class SwitchOptimiser:
                 rows.append((ca.dot(R_WE[:, 2], ca.DM(-E_Z)), cos_tol, 1.0))
                 aligned = R_WE[:, 1]
             else:
-                rows += [(R_WE[2, 2], -sin_tol, sin_tol),  # palm z horizontal
-                         (R_WE[2, 1], -sin_tol, sin_tol),  # the fingers close horizontally
-                         (ca.dot(R_WE[:, 2], ca.DM(u)), math.cos(params.side_cone), 1.0)]
+                rows += [
+                    (R_WE[2, 2], -sin_tol, sin_tol),  # palm z horizontal
+                    (R_WE[2, 1], -sin_tol, sin_tol),  # the fingers close horizontally
+                    (ca.dot(R_WE[:, 2], ca.DM(u)), math.cos(params.side_cone), 1.0),
+                ]
                 aligned = R_WE[:, 2]
             if aligned_axes:
                 rows.append(alignment(aligned, aligned_axes, params.approach_tolerance))
@@ -400,9 +489,19 @@ class SwitchOptimiser:
             X_WE = robot.frame_pose(q)
             X_EW = np.linalg.inv(X_WE)
             width = 2 * half_extent(geometry, R_WO, X_WE[:3, 1])  # across the fingers
-            held = Held(body.name, "object", approach, X_EW @ body.X_WB, gripper_for_gap(robot, width),
-                        ((body.name, geometry, X_EW @ item.X_WG),), (body.name,), up_axis_O, half_height,
-                        footprint_O, footprint_radius)
+            held = Held(
+                body.name,
+                "object",
+                approach,
+                X_EW @ body.X_WB,
+                gripper_for_gap(robot, width),
+                ((body.name, geometry, X_EW @ item.X_WG),),
+                (body.name,),
+                up_axis_O,
+                half_height,
+                footprint_O,
+                footprint_radius,
+            )
             return held, world, approach, held.X_EO, X_WE[:3, 2].copy(), E_Z.copy()
 
         def check(q):
@@ -410,21 +509,34 @@ class SwitchOptimiser:
             free = self.clearance.checker(PhaseScene(world, None)).colliding_pairs(q, robot.config.gripper_open)
             return free + self.clearance.checker(PhaseScene(world, held)).colliding_pairs(q, held.gripper)
 
-        return _SwitchProblem(f"{label}, {approach} grasp", world, (), PairRules(all_spheres=frozenset({body.name})),
-                              robot.config.gripper_open, None, pose_constraints, grasp_point - depth * direction,
-                              direction, check, finish, palm_poses=palm_poses)
+        return _SwitchProblem(
+            f"{label}, {approach} grasp",
+            world,
+            (),
+            PairRules(all_spheres=frozenset({body.name})),
+            robot.config.gripper_open,
+            None,
+            pose_constraints,
+            grasp_point - depth * direction,
+            direction,
+            check,
+            finish,
+            palm_poses=palm_poses,
+        )
 
     # ----- place / drop -----------------------------------------------------------------------------------
-    def _release_problem(self, world: World, held: Held, target: str, kind: str, label: str,
-                         q_near: np.ndarray) -> _SwitchProblem:
+    def _release_problem(
+        self, world: World, held: Held, target: str, kind: str, label: str, q_near: np.ndarray
+    ) -> _SwitchProblem:
         """The held object (X_WO = X_WE(q) X_EO) upright on the target surface (place) or over the drawer floor
         (drop), its footprint inside the region; the target itself is not an obstacle of the held object."""
         params, robot = self.params, self.robot
         X_WS, half = support_region(world, target)
         half_inner = half - params.support_margin - held.footprint_radius
         if np.any(half_inner <= 0):
-            raise _Infeasible(f"'{held.name}' does not fit on '{target}' (region half extents "
-                              f"{np.round(half, 3).tolist()})")
+            raise _Infeasible(
+                f"'{held.name}' does not fit on '{target}' (region half extents {np.round(half, 3).tolist()})"
+            )
         surface = float(X_WS[2, 3])
         X_EO = held.X_EO
         tilt = params.upright_tolerance if kind == "place" else params.drop_tilt_tolerance
@@ -437,10 +549,15 @@ class SwitchOptimiser:
         def pose_constraints(R_WE, p_WE):
             R_WO = ca.mtimes(R_WE, ca.DM(X_EO[:3, :3]))
             p_WO = p_WE + ca.mtimes(R_WE, ca.DM(X_EO[:3, 3]))
-            rows = [(ca.dot(ca.mtimes(R_WO, ca.DM(held.up_axis_O)), ca.DM(E_Z)), math.cos(tilt), 1.0),
-                    (p_WO[2] - held.half_height, *bottom_range)]
-            points = [p_WO] if len(held.footprint_O) == 0 else \
-                [p_WO + ca.mtimes(R_WO, ca.DM(corner)) for corner in held.footprint_O]
+            rows = [
+                (ca.dot(ca.mtimes(R_WO, ca.DM(held.up_axis_O)), ca.DM(E_Z)), math.cos(tilt), 1.0),
+                (p_WO[2] - held.half_height, *bottom_range),
+            ]
+            points = (
+                [p_WO]
+                if len(held.footprint_O) == 0
+                else [p_WO + ca.mtimes(R_WO, ca.DM(corner)) for corner in held.footprint_O]
+            )
             for point in points:
                 local = ca.mtimes(ca.DM(R_SW), point - ca.DM(X_WS[:3, 3]))
                 rows.append((local[:2], -half_inner, half_inner))
@@ -456,7 +573,8 @@ class SwitchOptimiser:
         def check(q):
             holding = self.clearance.checker(PhaseScene(world, held)).colliding_pairs(q, held.gripper)
             released = self.clearance.checker(PhaseScene(finish(q)[1], None)).colliding_pairs(
-                q, robot.config.gripper_open)
+                q, robot.config.gripper_open
+            )
             return holding + released
 
         centre_height = 0.5 * sum(bottom_range) - surface + held.half_height
@@ -470,12 +588,26 @@ class SwitchOptimiser:
 
         centre_target = palm_poses(q_near)[0] @ X_EO @ np.array([0.0, 0.0, 0.0, 1.0])
         # the object stays above the surface, so nothing below it (the table under a tray) can touch it
-        below = frozenset(g.name for g in world.collision_geometries(exclude=held.bodies)
-                          if g.X_WG[2, 3] + half_extent(g.geometry, g.X_WG[:3, :3], E_Z) <= surface + 1e-6)
-        return _SwitchProblem(label, world, held.bodies, PairRules(held=below | {target}), held.gripper, held,
-                              pose_constraints, centre_target[:3] - palm_to_object(held, centre_target[:3], q_near),
-                              -E_Z,
-                              check, finish, release=True, palm_poses=palm_poses)
+        below = frozenset(
+            g.name
+            for g in world.collision_geometries(exclude=held.bodies)
+            if g.X_WG[2, 3] + half_extent(g.geometry, g.X_WG[:3, :3], E_Z) <= surface + 1e-6
+        )
+        return _SwitchProblem(
+            label,
+            world,
+            held.bodies,
+            PairRules(held=below | {target}),
+            held.gripper,
+            held,
+            pose_constraints,
+            centre_target[:3] - palm_to_object(held, centre_target[:3], q_near),
+            -E_Z,
+            check,
+            finish,
+            release=True,
+            palm_poses=palm_poses,
+        )
 
     # ----- drawers ----------------------------------------------------------------------------------------
     def _knob_problem(self, world: World, drawer: Drawer, label: str) -> _SwitchProblem:
@@ -486,8 +618,11 @@ class SwitchOptimiser:
         radius, length = knob.size
         knob_W = world.knob_position(drawer.name)
         axis = np.asarray(drawer.axis_W, float)
-        depth = max(self._grasp_depth, length / 2 + params.palm_clearance,
-                    self._fingertip_length + params.knob_standoff - length / 2)
+        depth = max(
+            self._grasp_depth,
+            length / 2 + params.palm_clearance,
+            self._fingertip_length + params.knob_standoff - length / 2,
+        )
         cos_tol = math.cos(params.knob_alignment)
         if 2 * radius + 2 * params.finger_clearance > self._gap_open:
             raise _Infeasible(f"the knob of '{drawer.name}' is wider than the open gripper")
@@ -498,12 +633,15 @@ class SwitchOptimiser:
             R_seed = robot.frame_pose(q_seed)[:3, :3]
             z_axis = -axis
             across = np.cross(z_axis, E_Z)
-            return palm_poses_nearest_first(R_seed, [(z_axis, y_axis) for y_axis in (across, -across, E_Z, -E_Z)],
-                                             knob_W, depth)
+            return palm_poses_nearest_first(
+                R_seed, [(z_axis, y_axis) for y_axis in (across, -across, E_Z, -E_Z)], knob_W, depth
+            )
 
         def pose_constraints(R_WE, p_WE):
-            return [(p_WE + depth * R_WE[:, 2] - ca.DM(knob_W), 0.0, 0.0),
-                    (ca.dot(R_WE[:, 2], ca.DM(-axis)), cos_tol, 1.0)]
+            return [
+                (p_WE + depth * R_WE[:, 2] - ca.DM(knob_W), 0.0, 0.0),
+                (ca.dot(R_WE[:, 2], ca.DM(-axis)), cos_tol, 1.0),
+            ]
 
         def finish(q):
             X_WE = robot.frame_pose(q)
@@ -515,14 +653,25 @@ class SwitchOptimiser:
             # drawer than the arm margin at this switch (the path's windows around it keep the motion straight)
             touching = frozenset({drawer.name})
             free = self.clearance.checker(PhaseScene(world, None, touching)).colliding_pairs(
-                q, robot.config.gripper_open)
+                q, robot.config.gripper_open
+            )
             held = finish(q)[0]
             return free + self.clearance.checker(PhaseScene(world, held, touching)).colliding_pairs(q, held.gripper)
 
-        return _SwitchProblem(label, world, (), PairRules(hand=frozenset({knob_geometry(drawer)})),
-                              robot.config.gripper_open,
-                              None, pose_constraints, knob_W + depth * axis, -axis, check, finish,
-                              palm_poses=palm_poses)
+        return _SwitchProblem(
+            label,
+            world,
+            (),
+            PairRules(hand=frozenset({knob_geometry(drawer)})),
+            robot.config.gripper_open,
+            None,
+            pose_constraints,
+            knob_W + depth * axis,
+            -axis,
+            check,
+            finish,
+            palm_poses=palm_poses,
+        )
 
     def _held_drawer(self, world: World, name: str, X_WE: np.ndarray, gripper: float) -> Held:
         """The drawer and the objects resting in it, as parts riding on the hand."""
@@ -531,8 +680,11 @@ class SwitchOptimiser:
         riding = tuple(b for b in world.objects() if not np.allclose(probe.bodies[b.name].X_WB, b.X_WB))
         riders = {b.name for b in riding}
         X_EW = np.linalg.inv(X_WE)
-        parts = tuple((g.name, g.geometry, X_EW @ g.X_WG) for g in world.collision_geometries()
-                      if g.body == name or g.body in riders)
+        parts = tuple(
+            (g.name, g.geometry, X_EW @ g.X_WG)
+            for g in world.collision_geometries()
+            if g.body == name or g.body in riders
+        )
         return Held(name, "drawer", "knob", X_EW @ drawer.X_WD, gripper, parts, (name,) + tuple(sorted(riders)))
 
     def _drawer_problem(self, world: World, held: Held, drawer: Drawer, opening: float, label: str) -> _SwitchProblem:
@@ -544,8 +696,11 @@ class SwitchOptimiser:
         def pose_constraints(R_WE, p_WE):
             error = ca.mtimes(ca.DM(X_WE_target[:3, :3].T), R_WE)
             skew = ca.vertcat(error[2, 1] - error[1, 2], error[0, 2] - error[2, 0], error[1, 0] - error[0, 1])
-            return [(p_WE - ca.DM(X_WE_target[:3, 3]), 0.0, 0.0), (skew, 0.0, 0.0),
-                    (ca.trace(error), 2.0, 3.0)]  # trace > 1 rules out the half-turn that also zeroes the skew part
+            return [
+                (p_WE - ca.DM(X_WE_target[:3, 3]), 0.0, 0.0),
+                (skew, 0.0, 0.0),
+                (ca.trace(error), 2.0, 3.0),
+            ]  # trace > 1 rules out the half-turn that also zeroes the skew part
 
         def finish(q):
             X_WE = robot.frame_pose(q)
@@ -556,13 +711,24 @@ class SwitchOptimiser:
             moved = self._held_drawer(world_after, drawer.name, X_WE, held.gripper)
             holding = self.clearance.checker(PhaseScene(world_after, moved)).colliding_pairs(q, held.gripper)
             released = self.clearance.checker(PhaseScene(world_after, None, frozenset({drawer.name}))).colliding_pairs(
-                q, robot.config.gripper_open)
+                q, robot.config.gripper_open
+            )
             return holding + released
 
-        return _SwitchProblem(label, world_after, (), PairRules(hand=frozenset({drawer.name})), held.gripper, None,
-                              pose_constraints, X_WE_target[:3, 3], -np.asarray(drawer.axis_W, float), check, finish,
-                              from_previous=lambda q: displaced_configuration(
-                                  robot, q, X_WE_target[:3, 3] - robot.frame_pose(q)[:3, 3]))
+        return _SwitchProblem(
+            label,
+            world_after,
+            (),
+            PairRules(hand=frozenset({drawer.name})),
+            held.gripper,
+            None,
+            pose_constraints,
+            X_WE_target[:3, 3],
+            -np.asarray(drawer.axis_W, float),
+            check,
+            finish,
+            from_previous=lambda q: displaced_configuration(robot, q, X_WE_target[:3, 3] - robot.frame_pose(q)[:3, 3]),
+        )
 
     # ----- solving ----------------------------------------------------------------------------------------
     def _ik(self, world: World, exclude: tuple[str, ...]) -> WholeBodyIk:
@@ -574,9 +740,15 @@ class SwitchOptimiser:
 
         return WholeBodyIk(self.robot, checker, static_obstacle, self.ik_params)
 
-    def _solve_best(self, switch: Switch, problems: list[Callable[[], _SwitchProblem]], seed: np.ndarray | None,
-                    q_previous: np.ndarray, rng: np.random.Generator,
-                    should_stop: StopCondition | None) -> Keyframe | str:
+    def _solve_best(
+        self,
+        switch: Switch,
+        problems: list[Callable[[], _SwitchProblem]],
+        seed: np.ndarray | None,
+        q_previous: np.ndarray,
+        rng: np.random.Generator,
+        should_stop: StopCondition | None,
+    ) -> Keyframe | str:
         """The keyframe of the first feasible problem variant (e.g. top, then side grasp), or why none is."""
         best: Keyframe | None = None
         reasons = []
@@ -587,14 +759,25 @@ class SwitchOptimiser:
             except _Infeasible as failure:
                 reasons.append(str(failure))
                 continue
-            outcome = self._solve_problem(problem, seed, q_previous, rng, should_stop,
-                                          check_approach=switch.kind in APPROACHED_SWITCHES)
+            outcome = self._solve_problem(
+                problem, seed, q_previous, rng, should_stop, check_approach=switch.kind in APPROACHED_SWITCHES
+            )
             if isinstance(outcome, str):
                 reasons.append(f"{problem.label}: {outcome}")
                 continue
             held, world_after, grasp, X_EO, approach_W, retreat_W = problem.finish(outcome)
-            best = Keyframe(switch, outcome, self._motion_cost(outcome, q_previous), held, world_after, grasp, X_EO,
-                            approach_W, retreat_W, 0.0)
+            best = Keyframe(
+                switch,
+                outcome,
+                self._motion_cost(outcome, q_previous),
+                held,
+                world_after,
+                grasp,
+                X_EO,
+                approach_W,
+                retreat_W,
+                0.0,
+            )
             break
         if best is None:
             return "; ".join(reasons)
@@ -604,8 +787,9 @@ class SwitchOptimiser:
         """Weighted squared motion from the previous keyframe (base first): how a keyframe is chosen."""
         return float(self._weights @ self.robot.difference(q_previous, q) ** 2)
 
-    def _ik_solutions(self, ik: WholeBodyIk, target: np.ndarray, rng: np.random.Generator, hint: np.ndarray,
-                      q_previous: np.ndarray) -> tuple[list[np.ndarray], str]:
+    def _ik_solutions(
+        self, ik: WholeBodyIk, target: np.ndarray, rng: np.random.Generator, hint: np.ndarray, q_previous: np.ndarray
+    ) -> tuple[list[np.ndarray], str]:
         """Collision-free IK solutions from the hint and from base placements around the target, the ones that move
         least from the previous keyframe first (at most ik_candidates), or why there is none. Trying every
         placement instead of taking the first success keeps the robot on the near side of a table. When none is
@@ -636,10 +820,11 @@ class SwitchOptimiser:
         for q in found:
             if all(np.linalg.norm(q[:2] - other[:2]) > 0.1 for other in kept):
                 kept.append(q)
-        return kept[:self.params.ik_candidates], ""
+        return kept[: self.params.ik_candidates], ""
 
-    def _guesses(self, problem: _SwitchProblem, seed: np.ndarray | None, q_previous: np.ndarray,
-                 rng: np.random.Generator) -> tuple[np.ndarray | None, list[np.ndarray], str]:
+    def _guesses(
+        self, problem: _SwitchProblem, seed: np.ndarray | None, q_previous: np.ndarray, rng: np.random.Generator
+    ) -> tuple[np.ndarray | None, list[np.ndarray], str]:
         """(reference for the objective, initial guesses, why IK failed)."""
         robot = self.robot
         ik = self._ik(problem.world, problem.exclude)
@@ -662,15 +847,23 @@ class SwitchOptimiser:
         reference = guesses[0] if guesses else None
         return reference, guesses, "; ".join(r for r in reasons if r)
 
-    def _solve_problem(self, problem: _SwitchProblem, seed: np.ndarray | None, q_previous: np.ndarray,
-                       rng: np.random.Generator, should_stop: StopCondition | None, check_approach: bool = False):
+    def _solve_problem(
+        self,
+        problem: _SwitchProblem,
+        seed: np.ndarray | None,
+        q_previous: np.ndarray,
+        rng: np.random.Generator,
+        should_stop: StopCondition | None,
+        check_approach: bool = False,
+    ):
         params, robot = self.params, self.robot
         reference, guesses, ik_reason = self._guesses(problem, seed, q_previous, rng)
         if reference is None:
             return f"no seed given and the whole-body IK found none ({ik_reason})"
         spheres = self.model.sphere_set(problem.gripper, problem.held, problem.release)
-        obstacles = self.model.obstacles_near(problem.world, np.array([g[:2] for g in guesses]), params.reach_radius,
-                                              problem.exclude)
+        obstacles = self.model.obstacles_near(
+            problem.world, np.array([g[:2] for g in guesses]), params.reach_radius, problem.exclude
+        )
         # MX calls of the collision model's functions: their derivatives are built once, not per NLP
         q = ca.MX.sym("q", robot.nq)
         R_WE, p_WE = self.model.ee_pose(q)
@@ -678,8 +871,9 @@ class SwitchOptimiser:
         centres = spheres.centres(q)
         weights = ca.DM(self._weights)
         home_arm = ca.DM(robot.home[self._arm])
-        objective = ca.sum1(weights * (q - ca.DM(reference)) ** 2) \
-            + params.posture_weight * ca.sumsqr(q[self._arm] - home_arm)
+        objective = ca.sum1(weights * (q - ca.DM(reference)) ** 2) + params.posture_weight * ca.sumsqr(
+            q[self._arm] - home_arm
+        )
         lbx, ubx = robot.lower.copy(), robot.upper.copy()
         margins = pair_margins(spheres, obstacles, problem.world, params.margins)
         failures = []
@@ -692,9 +886,17 @@ class SwitchOptimiser:
                 for expression, lower, upper in pose_rows:
                     program.constrain(expression, lower, upper)
                 program.constrain(collision_rows(spheres, obstacles, centres, pairs, margins), 0.0, np.inf)
-                solution = program.solve(objective, x0, lbx, ubx, max_cpu_time=params.max_cpu_time,
-                                         hessian=params.hessian, tolerance=params.constraint_tolerance,
-                                         max_iter=params.max_iterations, should_stop=should_stop)
+                solution = program.solve(
+                    objective,
+                    x0,
+                    lbx,
+                    ubx,
+                    max_cpu_time=params.max_cpu_time,
+                    hessian=params.hessian,
+                    tolerance=params.constraint_tolerance,
+                    max_iter=params.max_iterations,
+                    should_stop=should_stop,
+                )
                 if not solution.success:
                     failures.append(f"IPOPT {solution.status} (constraint violation {solution.violation:.2g})")
                     break
@@ -702,8 +904,9 @@ class SwitchOptimiser:
                 q_found[robot.continuous] = (q_found[robot.continuous] + np.pi) % (2 * np.pi) - np.pi
                 colliding = problem.check(q_found)
                 if not colliding:
-                    blocked = self._approach_blocked(problem, spheres, obstacles, margins, q_found) \
-                        if check_approach else ""
+                    blocked = (
+                        self._approach_blocked(problem, spheres, obstacles, margins, q_found) if check_approach else ""
+                    )
                     if not blocked:
                         return q_found
                     failures.append(blocked)
@@ -718,9 +921,14 @@ class SwitchOptimiser:
                 failures.append(f"still colliding after {params.max_rounds} active-set rounds")
         return "; ".join(failures)
 
-
-    def _approach_blocked(self, problem: _SwitchProblem, spheres: SphereSet, obstacles: Sequence[Obstacle],
-                          margins: np.ndarray, q: np.ndarray) -> str:
+    def _approach_blocked(
+        self,
+        problem: _SwitchProblem,
+        spheres: SphereSet,
+        obstacles: Sequence[Obstacle],
+        margins: np.ndarray,
+        q: np.ndarray,
+    ) -> str:
         """Why the hand cannot be pre_distance back along the keyframe's approach, or "". Level 3 enters the
         keyframe along that line; a keyframe whose line runs into a neighbouring object failed there, after the
         plan's other phases were solved (sorting, 6 objects: a side grasp that came in past the next box). Only the
@@ -731,21 +939,28 @@ class SwitchOptimiser:
         q_pre = displaced_configuration(self.robot, q, offset)
         reached = self.robot.ee_position(q_pre) - self.robot.ee_position(q)
         if np.linalg.norm(reached - offset) > self.params.approach_slack:
-            return ""      # no configuration puts the palm there: level 3 finds its own way onto the line
+            return ""  # no configuration puts the palm there: level 3 finds its own way onto the line
         moving = np.isin(spheres.kinds, ("hand", "held"))
-        shortfall = np.where(moving & (clearances(spheres, obstacles, q) >= margins),
-                             margins - clearances(spheres, obstacles, q_pre), -np.inf)
+        shortfall = np.where(
+            moving & (clearances(spheres, obstacles, q) >= margins),
+            margins - clearances(spheres, obstacles, q_pre),
+            -np.inf,
+        )
         j, i = np.unravel_index(int(np.argmax(shortfall)), shortfall.shape) if shortfall.size else (0, 0)
         if not shortfall.size or shortfall[j, i] <= self.params.approach_slack:
             return ""
-        return (f"the approach line is blocked: {self.params.pre_distance} m back along it a {spheres.kinds[i]} "
-                f"sphere is {shortfall[j, i]:.3f} m inside its margin of '{obstacles[j].name}'")
+        return (
+            f"the approach line is blocked: {self.params.pre_distance} m back along it a {spheres.kinds[i]} "
+            f"sphere is {shortfall[j, i]:.3f} m inside its margin of '{obstacles[j].name}'"
+        )
 
 
 def _state_key(world: World) -> tuple:
     """What a keyframe depends on besides the switch: where the objects are and how far the drawers are open."""
-    return (tuple((body.name, np.round(body.X_WB, 9).tobytes()) for body in world.objects()),
-            tuple((name, round(drawer.opening, 9)) for name, drawer in world.drawers.items()))
+    return (
+        tuple((body.name, np.round(body.X_WB, 9).tobytes()) for body in world.objects()),
+        tuple((name, round(drawer.opening, 9)) for name, drawer in world.drawers.items()),
+    )
 
 
 class _Infeasible(Exception):

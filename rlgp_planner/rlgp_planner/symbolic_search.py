@@ -23,6 +23,7 @@ or rejected yet (CandidatePlan.suboptimality_bound); w = 1 is exact. A weighted 
 expansions on one plan raises its weight to 1 + 2 (w - 1) and starts that plan over (1.25 -> 1.5 -> 2 -> 3 ...):
 where many orderings cost nearly the same, a greedier search still finds one soon, and says how far it may be off.
 """
+
 from __future__ import annotations
 
 import enum
@@ -52,7 +53,7 @@ class CandidatePlan:
     ee_points: tuple[np.ndarray, ...]
     transition_costs: tuple[float, ...]
     estimated_cost: float
-    suboptimality_bound: float = 1.0   # estimated_cost <= this * the cheapest plan not returned or rejected before
+    suboptimality_bound: float = 1.0  # estimated_cost <= this * the cheapest plan not returned or rejected before
 
     @property
     def switches(self) -> tuple[Switch, ...]:
@@ -67,7 +68,7 @@ class SearchStatus(enum.Enum):
 
 
 _OFF_TRIE = -1  # the sequence has left every excluded sequence behind
-_IMPATIENT = object()   # a weighted attempt used up its patience
+_IMPATIENT = object()  # a weighted attempt used up its patience
 
 
 class _ExclusionTrie:
@@ -142,13 +143,19 @@ class RemainingCostBound:
     elsewhere (another ee_target) gets no such term, so the bound stays a lower bound.
     """
 
-    def __init__(self, problem: Problem, actions: Sequence[GroundAction], ee_target: EeTarget, ee_start: np.ndarray,
-                 action_cost: float):
+    def __init__(
+        self,
+        problem: Problem,
+        actions: Sequence[GroundAction],
+        ee_target: EeTarget,
+        ee_start: np.ndarray,
+        action_cost: float,
+    ):
         self.action_cost = action_cost
         self._pair_cost: dict[tuple[bytes, bytes], float] = {}
-        self._term: dict[tuple[Atom, Atom], float] = {}      # (goal, support) -> the goal's term, object not held
-        self._into: dict[tuple[Atom, Atom], float] = {}      # (goal, support) -> least move into that grasp
-        self._asked: set = set()                              # groups of moves needs() handed out
+        self._term: dict[tuple[Atom, Atom], float] = {}  # (goal, support) -> the goal's term, object not held
+        self._into: dict[tuple[Atom, Atom], float] = {}  # (goal, support) -> least move into that grasp
+        self._asked: set = set()  # groups of moves needs() handed out
         init = problem.init
 
         def point(action: GroundAction, extra: frozenset = frozenset()) -> np.ndarray | None:
@@ -163,7 +170,7 @@ class RemainingCostBound:
             return SymbolicSearch._checked_point(target, f"ee_target({action})")
 
         grasps: dict[str, dict[Atom, np.ndarray]] = {}
-        places: dict[str, dict[Atom, np.ndarray]] = {}     # object -> the atom a placement makes true -> its point
+        places: dict[str, dict[Atom, np.ndarray]] = {}  # object -> the atom a placement makes true -> its point
         releases = {ee_start.tobytes(): ee_start}
         for action in actions:
             obj, at = action.switch.object, point(action)
@@ -180,7 +187,9 @@ class RemainingCostBound:
             atom: (("holding", atom[1]), places[atom[1]][atom], grasps[atom[1]], places[atom[1]])
             # sorted: the bound sums its terms in this order, and a set's order changes with PYTHONHASHSEED (equal-cost
             # orders of boxes onto one tray then tied differently from run to run)
-            for atom in sorted(problem.goal_pos) if atom[1:2] and atom in places.get(atom[1], {}) and atom[1] in grasps}
+            for atom in sorted(problem.goal_pos)
+            if atom[1:2] and atom in places.get(atom[1], {}) and atom[1] in grasps
+        }
         # drawer -> (goal open?, goal closed?, closed knob grasp, open_drawer point, open knob grasp, close point)
         self._drawers: dict[str, tuple[bool, bool, np.ndarray, np.ndarray, np.ndarray, np.ndarray]] = {}
         knob_kinds = ("grasp_knob", "open_drawer", "close_drawer")
@@ -189,12 +198,19 @@ class RemainingCostBound:
             take, opening, closing = (by_kind.get((kind, drawer)) for kind in knob_kinds)
             if take is None or opening is None or closing is None:
                 continue
-            knob_points = (point(take, frozenset({("closed", drawer)})), point(opening),
-                           point(take, frozenset({("open", drawer)})), point(closing))
+            knob_points = (
+                point(take, frozenset({("closed", drawer)})),
+                point(opening),
+                point(take, frozenset({("open", drawer)})),
+                point(closing),
+            )
             if any(p is None for p in knob_points):
                 continue
-            self._drawers[drawer] = (("open", drawer) in problem.goal_pos, ("closed", drawer) in problem.goal_pos,
-                                     *knob_points)
+            self._drawers[drawer] = (
+                ("open", drawer) in problem.goal_pos,
+                ("closed", drawer) in problem.goal_pos,
+                *knob_points,
+            )
             releases.update((p.tobytes(), p) for p in (knob_points[1], knob_points[3]))
         self._releases = list(releases.values())
         self._release_keys = frozenset(releases)
@@ -210,9 +226,15 @@ class RemainingCostBound:
                 self._asked.add(key)
                 pairs.extend(moves)
 
-        ask("every node", [(grasp, finish) for _, finish, grasps, _ in self._moves.values() for grasp in grasps.values()]
-            + [pair for _, _, closed_knob, opened, open_knob, closed in self._drawers.values()
-               for pair in ((closed_knob, opened), (open_knob, closed))])
+        ask(
+            "every node",
+            [(grasp, finish) for _, finish, grasps, _ in self._moves.values() for grasp in grasps.values()]
+            + [
+                pair
+                for _, _, closed_knob, opened, open_knob, closed in self._drawers.values()
+                for pair in ((closed_knob, opened), (open_knob, closed))
+            ],
+        )
         for atom, (held, finish, grasps, places) in self._moves.items():
             if atom in state:
                 continue
@@ -221,8 +243,11 @@ class RemainingCostBound:
                 continue
             for support, grasp in grasps.items():
                 if support in state:
-                    ask((atom, support), [(grasp, place) for place in places.values()]
-                        + [(release, grasp) for release in self._releases])
+                    ask(
+                        (atom, support),
+                        [(grasp, place) for place in places.values()]
+                        + [(release, grasp) for release in self._releases],
+                    )
         for drawer, (_, _, _, opened, _, closed) in self._drawers.items():
             if ("holding_knob", drawer) in state:
                 ask((drawer, hand.tobytes()), [(hand, closed if ("open", drawer) in state else opened)])
@@ -240,8 +265,14 @@ class RemainingCostBound:
                 continue
             if held in state:
                 last = min(self._cost(grasp, finish) for grasp in grasps.values())
-                away = min([self._cost(hand, place) for placed, place in places.items()
-                            if previous is None or placed not in previous], default=math.inf)
+                away = min(
+                    [
+                        self._cost(hand, place)
+                        for placed, place in places.items()
+                        if previous is None or placed not in previous
+                    ],
+                    default=math.inf,
+                )
                 total += a + min(self._cost(hand, finish), away + last + 2 * a)
                 continue
             support = next((s for s in grasps if s in state), None)
@@ -255,13 +286,13 @@ class RemainingCostBound:
             total += into_grasp + self._term[atom, support]
         for drawer, (wants_open, wants_closed, closed_knob, opened, open_knob, closed) in self._drawers.items():
             is_open, holds_knob = ("open", drawer) in state, ("holding_knob", drawer) in state
-            must_open = not is_open and (wants_open or any(
-                atom not in state and atom[0] == "in" and atom[2] == drawer for atom in self._moves))
+            must_open = not is_open and (
+                wants_open or any(atom not in state and atom[0] == "in" and atom[2] == drawer for atom in self._moves)
+            )
             if must_open:
                 total += a + (self._cost(hand, opened) if holds_knob else a + self._cost(closed_knob, opened))
             if wants_closed and (is_open or must_open):
-                total += a + (self._cost(hand, closed) if holds_knob and is_open else
-                              a + self._cost(open_knob, closed))
+                total += a + (self._cost(hand, closed) if holds_knob and is_open else a + self._cost(open_knob, closed))
         return total
 
     def _object_term(self, atom: Atom, support: Atom) -> float:
@@ -269,10 +300,13 @@ class RemainingCostBound:
         a = self.action_cost
         _, finish, grasps, places = self._moves[atom]
         direct = self._cost(grasps[support], finish) + 2 * a
-        first_move = min([self._cost(grasps[support], place) for placed, place in places.items()
-                          if placed != support], default=math.inf)
-        last_move = min([self._cost(grasp, finish) for other, grasp in grasps.items() if other != support],
-                        default=math.inf)
+        first_move = min(
+            [self._cost(grasps[support], place) for placed, place in places.items() if placed != support],
+            default=math.inf,
+        )
+        last_move = min(
+            [self._cost(grasp, finish) for other, grasp in grasps.items() if other != support], default=math.inf
+        )
         return min(direct, first_move + last_move + 4 * a)
 
     def _cost(self, start: np.ndarray, goal: np.ndarray) -> float:
@@ -290,10 +324,20 @@ class SymbolicSearch:
     `should_stop` is asked before each expansion, and once true next_plan() raises Cancelled.
     """
 
-    def __init__(self, problem: Problem, provider: HeuristicProvider, ee_target: EeTarget, ee_start: np.ndarray, *,
-                 action_cost: float = 0.1, node_budget: int | None = None, deadline: float | None = None,
-                 weight: float = 1.0, patience: int | None = None,
-                 should_stop: Callable[[], bool] | None = None) -> None:
+    def __init__(
+        self,
+        problem: Problem,
+        provider: HeuristicProvider,
+        ee_target: EeTarget,
+        ee_start: np.ndarray,
+        *,
+        action_cost: float = 0.1,
+        node_budget: int | None = None,
+        deadline: float | None = None,
+        weight: float = 1.0,
+        patience: int | None = None,
+        should_stop: Callable[[], bool] | None = None,
+    ) -> None:
         if not (math.isfinite(action_cost) and action_cost >= 0.0):
             raise ConfigError(f"symbolic search: action_cost must be a finite number >= 0, got {action_cost}")
         if not (math.isfinite(weight) and weight >= 1.0):
@@ -301,8 +345,9 @@ class SymbolicSearch:
         if node_budget is not None and node_budget < 1:
             raise ConfigError(f"symbolic search: node_budget must be at least 1 or None (unlimited), got {node_budget}")
         if patience is not None and patience < 1:
-            raise ConfigError(f"symbolic search: patience must be at least 1 or None (never raise the weight), "
-                              f"got {patience}")
+            raise ConfigError(
+                f"symbolic search: patience must be at least 1 or None (never raise the weight), got {patience}"
+            )
         self.problem = problem
         self.provider = provider
         self.ee_target = ee_target
@@ -328,16 +373,21 @@ class SymbolicSearch:
             return None
         nodes = goal.lineage()
         self._exclusions.exclude([n.action_index for n in nodes[1:]])
-        return CandidatePlan(actions=tuple(self.actions[n.action_index] for n in nodes[1:]),
-                             states=tuple(n.state for n in nodes),
-                             ee_points=tuple(n.ee_point for n in nodes),
-                             transition_costs=tuple(n.transition_cost for n in nodes[1:]),
-                             estimated_cost=goal.g, suboptimality_bound=self.weight)
+        return CandidatePlan(
+            actions=tuple(self.actions[n.action_index] for n in nodes[1:]),
+            states=tuple(n.state for n in nodes),
+            ee_points=tuple(n.ee_point for n in nodes),
+            transition_costs=tuple(n.transition_cost for n in nodes[1:]),
+            estimated_cost=goal.g,
+            suboptimality_bound=self.weight,
+        )
 
     def reject(self, prefix: Sequence[GroundAction]) -> None:
         """No plan starting with `prefix` will be returned (e.g. its switches have no feasible geometry)."""
         if not prefix:
-            raise QueryError("reject(): the prefix must hold at least one action (an empty prefix would reject every plan)")
+            raise QueryError(
+                "reject(): the prefix must hold at least one action (an empty prefix would reject every plan)"
+            )
         unknown = [str(action) for action in prefix if action not in self._index_of]
         if unknown:
             raise QueryError(f"reject(): action {unknown[0]} is not a ground action of problem '{self.problem.name}'")
@@ -385,7 +435,7 @@ class SymbolicSearch:
             nonlocal pushes
             h = self._bound(node.state, node.ee_point, node.parent.state if node.parent is not None else None)
             if h == math.inf:
-                return    # even the bound's moves are unreachable: no plan through this node
+                return  # even the bound's moves are unreachable: no plan through this node
             # Ties: the smaller remaining bound first, then insertion order, so equal inputs give equal plans.
             heapq.heappush(open_list, (node.g + self.weight * h, h, pushes, node))
             pushes += 1
@@ -432,16 +482,22 @@ class SymbolicSearch:
             return []
         pairs = [(node.ee_point, ee_point) for *_, ee_point in candidates]
         # the moves the children's bounds need are asked in the same batch
-        bound_pairs = list({_pair_key(pair): pair for _, next_state, _, ee_point in candidates
-                            for pair in self._bound.needs(next_state, ee_point, node.state)}.values())
+        bound_pairs = list(
+            {
+                _pair_key(pair): pair
+                for _, next_state, _, ee_point in candidates
+                for pair in self._bound.needs(next_state, ee_point, node.state)
+            }.values()
+        )
         costs = self._costs(pairs + bound_pairs)
-        self._bound.learn(bound_pairs, costs[len(pairs):])
+        self._bound.learn(bound_pairs, costs[len(pairs) :])
         nodes = []
         for (index, next_state, trie_position, ee_point), cost in zip(candidates, costs):
             if cost != math.inf:
                 cost += self._penalty(index, node.state)
-                nodes.append(_Node(next_state, node, index, ee_point, cost, node.g + cost + self.action_cost,
-                                   trie_position))
+                nodes.append(
+                    _Node(next_state, node, index, ee_point, cost, node.g + cost + self.action_cost, trie_position)
+                )
         return nodes
 
     def _costs(self, pairs: list[tuple[np.ndarray, np.ndarray]]) -> list[float]:
@@ -450,8 +506,10 @@ class SymbolicSearch:
             raise QueryError(f"{type(self.provider).__name__} returned {len(costs)} costs for {len(pairs)} pairs")
         for (start, goal), cost in zip(pairs, costs):
             if math.isnan(cost) or cost < 0.0:
-                raise QueryError(f"{type(self.provider).__name__} returned cost {cost} for {start} -> {goal}; "
-                                 f"a cost is a number >= 0, or math.inf when unreachable")
+                raise QueryError(
+                    f"{type(self.provider).__name__} returned cost {cost} for {start} -> {goal}; "
+                    f"a cost is a number >= 0, or math.inf when unreachable"
+                )
         return costs
 
     @staticmethod

@@ -3,6 +3,7 @@
 Rows of `q` are continuous in time: the yaw is unwrapped (no 2 pi jumps between rows), so the straight line between
 two rows in joint space is the commanded motion and linear interpolation resamples it.
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass
@@ -21,9 +22,9 @@ class Trajectory:
     sample k belongs to; the first sample carries the first phase.
     """
 
-    times: np.ndarray        # (N,) strictly increasing
-    q: np.ndarray            # (N, nq)
-    gripper: np.ndarray      # (N,)
+    times: np.ndarray  # (N,) strictly increasing
+    q: np.ndarray  # (N, nq)
+    gripper: np.ndarray  # (N,)
     phase_index: np.ndarray  # (N,) int, non-decreasing
 
     def __post_init__(self) -> None:
@@ -37,15 +38,18 @@ class Trajectory:
         if q.ndim != 2 or q.shape[0] != count:
             raise QueryError(f"trajectory: q must be ({count}, nq) to match {count} time stamps, got shape {q.shape}")
         if gripper.shape != (count,) or phase.shape != (count,):
-            raise QueryError(f"trajectory: gripper and phase_index must have shape ({count},), got {gripper.shape} "
-                             f"and {phase.shape}")
+            raise QueryError(
+                f"trajectory: gripper and phase_index must have shape ({count},), got {gripper.shape} and {phase.shape}"
+            )
         for name, values in (("times", times), ("q", q), ("gripper", gripper)):
             if not np.all(np.isfinite(values)):
                 raise QueryError(f"trajectory: {name} holds non-finite values")
         if not np.all(np.diff(times) > 0):
             bad = int(np.flatnonzero(np.diff(times) <= 0)[0])
-            raise QueryError(f"trajectory: times must increase strictly, but times[{bad}] = {times[bad]} >= "
-                             f"times[{bad + 1}] = {times[bad + 1]}")
+            raise QueryError(
+                f"trajectory: times must increase strictly, but times[{bad}] = {times[bad]} >= "
+                f"times[{bad + 1}] = {times[bad + 1]}"
+            )
         if not np.issubdtype(phase.dtype, np.integer) or np.any(np.diff(phase) < 0) or phase[0] < 0:
             raise QueryError(f"trajectory: phase_index must be non-negative, non-decreasing integers, got {phase}")
         for name, values in (("times", times), ("q", q), ("gripper", gripper), ("phase_index", phase)):
@@ -95,5 +99,7 @@ class Trajectory:
 
     def _check_robot(self, robot: RobotModel) -> None:
         if robot.nq != self.q.shape[1]:
-            raise QueryError(f"trajectory has {self.q.shape[1]} joints per sample, robot {robot.config.name} plans "
-                             f"with {robot.nq} ({list(robot.joint_names)})")
+            raise QueryError(
+                f"trajectory has {self.q.shape[1]} joints per sample, robot {robot.config.name} plans "
+                f"with {robot.nq} ({list(robot.joint_names)})"
+            )

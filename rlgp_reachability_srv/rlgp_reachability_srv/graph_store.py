@@ -6,6 +6,7 @@ counts and the sha256 of the array payload, so a truncated or corrupted file, an
 a graph built for another robot/world is detected and rebuilt, never used. Files are written
 atomically: a temporary file in the same directory, fsync, os.replace, fsync of the directory.
 """
+
 from __future__ import annotations
 
 import hashlib
@@ -20,19 +21,31 @@ from typing import Any, Callable
 import numpy as np
 
 from .errors import RlgpError
-from .reachability_graph import (BuildReport, GraphGeometry, GraphParams, GraphState,
-                                                      ReachabilityGraph, params_as_dict)
+from .reachability_graph import BuildReport, GraphGeometry, GraphParams, GraphState, ReachabilityGraph, params_as_dict
 from .solution_library import PathResult, SolutionKey
 
 FORMAT_VERSION = 1
 _METADATA = "metadata"
-_NODE_AND_EDGE_ARRAYS = ("points", "configurations", "node_costs", "alive", "edge_pairs", "edge_costs",
-                         "edge_checked", "removed_pairs")
-_LIBRARY_ARRAYS = ("library_keys", "library_costs", "library_offsets", "library_configurations",
-                   "library_points", "library_node_ids")
+_NODE_AND_EDGE_ARRAYS = (
+    "points",
+    "configurations",
+    "node_costs",
+    "alive",
+    "edge_pairs",
+    "edge_costs",
+    "edge_checked",
+    "removed_pairs",
+)
+_LIBRARY_ARRAYS = (
+    "library_keys",
+    "library_costs",
+    "library_offsets",
+    "library_configurations",
+    "library_points",
+    "library_node_ids",
+)
 # What a damaged file can raise while numpy/zipfile/json read it.
-_READ_ERRORS = (OSError, EOFError, ValueError, KeyError, IndexError, TypeError, zipfile.BadZipFile,
-                UnicodeDecodeError)
+_READ_ERRORS = (OSError, EOFError, ValueError, KeyError, IndexError, TypeError, zipfile.BadZipFile, UnicodeDecodeError)
 
 
 class GraphStoreError(RlgpError):
@@ -65,8 +78,9 @@ def _library_arrays(library: list[tuple[SolutionKey, PathResult]], nq: int) -> d
         "library_keys": np.array([key[0] + key[1] for key, _ in library], dtype=np.int64).reshape(-1, 6),
         "library_costs": np.array([path.cost for _, path in library], dtype=float),
         "library_offsets": np.concatenate([[0], np.cumsum(lengths)]).astype(np.int64),
-        "library_configurations": (np.concatenate([path.configurations for _, path in library])
-                                   if library else np.empty((0, nq))),
+        "library_configurations": (
+            np.concatenate([path.configurations for _, path in library]) if library else np.empty((0, nq))
+        ),
         "library_points": np.concatenate([path.points for _, path in library]) if library else np.empty((0, 3)),
         "library_node_ids": np.array([i for _, path in library for i in path.node_ids], dtype=np.int64),
     }
@@ -74,15 +88,30 @@ def _library_arrays(library: list[tuple[SolutionKey, PathResult]], nq: int) -> d
 
 def _library_entries(arrays: dict[str, np.ndarray]) -> list[tuple[SolutionKey, PathResult]]:
     keys, costs, offsets = arrays["library_keys"], arrays["library_costs"], arrays["library_offsets"]
-    if keys.ndim != 2 or keys.shape[1] != 6 or costs.shape != (len(keys),) or offsets.shape != (len(keys) + 1,) \
-            or offsets[0] != 0 or np.any(np.diff(offsets) < 1) or offsets[-1] != len(arrays["library_node_ids"]):
+    if (
+        keys.ndim != 2
+        or keys.shape[1] != 6
+        or costs.shape != (len(keys),)
+        or offsets.shape != (len(keys) + 1,)
+        or offsets[0] != 0
+        or np.any(np.diff(offsets) < 1)
+        or offsets[-1] != len(arrays["library_node_ids"])
+    ):
         raise ValueError("library arrays are inconsistent (keys, costs and offsets disagree)")
     entries = []
     for row, cost, begin, end in zip(keys.tolist(), costs, offsets[:-1], offsets[1:]):
         key: SolutionKey = (tuple(row[:3]), tuple(row[3:]))  # type: ignore[assignment]
-        entries.append((key, PathResult(float(cost), arrays["library_configurations"][begin:end],
-                                        tuple(arrays["library_node_ids"][begin:end].tolist()),
-                                        arrays["library_points"][begin:end])))
+        entries.append(
+            (
+                key,
+                PathResult(
+                    float(cost),
+                    arrays["library_configurations"][begin:end],
+                    tuple(arrays["library_node_ids"][begin:end].tolist()),
+                    arrays["library_points"][begin:end],
+                ),
+            )
+        )
     return entries
 
 
@@ -96,13 +125,22 @@ def save(path: str | os.PathLike[str], graph: ReachabilityGraph, fingerprint: st
         "format_version": FORMAT_VERSION,
         "fingerprint": fingerprint,
         "params": params_as_dict(graph.params),
-        "counts": {"nodes": int(state.alive.sum()), "node_slots": len(state.alive), "edges": len(state.edge_pairs),
-                   "removed_edges": len(state.removed_pairs), "library_entries": len(state.library)},
+        "counts": {
+            "nodes": int(state.alive.sum()),
+            "node_slots": len(state.alive),
+            "edges": len(state.edge_pairs),
+            "removed_edges": len(state.removed_pairs),
+            "library_entries": len(state.library),
+        },
         "payload_sha256": _payload_sha256(arrays),
-        "enhanced_nodes": state.enhanced_nodes, "replaced_nodes": state.replaced_nodes,
+        "enhanced_nodes": state.enhanced_nodes,
+        "replaced_nodes": state.replaced_nodes,
         "dropped_nodes": state.dropped_nodes,
-        "build": {"build_time_s": state.build.build_time_s, "attempts": state.build.attempts,
-                  "rejections": state.build.rejections},
+        "build": {
+            "build_time_s": state.build.build_time_s,
+            "attempts": state.build.attempts,
+            "rejections": state.build.rejections,
+        },
         "rng_state": state.rng_state,
         "saved_at": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
     }
@@ -126,8 +164,9 @@ def save(path: str | os.PathLike[str], graph: ReachabilityGraph, fingerprint: st
         os.close(directory)
 
 
-def load(path: str | os.PathLike[str], geometry: GraphGeometry, params: GraphParams,
-         expected_fingerprint: str) -> ReachabilityGraph:
+def load(
+    path: str | os.PathLike[str], geometry: GraphGeometry, params: GraphParams, expected_fingerprint: str
+) -> ReachabilityGraph:
     """The graph stored at path; GraphStoreError if it is missing, corrupt, of another version or setup."""
     path = Path(path)
     if not path.is_file():
@@ -140,37 +179,51 @@ def load(path: str | os.PathLike[str], geometry: GraphGeometry, params: GraphPar
     except _READ_ERRORS as exc:
         raise GraphStoreError(f"{path}: truncated or corrupt graph file ({type(exc).__name__}: {exc})") from exc
     if version != FORMAT_VERSION:
-        raise GraphStoreError(f"{path}: graph file format version {version!r}; this code reads version "
-                              f"{FORMAT_VERSION} only")
+        raise GraphStoreError(
+            f"{path}: graph file format version {version!r}; this code reads version {FORMAT_VERSION} only"
+        )
     missing = sorted(set(_NODE_AND_EDGE_ARRAYS + _LIBRARY_ARRAYS) - set(arrays))
     if missing or metadata.get("payload_sha256") != _payload_sha256(arrays):
         what = f"arrays {missing} missing" if missing else "array payload does not match its sha256 checksum"
         raise GraphStoreError(f"{path}: truncated or corrupt graph file ({what})")
     if metadata.get("fingerprint") != expected_fingerprint:
-        raise GraphStoreError(f"{path}: graph was built for another robot, world or parameters (fingerprint "
-                              f"{metadata.get('fingerprint')!r}, expected {expected_fingerprint!r})")
+        raise GraphStoreError(
+            f"{path}: graph was built for another robot, world or parameters (fingerprint "
+            f"{metadata.get('fingerprint')!r}, expected {expected_fingerprint!r})"
+        )
     stored_params, wanted_params = metadata.get("params", {}), params_as_dict(params)
-    differing = sorted(k for k in set(stored_params) | set(wanted_params)
-                       if stored_params.get(k) != wanted_params.get(k))
+    differing = sorted(
+        k for k in set(stored_params) | set(wanted_params) if stored_params.get(k) != wanted_params.get(k)
+    )
     if differing:
-        raise GraphStoreError(f"{path}: graph was built with other parameters: " + ", ".join(
-            f"{k} stored {stored_params.get(k)!r}, requested {wanted_params.get(k)!r}" for k in differing))
+        raise GraphStoreError(
+            f"{path}: graph was built with other parameters: "
+            + ", ".join(f"{k} stored {stored_params.get(k)!r}, requested {wanted_params.get(k)!r}" for k in differing)
+        )
     try:
         build = metadata["build"]
         state = GraphState(
             **{name: arrays[name] for name in _NODE_AND_EDGE_ARRAYS},
-            enhanced_nodes=int(metadata["enhanced_nodes"]), replaced_nodes=int(metadata["replaced_nodes"]),
+            enhanced_nodes=int(metadata["enhanced_nodes"]),
+            replaced_nodes=int(metadata["replaced_nodes"]),
             dropped_nodes=int(metadata["dropped_nodes"]),
             build=BuildReport(float(build["build_time_s"]), int(build["attempts"]), dict(build["rejections"])),
-            rng_state=metadata["rng_state"], library=_library_entries(arrays))
+            rng_state=metadata["rng_state"],
+            library=_library_entries(arrays),
+        )
         return ReachabilityGraph.from_state(geometry, params, state)
     except _READ_ERRORS as exc:
         raise GraphStoreError(f"{path}: inconsistent graph file ({type(exc).__name__}: {exc})") from exc
 
 
-def load_or_build(path: str | os.PathLike[str], geometry: GraphGeometry, params: GraphParams, fingerprint: str,
-                  log: Callable[[str], None], warn: Callable[[str], None] | None = None
-                  ) -> tuple[ReachabilityGraph, bool, str]:
+def load_or_build(
+    path: str | os.PathLike[str],
+    geometry: GraphGeometry,
+    params: GraphParams,
+    fingerprint: str,
+    log: Callable[[str], None],
+    warn: Callable[[str], None] | None = None,
+) -> tuple[ReachabilityGraph, bool, str]:
     """(graph, from_cache, message): the stored graph if valid, else a freshly built one, saved to path.
 
     A missing, corrupt or mismatched file is reported through log and replaced, never used.
@@ -182,8 +235,10 @@ def load_or_build(path: str | os.PathLike[str], geometry: GraphGeometry, params:
         reason = str(exc)
     else:
         stats = graph.stats()
-        message = (f"loaded reachability graph from {path}: {stats.nodes} nodes, {stats.edges} edges, "
-                   f"{stats.library_size} library entries")
+        message = (
+            f"loaded reachability graph from {path}: {stats.nodes} nodes, {stats.edges} edges, "
+            f"{stats.library_size} library entries"
+        )
         log(message)
         return graph, True, message
     graph = ReachabilityGraph(geometry, params)
@@ -201,7 +256,7 @@ def load_or_build(path: str | os.PathLike[str], geometry: GraphGeometry, params:
     return graph, False, message
 
 
-ORPHAN_AGE = 60.0   # s since a temporary was last written: a save takes well under a second, so older ones are orphans
+ORPHAN_AGE = 60.0  # s since a temporary was last written: a save takes well under a second, so older ones are orphans
 
 
 def remove_orphan_temporaries(directory: str | os.PathLike[str]) -> list[Path]:
@@ -215,5 +270,5 @@ def remove_orphan_temporaries(directory: str | os.PathLike[str]) -> list[Path]:
                 temporary.unlink()
                 removed.append(temporary)
         except OSError:
-            continue    # gone already, or a read-only directory: nothing to clean there
+            continue  # gone already, or a read-only directory: nothing to clean there
     return removed

@@ -11,6 +11,7 @@ of Eq. 2 up to that tolerance: the same problem IPOPT would solve, found faster 
 The node cost c adds a small posture term (distance of the arm from its home posture) so that Eq. 3's w_c term
 prefers comfortable configurations over stretched ones.
 """
+
 from __future__ import annotations
 
 import math
@@ -25,13 +26,13 @@ from .robot_model import CollisionChecker, RobotModel
 
 @dataclass(frozen=True)
 class IkParams:
-    position_tolerance: float = 2e-3      # metres
+    position_tolerance: float = 2e-3  # metres
     max_iterations: int = 40
     damping: float = 1e-4
-    restarts: int = 8                     # base placements tried around the target
-    posture_weight: float = 0.05          # weight of |q_arm - q_home|^2 in the node cost
-    step_limit: float = 0.4               # largest joint step per iteration (rad or m)
-    base_weight: float = 10.0              # motion of base joints costs this much more than arm motion
+    restarts: int = 8  # base placements tried around the target
+    posture_weight: float = 0.05  # weight of |q_arm - q_home|^2 in the node cost
+    step_limit: float = 0.4  # largest joint step per iteration (rad or m)
+    base_weight: float = 10.0  # motion of base joints costs this much more than arm motion
 
     def validate(self) -> None:
         for name in ("position_tolerance", "damping", "step_limit", "base_weight"):
@@ -49,7 +50,7 @@ class IkResult:
     q: np.ndarray | None
     cost: float
     x: np.ndarray | None
-    reason: str            # "" on success, else why the point was rejected
+    reason: str  # "" on success, else why the point was rejected
 
     @property
     def ok(self) -> bool:
@@ -57,8 +58,13 @@ class IkResult:
 
 
 class WholeBodyIk:
-    def __init__(self, robot: RobotModel, checker: CollisionChecker,
-                 point_in_obstacle: Callable[[np.ndarray], str | None], params: IkParams = IkParams()):
+    def __init__(
+        self,
+        robot: RobotModel,
+        checker: CollisionChecker,
+        point_in_obstacle: Callable[[np.ndarray], str | None],
+        params: IkParams = IkParams(),
+    ):
         params.validate()
         self.robot, self.checker, self.params = robot, checker, params
         self.point_in_obstacle = point_in_obstacle
@@ -79,8 +85,9 @@ class WholeBodyIk:
     def seeds(self, x0: np.ndarray, rng: np.random.Generator, q_hint: np.ndarray | None) -> list[np.ndarray]:
         """Base placements around x0 with the arm in its reaching posture (the hint first)."""
         count = self.params.restarts
-        first = (math.atan2(x0[1] - q_hint[1], x0[0] - q_hint[0]) if q_hint is not None
-                 else rng.uniform(-math.pi, math.pi))
+        first = (
+            math.atan2(x0[1] - q_hint[1], x0[0] - q_hint[0]) if q_hint is not None else rng.uniform(-math.pi, math.pi)
+        )
         seeds = [self.robot.clip(np.asarray(q_hint, float).copy())] if q_hint is not None else []
         for k in range(count):
             posture, reach = self._seed_postures[k % len(self._seed_postures)]
@@ -138,14 +145,17 @@ class WholeBodyIk:
             error = float(np.linalg.norm(x0 - robot.ee_position(q)))
         return q, error
 
-    def _limited_step(self, q: np.ndarray, jacobian: np.ndarray, residual: np.ndarray, weights: np.ndarray,
-                      preferred: np.ndarray) -> np.ndarray:
+    def _limited_step(
+        self, q: np.ndarray, jacobian: np.ndarray, residual: np.ndarray, weights: np.ndarray, preferred: np.ndarray
+    ) -> np.ndarray:
         """_step within the joint limits and step_limit."""
         robot = self.robot
         for _ in range(3):
             step = self._step(q, jacobian, residual, weights, preferred)
-            blocked = (((q <= robot.lower + 1e-9) & (step < 0)) |     # continuous joints: never
-                       ((q >= robot.upper - 1e-9) & (step > 0)))
+            blocked = (
+                ((q <= robot.lower + 1e-9) & (step < 0))  # continuous joints: never
+                | ((q >= robot.upper - 1e-9) & (step > 0))
+            )
             if not blocked.any():
                 break
             weights[blocked] = 0.0
@@ -154,8 +164,9 @@ class WholeBodyIk:
             step *= self.params.step_limit / largest
         return step
 
-    def _step_keeping_base_free(self, q: np.ndarray, jacobian: np.ndarray, residual: np.ndarray, step: np.ndarray,
-                                preferred: np.ndarray) -> np.ndarray:
+    def _step_keeping_base_free(
+        self, q: np.ndarray, jacobian: np.ndarray, residual: np.ndarray, step: np.ndarray, preferred: np.ndarray
+    ) -> np.ndarray:
         for scale in (1.0, 0.5, 0.25):
             shortened = step.copy()
             shortened[:3] *= scale
@@ -165,8 +176,9 @@ class WholeBodyIk:
         weights[:3] = 0.0
         return self._limited_step(q, jacobian, residual, weights, preferred)
 
-    def _step(self, q: np.ndarray, jacobian: np.ndarray, residual: np.ndarray, weights: np.ndarray,
-              preferred: np.ndarray) -> np.ndarray:
+    def _step(
+        self, q: np.ndarray, jacobian: np.ndarray, residual: np.ndarray, weights: np.ndarray, preferred: np.ndarray
+    ) -> np.ndarray:
         """Damped least-squares step for the residual (joint motion weighted by `weights`; a joint of weight 0 stays)
         plus a pull towards the preferred arm posture in the task's nullspace."""
         weighted_jt = weights[:, None] * jacobian.T
@@ -181,8 +193,14 @@ class WholeBodyIk:
     def solve(self, x0: np.ndarray, rng: np.random.Generator, q_hint: np.ndarray | None = None) -> IkResult:
         return self.solve_placements(x0, rng, q_hint, count=1)[0]
 
-    def solve_placements(self, x0: np.ndarray, rng: np.random.Generator, q_hint: np.ndarray | None = None,
-                         count: int = 1, min_separation: float = 0.0) -> list[IkResult]:
+    def solve_placements(
+        self,
+        x0: np.ndarray,
+        rng: np.random.Generator,
+        q_hint: np.ndarray | None = None,
+        count: int = 1,
+        min_separation: float = 0.0,
+    ) -> list[IkResult]:
         """Up to `count` valid solutions whose bases lie at least `min_separation` (m) apart, the hint's first; a
         single failed IkResult saying why when there is none. One point reached from several sides lets a path
         query choose the side its path is shortest from."""
@@ -190,8 +208,10 @@ class WholeBodyIk:
         if x0.shape != (3,) or not np.all(np.isfinite(x0)):
             return [IkResult(None, math.inf, None, f"target {x0.tolist()} is not a finite 3-D point")]
         obstacle = self.point_in_obstacle(x0)
-        if obstacle is not None:       # g_prec(x0) > 0: Eq. 2's precondition, no optimisation
-            return [IkResult(None, math.inf, None, f"target {np.round(x0, 3).tolist()} is inside obstacle '{obstacle}'")]
+        if obstacle is not None:  # g_prec(x0) > 0: Eq. 2's precondition, no optimisation
+            return [
+                IkResult(None, math.inf, None, f"target {np.round(x0, 3).tolist()} is inside obstacle '{obstacle}'")
+            ]
         found: list[IkResult] = []
         colliding = converged_any = False
         for seed in self.seeds(x0, rng, q_hint):

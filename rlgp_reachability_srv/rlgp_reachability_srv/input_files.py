@@ -6,6 +6,7 @@ UTF-8 text and YAML that is malformed, nested without end or uses aliases (a few
 gigabytes) become ConfigErrors. Messages name the file and the problem in bounded length, never the file's content:
 a service that echoed content would let any client read any file the node can.
 """
+
 from __future__ import annotations
 
 import os
@@ -17,17 +18,17 @@ import yaml
 
 from .errors import ConfigError
 
-MAX_TEXT_BYTES = 1 << 20      # a world, robot config, task or parameter file: the largest packaged one is 7 KB
-MAX_URDF_BYTES = 16 << 20     # URDFs with inline meshes run to a few MB
-MAX_MESSAGE_CHARS = 500       # an error message, so a reply or a log line stays readable
-MAX_PATH_CHARS = 200          # of a path quoted in a message
+MAX_TEXT_BYTES = 1 << 20  # a world, robot config, task or parameter file: the largest packaged one is 7 KB
+MAX_URDF_BYTES = 16 << 20  # URDFs with inline meshes run to a few MB
+MAX_MESSAGE_CHARS = 500  # an error message, so a reply or a log line stays readable
+MAX_PATH_CHARS = 200  # of a path quoted in a message
 
 
 def bounded(text: str, limit: int = MAX_MESSAGE_CHARS) -> str:
     """text, cut to at most limit characters (marked with how much was left out)."""
     if len(text) <= limit:
         return text
-    return f"{text[:limit - 40]}... ({len(text) - limit + 40} more characters)"
+    return f"{text[: limit - 40]}... ({len(text) - limit + 40} more characters)"
 
 
 def shown_path(path: str | os.PathLike[str]) -> str:
@@ -35,8 +36,13 @@ def shown_path(path: str | os.PathLike[str]) -> str:
     return bounded(os.fspath(path), MAX_PATH_CHARS)
 
 
-_KINDS = ((stat.S_ISDIR, "a directory"), (stat.S_ISFIFO, "a FIFO"), (stat.S_ISCHR, "a character device"),
-          (stat.S_ISBLK, "a block device"), (stat.S_ISSOCK, "a socket"))
+_KINDS = (
+    (stat.S_ISDIR, "a directory"),
+    (stat.S_ISFIFO, "a FIFO"),
+    (stat.S_ISCHR, "a character device"),
+    (stat.S_ISBLK, "a block device"),
+    (stat.S_ISSOCK, "a socket"),
+)
 
 
 def read_text(path: str | os.PathLike[str], what: str, max_bytes: int = MAX_TEXT_BYTES) -> str:
@@ -49,7 +55,7 @@ def read_text(path: str | os.PathLike[str], what: str, max_bytes: int = MAX_TEXT
         raise ConfigError(f"{name}: cannot read: file not found") from None
     except OSError as error:
         raise ConfigError(f"{name}: cannot read ({error.strerror})") from None
-    except ValueError:      # a NUL character in the path
+    except ValueError:  # a NUL character in the path
         raise ConfigError(f"{name}: not a valid path (it contains a NUL character)") from None
     try:
         status = os.fstat(descriptor)
@@ -58,7 +64,7 @@ def read_text(path: str | os.PathLike[str], what: str, max_bytes: int = MAX_TEXT
             raise ConfigError(f"{name}: is {kind}; only regular files are read")
         if status.st_size > max_bytes:
             raise ConfigError(f"{name}: is {status.st_size} bytes; the limit is {max_bytes} bytes")
-        chunks, remaining = [], max_bytes + 1      # +1: a file that grew past the limit since fstat is caught too
+        chunks, remaining = [], max_bytes + 1  # +1: a file that grew past the limit since fstat is caught too
         while remaining > 0:
             chunk = os.read(descriptor, min(remaining, 1 << 16))
             if not chunk:
@@ -77,8 +83,9 @@ def read_text(path: str | os.PathLike[str], what: str, max_bytes: int = MAX_TEXT
     try:
         return data.decode("utf-8")
     except UnicodeDecodeError as error:
-        raise ConfigError(f"{name}: not UTF-8 text (invalid byte at offset {error.start}); expected UTF-8 text") \
-            from None
+        raise ConfigError(
+            f"{name}: not UTF-8 text (invalid byte at offset {error.start}); expected UTF-8 text"
+        ) from None
 
 
 class NoAliasLoader(yaml.SafeLoader):
@@ -87,8 +94,9 @@ class NoAliasLoader(yaml.SafeLoader):
 
     def compose_node(self, parent, index):
         if self.check_event(yaml.AliasEvent):
-            raise yaml.composer.ComposerError(None, None, "YAML aliases (*name) are not accepted",
-                                              self.peek_event().start_mark)
+            raise yaml.composer.ComposerError(
+                None, None, "YAML aliases (*name) are not accepted", self.peek_event().start_mark
+            )
         return super().compose_node(parent, index)
 
 
@@ -97,11 +105,15 @@ def parse_yaml(text: str, source: str, loader: type[NoAliasLoader] = NoAliasLoad
     try:
         return yaml.load(text, Loader=loader)
     except yaml.MarkedYAMLError as error:
-        where = f"line {error.problem_mark.line + 1}, column {error.problem_mark.column + 1}: " \
-            if error.problem_mark is not None else ""
+        where = (
+            f"line {error.problem_mark.line + 1}, column {error.problem_mark.column + 1}: "
+            if error.problem_mark is not None
+            else ""
+        )
         # the problem only: the error's own text quotes the offending lines of the file
-        raise ConfigError(bounded(f"{shown_path(source)}: not valid YAML: {where}{error.problem or error.context}")) \
-            from None
+        raise ConfigError(
+            bounded(f"{shown_path(source)}: not valid YAML: {where}{error.problem or error.context}")
+        ) from None
     except yaml.YAMLError as error:
         raise ConfigError(bounded(f"{shown_path(source)}: not valid YAML ({type(error).__name__})")) from None
     except RecursionError:
@@ -121,6 +133,7 @@ def inside_directories(path: str | os.PathLike[str], directories: Iterable[str |
         raise ConfigError(f"{what} {shown_path(path)}: not a valid path") from None
     allowed = [Path(os.path.realpath(directory)) for directory in directories]
     if not any(resolved.is_relative_to(directory) for directory in allowed):
-        raise ConfigError(bounded(f"{what} {shown_path(path)}: outside the allowed directories "
-                                  f"{[str(d) for d in allowed]}"))
+        raise ConfigError(
+            bounded(f"{what} {shown_path(path)}: outside the allowed directories {[str(d) for d in allowed]}")
+        )
     return resolved

@@ -14,6 +14,7 @@ the gap (closest node pairs checked, then enhancement there).
 
 The graph takes its geometry as callables (GraphGeometry), so it is testable without a robot.
 """
+
 from __future__ import annotations
 
 import heapq
@@ -72,6 +73,7 @@ class GraphParams:
 
     def validate(self) -> None:
         """Raise ConfigError naming the first field outside its valid range."""
+
         def integer(name: str, minimum: int) -> None:
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < minimum:
@@ -101,8 +103,9 @@ class GraphParams:
         integer("bridge_pairs", 1)
         integer("max_sample_attempts", 1)
         if self.max_sample_attempts < self.n_nodes:
-            raise ConfigError(f"graph parameter max_sample_attempts ({self.max_sample_attempts}) must be >= "
-                              f"n_nodes ({self.n_nodes})")
+            raise ConfigError(
+                f"graph parameter max_sample_attempts ({self.max_sample_attempts}) must be >= n_nodes ({self.n_nodes})"
+            )
         integer("seed", 0)
         real("library_resolution", 0.0, math.inf, low_open=True, high_open=True)
         integer("endpoint_placements", 1)
@@ -136,12 +139,17 @@ class GraphGeometry(Protocol):
     def sample_point(self, rng: np.random.Generator) -> np.ndarray:
         """A point drawn uniformly from the task-space regions U(p_min, p_max)."""
 
-    def solve_ik(self, x: np.ndarray, rng: np.random.Generator,
-                 q_hint: np.ndarray | None = None) -> IkSolution | None:
+    def solve_ik(self, x: np.ndarray, rng: np.random.Generator, q_hint: np.ndarray | None = None) -> IkSolution | None:
         """Eq. 2 with its precondition: None if x is in an obstacle, IK fails, or the result collides."""
 
-    def solve_ik_placements(self, x: np.ndarray, rng: np.random.Generator, count: int, min_separation: float,
-                            q_hint: np.ndarray | None = None) -> list[IkSolution]:
+    def solve_ik_placements(
+        self,
+        x: np.ndarray,
+        rng: np.random.Generator,
+        count: int,
+        min_separation: float,
+        q_hint: np.ndarray | None = None,
+    ) -> list[IkSolution]:
         """Up to count solutions of Eq. 2 whose base placements lie min_separation apart, the hint's first;
         empty when there is none."""
 
@@ -244,9 +252,16 @@ class _Structure:
 
     def copy(self) -> _Structure:
         # Node arrays and edges are immutable, so shallow copies of the containers suffice.
-        return replace(self, x=list(self.x), q=list(self.q), c=list(self.c), alive=list(self.alive),
-                       adjacency=[dict(a) for a in self.adjacency], edges=dict(self.edges),
-                       removed=set(self.removed))
+        return replace(
+            self,
+            x=list(self.x),
+            q=list(self.q),
+            c=list(self.c),
+            alive=list(self.alive),
+            adjacency=[dict(a) for a in self.adjacency],
+            edges=dict(self.edges),
+            removed=set(self.removed),
+        )
 
 
 class _UnionFind:
@@ -321,7 +336,8 @@ class ReachabilityGraph:
                 raise ConfigError(
                     f"only {len(self._s.x)} of n_nodes={p.n_nodes} samples validated after "
                     f"max_sample_attempts={p.max_sample_attempts} (rejected: {dict(rejections)}); the "
-                    "sampling regions are mostly unreachable or blocked: enlarge them or raise the limit")
+                    "sampling regions are mostly unreachable or blocked: enlarge them or raise the limit"
+                )
             attempts += 1
             solution, reason = self._validated_sample(self.geometry.sample_point(self._rng), q_hint=None)
             if solution is None:
@@ -391,8 +407,7 @@ class ReachabilityGraph:
                 return self._path_result([nodes[0]])
             solution = self._solve_endpoint(start_point, "start")[0]
             return PathResult(0.0, solution.q[None, :], (-1,), solution.x[None, :])  # -1: not a graph node
-        ends = {"start": self._attach_endpoint(start_point, "start"),
-                "goal": self._attach_endpoint(goal_point, "goal")}
+        ends = {"start": self._attach_endpoint(start_point, "start"), "goal": self._attach_endpoint(goal_point, "goal")}
         for _ in range(p.max_replans):
             path = self._shortest_path(ends["start"], ends["goal"])
             if path is None:
@@ -405,32 +420,39 @@ class ReachabilityGraph:
                 name = next((name for name, nodes in ends.items() if node in nodes), None)
                 if name is None:
                     self._replace_isolated(node)
-                elif len(ends[name]) > 1:       # other placements of that end remain: not worth an enhancement
+                elif len(ends[name]) > 1:  # other placements of that end remain: not worth an enhancement
                     ends[name] = [other for other in ends[name] if other != node]
                     self._drop_node(node)
                 elif not self._enhance_around(node, target=None):
                     raise QueryError(
                         f"{name} point {self._s.x[node].tolist()}: all its edges collide and enhancement "
-                        f"({p.enhance_rounds} rounds x {p.enhance_samples} samples) found no connection")
-        raise QueryError(f"no collision-free path from start {start_point.tolist()} to goal {goal_point.tolist()} "
-                         f"after max_replans={p.max_replans} replans")
+                        f"({p.enhance_rounds} rounds x {p.enhance_samples} samples) found no connection"
+                    )
+        raise QueryError(
+            f"no collision-free path from start {start_point.tolist()} to goal {goal_point.tolist()} "
+            f"after max_replans={p.max_replans} replans"
+        )
 
     def _solve_endpoint(self, point: np.ndarray, name: str) -> list[IkSolution]:
         p = self.params
         hint = self._nearest_configuration(point)
-        solutions = self.geometry.solve_ik_placements(point, self._rng, p.endpoint_placements,
-                                                      p.endpoint_separation, q_hint=hint)
+        solutions = self.geometry.solve_ik_placements(
+            point, self._rng, p.endpoint_placements, p.endpoint_separation, q_hint=hint
+        )
         # A local IK can fail from the neighbour's configuration yet succeed from its own starts; a point reachable
         # from a narrow side only (over a table) may need more base placements than one round tries. An endpoint
         # wrongly declared unreachable makes the search prune every plan through it, so failure costs more rounds.
         for _ in range(ENDPOINT_IK_ROUNDS):
             if solutions:
                 break
-            solutions = self.geometry.solve_ik_placements(point, self._rng, p.endpoint_placements,
-                                                          p.endpoint_separation, q_hint=None)
+            solutions = self.geometry.solve_ik_placements(
+                point, self._rng, p.endpoint_placements, p.endpoint_separation, q_hint=None
+            )
         if not solutions:
-            raise QueryError(f"{name} point {point.tolist()}: unreachable (IK of Eq. 2 found no collision-free "
-                             "configuration reaching it)")
+            raise QueryError(
+                f"{name} point {point.tolist()}: unreachable (IK of Eq. 2 found no collision-free "
+                "configuration reaching it)"
+            )
         return solutions
 
     def _attach_endpoint(self, point: np.ndarray, name: str) -> list[int]:
@@ -460,9 +482,11 @@ class ReachabilityGraph:
                 attached.append(node)
                 continue
             self._drop_node(node)
-            failure = (f"{name} point {point.tolist()}: cannot connect to the graph: the edges to its "
-                       f"{len(neighbours)} nearest nodes collide and enhancement ({p.enhance_rounds} rounds x "
-                       f"{p.enhance_samples} samples, sigma {p.enhance_sigma} m) found no collision-free connection")
+            failure = (
+                f"{name} point {point.tolist()}: cannot connect to the graph: the edges to its "
+                f"{len(neighbours)} nearest nodes collide and enhancement ({p.enhance_rounds} rounds x "
+                f"{p.enhance_samples} samples, sigma {p.enhance_sigma} m) found no collision-free connection"
+            )
         if not attached:
             raise QueryError(failure)
         return attached
@@ -487,7 +511,8 @@ class ReachabilityGraph:
         raise QueryError(
             f"start and goal lie in disconnected parts of the graph ({len(component_of[start])} and "
             f"{len(component_of[goal])} nodes): the {len(pairs)} closest node pairs between them collide and "
-            f"enhancement around the gap at {gap} found no bridge")
+            f"enhancement around the gap at {gap} found no bridge"
+        )
 
     def _closest_pairs(self, group: set[int], others: set[int], count: int) -> list[EdgeKey]:
         """Up to count (i in group, j in others) pairs, closest first, skipping pairs known to collide."""
@@ -514,8 +539,9 @@ class ReachabilityGraph:
         s, p = self._s, self.params
         ids, points = self._alive_points()
         remaining = np.zeros(len(s.x))
-        remaining[ids] = p.w_x * np.linalg.norm(points - s.x[goals[0]], axis=1) \
-            + p.w_c * (np.asarray(s.c)[ids] + min(s.c[g] for g in goals))
+        remaining[ids] = p.w_x * np.linalg.norm(points - s.x[goals[0]], axis=1) + p.w_c * (
+            np.asarray(s.c)[ids] + min(s.c[g] for g in goals)
+        )
         remaining[goals] = 0.0
         h = remaining.tolist()
         goal_set = set(goals)
@@ -588,7 +614,7 @@ class ReachabilityGraph:
         """
         p = self.params
         for round_index in range(p.enhance_rounds):
-            yield self._gaussian_round(center, q_hint, p.enhance_sigma * p.enhance_shrink ** round_index)
+            yield self._gaussian_round(center, q_hint, p.enhance_sigma * p.enhance_shrink**round_index)
 
     def _gaussian_round(self, center: np.ndarray, q_hint: np.ndarray, sigma: float) -> Iterator[IkSolution]:
         for _ in range(self.params.enhance_samples):
@@ -631,8 +657,9 @@ class ReachabilityGraph:
                     union.union(len(components) + index, token(ref))
                 root = union.find(anchor_label)
                 if any(union.find(t) == root for t in target_labels):
-                    self._commit_staged(staged, staged_links,
-                                        [i for i in range(len(staged)) if union.find(len(components) + i) == root])
+                    self._commit_staged(
+                        staged, staged_links, [i for i in range(len(staged)) if union.find(len(components) + i) == root]
+                    )
                     return True
         return False
 
@@ -658,8 +685,9 @@ class ReachabilityGraph:
         best: tuple[IkSolution, list[int]] | None = None
         for samples in self._gaussian_rounds(center, q_hint):
             for solution in samples:
-                links = [j for j in self._nearest_alive(solution.x, self.params.k)
-                         if self._edge_free_q(solution.q, s.q[j])]
+                links = [
+                    j for j in self._nearest_alive(solution.x, self.params.k) if self._edge_free_q(solution.q, s.q[j])
+                ]
                 if links and (best is None or solution.cost < best[0].cost):
                     best = (solution, links)
             if best is not None:
@@ -728,11 +756,20 @@ class ReachabilityGraph:
             with self._counter_lock:
                 queries, hits, failed = self._queries, self._library_hits, self._failed_queries
             return GraphStats(
-                nodes=int(sum(s.alive)), edges=len(s.edges),
-                checked_edges=sum(1 for e in s.edges.values() if e.checked), removed_edges=len(s.removed),
-                enhanced_nodes=s.enhanced_nodes, replaced_nodes=s.replaced_nodes, dropped_nodes=s.dropped_nodes,
-                library_size=len(self.library), build=self._build, edge_checks=self._edge_checks,
-                queries=queries, library_hits=hits, failed_queries=failed)
+                nodes=int(sum(s.alive)),
+                edges=len(s.edges),
+                checked_edges=sum(1 for e in s.edges.values() if e.checked),
+                removed_edges=len(s.removed),
+                enhanced_nodes=s.enhanced_nodes,
+                replaced_nodes=s.replaced_nodes,
+                dropped_nodes=s.dropped_nodes,
+                library_size=len(self.library),
+                build=self._build,
+                edge_checks=self._edge_checks,
+                queries=queries,
+                library_hits=hits,
+                failed_queries=failed,
+            )
 
     def node_ids(self) -> list[int]:
         """Ids of the nodes in the graph (ids of replaced or dropped nodes are never reused)."""
@@ -782,23 +819,37 @@ class ReachabilityGraph:
                 raise RlgpError("cannot export a graph that was never built or loaded")
             keys = sorted(s.edges)
             return GraphState(
-                points=np.stack(s.x), configurations=np.stack(s.q), node_costs=np.array(s.c, dtype=float),
+                points=np.stack(s.x),
+                configurations=np.stack(s.q),
+                node_costs=np.array(s.c, dtype=float),
                 alive=np.array(s.alive, dtype=bool),
                 edge_pairs=np.array(keys, dtype=np.int64).reshape(-1, 2),
                 edge_costs=np.array([s.edges[k].cost for k in keys], dtype=float),
                 edge_checked=np.array([s.edges[k].checked for k in keys], dtype=bool),
                 removed_pairs=np.array(sorted(s.removed), dtype=np.int64).reshape(-1, 2),
-                enhanced_nodes=s.enhanced_nodes, replaced_nodes=s.replaced_nodes, dropped_nodes=s.dropped_nodes,
-                build=self._build, rng_state=self._rng.bit_generator.state, library=self.library.entries())
+                enhanced_nodes=s.enhanced_nodes,
+                replaced_nodes=s.replaced_nodes,
+                dropped_nodes=s.dropped_nodes,
+                build=self._build,
+                rng_state=self._rng.bit_generator.state,
+                library=self.library.entries(),
+            )
 
     @classmethod
     def from_state(cls, geometry: GraphGeometry, params: GraphParams, state: GraphState) -> ReachabilityGraph:
         """A graph restored from export_state(); ValueError if the arrays are inconsistent."""
         n = len(state.points)
-        if state.points.shape != (n, 3) or state.configurations.ndim != 2 or len(state.configurations) != n \
-                or state.node_costs.shape != (n,) or state.alive.shape != (n,):
-            raise ValueError(f"node arrays disagree: points {state.points.shape}, configurations "
-                             f"{state.configurations.shape}, costs {state.node_costs.shape}, alive {state.alive.shape}")
+        if (
+            state.points.shape != (n, 3)
+            or state.configurations.ndim != 2
+            or len(state.configurations) != n
+            or state.node_costs.shape != (n,)
+            or state.alive.shape != (n,)
+        ):
+            raise ValueError(
+                f"node arrays disagree: points {state.points.shape}, configurations "
+                f"{state.configurations.shape}, costs {state.node_costs.shape}, alive {state.alive.shape}"
+            )
         for name, pairs in (("edge", state.edge_pairs), ("removed edge", state.removed_pairs)):
             if pairs.ndim != 2 or pairs.shape[1] != 2 or (pairs.size and (pairs.min() < 0 or pairs.max() >= n)):
                 raise ValueError(f"{name} pairs must be (m, 2) node indices in [0, {n}); got shape {pairs.shape}")
@@ -818,8 +869,11 @@ class ReachabilityGraph:
             s.edges[_edge_key(i, j)] = GraphEdge(float(cost), bool(checked))
             s.adjacency[i][j] = s.adjacency[j][i] = float(cost)
         s.removed = {_edge_key(i, j) for i, j in state.removed_pairs.tolist()}
-        s.enhanced_nodes, s.replaced_nodes, s.dropped_nodes = \
-            state.enhanced_nodes, state.replaced_nodes, state.dropped_nodes
+        s.enhanced_nodes, s.replaced_nodes, s.dropped_nodes = (
+            state.enhanced_nodes,
+            state.replaced_nodes,
+            state.dropped_nodes,
+        )
         graph._build = state.build
         graph._rng.bit_generator.state = state.rng_state
         graph.library.insert_entries(state.library)
@@ -863,9 +917,11 @@ class ReachabilityGraph:
     def _edge_cost(self, i: int, j: int) -> float:
         """Eq. 3: c_e = w_x |x1 - x2| + w_q |q1 - q2| + w_c (c1 + c2)."""
         s, p = self._s, self.params
-        return (p.w_x * float(np.linalg.norm(s.x[i] - s.x[j]))
-                + p.w_q * float(self.geometry.config_distance(s.q[i], s.q[j]))
-                + p.w_c * (s.c[i] + s.c[j]))
+        return (
+            p.w_x * float(np.linalg.norm(s.x[i] - s.x[j]))
+            + p.w_q * float(self.geometry.config_distance(s.q[i], s.q[j]))
+            + p.w_c * (s.c[i] + s.c[j])
+        )
 
     def _add_edge(self, i: int, j: int, checked: bool) -> None:
         s = self._s
@@ -917,9 +973,10 @@ class ReachabilityGraph:
         """The k nearest among graph nodes (ids >= 0) and staged samples (~index), nearest first."""
         graph_ids = self._nearest_alive(x, self.params.k)
         refs = graph_ids + [~i for i in range(len(staged))]
-        distances = [float(np.linalg.norm(self._s.x[r] - x)) for r in graph_ids] + \
-                    [float(np.linalg.norm(sample.x - x)) for sample in staged]
-        order = np.argsort(distances, kind="stable")[:self.params.k]
+        distances = [float(np.linalg.norm(self._s.x[r] - x)) for r in graph_ids] + [
+            float(np.linalg.norm(sample.x - x)) for sample in staged
+        ]
+        order = np.argsort(distances, kind="stable")[: self.params.k]
         return [refs[i] for i in order]
 
     def _ref_q(self, ref: int, staged: list[IkSolution]) -> np.ndarray:

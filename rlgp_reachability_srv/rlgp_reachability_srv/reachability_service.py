@@ -4,6 +4,7 @@ service_node.py wraps this class in rclpy services; the planner uses it in-proce
 Every public method either returns an answer or raises an RlgpError whose message says what was wrong; a failed
 call leaves the graph and the library as they were.
 """
+
 from __future__ import annotations
 
 import hashlib
@@ -21,11 +22,11 @@ import numpy as np
 from .errors import ConfigError, QueryError, RlgpError
 from .graph_store import load_or_build, remove_orphan_temporaries
 from .ik import IkParams
+from .input_files import inside_directories, shown_path
 from .reachability_graph import GraphParams, ReachabilityGraph
 from .robot_geometry import RobotGraphGeometry
 from .robot_model import RobotConfig, RobotModel
 from .solution_library import PathResult
-from .input_files import inside_directories, shown_path
 from .world import World, load_world
 
 GRAPH_FORMAT_TAG = "rlgp-graph-v1"
@@ -43,9 +44,9 @@ class LoadReport:
 
 @dataclass(frozen=True)
 class PairAnswer:
-    cost: float                 # math.inf when the pair failed
+    cost: float  # math.inf when the pair failed
     from_library: bool
-    error: str                  # "" when fine
+    error: str  # "" when fine
 
     @property
     def ok(self) -> bool:
@@ -56,12 +57,12 @@ class PairAnswer:
 class ServiceSettings:
     robot_config: Path
     world_file: Path | None = None
-    cache_dir: Path | None = None          # None: no persistence
+    cache_dir: Path | None = None  # None: no persistence
     graph: GraphParams = field(default_factory=GraphParams)
     ik: IkParams = field(default_factory=IkParams)
     padding: float = 0.0
-    world_dirs: tuple[Path, ...] | None = None     # load_world reads only below these; None: anywhere
-    build_timeout: float = math.inf                 # s a graph build may take before it is given up
+    world_dirs: tuple[Path, ...] | None = None  # load_world reads only below these; None: anywhere
+    build_timeout: float = math.inf  # s a graph build may take before it is given up
 
 
 class BuildStopped(ConfigError):
@@ -69,11 +70,12 @@ class BuildStopped(ConfigError):
 
 
 class ReachabilityService:
-    def __init__(self, settings: ServiceSettings, log: Callable[[str], None] = print,
-                 warn: Callable[[str], None] | None = None):
+    def __init__(
+        self, settings: ServiceSettings, log: Callable[[str], None] = print, warn: Callable[[str], None] | None = None
+    ):
         settings.graph.validate()
         settings.ik.validate()
-        if not (isinstance(settings.build_timeout, (int, float)) and settings.build_timeout > 0):   # NaN fails too
+        if not (isinstance(settings.build_timeout, (int, float)) and settings.build_timeout > 0):  # NaN fails too
             raise ConfigError(f"build_timeout must be a positive number of seconds; got {settings.build_timeout!r}")
         self.settings = settings
         self.log = log
@@ -115,8 +117,10 @@ class ReachabilityService:
         try:
             cache_dir.mkdir(parents=True, exist_ok=True)
         except OSError as error:
-            self.warn(f"cache_dir {shown_path(cache_dir)} cannot be created ({error.strerror}); serving without "
-                      "persistence: graphs are built at every load and not saved")
+            self.warn(
+                f"cache_dir {shown_path(cache_dir)} cannot be created ({error.strerror}); serving without "
+                "persistence: graphs are built at every load and not saved"
+            )
             return None
         removed = remove_orphan_temporaries(cache_dir)
         if removed:
@@ -140,7 +144,9 @@ class ReachabilityService:
                     f"graph build for world '{world.name}' passed its deadline (build_timeout "
                     f"{self.settings.build_timeout:g} s) before n_nodes={self.settings.graph.n_nodes} samples "
                     "validated: the sampling regions may be mostly unreachable or blocked; enlarge them, lower "
-                    "n_nodes or raise build_timeout")
+                    "n_nodes or raise build_timeout"
+                )
+
         return check
 
     def load_world(self, world_file: str | Path, rebuild: bool = False) -> LoadReport:
@@ -149,8 +155,9 @@ class ReachabilityService:
         One load at a time: a second one while a build runs is refused at once rather than queued, so loads never
         hold more than one of the threads that answer queries."""
         if not self._loading.acquire(blocking=False):
-            raise QueryError(f"world {shown_path(world_file)} not loaded: another world is being loaded; try again "
-                             "when it is done")
+            raise QueryError(
+                f"world {shown_path(world_file)} not loaded: another world is being loaded; try again when it is done"
+            )
         try:
             return self._load_world(world_file, rebuild)
         finally:
@@ -160,8 +167,9 @@ class ReachabilityService:
         if self.settings.world_dirs is not None:
             world_file = inside_directories(world_file, self.settings.world_dirs, "world file")
         world = load_world(world_file)
-        geometry = RobotGraphGeometry(self.robot, world, self.settings.ik, self.settings.padding,
-                                      before_sample=self._build_guard(world))
+        geometry = RobotGraphGeometry(
+            self.robot, world, self.settings.ik, self.settings.padding, before_sample=self._build_guard(world)
+        )
         fingerprint = self.fingerprint(world)
         cache_file = None
         started = time.perf_counter()
@@ -169,8 +177,9 @@ class ReachabilityService:
             cache_file = self.cache_dir / f"{self.robot.config.name}-{world.name}-{fingerprint[:16]}.npz"
             if rebuild and cache_file.exists():
                 cache_file.unlink()
-            graph, from_cache, message = load_or_build(cache_file, geometry, self.settings.graph, fingerprint, self.log,
-                                                       self.warn)
+            graph, from_cache, message = load_or_build(
+                cache_file, geometry, self.settings.graph, fingerprint, self.log, self.warn
+            )
         else:
             graph = ReachabilityGraph(geometry, self.settings.graph)
             graph.build()
@@ -180,10 +189,18 @@ class ReachabilityService:
             self.world, self.geometry, self.graph, self.cache_file = world, geometry, graph, cache_file
             self.last_path = None
         stats = graph.stats()
-        report = LoadReport(world.name, stats.nodes, stats.build.build_time_s if not from_cache else elapsed, from_cache,
-                            str(cache_file or ""), message)
-        self.log(f"world '{world.name}': {stats.nodes} nodes, {stats.edges} edges, "
-                 f"{'loaded from cache' if from_cache else 'built'} in {report.build_time:.2f} s ({message})")
+        report = LoadReport(
+            world.name,
+            stats.nodes,
+            stats.build.build_time_s if not from_cache else elapsed,
+            from_cache,
+            str(cache_file or ""),
+            message,
+        )
+        self.log(
+            f"world '{world.name}': {stats.nodes} nodes, {stats.edges} edges, "
+            f"{'loaded from cache' if from_cache else 'built'} in {report.build_time:.2f} s ({message})"
+        )
         return report
 
     def _require_graph(self) -> ReachabilityGraph:
@@ -200,8 +217,10 @@ class ReachabilityService:
                 try:
                     save(self.cache_file, self.graph, self.fingerprint(self.world))
                 except OSError as error:
-                    self.warn(f"could not save the graph to {self.cache_file} ({error.strerror}); what the queries "
-                              "added since the load is lost")
+                    self.warn(
+                        f"could not save the graph to {self.cache_file} ({error.strerror}); what the queries "
+                        "added since the load is lost"
+                    )
 
     # ----- queries -----------------------------------------------------------------------------------------
     def path(self, start: Sequence[float], goal: Sequence[float]) -> PathResult:
@@ -223,8 +242,11 @@ class ReachabilityService:
     def stats(self) -> dict:
         graph = self._require_graph()
         stats = asdict(graph.stats())
-        stats.update(robot=self.robot.config.name, world=self.world.name if self.world else "",
-                     cache_file=str(self.cache_file or ""))
+        stats.update(
+            robot=self.robot.config.name,
+            world=self.world.name if self.world else "",
+            cache_file=str(self.cache_file or ""),
+        )
         return stats
 
 
@@ -237,9 +259,16 @@ def _geometry_digest(world: World) -> str:
     return digest.hexdigest()
 
 
-def settings_from_parameters(robot_config: str, world_file: str, cache_dir: str, graph: dict, ik: dict | None = None,
-                             padding: float = 0.0, world_dirs: Sequence[str] | None = None,
-                             build_timeout: float = math.inf) -> ServiceSettings:
+def settings_from_parameters(
+    robot_config: str,
+    world_file: str,
+    cache_dir: str,
+    graph: dict,
+    ik: dict | None = None,
+    padding: float = 0.0,
+    world_dirs: Sequence[str] | None = None,
+    build_timeout: float = math.inf,
+) -> ServiceSettings:
     """Settings from plain values (ROS parameters, CLI flags); unknown or bad graph parameters raise ConfigError.
 
     world_dirs (None: anywhere) gets the start-up world's directory added: the operator named it."""
@@ -250,9 +279,23 @@ def settings_from_parameters(robot_config: str, world_file: str, cache_dir: str,
         raise ConfigError(f"IK parameters: {exc}") from exc
     if world_dirs is not None and world_file:
         world_dirs = [*world_dirs, str(Path(world_file).parent)]
-    return ServiceSettings(Path(robot_config), Path(world_file) if world_file else None,
-                           Path(cache_dir) if cache_dir else None, graph_params, ik_params, padding,
-                           tuple(Path(d) for d in world_dirs) if world_dirs is not None else None, build_timeout)
+    return ServiceSettings(
+        Path(robot_config),
+        Path(world_file) if world_file else None,
+        Path(cache_dir) if cache_dir else None,
+        graph_params,
+        ik_params,
+        padding,
+        tuple(Path(d) for d in world_dirs) if world_dirs is not None else None,
+        build_timeout,
+    )
 
 
-__all__ = ["ReachabilityService", "ServiceSettings", "LoadReport", "PairAnswer", "settings_from_parameters", "RlgpError"]
+__all__ = [
+    "ReachabilityService",
+    "ServiceSettings",
+    "LoadReport",
+    "PairAnswer",
+    "settings_from_parameters",
+    "RlgpError",
+]

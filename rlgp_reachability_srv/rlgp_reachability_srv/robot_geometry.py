@@ -4,6 +4,7 @@ The graph reasons about the static environment: movable objects are left out, be
 the position of an object the hand is about to grasp, and the object moves with the plan anyway (the planner's
 switch and path optimisation handle it).
 """
+
 from __future__ import annotations
 
 from typing import Callable
@@ -20,8 +21,14 @@ from .world import World
 class RobotGraphGeometry:
     """Implements reachability_graph.GraphGeometry for a RobotModel in a World."""
 
-    def __init__(self, robot: RobotModel, world: World, ik_params: IkParams = IkParams(), padding: float = 0.0,
-                 before_sample: Callable[[], None] | None = None):
+    def __init__(
+        self,
+        robot: RobotModel,
+        world: World,
+        ik_params: IkParams = IkParams(),
+        padding: float = 0.0,
+        before_sample: Callable[[], None] | None = None,
+    ):
         """before_sample runs before each of the build's samples: it may raise to end a build (deadline, shutdown)."""
         self.robot, self.world = robot, world
         self._before_sample = before_sample
@@ -50,10 +57,19 @@ class RobotGraphGeometry:
             return None
         return IkSolution(q=result.q, cost=result.cost, x=result.x)
 
-    def solve_ik_placements(self, x: np.ndarray, rng: np.random.Generator, count: int, min_separation: float,
-                            q_hint: np.ndarray | None = None) -> list[IkSolution]:
-        return [IkSolution(q=result.q, cost=result.cost, x=result.x)
-                for result in self.ik.solve_placements(x, rng, q_hint, count, min_separation) if result.ok]
+    def solve_ik_placements(
+        self,
+        x: np.ndarray,
+        rng: np.random.Generator,
+        count: int,
+        min_separation: float,
+        q_hint: np.ndarray | None = None,
+    ) -> list[IkSolution]:
+        return [
+            IkSolution(q=result.q, cost=result.cost, x=result.x)
+            for result in self.ik.solve_placements(x, rng, q_hint, count, min_separation)
+            if result.ok
+        ]
 
     def explain_ik_failure(self, x: np.ndarray, rng: np.random.Generator) -> str:
         return self.ik.solve(x, rng).reason
@@ -72,9 +88,11 @@ class RobotGraphGeometry:
         if x.shape != (3,) or not np.all(np.isfinite(x)):
             raise QueryError(f"point {np.asarray(x).tolist()} is not a finite 3-D point")
         if not self.world.in_workspace(x):
-            raise QueryError(f"point {np.round(x, 3).tolist()} is outside the workspace "
-                             f"{self.world.workspace_lo.tolist()} .. {self.world.workspace_hi.tolist()} of world "
-                             f"'{self.world.name}'")
+            raise QueryError(
+                f"point {np.round(x, 3).tolist()} is outside the workspace "
+                f"{self.world.workspace_lo.tolist()} .. {self.world.workspace_hi.tolist()} of world "
+                f"'{self.world.name}'"
+            )
         obstacle = self._static_obstacle_at(x)
         if obstacle is not None:
             raise QueryError(f"point {np.round(x, 3).tolist()} is inside obstacle '{obstacle}'")

@@ -6,6 +6,7 @@ from an SRDF (MoveIt's `<disable_collisions>` entries, the config's `srdf` key) 
 `ignore_collision_pairs` list, which adds to them. The planning state `q` holds
 only the base and arm joints; every other URDF joint is held at a fixed value or follows a mimic rule.
 """
+
 from __future__ import annotations
 
 import math
@@ -43,7 +44,7 @@ class RobotConfig:
     acceleration_limits: dict[str, float]
     base_limits: tuple[float, float]
     source: str = ""
-    srdf_path: Path | None = None      # MoveIt SRDF whose <disable_collisions> pairs are never checked
+    srdf_path: Path | None = None  # MoveIt SRDF whose <disable_collisions> pairs are never checked
     # the hand as the planner sees it (config 'grasp:'): the hand frame's rotation (rpy) in end_effector_frame, so that
     # its z points along the approach and its y across the fingers; palm -> object centre in a top grasp; fingertips
     # along z. Defaults: the HSR's (its hand_palm_link is such a frame)
@@ -72,12 +73,16 @@ class RobotConfig:
         base = need("planar_base", dict)
         base_joints = tuple(base.get("joints", ()))
         if len(base_joints) != 3:
-            raise ConfigError(f"robot config {path}: field 'planar_base.joints' needs 3 names [x, y, yaw], got {base_joints}")
+            raise ConfigError(
+                f"robot config {path}: field 'planar_base.joints' needs 3 names [x, y, yaw], got {base_joints}"
+            )
         package_dirs = tuple(_resolve(path, _expand_package_dir(p)) for p in data.get("package_dirs", []))
         pairs = tuple(tuple(p) for p in data.get("ignore_collision_pairs", []))
         for pair in pairs:
             if len(pair) != 2:
-                raise ConfigError(f"robot config {path}: field 'ignore_collision_pairs': each entry needs 2 link names, got {pair}")
+                raise ConfigError(
+                    f"robot config {path}: field 'ignore_collision_pairs': each entry needs 2 link names, got {pair}"
+                )
         gripper = data.get("gripper") or {}
         base_limits = tuple(base.get("xy_limits", (-10.0, 10.0)))
         srdf = data.get("srdf")
@@ -85,16 +90,20 @@ class RobotConfig:
             raise ConfigError(f"robot config {path}: field 'srdf' must be a path (a string), got {srdf!r}")
         grasp = data.get("grasp") or {}
         if not isinstance(grasp, dict) or set(grasp) - {"hand_rpy", "depth", "fingertip_length"}:
-            raise ConfigError(f"robot config {path}: field 'grasp' must be a mapping of hand_rpy, depth and "
-                              f"fingertip_length, got {grasp!r}")
+            raise ConfigError(
+                f"robot config {path}: field 'grasp' must be a mapping of hand_rpy, depth and "
+                f"fingertip_length, got {grasp!r}"
+            )
         try:
             hand_rpy = None if grasp.get("hand_rpy") is None else tuple(float(v) for v in grasp["hand_rpy"])
             depth, fingertip = float(grasp.get("depth", 0.08)), float(grasp.get("fingertip_length", 0.094))
         except (TypeError, ValueError):
             raise ConfigError(f"robot config {path}: field 'grasp' needs numbers, got {grasp!r}") from None
         if (hand_rpy is not None and len(hand_rpy) != 3) or not (0 < depth < 1 and 0 < fingertip < 1):
-            raise ConfigError(f"robot config {path}: field 'grasp': hand_rpy needs 3 angles, depth and "
-                              f"fingertip_length metres in (0, 1), got {grasp!r}")
+            raise ConfigError(
+                f"robot config {path}: field 'grasp': hand_rpy needs 3 angles, depth and "
+                f"fingertip_length metres in (0, 1), got {grasp!r}"
+            )
         return cls(
             name=need("name", str),
             urdf_path=_resolve(path, _expand_package_dir(need("urdf", str))),
@@ -109,8 +118,10 @@ class RobotConfig:
             gripper_closed=float(gripper.get("closed", 0.0)),
             fixed_joint_values={str(k): float(v) for k, v in (data.get("fixed_joint_values") or {}).items()},
             home={str(k): float(v) for k, v in (data.get("home") or {}).items()},
-            ik_seeds=tuple({str(k): float(v) for k, v in posture.items()}
-                           for posture in (data.get("ik_seed_postures") or [data.get("home") or {}])),
+            ik_seeds=tuple(
+                {str(k): float(v) for k, v in posture.items()}
+                for posture in (data.get("ik_seed_postures") or [data.get("home") or {}])
+            ),
             ignore_pairs=pairs,  # type: ignore[arg-type]
             velocity_limits={str(k): float(v) for k, v in (data.get("velocity_limits") or {}).items()},
             acceleration_limits={str(k): float(v) for k, v in (data.get("acceleration_limits") or {}).items()},
@@ -157,9 +168,11 @@ def add_planar_base(urdf_text: str, base_link: str, joint_names: Sequence[str], 
             inertial = ET.SubElement(link, "inertial")
             ET.SubElement(inertial, "mass", value="0.01")
             ET.SubElement(inertial, "inertia", ixx="1e-5", ixy="0", ixz="0", iyy="1e-5", iyz="0", izz="1e-5")
-    chain = [(joint_names[0], "prismatic", names[0], names[1], "1 0 0"),
-             (joint_names[1], "prismatic", names[1], names[2], "0 1 0"),
-             (joint_names[2], "continuous", names[2], base_link, "0 0 1")]
+    chain = [
+        (joint_names[0], "prismatic", names[0], names[1], "1 0 0"),
+        (joint_names[1], "prismatic", names[1], names[2], "0 1 0"),
+        (joint_names[2], "continuous", names[2], base_link, "0 0 1"),
+    ]
     for name, kind, parent, child, axis in chain:
         joint = ET.SubElement(root, "joint", name=name, type=kind)
         ET.SubElement(joint, "parent", link=parent)
@@ -185,17 +198,21 @@ def resolve_mesh_paths(urdf_text: str, urdf_dir: Path, package_dirs: Sequence[Pa
     for mesh in meshes:
         filename = mesh.get("filename")
         if filename.startswith("package://"):
-            relative = filename[len("package://"):]
+            relative = filename[len("package://") :]
             candidates = [Path(directory) / relative for directory in package_dirs]
         elif filename.startswith("file://"):
-            candidates = [Path(filename[len("file://"):])]
+            candidates = [Path(filename[len("file://") :])]
         else:
             candidates = [Path(filename) if Path(filename).is_absolute() else urdf_dir / filename]
         found = next((c for c in candidates if c.is_file()), None)
         if found is None:
             searched = [str(d) for d in package_dirs] if filename.startswith("package://") else [str(urdf_dir)]
-            raise ConfigError(bounded(f"{source}: mesh '{shown_path(filename)}' not found (searched {searched}; "
-                                      f"a package:// mesh is looked up in the robot config's package_dirs)"))
+            raise ConfigError(
+                bounded(
+                    f"{source}: mesh '{shown_path(filename)}' not found (searched {searched}; "
+                    f"a package:// mesh is looked up in the robot config's package_dirs)"
+                )
+            )
         mesh.set("filename", str(found.resolve()))
     return ET.tostring(root, encoding="unicode")
 
@@ -224,8 +241,12 @@ def read_srdf_disabled_pairs(srdf_path: Path, links: set[str], config_source: st
         pairs.append(pair)
     if unknown:
         listed = sorted(unknown)
-        raise ConfigError(bounded(f"{name}: <disable_collisions> names {len(listed)} links the URDF does not have: "
-                                  f"{listed[:5]}{' ...' if len(listed) > 5 else ''}"))
+        raise ConfigError(
+            bounded(
+                f"{name}: <disable_collisions> names {len(listed)} links the URDF does not have: "
+                f"{listed[:5]}{' ...' if len(listed) > 5 else ''}"
+            )
+        )
     return tuple(pairs)  # type: ignore[return-value]
 
 
@@ -240,6 +261,7 @@ class MimicRule:
 @dataclass(frozen=True)
 class UrdfStructure:
     """What pinocchio does not keep from the URDF: mimic rules and the link tree."""
+
     mimics: tuple[MimicRule, ...]
     link_parent: dict[str, str] = field(default_factory=dict)
 
@@ -251,8 +273,14 @@ class UrdfStructure:
             link_parent[joint.find("child").get("link")] = joint.find("parent").get("link")
             mimic = joint.find("mimic")
             if mimic is not None:
-                mimics.append(MimicRule(joint.get("name"), mimic.get("joint"),
-                                        float(mimic.get("multiplier", 1.0)), float(mimic.get("offset", 0.0))))
+                mimics.append(
+                    MimicRule(
+                        joint.get("name"),
+                        mimic.get("joint"),
+                        float(mimic.get("multiplier", 1.0)),
+                        float(mimic.get("offset", 0.0)),
+                    )
+                )
         return cls(tuple(mimics), link_parent)
 
 
@@ -283,8 +311,9 @@ class RobotModel:
         self.model = pin.buildModelFromXML(urdf_text)
         self.data = self.model.createData()
         package_dirs = [str(p) for p in config.package_dirs]
-        self.geometry_model = pin.buildGeomFromUrdfString(self.model, urdf_text, pin.GeometryType.COLLISION,
-                                                          package_dirs=package_dirs)
+        self.geometry_model = pin.buildGeomFromUrdfString(
+            self.model, urdf_text, pin.GeometryType.COLLISION, package_dirs=package_dirs
+        )
         self._index_joints()
         self.srdf_pairs: tuple[tuple[str, str], ...] = ()
         if config.srdf_path is not None:
@@ -298,21 +327,28 @@ class RobotModel:
         self.joint_names: tuple[str, ...] = tuple(config.base_joints) + tuple(config.arm_joints)
         missing = [n for n in self.joint_names if not model.existJointName(n)]
         if missing:
-            raise ConfigError(f"robot config {config.source}: joints {missing} are not in the URDF "
-                              f"(it has {list(model.names)[1:]})")
+            raise ConfigError(
+                f"robot config {config.source}: joints {missing} are not in the URDF (it has {list(model.names)[1:]})"
+            )
         self.nq = len(self.joint_names)
         ids = [model.getJointId(n) for n in self.joint_names]
         self._idx_q = np.array([model.joints[i].idx_q for i in ids])
         self._idx_v = np.array([model.joints[i].idx_v for i in ids])
         self.continuous = np.array([model.joints[i].nq == 2 for i in ids])
-        lower = np.array([model.lowerPositionLimit[k] if not c else -np.inf for k, c in zip(self._idx_q, self.continuous)])
-        upper = np.array([model.upperPositionLimit[k] if not c else np.inf for k, c in zip(self._idx_q, self.continuous)])
+        lower = np.array(
+            [model.lowerPositionLimit[k] if not c else -np.inf for k, c in zip(self._idx_q, self.continuous)]
+        )
+        upper = np.array(
+            [model.upperPositionLimit[k] if not c else np.inf for k, c in zip(self._idx_q, self.continuous)]
+        )
         lower[:2] = np.maximum(lower[:2], config.base_limits[0])
         upper[:2] = np.minimum(upper[:2], config.base_limits[1])
         self.lower, self.upper = lower, upper
         urdf_velocity = np.array([model.velocityLimit[v] for v in self._idx_v])
         self._check_planning_joint_names()
-        self.velocity_limits = np.array([config.velocity_limits.get(n, urdf_velocity[k]) for k, n in enumerate(self.joint_names)])
+        self.velocity_limits = np.array(
+            [config.velocity_limits.get(n, urdf_velocity[k]) for k, n in enumerate(self.joint_names)]
+        )
         self.acceleration_limits = np.array([config.acceleration_limits.get(n, np.inf) for n in self.joint_names])
         self.home = np.array([config.home.get(n, 0.0) for n in self.joint_names])
         self.ik_seeds = [np.array([posture.get(n, 0.0) for n in self.joint_names]) for posture in config.ik_seeds]
@@ -323,21 +359,34 @@ class RobotModel:
             target = model.joints[model.getJointId(rule.joint)]
             source_plan = self.joint_names.index(rule.source) if rule.source in self.joint_names else -1
             source_full = model.joints[model.getJointId(rule.source)].idx_q
-            self._mimic_rows.append((target.idx_q, target.idx_v, source_plan, source_full, rule.multiplier, rule.offset))
+            self._mimic_rows.append(
+                (target.idx_q, target.idx_v, source_plan, source_full, rule.multiplier, rule.offset)
+            )
         if not model.existFrame(config.end_effector_frame):
-            raise ConfigError(f"robot config {config.source}: field 'end_effector_frame': '{config.end_effector_frame}' "
-                              f"is not a frame of the URDF")
+            raise ConfigError(
+                f"robot config {config.source}: field 'end_effector_frame': '{config.end_effector_frame}' "
+                f"is not a frame of the URDF"
+            )
         self.ee_frame_id = self.frame_id(config.end_effector_frame)
-        if config.hand_rpy is not None:   # the planner's hand frame, turned in the end-effector frame
+        if config.hand_rpy is not None:  # the planner's hand frame, turned in the end-effector frame
             link = model.frames[self.ee_frame_id]
             turned = link.placement * pin.SE3(pin.rpy.rpyToMatrix(*config.hand_rpy), np.zeros(3))
-            self.ee_frame_id = model.addFrame(pin.Frame(f"{config.end_effector_frame}_hand", link.parentJoint,
-                                                        self.ee_frame_id, turned, pin.FrameType.OP_FRAME))
+            self.ee_frame_id = model.addFrame(
+                pin.Frame(
+                    f"{config.end_effector_frame}_hand",
+                    link.parentJoint,
+                    self.ee_frame_id,
+                    turned,
+                    pin.FrameType.OP_FRAME,
+                )
+            )
             self.data = model.createData()
         self.gripper_index_q = None
         if config.gripper_joint:
             if not model.existJointName(config.gripper_joint):
-                raise ConfigError(f"robot config {config.source}: gripper joint '{config.gripper_joint}' is not in the URDF")
+                raise ConfigError(
+                    f"robot config {config.source}: gripper joint '{config.gripper_joint}' is not in the URDF"
+                )
             self.gripper_index_q = model.joints[model.getJointId(config.gripper_joint)].idx_q
 
     def _check_planning_joint_names(self) -> None:
@@ -347,23 +396,30 @@ class RobotModel:
             values = getattr(config, field_name)
             unknown = sorted(set(values) - set(self.joint_names))
             if unknown:
-                raise ConfigError(f"robot config {config.source}: field '{field_name}' names {unknown}, which are not "
-                                  f"planning joints (valid: {list(self.joint_names)})")
+                raise ConfigError(
+                    f"robot config {config.source}: field '{field_name}' names {unknown}, which are not "
+                    f"planning joints (valid: {list(self.joint_names)})"
+                )
             if field_name != "home":
                 bad = {n: v for n, v in values.items() if not v > 0}
                 if bad:
-                    raise ConfigError(f"robot config {config.source}: field '{field_name}': limits must be > 0, got {bad}")
+                    raise ConfigError(
+                        f"robot config {config.source}: field '{field_name}': limits must be > 0, got {bad}"
+                    )
         for posture in config.ik_seeds:
             unknown = sorted(set(posture) - set(self.joint_names))
             if unknown:
-                raise ConfigError(f"robot config {config.source}: field 'ik_seed_postures' names {unknown}, which are not "
-                                  f"planning joints (valid: {list(self.joint_names)})")
+                raise ConfigError(
+                    f"robot config {config.source}: field 'ik_seed_postures' names {unknown}, which are not "
+                    f"planning joints (valid: {list(self.joint_names)})"
+                )
         links = {f.name for f in self.model.frames if f.type == pin.FrameType.BODY}
         for pair in config.ignore_pairs:
             unknown = [link for link in pair if link not in links]
             if unknown:
-                raise ConfigError(f"robot config {config.source}: field 'ignore_collision_pairs' names unknown links "
-                                  f"{unknown}")
+                raise ConfigError(
+                    f"robot config {config.source}: field 'ignore_collision_pairs' names unknown links {unknown}"
+                )
 
     def _default_full_configuration(self) -> np.ndarray:
         q = pin.neutral(self.model)
@@ -383,8 +439,12 @@ class RobotModel:
     def urdf_text_for_loading_elsewhere(self) -> str:
         """urdf_text with absolute mesh paths (resolve_mesh_paths): what a simulator loads from a copy of the file."""
         config = self.config
-        return resolve_mesh_paths(self.urdf_text, config.urdf_path.parent, config.package_dirs,
-                                  f"robot config {config.source}: URDF {shown_path(config.urdf_path)}")
+        return resolve_mesh_paths(
+            self.urdf_text,
+            config.urdf_path.parent,
+            config.package_dirs,
+            f"robot config {config.source}: URDF {shown_path(config.urdf_path)}",
+        )
 
     def frame_id(self, name: str) -> int:
         if not self.model.existFrame(name):
@@ -485,16 +545,26 @@ class RobotModel:
                 link = parent.get(link)
             return link
 
-        allowed = {frozenset((link, ancestor)) for link in links_with_geometry
-                   if (ancestor := nearest_geometry_ancestor(link)) is not None}
+        allowed = {
+            frozenset((link, ancestor))
+            for link in links_with_geometry
+            if (ancestor := nearest_geometry_ancestor(link)) is not None
+        }
         for a, b in self.srdf_pairs + self.config.ignore_pairs:
             allowed.add(frozenset((a, b)))
         return allowed
 
-    def collision_checker(self, world: Iterable[WorldGeometryLike] = (), *, padding: float = 0.0,
-                          attached: Iterable[tuple[str, object, np.ndarray]] = (),
-                          self_collision: bool = True) -> "CollisionChecker":
-        return CollisionChecker(self, list(world), padding=padding, attached=list(attached), self_collision=self_collision)
+    def collision_checker(
+        self,
+        world: Iterable[WorldGeometryLike] = (),
+        *,
+        padding: float = 0.0,
+        attached: Iterable[tuple[str, object, np.ndarray]] = (),
+        self_collision: bool = True,
+    ) -> "CollisionChecker":
+        return CollisionChecker(
+            self, list(world), padding=padding, attached=list(attached), self_collision=self_collision
+        )
 
 
 class CollisionChecker:
@@ -504,8 +574,15 @@ class CollisionChecker:
     call into coal. `attached` objects ride on the end-effector frame (pose X_EG in that frame): a held object.
     """
 
-    def __init__(self, robot: RobotModel, world: list[WorldGeometryLike], *, padding: float,
-                 attached: list[tuple[str, object, np.ndarray]], self_collision: bool):
+    def __init__(
+        self,
+        robot: RobotModel,
+        world: list[WorldGeometryLike],
+        *,
+        padding: float,
+        attached: list[tuple[str, object, np.ndarray]],
+        self_collision: bool,
+    ):
         self.robot = robot
         self.padding = padding
         model = robot.model
@@ -520,19 +597,21 @@ class CollisionChecker:
         for name, geometry, X_EG in attached:
             placement = ee_frame.placement * pin.SE3(np.asarray(X_EG))
             index = geometry_model.addGeometryObject(
-                pin.GeometryObject(f"attached/{name}", ee_frame.parentJoint, robot.ee_frame_id, placement, geometry))
+                pin.GeometryObject(f"attached/{name}", ee_frame.parentJoint, robot.ee_frame_id, placement, geometry)
+            )
             attached_ids.append(index)
         world_ids = []
         for item in world:
             index = geometry_model.addGeometryObject(
-                pin.GeometryObject(f"world/{item.name}", 0, 0, pin.SE3(np.asarray(item.X_WG)), item.geometry))
+                pin.GeometryObject(f"world/{item.name}", 0, 0, pin.SE3(np.asarray(item.X_WG)), item.geometry)
+            )
             world_ids.append(index)
         allowed = robot.allowed_link_pairs()
         hand_links = self._hand_links(robot)
         pairs = []
         if self_collision:
             for i, a in enumerate(robot_ids):
-                for b in robot_ids[i + 1:]:
+                for b in robot_ids[i + 1 :]:
                     if link_of[a] != link_of[b] and frozenset((link_of[a], link_of[b])) not in allowed:
                         pairs.append((a, b))
         for body in robot_ids + attached_ids:
@@ -544,9 +623,11 @@ class CollisionChecker:
             geometry_model.addCollisionPair(pin.CollisionPair(a, b))
         self.geometry_model = geometry_model
         self.geometry_data = pin.GeometryData(geometry_model)
-        self._mesh_pair = [_is_mesh(geometry_model.geometryObjects[p.first].geometry)
-                           or _is_mesh(geometry_model.geometryObjects[p.second].geometry)
-                           for p in geometry_model.collisionPairs]
+        self._mesh_pair = [
+            _is_mesh(geometry_model.geometryObjects[p.first].geometry)
+            or _is_mesh(geometry_model.geometryObjects[p.second].geometry)
+            for p in geometry_model.collisionPairs
+        ]
         for k, request in enumerate(self.geometry_data.collisionRequests):
             request.security_margin = self._margin(k, padding)
         self.num_world = len(world_ids)
@@ -569,7 +650,7 @@ class CollisionChecker:
     @staticmethod
     def _hand_links(robot: RobotModel) -> set[str]:
         """Links that may touch a held object: the end-effector link and everything below it (fingers)."""
-        ee_link = robot.config.end_effector_frame      # the link (the planner's hand frame may be turned in it)
+        ee_link = robot.config.end_effector_frame  # the link (the planner's hand frame may be turned in it)
         parent = robot.structure.link_parent
         hand = {ee_link}
         for link in parent:
@@ -585,8 +666,13 @@ class CollisionChecker:
         return hand
 
     def _update(self, q: np.ndarray, gripper: float | None) -> None:
-        pin.updateGeometryPlacements(self.robot.model, self.robot.data, self.geometry_model, self.geometry_data,
-                                     self.robot.full_configuration(q, gripper))
+        pin.updateGeometryPlacements(
+            self.robot.model,
+            self.robot.data,
+            self.geometry_model,
+            self.geometry_data,
+            self.robot.full_configuration(q, gripper),
+        )
 
     def in_collision(self, q: np.ndarray, gripper: float | None = None) -> bool:
         self._update(q, gripper)

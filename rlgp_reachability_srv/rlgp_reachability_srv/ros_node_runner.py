@@ -11,6 +11,7 @@ A serving node also offers a liveliness topic (liveliness_qos): DDS itself asser
 node busy in Python stays alive, while one that is killed or frozen lapses after LIVELINESS_LEASE. Without it a
 client learns of a killed server only when DDS drops the dead participant, 20 s later with Fast DDS's defaults.
 """
+
 from __future__ import annotations
 
 import signal
@@ -20,10 +21,16 @@ from concurrent.futures import ThreadPoolExecutor
 from typing import Callable
 
 import rclpy
-from rclpy.exceptions import InvalidParameterTypeException, InvalidParameterValueException
-from rclpy.executors import (ConditionReachedException, Executor, ExternalShutdownException, ShutdownException,
-                             SingleThreadedExecutor, TimeoutException)
 from rclpy.duration import Duration
+from rclpy.exceptions import InvalidParameterTypeException, InvalidParameterValueException
+from rclpy.executors import (
+    ConditionReachedException,
+    Executor,
+    ExternalShutdownException,
+    ShutdownException,
+    SingleThreadedExecutor,
+    TimeoutException,
+)
 from rclpy.node import Node
 from rclpy.qos import QoSLivelinessPolicy, QoSProfile
 from rclpy.signals import SignalHandlerOptions
@@ -31,16 +38,17 @@ from rclpy.signals import SignalHandlerOptions
 from .errors import RlgpError
 from .input_files import bounded
 
-EXECUTOR_SHUTDOWN_WAIT = 15.0   # s for callbacks still running when the node stops
-HANDOVER_WAIT = 0.01            # s the spinning thread waits for a pool thread to take up (or finish) a callback
-LIVELINESS_LEASE = 1.0          # s after which a killed or frozen server's liveliness topic lapses
-ALIVE_TOPIC = "alive"           # under the serving node's name; std_msgs/Empty, never published
+EXECUTOR_SHUTDOWN_WAIT = 15.0  # s for callbacks still running when the node stops
+HANDOVER_WAIT = 0.01  # s the spinning thread waits for a pool thread to take up (or finish) a callback
+LIVELINESS_LEASE = 1.0  # s after which a killed or frozen server's liveliness topic lapses
+ALIVE_TOPIC = "alive"  # under the serving node's name; std_msgs/Empty, never published
 
 
 def liveliness_qos() -> QoSProfile:
     """Both ends of an ALIVE_TOPIC: liveliness asserted by DDS itself, lapsing after LIVELINESS_LEASE."""
-    return QoSProfile(depth=1, liveliness=QoSLivelinessPolicy.AUTOMATIC,
-                      liveliness_lease_duration=Duration(seconds=LIVELINESS_LEASE))
+    return QoSProfile(
+        depth=1, liveliness=QoSLivelinessPolicy.AUTOMATIC, liveliness_lease_duration=Duration(seconds=LIVELINESS_LEASE)
+    )
 
 
 class CallbackPool(Executor):
@@ -81,7 +89,7 @@ class CallbackPool(Executor):
         with self._lock:
             error = self._errors.pop(0) if self._errors else None
         if error is not None:
-            raise error     # as rclpy's executors do: a callback's exception ends the spin
+            raise error  # as rclpy's executors do: a callback's exception ends the spin
 
     def _run(self, task, started: threading.Event) -> None:
         started.set()
@@ -111,7 +119,7 @@ def run_node(make_node: Callable[[], Node], name: str, args: list[str] | None = 
         executor = CallbackPool(threads) if threads > 1 else SingleThreadedExecutor()
         executor.add_node(node)
         while rclpy.ok():
-            executor.spin_once(timeout_sec=0.1)     # returns often, so a KeyboardInterrupt gets through
+            executor.spin_once(timeout_sec=0.1)  # returns often, so a KeyboardInterrupt gets through
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except (RlgpError, InvalidParameterTypeException, InvalidParameterValueException) as error:

@@ -9,6 +9,7 @@ EDGE_MARGIN and REACH_FROM_EDGE inside that edge (less on the cabinet's steps, l
 Regenerate the shipped files with
     python -m rlgp_reachability_srv.scenes rlgp_bringup_scripts/config/worlds
 """
+
 from __future__ import annotations
 
 import math
@@ -45,13 +46,13 @@ OBJECT_BOX = (0.05, 0.05, 0.10)
 OBJECT_CAN = (0.03, 0.10)  # radius, height
 OBJECT_SPACING = 0.12  # m: centre distance that leaves room for the fingers between objects
 TRAY_SIZE = (0.27, 0.27, 0.04)
-TRAY_HOLDS = 3   # objects on a TRAY_SIZE tray: the paper's pick-and-place puts 3 boxes on it
+TRAY_HOLDS = 3  # objects on a TRAY_SIZE tray: the paper's pick-and-place puts 3 boxes on it
 # m a tray grows by this, both ways, per TRAY_HOLDS more objects: level 2 releases an object at least 0.08 m from
 # those already there, and the open fingers need room beside it
 TRAY_PITCH = 0.1
 TRAY_WALL = 0.01
-MAX_OBJECTS = 8           # pick-and-place and sorting
-MAX_DRAWER_OBJECTS = 3    # table clearing
+MAX_OBJECTS = 8  # pick-and-place and sorting
+MAX_DRAWER_OBJECTS = 3  # table clearing
 TRAY_FROM_EDGE = 0.2  # m: tray centre distance from the table edge facing the robot
 CABINET_DEPTH = 0.45
 DRAWER_WALL = 0.01
@@ -74,14 +75,18 @@ _MAX_TRIES = 10_000
 
 # ----------------------------------------------------------------------------- reach geometry
 
+
 def _top_half_extents(table: Body) -> np.ndarray:
     return np.array(table.primitives[0].size[:2]) / 2  # the table top comes first
 
 
 def _in_table_frame(table: Body, x_W) -> np.ndarray:
     X_BW = np.linalg.inv(table.X_WB)
-    return (X_BW[:3, :3] @ np.asarray(x_W, dtype=float)[:3] + X_BW[:3, 3])[:2] if len(x_W) == 3 else \
-        (X_BW[:2, :2] @ np.asarray(x_W, dtype=float) + X_BW[:2, 3])
+    return (
+        (X_BW[:3, :3] @ np.asarray(x_W, dtype=float)[:3] + X_BW[:3, 3])[:2]
+        if len(x_W) == 3
+        else (X_BW[:2, :2] @ np.asarray(x_W, dtype=float) + X_BW[:2, 3])
+    )
 
 
 def reachable_sides(table: Body, x_W) -> tuple[str, ...]:
@@ -104,6 +109,7 @@ def facing_side(table: Body, xy) -> str:
 
 # ----------------------------------------------------------------------------- sampling helpers
 
+
 def _uniform(rng: np.random.Generator, lo: float, hi: float, decimals: int = 3) -> float:
     return round(float(rng.uniform(lo, hi)), decimals)
 
@@ -112,14 +118,19 @@ def _band_point(rng: np.random.Generator, half: np.ndarray, side: str) -> np.nda
     """Point (table frame) in the reach band of one side: EDGE_MARGIN .. REACH_FROM_EDGE inside its edge."""
     axis = 0 if side[1] == "x" else 1
     sign = 1.0 if side[0] == "+" else -1.0
-    point = np.array([rng.uniform(-half[0] + EDGE_MARGIN, half[0] - EDGE_MARGIN),
-                      rng.uniform(-half[1] + EDGE_MARGIN, half[1] - EDGE_MARGIN)])
+    point = np.array(
+        [
+            rng.uniform(-half[0] + EDGE_MARGIN, half[0] - EDGE_MARGIN),
+            rng.uniform(-half[1] + EDGE_MARGIN, half[1] - EDGE_MARGIN),
+        ]
+    )
     point[axis] = sign * (half[axis] - rng.uniform(EDGE_MARGIN, REACH_FROM_EDGE))
     return point
 
 
-def _place_apart(rng: np.random.Generator, sample: Callable[[], np.ndarray], placed: list[np.ndarray],
-                 what: str) -> np.ndarray:
+def _place_apart(
+    rng: np.random.Generator, sample: Callable[[], np.ndarray], placed: list[np.ndarray], what: str
+) -> np.ndarray:
     for _ in range(_MAX_TRIES):
         candidate = sample()
         if all(np.linalg.norm(candidate - other) >= OBJECT_SPACING for other in placed):
@@ -133,8 +144,15 @@ def _pose(xyz, yaw: float = 0.0) -> dict:
 
 
 def _table(name: str, xy, size, yaw: float = 0.0) -> dict:
-    return {"name": name, "kind": "table", "pose": _pose((xy[0], xy[1], 0.0), yaw), "size": list(size),
-            "top_thickness": TABLE_TOP, "leg_size": TABLE_LEG, "colour": "grey"}
+    return {
+        "name": name,
+        "kind": "table",
+        "pose": _pose((xy[0], xy[1], 0.0), yaw),
+        "size": list(size),
+        "top_thickness": TABLE_TOP,
+        "leg_size": TABLE_LEG,
+        "colour": "grey",
+    }
 
 
 def tray_size(n_held: int) -> tuple[float, float, float]:
@@ -144,25 +162,46 @@ def tray_size(n_held: int) -> tuple[float, float, float]:
 
 
 def _tray(name: str, xyz, colour: str, n_held: int = 1) -> dict:
-    return {"name": name, "kind": "tray", "pose": _pose(xyz), "size": list(tray_size(n_held)),
-            "wall_thickness": TRAY_WALL, "colour": colour}
+    return {
+        "name": name,
+        "kind": "tray",
+        "pose": _pose(xyz),
+        "size": list(tray_size(n_held)),
+        "wall_thickness": TRAY_WALL,
+        "colour": colour,
+    }
 
 
 def _box_object(name: str, xyz, yaw: float, colour: str) -> dict:
-    return {"name": name, "kind": "object", "shape": "box", "pose": _pose(xyz, yaw), "size": list(OBJECT_BOX),
-            "colour": colour}
+    return {
+        "name": name,
+        "kind": "object",
+        "shape": "box",
+        "pose": _pose(xyz, yaw),
+        "size": list(OBJECT_BOX),
+        "colour": colour,
+    }
 
 
 def _can_object(name: str, xyz, colour: str) -> dict:
-    return {"name": name, "kind": "object", "shape": "cylinder", "pose": _pose(xyz), "radius": OBJECT_CAN[0],
-            "height": OBJECT_CAN[1], "colour": colour}
+    return {
+        "name": name,
+        "kind": "object",
+        "shape": "cylinder",
+        "pose": _pose(xyz),
+        "radius": OBJECT_CAN[0],
+        "height": OBJECT_CAN[1],
+        "colour": colour,
+    }
 
 
 def _region_above(name: str, centre_xy, half_xy, surface_z: float) -> dict:
     lo, hi = REGION_CLEARANCE
-    return {"name": f"above_{name}",
-            "min": [centre_xy[0] - half_xy[0], centre_xy[1] - half_xy[1], surface_z + lo],
-            "max": [centre_xy[0] + half_xy[0], centre_xy[1] + half_xy[1], surface_z + hi]}
+    return {
+        "name": f"above_{name}",
+        "min": [centre_xy[0] - half_xy[0], centre_xy[1] - half_xy[1], surface_z + lo],
+        "max": [centre_xy[0] + half_xy[0], centre_xy[1] + half_xy[1], surface_z + hi],
+    }
 
 
 def _rounded(value: Any) -> Any:
@@ -175,18 +214,25 @@ def _rounded(value: Any) -> Any:
     return value
 
 
-def _finish(name: str, bodies: list[dict], regions: list[dict], goal: list[list[str]], source: str,
-            furniture_lo, furniture_hi) -> World:
+def _finish(
+    name: str, bodies: list[dict], regions: list[dict], goal: list[list[str]], source: str, furniture_lo, furniture_hi
+) -> World:
     """Workspace = furniture bounds and the robot start grown by WORKSPACE_MARGIN, rounded out to 0.1 m."""
     lo = np.minimum(furniture_lo, -BASE_FOOTPRINT_RADIUS) - WORKSPACE_MARGIN
     hi = np.maximum(furniture_hi, BASE_FOOTPRINT_RADIUS) + WORKSPACE_MARGIN
-    regions = regions + [{"name": "transit",
-                          "min": [lo[0] + TRANSIT_MARGIN, lo[1] + TRANSIT_MARGIN, TRANSIT_HEIGHT[0]],
-                          "max": [hi[0] - TRANSIT_MARGIN, hi[1] - TRANSIT_MARGIN, TRANSIT_HEIGHT[1]]}]
+    regions = regions + [
+        {
+            "name": "transit",
+            "min": [lo[0] + TRANSIT_MARGIN, lo[1] + TRANSIT_MARGIN, TRANSIT_HEIGHT[0]],
+            "max": [hi[0] - TRANSIT_MARGIN, hi[1] - TRANSIT_MARGIN, TRANSIT_HEIGHT[1]],
+        }
+    ]
     data = {
         "name": name,
-        "workspace": {"min": [math.floor(lo[0] * 10) / 10, math.floor(lo[1] * 10) / 10, 0.0],
-                      "max": [math.ceil(hi[0] * 10) / 10, math.ceil(hi[1] * 10) / 10, WORKSPACE_HEIGHT]},
+        "workspace": {
+            "min": [math.floor(lo[0] * 10) / 10, math.floor(lo[1] * 10) / 10, 0.0],
+            "max": [math.ceil(hi[0] * 10) / 10, math.ceil(hi[1] * 10) / 10, WORKSPACE_HEIGHT],
+        },
         "robot_start": {"x": 0.0, "y": 0.0, "yaw": 0.0},
         "regions": regions,
         "bodies": bodies,
@@ -202,6 +248,7 @@ def _check_count(generator: str, what: str, value: Any, lo: int, hi: int) -> int
 
 
 # ----------------------------------------------------------------------------- generators
+
 
 def generate_pick_and_place(seed: int, n_objects: int = 3) -> World:
     """The paper's PR2 pick-and-place scene scaled for the HSR: boxes on a table in front of the robot, all
@@ -219,8 +266,10 @@ def generate_pick_and_place(seed: int, n_objects: int = 3) -> World:
     tray_half = np.array(tray_size(n_objects)[:2]) / 2
     # a tray bigger than the one-object tray keeps its near edge where that tray's edge was, still within reach
     from_edge = TRAY_FROM_EDGE + tray_half[1] - TRAY_SIZE[1] / 2
-    tray_xy = (centre2[0] + _uniform(rng, -half2[0] + from_edge, half2[0] - from_edge),
-               centre2[1] - side * (half2[1] - from_edge))
+    tray_xy = (
+        centre2[0] + _uniform(rng, -half2[0] + from_edge, half2[0] - from_edge),
+        centre2[1] - side * (half2[1] - from_edge),
+    )
     tray_colour = str(rng.choice(OBJECT_COLOURS))
     bodies = [table1, table2, _tray("tray", (tray_xy[0], tray_xy[1], size2[2]), tray_colour, n_objects)]
     placed: list[np.ndarray] = []
@@ -228,13 +277,17 @@ def generate_pick_and_place(seed: int, n_objects: int = 3) -> World:
     for i in range(n_objects):
         uv = _place_apart(rng, lambda: _band_point(rng, half1, "-x"), placed, f"object {i}")
         xyz = (centre1[0] + uv[0], centre1[1] + uv[1], size1[2] + OBJECT_BOX[2] / 2)
-        bodies.append(_box_object(f"box{i + 1}", xyz, _uniform(rng, -math.pi / 2, math.pi / 2),
-                                  colours[i % len(colours)]))
-    regions = [_region_above("table1", centre1, half1, size1[2]),
-               _region_above("tray", tray_xy, tray_half, size2[2] + TRAY_WALL)]
+        bodies.append(
+            _box_object(f"box{i + 1}", xyz, _uniform(rng, -math.pi / 2, math.pi / 2), colours[i % len(colours)])
+        )
+    regions = [
+        _region_above("table1", centre1, half1, size1[2]),
+        _region_above("tray", tray_xy, tray_half, size2[2] + TRAY_WALL),
+    ]
     goal = [["on", f"box{i + 1}", "tray"] for i in range(n_objects)]
-    corners = np.array([np.subtract(centre1, half1), np.add(centre1, half1),
-                        np.subtract(centre2, half2), np.add(centre2, half2)])
+    corners = np.array(
+        [np.subtract(centre1, half1), np.add(centre1, half1), np.subtract(centre2, half2), np.add(centre2, half2)]
+    )
     return _finish("pick_and_place", bodies, regions, goal, source, corners.min(axis=0), corners.max(axis=0))
 
 
@@ -244,10 +297,16 @@ def generate_sorting(seed: int, n_colours: int | None = None, n_objects: int | N
     big enough for all the boxes of its colour (n_objects up to MAX_OBJECTS; each colour has at least one box)."""
     source = f"generate_sorting(seed={seed})"
     rng = np.random.default_rng(seed)
-    n_colours = int(rng.integers(2, 5)) if n_colours is None else \
-        _check_count("generate_sorting", "n_colours", n_colours, 2, len(SORTING_COLOURS))
-    n_objects = n_colours if n_objects is None else \
-        _check_count("generate_sorting", "n_objects", n_objects, n_colours, MAX_OBJECTS)
+    n_colours = (
+        int(rng.integers(2, 5))
+        if n_colours is None
+        else _check_count("generate_sorting", "n_colours", n_colours, 2, len(SORTING_COLOURS))
+    )
+    n_objects = (
+        n_colours
+        if n_objects is None
+        else _check_count("generate_sorting", "n_objects", n_objects, n_colours, MAX_OBJECTS)
+    )
     colours = [str(c) for c in rng.permutation(SORTING_COLOURS)[:n_colours]]
     size1 = (_uniform(rng, 1.1, 1.3, 2), _uniform(rng, 1.8, 2.2, 2), _uniform(rng, 0.55, 0.75, 2))
     centre1 = (_uniform(rng, 0.6, 0.75) + size1[0] / 2, _uniform(rng, -0.2, 0.2))
@@ -269,8 +328,7 @@ def generate_sorting(seed: int, n_colours: int | None = None, n_objects: int | N
         tray_half = np.array(tray_sizes[colour][:2]) / 2
         from_edge = TRAY_FROM_EDGE + tray_half[1] - TRAY_SIZE[1] / 2
         tray_xy = (centre2[0] - half2[0] + start + share / 2, centre2[1] - side * (half2[1] - from_edge))
-        bodies.append(_tray(f"tray_{colour}", (tray_xy[0], tray_xy[1], size2[2]), colour,
-                            object_colours.count(colour)))
+        bodies.append(_tray(f"tray_{colour}", (tray_xy[0], tray_xy[1], size2[2]), colour, object_colours.count(colour)))
         regions.append(_region_above(f"tray_{colour}", tray_xy, tray_half, size2[2] + TRAY_WALL))
     # reach bands are weighted by their length so objects spread evenly over the reachable ring
     band_length = {s: 2 * (half1[1] if s[1] == "x" else half1[0]) for s in SIDES}
@@ -297,8 +355,9 @@ def generate_sorting(seed: int, n_colours: int | None = None, n_objects: int | N
         name = f"box_{colour}{i + 1}"
         bodies.append(_box_object(name, xyz, _uniform(rng, -math.pi / 2, math.pi / 2), colour))
         goal.append(["on", name, f"tray_{colour}"])
-    corners = np.array([np.subtract(centre1, half1), np.add(centre1, half1),
-                        np.subtract(centre2, half2), np.add(centre2, half2)])
+    corners = np.array(
+        [np.subtract(centre1, half1), np.add(centre1, half1), np.subtract(centre2, half2), np.add(centre2, half2)]
+    )
     return _finish("sorting", bodies, regions, goal, source, corners.min(axis=0), corners.max(axis=0))
 
 
@@ -326,17 +385,38 @@ def generate_table_clearing(seed: int, n_objects: int = 1) -> World:
     centres = (column_edges[:-1] + column_edges[1:]) / 2
     drawer_v, step_v = float(centres[0]), [float(v) for v in centres[1:]]
     housing_depth = depth + DRAWER_CLEARANCE + DRAWER_WALL  # the plinth carries exactly the drawer housing
-    steps = [{"size": [housing_depth, column, drawer_z - DRAWER_CLEARANCE - DRAWER_WALL],
-              "offset": [-housing_depth / 2, drawer_v, 0.0]}]
-    steps += [{"size": [CABINET_DEPTH, w, h], "offset": [-CABINET_DEPTH / 2, v, 0.0]}
-              for v, w, h in zip(step_v, widths, heights)]
-    drawer = {"name": "drawer", "size": [width, depth, height], "offset": [-depth / 2, drawer_v, drawer_z],
-              "axis": [1.0, 0.0, 0.0], "max_opening": DRAWER_MAX_OPENING, "opening": 0.0,
-              "wall_thickness": DRAWER_WALL, "colour": "white",
-              "knob": {"name": "knob", "radius": KNOB_RADIUS, "length": KNOB_LENGTH}}
+    steps = [
+        {
+            "size": [housing_depth, column, drawer_z - DRAWER_CLEARANCE - DRAWER_WALL],
+            "offset": [-housing_depth / 2, drawer_v, 0.0],
+        }
+    ]
+    steps += [
+        {"size": [CABINET_DEPTH, w, h], "offset": [-CABINET_DEPTH / 2, v, 0.0]}
+        for v, w, h in zip(step_v, widths, heights)
+    ]
+    drawer = {
+        "name": "drawer",
+        "size": [width, depth, height],
+        "offset": [-depth / 2, drawer_v, drawer_z],
+        "axis": [1.0, 0.0, 0.0],
+        "max_opening": DRAWER_MAX_OPENING,
+        "opening": 0.0,
+        "wall_thickness": DRAWER_WALL,
+        "colour": "white",
+        "knob": {"name": "knob", "radius": KNOB_RADIUS, "length": KNOB_LENGTH},
+    }
     front_x = _uniform(rng, 1.0, 1.2)  # leaves room for the opened drawer between robot and cabinet
-    bodies: list[dict] = [{"name": "cabinet", "kind": "cabinet", "pose": _pose((front_x, 0.0, 0.0), math.pi),
-                           "steps": steps, "colour": "brown", "drawer": drawer}]
+    bodies: list[dict] = [
+        {
+            "name": "cabinet",
+            "kind": "cabinet",
+            "pose": _pose((front_x, 0.0, 0.0), math.pi),
+            "steps": steps,
+            "colour": "brown",
+            "drawer": drawer,
+        }
+    ]
 
     def to_world(u: float, v: float) -> np.ndarray:
         return np.array([front_x - u, -v])  # cabinet yaw pi
@@ -345,31 +425,48 @@ def generate_table_clearing(seed: int, n_objects: int = 1) -> World:
         corners = np.array([to_world(u[0], v[0]), to_world(u[1], v[1])])
         return {"name": name, "min": [*corners.min(axis=0), z[0]], "max": [*corners.max(axis=0), z[1]]}
 
-    regions = [world_box(f"above_step{i + 1}", (-CABINET_DEPTH, 0.0), (v - w / 2, v + w / 2),
-                         (h + REGION_CLEARANCE[0], h + REGION_CLEARANCE[1]))
-               for i, (v, w, h) in enumerate(zip(step_v, widths, heights))]
+    regions = [
+        world_box(
+            f"above_step{i + 1}",
+            (-CABINET_DEPTH, 0.0),
+            (v - w / 2, v + w / 2),
+            (h + REGION_CLEARANCE[0], h + REGION_CLEARANCE[1]),
+        )
+        for i, (v, w, h) in enumerate(zip(step_v, widths, heights))
+    ]
     floor = drawer_z + DRAWER_WALL
     inner = width / 2 - DRAWER_WALL
     # drops go into the part of the drawer that is out of the housing when fully open
-    regions.append(world_box("drawer_interior", (0.0, DRAWER_MAX_OPENING - DRAWER_WALL),
-                             (drawer_v - inner, drawer_v + inner),
-                             (floor + REGION_CLEARANCE[0], floor + REGION_CLEARANCE[1])))
+    regions.append(
+        world_box(
+            "drawer_interior",
+            (0.0, DRAWER_MAX_OPENING - DRAWER_WALL),
+            (drawer_v - inner, drawer_v + inner),
+            (floor + REGION_CLEARANCE[0], floor + REGION_CLEARANCE[1]),
+        )
+    )
     knob_u, knob_z = KNOB_LENGTH / 2, drawer_z + height / 2
-    regions.append(world_box("knob_path", (knob_u - 0.05, knob_u + DRAWER_MAX_OPENING + 0.05),
-                             (drawer_v - 0.05, drawer_v + 0.05), (knob_z - 0.05, knob_z + 0.05)))
+    regions.append(
+        world_box(
+            "knob_path",
+            (knob_u - 0.05, knob_u + DRAWER_MAX_OPENING + 0.05),
+            (drawer_v - 0.05, drawer_v + 0.05),
+            (knob_z - 0.05, knob_z + 0.05),
+        )
+    )
     placed: list[np.ndarray] = []
     goal: list[list[str]] = []
-    drawer_side = drawer_v + direction * width / 2   # the open drawer's side towards the stairs
+    drawer_side = drawer_v + direction * width / 2  # the open drawer's side towards the stairs
     if n_objects <= n_steps:
         object_steps = rng.choice(n_steps, size=n_objects, replace=False)
-    else:   # every step gets one, the rest share steps (OBJECT_SPACING apart)
+    else:  # every step gets one, the rest share steps (OBJECT_SPACING apart)
         object_steps = np.concatenate([rng.permutation(n_steps), rng.choice(n_steps, size=n_objects - n_steps)])
     for i, step in enumerate(object_steps):
         v, w, h = step_v[step], widths[step], heights[step]
 
         def on_step() -> np.ndarray:
             v_object = v + rng.uniform(-w / 2 + EDGE_MARGIN, w / 2 - EDGE_MARGIN)
-            while abs(v_object - drawer_side) < DRAWER_SIDE_GAP:   # redrawn: other seeds keep their worlds
+            while abs(v_object - drawer_side) < DRAWER_SIDE_GAP:  # redrawn: other seeds keep their worlds
                 v_object = v + rng.uniform(-w / 2 + EDGE_MARGIN, w / 2 - EDGE_MARGIN)
             reach = LOW_STEP_REACH_FROM_EDGE if h < LOW_STEP else STEP_REACH_FROM_EDGE
             # the drawer is open while the robot picks: beside it the base cannot stand square to the cabinet
@@ -380,8 +477,11 @@ def generate_table_clearing(seed: int, n_objects: int = 1) -> World:
         x, y = to_world(*_place_apart(rng, on_step, placed, f"object {i}"))
         colour = str(rng.choice(OBJECT_COLOURS))
         if rng.random() < 0.5:
-            bodies.append(_box_object(f"box{i + 1}", (x, y, h + OBJECT_BOX[2] / 2),
-                                      _uniform(rng, -math.pi / 2, math.pi / 2), colour))
+            bodies.append(
+                _box_object(
+                    f"box{i + 1}", (x, y, h + OBJECT_BOX[2] / 2), _uniform(rng, -math.pi / 2, math.pi / 2), colour
+                )
+            )
         else:
             bodies.append(_can_object(f"can{i + 1}", (x, y, h + OBJECT_CAN[1] / 2), colour))
         goal.append(["in", bodies[-1]["name"], "drawer"])

@@ -12,6 +12,7 @@ Started bare (as `ros2 run` does), the node serves the packaged HSR config and p
 rlgp_bringup_scripts, found through the ament index (this package sits below that one and imports nothing from it).
 load_world reads only below world_dirs: by default the packaged worlds and the start-up world's directory.
 """
+
 from __future__ import annotations
 
 import math
@@ -42,7 +43,7 @@ from .ros_node_runner import ALIVE_TOPIC, liveliness_qos, run_node
 GRAPH_PARAMETERS = {name: field.default for name, field in GraphParams.__dataclass_fields__.items()}
 DEFAULT_ROBOT = ("robots", "hsrb.yaml")
 DEFAULT_WORLD = ("worlds", "pick_and_place.yaml")
-MAX_WAYPOINT_PERIOD = 3600.0    # s; bounds the trajectory's times (a Duration's seconds are an int32)
+MAX_WAYPOINT_PERIOD = 3600.0  # s; bounds the trajectory's times (a Duration's seconds are an int32)
 
 
 def packaged_config(*parts: str) -> Path | None:
@@ -56,16 +57,19 @@ def packaged_config(*parts: str) -> Path | None:
 def default_file(parameter: str, parts: tuple[str, ...]) -> str:
     path = packaged_config(*parts)
     if path is None or not path.is_file():
-        raise ConfigError(f"parameter '{parameter}' is not set and its packaged default {'/'.join(parts)} was not "
-                          "found (rlgp_bringup_scripts is not installed): give it, e.g. -p "
-                          f"{parameter}:=/path/to/{parts[-1]}")
+        raise ConfigError(
+            f"parameter '{parameter}' is not set and its packaged default {'/'.join(parts)} was not "
+            "found (rlgp_bringup_scripts is not installed): give it, e.g. -p "
+            f"{parameter}:=/path/to/{parts[-1]}"
+        )
     return str(path)
 
 
 def checked_waypoint_period(value: float) -> float:
-    if not (isinstance(value, (int, float)) and 0.0 < value <= MAX_WAYPOINT_PERIOD):   # NaN fails too
-        raise ConfigError(f"parameter 'waypoint_period' must be a number of seconds in (0, {MAX_WAYPOINT_PERIOD:g}]; "
-                          f"got {value!r}")
+    if not (isinstance(value, (int, float)) and 0.0 < value <= MAX_WAYPOINT_PERIOD):  # NaN fails too
+        raise ConfigError(
+            f"parameter 'waypoint_period' must be a number of seconds in (0, {MAX_WAYPOINT_PERIOD:g}]; got {value!r}"
+        )
     return float(value)
 
 
@@ -95,10 +99,10 @@ class ReachabilityServiceNode(Node):
         self.declare_parameter("world_file", "")
         self.declare_parameter("cache_dir", "")
         self.declare_parameter("frame_id", "odom")
-        self.declare_parameter("waypoint_period", 0.5)     # seconds between waypoints in the returned trajectory
-        self.declare_parameter("world_dirs", Parameter.Type.STRING_ARRAY)   # besides the packaged worlds
-        self.declare_parameter("max_batch_pairs", 1000)    # a heuristic_cost_batch request's most pairs
-        self.declare_parameter("build_timeout", 300.0)     # s a graph build may take
+        self.declare_parameter("waypoint_period", 0.5)  # seconds between waypoints in the returned trajectory
+        self.declare_parameter("world_dirs", Parameter.Type.STRING_ARRAY)  # besides the packaged worlds
+        self.declare_parameter("max_batch_pairs", 1000)  # a heuristic_cost_batch request's most pairs
+        self.declare_parameter("build_timeout", 300.0)  # s a graph build may take
         for name, default in GRAPH_PARAMETERS.items():
             self.declare_parameter(name, default)
         get = lambda name: self.get_parameter(name).value  # noqa: E731
@@ -107,20 +111,31 @@ class ReachabilityServiceNode(Node):
         robot_config = get("robot_config") or default_file("robot_config", DEFAULT_ROBOT)
         world_file = get("world_file") or default_file("world_file", DEFAULT_WORLD)
         packaged_worlds = packaged_config(DEFAULT_WORLD[0])
-        world_dirs = [*([str(packaged_worlds)] if packaged_worlds else []),
-                      *self.get_parameter_or("world_dirs", Parameter("world_dirs", value=[])).value]
-        settings = settings_from_parameters(robot_config, world_file, get("cache_dir"),
-                                            {name: get(name) for name in GRAPH_PARAMETERS},
-                                            world_dirs=world_dirs, build_timeout=get("build_timeout"))
+        world_dirs = [
+            *([str(packaged_worlds)] if packaged_worlds else []),
+            *self.get_parameter_or("world_dirs", Parameter("world_dirs", value=[])).value,
+        ]
+        settings = settings_from_parameters(
+            robot_config,
+            world_file,
+            get("cache_dir"),
+            {name: get(name) for name in GRAPH_PARAMETERS},
+            world_dirs=world_dirs,
+            build_timeout=get("build_timeout"),
+        )
         self.service = ReachabilityService(settings, log=self.get_logger().info, warn=self.get_logger().warning)
         self.frame_id = get("frame_id")
         group = ReentrantCallbackGroup()
         self.create_service(HeuristicCost, "~/heuristic_cost", self.on_heuristic_cost, callback_group=group)
-        self.create_service(HeuristicCostBatch, "~/heuristic_cost_batch", self.on_heuristic_cost_batch, callback_group=group)
+        self.create_service(
+            HeuristicCostBatch, "~/heuristic_cost_batch", self.on_heuristic_cost_batch, callback_group=group
+        )
         self.create_service(GetWaypoints, "~/get_waypoints", self.on_get_waypoints, callback_group=group)
         self.create_service(GraphStats, "~/graph_stats", self.on_graph_stats, callback_group=group)
         self.create_service(LoadWorld, "~/load_world", self.on_load_world, callback_group=group)
-        latched = QoSProfile(depth=1, durability=DurabilityPolicy.TRANSIENT_LOCAL, reliability=ReliabilityPolicy.RELIABLE)
+        latched = QoSProfile(
+            depth=1, durability=DurabilityPolicy.TRANSIENT_LOCAL, reliability=ReliabilityPolicy.RELIABLE
+        )
         self.marker_publisher = self.create_publisher(MarkerArray, "~/graph_markers", latched)
         self.alive_publisher = self.create_publisher(Empty, f"~/{ALIVE_TOPIC}", liveliness_qos())
         self._marker_lock = threading.Lock()
@@ -142,11 +157,14 @@ class ReachabilityServiceNode(Node):
             return response
         if len(request.starts) > self.max_batch_pairs:
             response.success = False
-            response.message = (f"batch of {len(request.starts)} pairs; the limit is {self.max_batch_pairs} "
-                                "(parameter max_batch_pairs): split it")
+            response.message = (
+                f"batch of {len(request.starts)} pairs; the limit is {self.max_batch_pairs} "
+                "(parameter max_batch_pairs): split it"
+            )
             return response
         answers = self.service.heuristic_costs(
-            [(point_to_array(a), point_to_array(b)) for a, b in zip(request.starts, request.goals)])
+            [(point_to_array(a), point_to_array(b)) for a, b in zip(request.starts, request.goals)]
+        )
         response.costs = [a.cost for a in answers]
         response.reachable = [a.ok for a in answers]
         response.messages = [a.error for a in answers]
@@ -165,8 +183,11 @@ class ReachabilityServiceNode(Node):
         trajectory.header.frame_id = self.frame_id
         trajectory.joint_names = list(self.service.robot.joint_names)
         for index, q in enumerate(result.configurations):
-            trajectory.points.append(JointTrajectoryPoint(
-                positions=[float(v) for v in q], time_from_start=seconds_to_duration(index * self.waypoint_period)))
+            trajectory.points.append(
+                JointTrajectoryPoint(
+                    positions=[float(v) for v in q], time_from_start=seconds_to_duration(index * self.waypoint_period)
+                )
+            )
         response.success, response.message = True, "from library" if result.from_library else ""
         response.cost, response.waypoints = result.cost, trajectory
         self.publish_markers()
@@ -197,7 +218,11 @@ class ReachabilityServiceNode(Node):
             response.message = bounded(f"world not loaded, the previous one stays: {error}")
             return response
         response.success, response.message = True, report.message
-        response.num_nodes, response.build_time, response.from_cache = report.num_nodes, report.build_time, report.from_cache
+        response.num_nodes, response.build_time, response.from_cache = (
+            report.num_nodes,
+            report.build_time,
+            report.from_cache,
+        )
         self.publish_markers()
         return response
 
@@ -215,7 +240,7 @@ class ReachabilityServiceNode(Node):
         with self._marker_lock:
             state = graph.export_state()
             points = state.points
-            built = self.service.settings.graph.n_nodes     # ids past the build's nodes were added by queries
+            built = self.service.settings.graph.n_nodes  # ids past the build's nodes were added by queries
             alive = [k for k in range(len(points)) if state.alive[k]]
             stamp = self.get_clock().now().to_msg()
 
@@ -242,6 +267,7 @@ class ReachabilityServiceNode(Node):
 
 def main(args: list[str] | None = None) -> int:
     return run_node(ReachabilityServiceNode, "reachability_service", args)
+
 
 if __name__ == "__main__":
     sys.exit(main())

@@ -4,6 +4,7 @@ A solution is {key: sorted (x1, x2), path, cost}. Keys are the two end points qu
 resolution, so a query repeated with float noise hits the same entry, and sorted, so the entry
 answers both directions: asked from x2 to x1 the stored path comes back reversed.
 """
+
 from __future__ import annotations
 
 import math
@@ -49,10 +50,12 @@ class PathResult:
         if configurations.ndim != 2 or points.shape != (configurations.shape[0], 3):
             raise ValueError(
                 f"PathResult needs configurations (n, nq) and points (n, 3); got {configurations.shape} "
-                f"and {points.shape}")
+                f"and {points.shape}"
+            )
         if len(self.node_ids) != configurations.shape[0]:
             raise ValueError(
-                f"PathResult has {len(self.node_ids)} node ids for {configurations.shape[0]} configurations")
+                f"PathResult has {len(self.node_ids)} node ids for {configurations.shape[0]} configurations"
+            )
         object.__setattr__(self, "configurations", configurations)
         object.__setattr__(self, "points", points)
         object.__setattr__(self, "node_ids", tuple(int(i) for i in self.node_ids))
@@ -60,8 +63,9 @@ class PathResult:
 
     def reversed(self) -> PathResult:
         """The same path walked from the goal back to the start (edge costs are symmetric)."""
-        return replace(self, configurations=self.configurations[::-1], node_ids=self.node_ids[::-1],
-                       points=self.points[::-1])
+        return replace(
+            self, configurations=self.configurations[::-1], node_ids=self.node_ids[::-1], points=self.points[::-1]
+        )
 
 
 def as_point(x: object, name: str) -> np.ndarray:
@@ -84,16 +88,21 @@ def quantise(x: object, resolution: float, name: str = "point") -> PointKey:
     exactly 2.5 cells and rounds to 3 (binary division gives 2.4999...). -0.0 maps to 0.
     """
     step = Decimal(repr(float(resolution)))
-    return tuple(int((Decimal(repr(float(v))) / step).to_integral_value(rounding=ROUND_HALF_UP))
-                 for v in as_point(x, name))  # type: ignore[return-value]
+    return tuple(
+        int((Decimal(repr(float(v))) / step).to_integral_value(rounding=ROUND_HALF_UP)) for v in as_point(x, name)
+    )  # type: ignore[return-value]
 
 
 class SolutionLibrary:
     """Thread-safe store of solved queries, looked up bidirectionally by quantised end points."""
 
     def __init__(self, resolution: float) -> None:
-        if isinstance(resolution, bool) or not isinstance(resolution, (int, float)) \
-                or not math.isfinite(resolution) or resolution <= 0.0:
+        if (
+            isinstance(resolution, bool)
+            or not isinstance(resolution, (int, float))
+            or not math.isfinite(resolution)
+            or resolution <= 0.0
+        ):
             raise ConfigError(f"library_resolution must be a finite number > 0 (metres); got {resolution!r}")
         self.resolution = float(resolution)
         self._lock = threading.Lock()

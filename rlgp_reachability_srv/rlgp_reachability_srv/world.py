@@ -33,15 +33,16 @@ capacity: the most objects a tray or drawer holds at once (an integer >= 1). Wit
 as the goal puts into it, at least one: a tray is sized for the objects meant for it, and an object parked in
 another colour's tray on the way is a detour no one asked for (World.capacity).
 """
+
 from __future__ import annotations
 
 import copy
 import hashlib
-from collections import Counter
 import json
 import math
 import re
 import tempfile
+from collections import Counter
 from dataclasses import dataclass
 from pathlib import Path
 from types import MappingProxyType
@@ -56,27 +57,31 @@ from scipy.spatial.transform import Rotation
 from .errors import ConfigError, QueryError, RlgpError
 from .input_files import NoAliasLoader, bounded, parse_yaml, read_text, shown_path
 
-PALETTE: Mapping[str, tuple[float, float, float, float]] = MappingProxyType({
-    "red": (0.85, 0.15, 0.15, 1.0),
-    "green": (0.20, 0.65, 0.25, 1.0),
-    "blue": (0.15, 0.35, 0.85, 1.0),
-    "yellow": (0.95, 0.85, 0.15, 1.0),
-    "orange": (0.95, 0.55, 0.10, 1.0),
-    "purple": (0.55, 0.25, 0.70, 1.0),
-    "grey": (0.60, 0.60, 0.60, 1.0),
-    "white": (0.95, 0.95, 0.95, 1.0),
-    "brown": (0.55, 0.35, 0.20, 1.0),
-    "black": (0.10, 0.10, 0.10, 1.0),
-})
+PALETTE: Mapping[str, tuple[float, float, float, float]] = MappingProxyType(
+    {
+        "red": (0.85, 0.15, 0.15, 1.0),
+        "green": (0.20, 0.65, 0.25, 1.0),
+        "blue": (0.15, 0.35, 0.85, 1.0),
+        "yellow": (0.95, 0.85, 0.15, 1.0),
+        "orange": (0.95, 0.55, 0.10, 1.0),
+        "purple": (0.55, 0.25, 0.70, 1.0),
+        "grey": (0.60, 0.60, 0.60, 1.0),
+        "white": (0.95, 0.95, 0.95, 1.0),
+        "brown": (0.55, 0.35, 0.20, 1.0),
+        "black": (0.10, 0.10, 0.10, 1.0),
+    }
+)
 BODY_KINDS = ("table", "wall", "tray", "object", "cabinet")
 SHAPES = ("box", "cylinder")
 # predicate -> kinds allowed for each argument ("drawer" is a cabinet's drawer, not a body kind)
-GOAL_PREDICATES: Mapping[str, tuple[tuple[str, ...], ...]] = MappingProxyType({
-    "on": (("object",), ("table", "tray", "cabinet")),
-    "in": (("object",), ("drawer",)),
-    "closed": (("drawer",),),
-    "open": (("drawer",),),
-})
+GOAL_PREDICATES: Mapping[str, tuple[tuple[str, ...], ...]] = MappingProxyType(
+    {
+        "on": (("object",), ("table", "tray", "cabinet")),
+        "in": (("object",), ("drawer",)),
+        "closed": (("drawer",),),
+        "open": (("drawer",),),
+    }
+)
 OVERLAP_TOLERANCE = 1e-3  # a resting object touches its support; only deeper interpenetration is an error
 DRAWER_CLEARANCE = 0.005  # gap between a drawer and the carcass the cabinet builds around it
 KNOB_COLOUR = "black"
@@ -91,16 +96,25 @@ _BOUNDS_TOLERANCE = 1e-6
 
 # ----------------------------------------------------------------------------- poses
 
+
 def rotation_from_rpy(rpy: Sequence[float]) -> np.ndarray:
     """R = Rz(yaw) Ry(pitch) Rx(roll) (URDF fixed-axis convention)."""
     roll, pitch, yaw = (float(v) for v in rpy)
-    cr, sr, cp, sp, cy, sy = (math.cos(roll), math.sin(roll), math.cos(pitch), math.sin(pitch),
-                              math.cos(yaw), math.sin(yaw))
-    return np.array([
-        [cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr],
-        [sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr],
-        [-sp, cp * sr, cp * cr],
-    ])
+    cr, sr, cp, sp, cy, sy = (
+        math.cos(roll),
+        math.sin(roll),
+        math.cos(pitch),
+        math.sin(pitch),
+        math.cos(yaw),
+        math.sin(yaw),
+    )
+    return np.array(
+        [
+            [cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr],
+            [sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr],
+            [-sp, cp * sr, cp * cr],
+        ]
+    )
 
 
 def rpy_from_rotation(R: np.ndarray) -> tuple[float, float, float]:
@@ -131,9 +145,11 @@ def _frozen(array: np.ndarray) -> np.ndarray:
 
 # ----------------------------------------------------------------------------- value objects
 
+
 @dataclass(frozen=True, eq=False)
 class Primitive:
-    """One box (size = full extents sx, sy, sz) or z-aligned cylinder (size = radius, height) of a body, in the body frame."""
+    """One box (size = full extents sx, sy, sz) or z-aligned cylinder (size = radius, height) of a body, in the body
+    frame."""
 
     name: str
     shape: str
@@ -201,6 +217,7 @@ class PybulletScene:
 
 # ----------------------------------------------------------------------------- file parsing
 
+
 def _config_error(source: str, owner: str, field: str, message: str) -> ConfigError:
     parts = [source] + ([owner] if owner else []) + ([f"field '{field}'"] if field else [])
     return ConfigError(": ".join(parts + [message]))
@@ -236,16 +253,23 @@ class _Fields:
 
     def number(self, key: str, *, positive: bool = False, nonnegative: bool = False) -> float:
         value = self.data[key]
-        if not _is_number(value) or not math.isfinite(value) or (positive and value <= 0) \
-                or (nonnegative and value < 0):
+        if (
+            not _is_number(value)
+            or not math.isfinite(value)
+            or (positive and value <= 0)
+            or (nonnegative and value < 0)
+        ):
             wanted = "a positive number" if positive else "a number >= 0" if nonnegative else "a finite number"
             raise self.fail(key, f"expected {wanted}, got {value!r}")
         return float(value)
 
     def vector(self, key: str, length: int = 3, *, positive: bool = False) -> list[float]:
         value = self.data[key]
-        if not isinstance(value, (list, tuple)) or len(value) != length or not all(
-                _is_number(v) and math.isfinite(v) and (not positive or v > 0) for v in value):
+        if (
+            not isinstance(value, (list, tuple))
+            or len(value) != length
+            or not all(_is_number(v) and math.isfinite(v) and (not positive or v > 0) for v in value)
+        ):
             wanted = "positive" if positive else "finite"
             raise self.fail(key, f"expected {length} {wanted} numbers, got {value!r}")
         return [float(v) for v in value]
@@ -260,8 +284,9 @@ class _Fields:
     def name(self, key: str = "name") -> str:
         value = self.data[key]
         if not isinstance(value, str) or not _NAME_PATTERN.match(value):
-            raise self.fail(key, "expected a name of letters, digits, '_' or '-' starting with a letter, "
-                                 f"got {value!r}")
+            raise self.fail(
+                key, f"expected a name of letters, digits, '_' or '-' starting with a letter, got {value!r}"
+            )
         return value
 
     def mapping(self, key: str) -> _Fields:
@@ -274,8 +299,10 @@ class _Fields:
         return value
 
     def mapping_list(self, key: str, *, min_length: int = 0) -> list[_Fields]:
-        return [_Fields(item, self.source, self.owner, f"{self.field(key)}[{i}]")
-                for i, item in enumerate(self.entries(key, min_length=min_length))]
+        return [
+            _Fields(item, self.source, self.owner, f"{self.field(key)}[{i}]")
+            for i, item in enumerate(self.entries(key, min_length=min_length))
+        ]
 
 
 def _parse_pose(fields: _Fields) -> dict:
@@ -304,8 +331,9 @@ def _parse_body(fields: _Fields) -> dict:
     elif kind == "cabinet":
         fields.check_keys(base + ("steps", "colour"), optional=("drawer",))
     else:
-        extra = {"table": ("size", "top_thickness", "leg_size"), "wall": ("size",),
-                 "tray": ("size", "wall_thickness")}[kind]
+        extra = {"table": ("size", "top_thickness", "leg_size"), "wall": ("size",), "tray": ("size", "wall_thickness")}[
+            kind
+        ]
         fields.check_keys(base + extra + ("colour",), optional=("capacity",) if kind == "tray" else ())
     spec: dict[str, Any] = {"name": name, "kind": kind}
     if kind == "object":
@@ -317,8 +345,9 @@ def _parse_body(fields: _Fields) -> dict:
         spec["leg_size"] = _parse_thickness(fields, "leg_size", min(sx, sy) / 2, "half the smaller footprint side")
     elif kind == "tray":
         sx, sy, sz = spec["size"] = fields.vector("size", positive=True)
-        spec["wall_thickness"] = _parse_thickness(fields, "wall_thickness", min(sx / 2, sy / 2, sz),
-                                                  "min(size[0]/2, size[1]/2, size[2])")
+        spec["wall_thickness"] = _parse_thickness(
+            fields, "wall_thickness", min(sx / 2, sy / 2, sz), "min(size[0]/2, size[1]/2, size[2])"
+        )
         _parse_capacity(fields, spec)
     elif kind == "wall" or (kind == "object" and spec["shape"] == "box"):
         spec["size"] = fields.vector("size", positive=True)
@@ -337,8 +366,10 @@ def _parse_body(fields: _Fields) -> dict:
 
 
 def _parse_drawer(fields: _Fields) -> dict:
-    fields.check_keys(("name", "size", "offset", "axis", "max_opening", "opening", "wall_thickness",
-                       "colour", "knob"), optional=("capacity",))
+    fields.check_keys(
+        ("name", "size", "offset", "axis", "max_opening", "opening", "wall_thickness", "colour", "knob"),
+        optional=("capacity",),
+    )
     spec: dict[str, Any] = {"name": fields.name()}
     width, depth, height = spec["size"] = fields.vector("size", positive=True)
     spec["offset"] = fields.vector("offset")
@@ -352,13 +383,17 @@ def _parse_drawer(fields: _Fields) -> dict:
     spec["opening"] = opening = fields.number("opening", nonnegative=True)
     if opening > max_opening:
         raise fields.fail("opening", f"expected a number in [0, max_opening = {max_opening:g}], got {opening!r}")
-    spec["wall_thickness"] = _parse_thickness(fields, "wall_thickness", min(width / 2, depth / 2, height),
-                                              "min(size[0]/2, size[1]/2, size[2])")
+    spec["wall_thickness"] = _parse_thickness(
+        fields, "wall_thickness", min(width / 2, depth / 2, height), "min(size[0]/2, size[1]/2, size[2])"
+    )
     spec["colour"] = fields.string("colour", tuple(PALETTE))
     knob = fields.mapping("knob")
     knob.check_keys(("name", "radius", "length"))
-    spec["knob"] = {"name": knob.name(), "radius": knob.number("radius", positive=True),
-                    "length": knob.number("length", positive=True)}
+    spec["knob"] = {
+        "name": knob.name(),
+        "radius": knob.number("radius", positive=True),
+        "length": knob.number("length", positive=True),
+    }
     _parse_capacity(fields, spec)
     return spec
 
@@ -405,8 +440,10 @@ def _parse_world(data: Any, source: str) -> dict:
     start.check_keys(("x", "y", "yaw"))
     spec["robot_start"] = {key: start.number(key) for key in ("x", "y", "yaw")}
     spec["regions"] = [_parse_region(entry, source, index) for index, entry in enumerate(top.entries("regions"))]
-    spec["bodies"] = [_parse_body(_owned_fields(entry, source, "body", index))
-                      for index, entry in enumerate(top.entries("bodies", min_length=1))]
+    spec["bodies"] = [
+        _parse_body(_owned_fields(entry, source, "body", index))
+        for index, entry in enumerate(top.entries("bodies", min_length=1))
+    ]
     goal = data["goal"]
     if not isinstance(goal, list):
         raise _config_error(source, "", "goal", f"expected a list of facts like [on, box1, tray1], got {goal!r}")
@@ -437,8 +474,9 @@ def _check_names(spec: dict, source: str) -> None:
     region_names: set[str] = set()
     for region in spec["regions"]:
         if region["name"] in region_names:
-            raise _config_error(source, f"region '{region['name']}'", "name",
-                                f"duplicate name {region['name']!r}; names must be unique")
+            raise _config_error(
+                source, f"region '{region['name']}'", "name", f"duplicate name {region['name']!r}; names must be unique"
+            )
         region_names.add(region["name"])
 
 
@@ -449,30 +487,41 @@ def _check_goal(spec: dict, source: str) -> None:
         owner = f"goal[{index}] {fact!r}"
         predicate, arguments = fact[0], fact[1:]
         if predicate not in GOAL_PREDICATES:
-            raise _config_error(source, owner, "goal", f"unknown predicate {predicate!r}; valid: "
-                                                       f"{', '.join(GOAL_PREDICATES)}")
+            raise _config_error(
+                source, owner, "goal", f"unknown predicate {predicate!r}; valid: {', '.join(GOAL_PREDICATES)}"
+            )
         allowed = GOAL_PREDICATES[predicate]
         if len(arguments) != len(allowed):
-            raise _config_error(source, owner, "goal", f"{predicate!r} takes {len(allowed)} names, got "
-                                                       f"{len(arguments)}")
+            raise _config_error(
+                source, owner, "goal", f"{predicate!r} takes {len(allowed)} names, got {len(arguments)}"
+            )
         for argument, kinds_allowed in zip(arguments, allowed):
             if argument not in kinds:
-                raise _config_error(source, owner, "goal", f"unknown body {argument!r}; known: "
-                                                           f"{', '.join(kinds)}")
+                raise _config_error(source, owner, "goal", f"unknown body {argument!r}; known: {', '.join(kinds)}")
             if kinds[argument] not in kinds_allowed:
-                raise _config_error(source, owner, "goal", f"body {argument!r} is a {kinds[argument]}, "
-                                                           f"expected one of {', '.join(kinds_allowed)}")
+                raise _config_error(
+                    source,
+                    owner,
+                    "goal",
+                    f"body {argument!r} is a {kinds[argument]}, expected one of {', '.join(kinds_allowed)}",
+                )
     containers = {body["name"]: body for body in spec["bodies"]}
     containers.update({body["drawer"]["name"]: body["drawer"] for body in spec["bodies"] if "drawer" in body})
     wanted = Counter(fact[2] for fact in spec["goal"] if fact[0] in ("on", "in"))
     for name, count in sorted(wanted.items()):
         capacity = containers[name].get("capacity")
         if capacity is not None and count > capacity:
-            raise _config_error(source, "", "goal", f"puts {count} objects into {name!r}, whose capacity is "
-                                                         f"{capacity}; raise its capacity or change the goal")
+            raise _config_error(
+                source,
+                "",
+                "goal",
+                f"puts {count} objects into {name!r}, whose capacity is "
+                f"{capacity}; raise its capacity or change the goal",
+            )
 
 
 # ----------------------------------------------------------------------------- geometry construction
+
 
 def _box(name: str, size: Sequence[float], xyz: Sequence[float], rgba, R: np.ndarray | None = None) -> Primitive:
     X = np.eye(4)
@@ -538,8 +587,10 @@ def _carcass_primitives(drawer: dict, rgba) -> tuple[Primitive, ...]:
         ("carcass_right", (length, t, height + 2 * c), (centre_x, -(width / 2 + c + t / 2), height / 2)),
         ("carcass_back", (t, width + 2 * c, height + 2 * c), (-(depth / 2 + c + t / 2), 0.0, height / 2)),
     )
-    return tuple(_box(name, size, X_CD0[:3, :3] @ np.array(xyz) + X_CD0[:3, 3], rgba, X_CD0[:3, :3])
-                 for name, size, xyz in parts_D)
+    return tuple(
+        _box(name, size, X_CD0[:3, :3] @ np.array(xyz) + X_CD0[:3, 3], rgba, X_CD0[:3, :3])
+        for name, size, xyz in parts_D
+    )
 
 
 def _build_body(spec: dict) -> tuple[Body, Drawer | None]:
@@ -557,15 +608,24 @@ def _build_body(spec: dict) -> tuple[Body, Drawer | None]:
     elif kind == "object":
         primitives = (Primitive("shape", "cylinder", (spec["radius"], spec["height"]), _frozen(np.eye(4)), rgba),)
     else:
-        primitives = tuple(_box(f"step{i}", step["size"], np.add(step["offset"], (0.0, 0.0, step["size"][2] / 2)), rgba)
-                           for i, step in enumerate(spec["steps"]))
+        primitives = tuple(
+            _box(f"step{i}", step["size"], np.add(step["offset"], (0.0, 0.0, step["size"][2] / 2)), rgba)
+            for i, step in enumerate(spec["steps"])
+        )
         if "drawer" in spec:
             d = spec["drawer"]
             primitives += _carcass_primitives(d, rgba)
             X_WD0 = X_WB @ _X_CD0(d)
-            drawer = Drawer(d["name"], spec["name"], _frozen(X_WD0[:3, 0]), d["max_opening"],
-                            _drawer_primitives(d, PALETTE[d["colour"]]), _frozen(X_WD0), d["knob"]["name"],
-                            d["opening"])
+            drawer = Drawer(
+                d["name"],
+                spec["name"],
+                _frozen(X_WD0[:3, 0]),
+                d["max_opening"],
+                _drawer_primitives(d, PALETTE[d["colour"]]),
+                _frozen(X_WD0),
+                d["knob"]["name"],
+                d["opening"],
+            )
     body = Body(spec["name"], kind, _frozen(X_WB), primitives, spec["colour"], movable=kind == "object")
     return body, drawer
 
@@ -583,7 +643,7 @@ def _aabb(primitive: Primitive, X_WG: np.ndarray) -> tuple[np.ndarray, np.ndarra
     else:
         radius, height = primitive.size
         axis = R[:, 2]
-        half = np.abs(axis) * height / 2 + radius * np.sqrt(np.clip(1.0 - axis ** 2, 0.0, 1.0))
+        half = np.abs(axis) * height / 2 + radius * np.sqrt(np.clip(1.0 - axis**2, 0.0, 1.0))
     return centre - half, centre + half
 
 
@@ -596,21 +656,36 @@ class _SignedDistance:
         self.R_GW = np.array([g.X_WG[:3, :3].T for g in geometries]).reshape(-1, 3, 3)
         self.p_WG = np.array([g.X_WG[:3, 3] for g in geometries]).reshape(-1, 3)
         # boxes: half extents; cylinders: (radius, half height, unused)
-        self.half = np.array([np.array(g.primitive.size) / 2 if g.primitive.shape == "box"
-                              else (g.primitive.size[0], g.primitive.size[1] / 2, 0.0)
-                              for g in geometries]).reshape(-1, 3)
+        self.half = np.array(
+            [
+                np.array(g.primitive.size) / 2
+                if g.primitive.shape == "box"
+                else (g.primitive.size[0], g.primitive.size[1] / 2, 0.0)
+                for g in geometries
+            ]
+        ).reshape(-1, 3)
 
     def __call__(self, x_W: np.ndarray, mask: np.ndarray) -> np.ndarray:
         p_G = np.einsum("nij,nj->ni", self.R_GW[mask], x_W - self.p_WG[mask])
         half, is_box = self.half[mask], self.is_box[mask]
-        excess = np.where(is_box[:, None], np.abs(p_G) - half,
-                          np.stack([np.hypot(p_G[:, 0], p_G[:, 1]) - half[:, 0],
-                                    np.abs(p_G[:, 2]) - half[:, 1], np.full(len(p_G), -np.inf)], axis=1))
+        excess = np.where(
+            is_box[:, None],
+            np.abs(p_G) - half,
+            np.stack(
+                [
+                    np.hypot(p_G[:, 0], p_G[:, 1]) - half[:, 0],
+                    np.abs(p_G[:, 2]) - half[:, 1],
+                    np.full(len(p_G), -np.inf),
+                ],
+                axis=1,
+            ),
+        )
         outside = np.linalg.norm(np.maximum(excess, 0.0), axis=1)
         return outside + np.minimum(excess.max(axis=1), 0.0)
 
 
 # ----------------------------------------------------------------------------- the world
+
 
 @dataclass(frozen=True, eq=False)
 class World:
@@ -673,11 +748,21 @@ class World:
         known = set(self.bodies) | set(self.drawers) | {g.name for g in self._geometries}
         unknown = exclude - known
         if unknown:
-            raise QueryError(f"world '{self.name}': cannot exclude unknown names {sorted(unknown)}; valid: bodies "
-                             f"{list(self.bodies)}, drawers {list(self.drawers)} or geometry names like 'table1/top'")
-        return np.array([not (g.body in exclude or g.name in exclude
-                              or (not include_objects and g.body in self.bodies and self.bodies[g.body].movable))
-                         for g in self._geometries], dtype=bool)
+            raise QueryError(
+                f"world '{self.name}': cannot exclude unknown names {sorted(unknown)}; valid: bodies "
+                f"{list(self.bodies)}, drawers {list(self.drawers)} or geometry names like 'table1/top'"
+            )
+        return np.array(
+            [
+                not (
+                    g.body in exclude
+                    or g.name in exclude
+                    or (not include_objects and g.body in self.bodies and self.bodies[g.body].movable)
+                )
+                for g in self._geometries
+            ],
+            dtype=bool,
+        )
 
     def collision_geometries(self, include_objects: bool = True, exclude: Iterable[str] = ()) -> list[WorldGeometry]:
         """Every box/cylinder in world coordinates, drawers at their current opening.
@@ -686,8 +771,9 @@ class World:
         mask = self._excluded_mask(include_objects, exclude)
         return [g for g, keep in zip(self._geometries, mask) if keep]
 
-    def point_in_obstacle(self, x: Sequence[float], margin: float = 0.0, *, include_objects: bool = True,
-                          exclude: Iterable[str] = ()) -> str | None:
+    def point_in_obstacle(
+        self, x: Sequence[float], margin: float = 0.0, *, include_objects: bool = True, exclude: Iterable[str] = ()
+    ) -> str | None:
         """Name of the body (or drawer) whose geometry, inflated by margin, contains x; None if x is free.
 
         With several, the one x is deepest in. Exact box/cylinder test, not a mesh approximation."""
@@ -713,8 +799,9 @@ class World:
         except (TypeError, ValueError):
             point = None
         if point is None or point.ndim != 1 or len(point) not in lengths or not np.all(np.isfinite(point)):
-            raise QueryError(f"world '{self.name}': {what} must be {' or '.join(map(str, lengths))} finite numbers, "
-                             f"got {x!r}")
+            raise QueryError(
+                f"world '{self.name}': {what} must be {' or '.join(map(str, lengths))} finite numbers, got {x!r}"
+            )
         return point
 
     def _drawer(self, name: str) -> Drawer:
@@ -736,9 +823,11 @@ class World:
         for geometry in self._geometries:
             if geometry.name == name and geometry.primitive.shape == "box":
                 return float((geometry.X_WG @ np.array([0.0, 0.0, geometry.primitive.size[2] / 2, 1.0]))[2])
-        raise QueryError(f"world '{self.name}': {name!r} has no support surface; valid: tables and trays "
-                         f"{[b.name for b in self.tables() + self.trays()]}, drawers {list(self.drawers)} or a box "
-                         f"geometry name like 'cabinet/step0'")
+        raise QueryError(
+            f"world '{self.name}': {name!r} has no support surface; valid: tables and trays "
+            f"{[b.name for b in self.tables() + self.trays()]}, drawers {list(self.drawers)} or a box "
+            f"geometry name like 'cabinet/step0'"
+        )
 
     def knob_position(self, drawer: str) -> np.ndarray:
         """World position of the knob's centre (the grasp point) at the drawer's current opening."""
@@ -749,14 +838,21 @@ class World:
     def with_object_pose(self, name: str, X_WB: np.ndarray) -> World:
         """Same world with movable object `name` at pose X_WB (not checked for overlaps: planner states may touch)."""
         if name not in self.bodies or not self.bodies[name].movable:
-            raise QueryError(f"world '{self.name}': {name!r} is not a movable object; objects: "
-                             f"{[b.name for b in self.objects()]}")
+            raise QueryError(
+                f"world '{self.name}': {name!r} is not a movable object; objects: {[b.name for b in self.objects()]}"
+            )
         X_WB = np.asarray(X_WB, dtype=float)
-        if X_WB.shape != (4, 4) or not np.all(np.isfinite(X_WB)) or not np.allclose(X_WB[3], (0, 0, 0, 1)) \
-                or not np.allclose(X_WB[:3, :3] @ X_WB[:3, :3].T, np.eye(3), atol=1e-6) \
-                or np.linalg.det(X_WB[:3, :3]) <= 0:
-            raise QueryError(f"world '{self.name}': with_object_pose({name!r}): X_WB must be a finite 4x4 rigid "
-                             f"transform (orthonormal rotation, last row 0 0 0 1), got {X_WB.tolist()!r}")
+        if (
+            X_WB.shape != (4, 4)
+            or not np.all(np.isfinite(X_WB))
+            or not np.allclose(X_WB[3], (0, 0, 0, 1))
+            or not np.allclose(X_WB[:3, :3] @ X_WB[:3, :3].T, np.eye(3), atol=1e-6)
+            or np.linalg.det(X_WB[:3, :3]) <= 0
+        ):
+            raise QueryError(
+                f"world '{self.name}': with_object_pose({name!r}): X_WB must be a finite 4x4 rigid "
+                f"transform (orthonormal rotation, last row 0 0 0 1), got {X_WB.tolist()!r}"
+            )
         spec = self.to_dict()
         xyz, rpy = xyz_rpy_from_X(X_WB)
         for body in spec["bodies"]:
@@ -768,8 +864,9 @@ class World:
         """Same world with the drawer pulled out by `opening` metres; objects resting in it move with it."""
         drawer = self._drawer(name)
         if not (_is_number(opening) and math.isfinite(opening) and 0.0 <= opening <= drawer.max_opening):
-            raise QueryError(f"world '{self.name}': drawer {name!r}: opening must be in [0, "
-                             f"{drawer.max_opening:g}], got {opening!r}")
+            raise QueryError(
+                f"world '{self.name}': drawer {name!r}: opening must be in [0, {drawer.max_opening:g}], got {opening!r}"
+            )
         shift = (float(opening) - drawer.opening) * drawer.axis_W
         riding = set(self._objects_in_drawer(drawer))
         spec = self.to_dict()
@@ -801,27 +898,36 @@ def _build_world(spec: dict, source: str) -> World:
     for body_spec in spec["bodies"]:
         body, drawer = _build_body(body_spec)
         bodies[body.name] = body
-        geometries += [WorldGeometry(f"{body.name}/{p.name}", body.name, _coal_geometry(p), _frozen(body.X_WB @ p.X_BP),
-                                     p) for p in body.primitives]
+        geometries += [
+            WorldGeometry(f"{body.name}/{p.name}", body.name, _coal_geometry(p), _frozen(body.X_WB @ p.X_BP), p)
+            for p in body.primitives
+        ]
         if drawer is not None:
             drawers[drawer.name] = drawer
             X_WD = drawer.X_WD
-            geometries += [WorldGeometry(f"{drawer.name}/{p.name}", drawer.name, _coal_geometry(p),
-                                         _frozen(X_WD @ p.X_BP), p) for p in drawer.primitives]
+            geometries += [
+                WorldGeometry(f"{drawer.name}/{p.name}", drawer.name, _coal_geometry(p), _frozen(X_WD @ p.X_BP), p)
+                for p in drawer.primitives
+            ]
     start = spec["robot_start"]
     return World(
-        name=spec["name"], source=source,
-        workspace_lo=_frozen(spec["workspace"]["min"]), workspace_hi=_frozen(spec["workspace"]["max"]),
+        name=spec["name"],
+        source=source,
+        workspace_lo=_frozen(spec["workspace"]["min"]),
+        workspace_hi=_frozen(spec["workspace"]["max"]),
         robot_start=(start["x"], start["y"], start["yaw"]),
         regions=tuple(Region(r["name"], _frozen(r["min"]), _frozen(r["max"])) for r in spec["regions"]),
-        bodies=MappingProxyType(bodies), drawers=MappingProxyType(drawers),
+        bodies=MappingProxyType(bodies),
+        drawers=MappingProxyType(drawers),
         goal=tuple(tuple(fact) for fact in spec["goal"]),
         spec=MappingProxyType(copy.deepcopy(spec)),
-        _geometries=tuple(geometries), _signed_distance=_SignedDistance(geometries),
+        _geometries=tuple(geometries),
+        _signed_distance=_SignedDistance(geometries),
     )
 
 
 # ----------------------------------------------------------------------------- layout validation
+
 
 def _owner_field(world: World, owner: str, drawer_field: str) -> tuple[str, str]:
     """(body, field) to blame for a geometry: drawer parts are the cabinet's 'drawer' entry."""
@@ -830,17 +936,22 @@ def _owner_field(world: World, owner: str, drawer_field: str) -> tuple[str, str]
     return owner, "pose"
 
 
-def _check_inside_workspace(world: World, geometries: Iterable[WorldGeometry], when: str = "",
-                            drawer_field: str = "drawer.offset") -> None:
+def _check_inside_workspace(
+    world: World, geometries: Iterable[WorldGeometry], when: str = "", drawer_field: str = "drawer.offset"
+) -> None:
     lo, hi = world.workspace_lo - _BOUNDS_TOLERANCE, world.workspace_hi + _BOUNDS_TOLERANCE
     for geometry in geometries:
         g_lo, g_hi = _aabb(geometry.primitive, geometry.X_WG)
         if np.any(g_lo < lo) or np.any(g_hi > hi):
             body, field = _owner_field(world, geometry.body, drawer_field)
-            raise _config_error(world.source, f"body '{body}'", field,
-                                f"geometry '{geometry.name}'{when} spans {np.round(g_lo, 4).tolist()} .. "
-                                f"{np.round(g_hi, 4).tolist()}, outside the workspace "
-                                f"{world.workspace_lo.tolist()} .. {world.workspace_hi.tolist()}")
+            raise _config_error(
+                world.source,
+                f"body '{body}'",
+                field,
+                f"geometry '{geometry.name}'{when} spans {np.round(g_lo, 4).tolist()} .. "
+                f"{np.round(g_hi, 4).tolist()}, outside the workspace "
+                f"{world.workspace_lo.tolist()} .. {world.workspace_hi.tolist()}",
+            )
 
 
 def _penetration(ga: WorldGeometry, gb: WorldGeometry) -> float:
@@ -849,26 +960,40 @@ def _penetration(ga: WorldGeometry, gb: WorldGeometry) -> float:
     lo_b, hi_b = _aabb(gb.primitive, gb.X_WG)
     if np.any(lo_a > hi_b - OVERLAP_TOLERANCE) or np.any(lo_b > hi_a - OVERLAP_TOLERANCE):
         return 0.0
-    distance = coal.distance(ga.geometry, coal.Transform3s(ga.X_WG[:3, :3], ga.X_WG[:3, 3]),
-                             gb.geometry, coal.Transform3s(gb.X_WG[:3, :3], gb.X_WG[:3, 3]),
-                             coal.DistanceRequest(), coal.DistanceResult())
+    distance = coal.distance(
+        ga.geometry,
+        coal.Transform3s(ga.X_WG[:3, :3], ga.X_WG[:3, 3]),
+        gb.geometry,
+        coal.Transform3s(gb.X_WG[:3, :3], gb.X_WG[:3, 3]),
+        coal.DistanceRequest(),
+        coal.DistanceResult(),
+    )
     return max(0.0, -distance)
 
 
-def _check_overlaps(world: World, first: Sequence[WorldGeometry], second: Sequence[WorldGeometry],
-                    when: str = "", drawer_field: str = "drawer.offset") -> None:
+def _check_overlaps(
+    world: World,
+    first: Sequence[WorldGeometry],
+    second: Sequence[WorldGeometry],
+    when: str = "",
+    drawer_field: str = "drawer.offset",
+) -> None:
     for i, a in enumerate(first):
-        for b in (second[i + 1:] if first is second else second):
+        for b in second[i + 1 :] if first is second else second:
             if a.body == b.body:
                 continue
             depth = _penetration(a, b)
             if depth > OVERLAP_TOLERANCE:
                 body, field = _owner_field(world, b.body, drawer_field)
                 other, _ = _owner_field(world, a.body, drawer_field)
-                raise _config_error(world.source, f"body '{body}'", field,
-                                    f"geometry '{b.name}'{when} penetrates '{a.name}' of body '{other}' by "
-                                    f"{depth * 1000:.1f} mm; bodies may touch but not interpenetrate more than "
-                                    f"{OVERLAP_TOLERANCE * 1000:g} mm")
+                raise _config_error(
+                    world.source,
+                    f"body '{body}'",
+                    field,
+                    f"geometry '{b.name}'{when} penetrates '{a.name}' of body '{other}' by "
+                    f"{depth * 1000:.1f} mm; bodies may touch but not interpenetrate more than "
+                    f"{OVERLAP_TOLERANCE * 1000:g} mm",
+                )
 
 
 def _check_layout(world: World) -> None:
@@ -876,22 +1001,34 @@ def _check_layout(world: World) -> None:
     _check_inside_workspace(world, geometries)
     x, y, _ = world.robot_start
     if not world.in_workspace((x, y)):
-        raise _config_error(world.source, "", "robot_start", f"({x:g}, {y:g}) lies outside the workspace "
-                                                             f"{world.workspace_lo[:2].tolist()} .. "
-                                                             f"{world.workspace_hi[:2].tolist()}")
+        raise _config_error(
+            world.source,
+            "",
+            "robot_start",
+            f"({x:g}, {y:g}) lies outside the workspace "
+            f"{world.workspace_lo[:2].tolist()} .. "
+            f"{world.workspace_hi[:2].tolist()}",
+        )
     for region in world.regions:
         below = np.any(region.lo < world.workspace_lo - _BOUNDS_TOLERANCE)
         if below or np.any(region.hi > world.workspace_hi + _BOUNDS_TOLERANCE):
-            raise _config_error(world.source, f"region '{region.name}'", "min" if below else "max",
-                                f"{region.lo.tolist()} .. {region.hi.tolist()} is not inside the workspace "
-                                f"{world.workspace_lo.tolist()} .. {world.workspace_hi.tolist()}")
+            raise _config_error(
+                world.source,
+                f"region '{region.name}'",
+                "min" if below else "max",
+                f"{region.lo.tolist()} .. {region.hi.tolist()} is not inside the workspace "
+                f"{world.workspace_lo.tolist()} .. {world.workspace_hi.tolist()}",
+            )
     # every pair of bodies (the later one in the file is named as the intruder), then each drawer fully open
     _check_overlaps(world, geometries, geometries)
     for drawer in world.drawers.values():
         opened = world.with_drawer_opening(drawer.name, drawer.max_opening)
         drawer_parts = [g for g in opened._geometries if g.body == drawer.name]
-        others = [g for g in opened._geometries
-                  if g.body != drawer.cabinet and g.body in world.bodies and not world.bodies[g.body].movable]
+        others = [
+            g
+            for g in opened._geometries
+            if g.body != drawer.cabinet and g.body in world.bodies and not world.bodies[g.body].movable
+        ]
         when = f" (drawer '{drawer.name}' at max_opening {drawer.max_opening:g})"
         _check_inside_workspace(world, drawer_parts, when, "drawer.max_opening")
         _check_overlaps(world, others, drawer_parts, when, "drawer.max_opening")
@@ -899,15 +1036,19 @@ def _check_layout(world: World) -> None:
 
 # ----------------------------------------------------------------------------- files
 
+
 class _SceneLoader(NoAliasLoader):
-    """The shared alias-refusing SafeLoader with YAML 1.2 booleans: on/off/yes/no stay strings, so a goal fact [on, box1, tray] reads as written."""
+    """The shared alias-refusing SafeLoader with YAML 1.2 booleans: on/off/yes/no stay strings, so a goal fact
+    [on, box1, tray] reads as written."""
 
 
 _SceneLoader.yaml_implicit_resolvers = {
     first: [(tag, pattern) for tag, pattern in resolvers if tag != "tag:yaml.org,2002:bool"]
-    for first, resolvers in yaml.SafeLoader.yaml_implicit_resolvers.items()}
-_SceneLoader.add_implicit_resolver("tag:yaml.org,2002:bool", re.compile(r"^(?:true|True|TRUE|false|False|FALSE)$"),
-                                   list("tTfF"))
+    for first, resolvers in yaml.SafeLoader.yaml_implicit_resolvers.items()
+}
+_SceneLoader.add_implicit_resolver(
+    "tag:yaml.org,2002:bool", re.compile(r"^(?:true|True|TRUE|false|False|FALSE)$"), list("tTfF")
+)
 
 
 def world_from_dict(data: dict, source: str) -> World:
@@ -922,8 +1063,10 @@ def load_world(path: str | Path) -> World:
     data = parse_yaml(read_text(path, "world file"), f"world file {source}", _SceneLoader)
     if not isinstance(data, Mapping):
         # the type only: a text file read as YAML is one string, and a message must not carry a file's content
-        raise ConfigError(f"world file {shown_path(source)}: expected a mapping of the world's fields at the top "
-                          f"level, got {type(data).__name__}")
+        raise ConfigError(
+            f"world file {shown_path(source)}: expected a mapping of the world's fields at the top "
+            f"level, got {type(data).__name__}"
+        )
     try:
         return world_from_dict(data, source)
     except ConfigError as error:
@@ -932,11 +1075,11 @@ def load_world(path: str | Path) -> World:
 
 def save_world(world: World, path: str | Path) -> None:
     header = f"# R-LGP world '{world.name}' (schema: rlgp_reachability_srv/world.py)\n"
-    Path(path).write_text(header + yaml.safe_dump(world.to_dict(), sort_keys=False, default_flow_style=None,
-                                                  width=120))
+    Path(path).write_text(header + yaml.safe_dump(world.to_dict(), sort_keys=False, default_flow_style=None, width=120))
 
 
 # ----------------------------------------------------------------------------- pybullet
+
 
 def _urdf_origin(X: np.ndarray) -> str:
     xyz, rpy = xyz_rpy_from_X(X)
@@ -955,36 +1098,48 @@ def _urdf_inertia(mass: float, primitives: Sequence[Primitive]) -> str:
     primitive = primitives[0]
     if primitive.shape == "box":
         sx, sy, sz = primitive.size
-        ixx, iyy, izz = mass * (sy ** 2 + sz ** 2) / 12, mass * (sx ** 2 + sz ** 2) / 12, mass * (sx ** 2 + sy ** 2) / 12
+        ixx, iyy, izz = mass * (sy**2 + sz**2) / 12, mass * (sx**2 + sz**2) / 12, mass * (sx**2 + sy**2) / 12
     else:
         radius, height = primitive.size
-        ixx = iyy = mass * (3 * radius ** 2 + height ** 2) / 12
-        izz = mass * radius ** 2 / 2
-    return (f'<inertial><mass value="{mass!r}"/><inertia ixx="{ixx!r}" ixy="0" ixz="0" iyy="{iyy!r}" iyz="0" '
-            f'izz="{izz!r}"/></inertial>')
+        ixx = iyy = mass * (3 * radius**2 + height**2) / 12
+        izz = mass * radius**2 / 2
+    return (
+        f'<inertial><mass value="{mass!r}"/><inertia ixx="{ixx!r}" ixy="0" ixz="0" iyy="{iyy!r}" iyz="0" '
+        f'izz="{izz!r}"/></inertial>'
+    )
 
 
 def _urdf_link(name: str, primitives: Sequence[Primitive], mass: float) -> str:
-    parts = [f'<link name="{name}">',
-             _urdf_inertia(mass, primitives) if mass > 0 else
-             '<inertial><mass value="0"/><inertia ixx="0" ixy="0" ixz="0" iyy="0" iyz="0" izz="0"/></inertial>']
+    parts = [
+        f'<link name="{name}">',
+        _urdf_inertia(mass, primitives)
+        if mass > 0
+        else '<inertial><mass value="0"/><inertia ixx="0" ixy="0" ixz="0" iyy="0" iyz="0" izz="0"/></inertial>',
+    ]
     for primitive in primitives:
         origin, geometry = _urdf_origin(primitive.X_BP), _urdf_geometry(primitive)
         rgba = " ".join(repr(c) for c in primitive.rgba)
-        parts.append(f'<visual name="{primitive.name}">{origin}{geometry}'
-                     f'<material name="{name}_{primitive.name}"><color rgba="{rgba}"/></material></visual>')
+        parts.append(
+            f'<visual name="{primitive.name}">{origin}{geometry}'
+            f'<material name="{name}_{primitive.name}"><color rgba="{rgba}"/></material></visual>'
+        )
         parts.append(f'<collision name="{primitive.name}">{origin}{geometry}</collision>')
     parts.append("</link>")
     return "".join(parts)
 
 
 def _body_urdf(body: Body, drawer: Drawer | None, X_CD0: np.ndarray | None) -> str:
-    parts = [f'<robot name="{body.name}">', _urdf_link(body.name, body.primitives, OBJECT_MASS if body.movable else 0.0)]
+    parts = [
+        f'<robot name="{body.name}">',
+        _urdf_link(body.name, body.primitives, OBJECT_MASS if body.movable else 0.0),
+    ]
     if drawer is not None:
         parts.append(_urdf_link(drawer.name, drawer.primitives, DRAWER_MASS))
-        parts.append(f'<joint name="{drawer.name}_joint" type="prismatic"><parent link="{body.name}"/>'
-                     f'<child link="{drawer.name}"/>{_urdf_origin(X_CD0)}<axis xyz="1 0 0"/>'
-                     f'<limit lower="0" upper="{drawer.max_opening!r}" effort="100" velocity="0.5"/></joint>')
+        parts.append(
+            f'<joint name="{drawer.name}_joint" type="prismatic"><parent link="{body.name}"/>'
+            f'<child link="{drawer.name}"/>{_urdf_origin(X_CD0)}<axis xyz="1 0 0"/>'
+            f'<limit lower="0" upper="{drawer.max_opening!r}" effort="100" velocity="0.5"/></joint>'
+        )
     parts.append("</robot>")
     return "".join(parts)
 
@@ -1003,21 +1158,37 @@ def load_into_pybullet(world: World, client_id: int) -> PybulletScene:
             path = Path(directory) / f"{body.name}.urdf"
             path.write_text(_body_urdf(body, drawer, X_CD0))
             quaternion = Rotation.from_matrix(body.X_WB[:3, :3]).as_quat()  # x, y, z, w like pybullet
-            body_id = pybullet.loadURDF(str(path), body.X_WB[:3, 3].tolist(), quaternion.tolist(),
-                                        useFixedBase=not body.movable,
-                                        flags=pybullet.URDF_USE_IMPLICIT_CYLINDER | pybullet.URDF_USE_INERTIA_FROM_FILE,
-                                        physicsClientId=client_id)
+            body_id = pybullet.loadURDF(
+                str(path),
+                body.X_WB[:3, 3].tolist(),
+                quaternion.tolist(),
+                useFixedBase=not body.movable,
+                flags=pybullet.URDF_USE_IMPLICIT_CYLINDER | pybullet.URDF_USE_INERTIA_FROM_FILE,
+                physicsClientId=client_id,
+            )
             if body_id < 0:
                 raise RlgpError(f"world '{world.name}': pybullet could not load body '{body.name}'")
             body_ids[body.name] = body_id
             geometry_links.update({f"{body.name}/{p.name}": (body_id, -1) for p in body.primitives})
             if body.movable:
-                pybullet.changeDynamics(body_id, -1, lateralFriction=OBJECT_FRICTION, spinningFriction=0.002,
-                                        rollingFriction=0.0001, physicsClientId=client_id)
+                pybullet.changeDynamics(
+                    body_id,
+                    -1,
+                    lateralFriction=OBJECT_FRICTION,
+                    spinningFriction=0.002,
+                    rollingFriction=0.0001,
+                    physicsClientId=client_id,
+                )
             if drawer is not None:
                 drawer_joint[drawer.name] = (body_id, 0)
                 geometry_links.update({f"{drawer.name}/{p.name}": (body_id, 0) for p in drawer.primitives})
                 pybullet.resetJointState(body_id, 0, drawer.opening, physicsClientId=client_id)
-                pybullet.setJointMotorControl2(body_id, 0, pybullet.VELOCITY_CONTROL, targetVelocity=0.0,
-                                               force=DRAWER_JOINT_FRICTION, physicsClientId=client_id)
+                pybullet.setJointMotorControl2(
+                    body_id,
+                    0,
+                    pybullet.VELOCITY_CONTROL,
+                    targetVelocity=0.0,
+                    force=DRAWER_JOINT_FRICTION,
+                    physicsClientId=client_id,
+                )
     return PybulletScene(client_id, body_ids, drawer_joint, geometry_links)
