@@ -489,7 +489,8 @@ BAD_FILES = {
     "sim_topic_mismatch": (["node 'executor', key 'arm_topic'", "not the simulator's"], 1),
     "not_parameters_format": (["node 'executor'", "ros__parameters"], 1),
     "unknown_heuristic": (["node 'planner'", "heuristic must be one of", "astar"], 1),
-    "bad_graph_parameter": (["node 'reachability_service'", "n_nodes must be an integer >= 2"], 1),
+    # the node declares n_nodes >= 2 (ROS refuses less); GraphParams checks the same
+    "bad_graph_parameter": (["node 'reachability_service', key 'n_nodes'", "must be at least 2", "got 1"], 1),
     "relative_cache_dir": (["key 'cache_dir'", "absolute path", "graph_cache"], 1),
     "not_yaml": (["not valid YAML"], 1),
 }

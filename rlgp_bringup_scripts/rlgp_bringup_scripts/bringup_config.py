@@ -34,13 +34,18 @@ from typing import Any, Callable
 
 import yaml
 
+from rlgp_planner.executor_node import PARAMETERS as EXECUTOR_PARAMETERS
 from rlgp_planner.lgp import PlannerParams
+from rlgp_planner.planner_node import PARAMETERS as PLANNER_PARAMETERS
 from rlgp_reachability_srv.errors import ConfigError
 from rlgp_reachability_srv.input_files import read_yaml
 from rlgp_reachability_srv.reachability_graph import GraphParams
 from rlgp_reachability_srv.robot_model import RobotConfig
+from rlgp_reachability_srv.ros_node_runner import NodeParameter
+from rlgp_reachability_srv.service_node import PARAMETERS as SERVICE_PARAMETERS
 
 from .paths import config_dir
+from .sim_hsr_node import PARAMETERS as SIM_PARAMETERS
 
 PARAMETERS = "ros__parameters"
 REQUIRED_NODES = ("reachability_service", "planner", "executor")
@@ -81,14 +86,6 @@ def _no_rule(value: Any, config_root: Path) -> str | None:
     return None
 
 
-def _positive(unit: str) -> Rule:
-    return lambda value, _: None if value > 0 else f"must be positive ({unit})"
-
-
-def _non_negative(unit: str) -> Rule:
-    return lambda value, _: None if value >= 0 else f"must be zero or positive ({unit})"
-
-
 def _topic(value: Any, _: Path) -> str | None:
     if is_valid_topic_name(value):
         return None
@@ -120,19 +117,26 @@ def _directory(value: Any, _: Path) -> str | None:
     )
 
 
-def _at_least(minimum: float, unit: str) -> Rule:
-    return lambda value, _: None if value >= minimum else f"must be at least {minimum} {unit}"
-
-
 def _xyz(value: Any, _: Path) -> str | None:
     return None if len(value) == 3 else "must be 3 numbers [x, y, z]"
 
 
 @dataclass(frozen=True)
 class Key:
-    """One parameter: the ROS type its node declares and what makes a value valid."""
+    """One parameter: the ROS type its node declares, what else makes a value valid, and the node's declaration
+    (whose range ROS enforces, so the check says so before the node starts)."""
 
     kind: str  # string, double, integer, bool, string_array, double_array
+    rule: Rule = _no_rule
+    required: bool = True
+    declared: NodeParameter | None = None
+
+
+@dataclass(frozen=True)
+class Check:
+    """What a bringup file adds to a declared parameter: a rule beyond its type and range, and whether a file must
+    give it."""
+
     rule: Rule = _no_rule
     required: bool = True
 
@@ -163,96 +167,104 @@ def _type_problem(kind: str, value: Any) -> str | None:
 
 def _ros_kind(default: Any) -> str:
     """The ROS type a node declaring a parameter with this default gives it."""
+    if isinstance(default, list):
+        return "string_array" if all(isinstance(item, str) for item in default) else "double_array"
     return {bool: "bool", int: "integer", float: "double", str: "string"}[type(default)]
 
 
-def _dataclass_keys(cls: type, required: tuple[str, ...], only: tuple[str, ...] | None = None) -> dict[str, Key]:
-    """Keys for the scalar fields of a parameter dataclass, typed like their defaults (as the nodes declare them)."""
+def _range_problem(declared: NodeParameter | None, value: Any) -> str | None:
+    if declared is None or isinstance(value, bool) or not isinstance(value, (int, float)) or declared.accepts(value):
+        return None
+    low = "" if declared.low is None else f"at least {declared.low:g}"
+    high = "" if declared.high is None else f"at most {declared.high:g}"
+    return f"must be {' and '.join(part for part in (low, high) if part)} (the node declares it so; ROS refuses it)"
+
+
+def _node_keys(declared: dict[str, NodeParameter], checks: dict[str, Check], extra: dict[str, Key]) -> dict[str, Key]:
+    """The keys of a node's section: every parameter it declares, typed by its default, with the bringup file's
+    checks (a declared parameter without one is optional); `extra`: what it declares otherwise (no default)."""
+    unknown = sorted(set(checks) - set(declared))
+    if unknown:
+        raise AssertionError(f"bringup checks for parameters no node declares: {unknown}")
     keys = {}
-    for field in dataclasses.fields(cls):
-        if isinstance(field.default, (bool, int, float, str)) and (only is None or field.name in only):
-            keys[field.name] = Key(_ros_kind(field.default), required=field.name in required)
-    return keys
-
-
-def _controller_topics(prefix: str = "") -> dict[str, Key]:
-    return {
-        f"{prefix}{name}_topic": Key("string", _topic) for name in ("base", "arm", "gripper", "joint_states", "odom")
-    }
+    for name, parameter in declared.items():
+        check = checks.get(name, Check(required=False))
+        keys[name] = Key(_ros_kind(parameter.default), check.rule, check.required, parameter)
+    return {**keys, **extra}
 
 
 _COMMON = {"use_sim_time": Key("bool", required=False)}
+_CONTROLLER_TOPICS = {f"{name}_topic": Check(_topic) for name in ("base", "arm", "gripper", "joint_states", "odom")}
 
 NODE_KEYS: dict[str, dict[str, Key]] = {
-    "reachability_service": {
-        "robot_config": Key("string", _existing_file),
-        "world_file": Key("string", _existing_file),
-        "cache_dir": Key("string", _directory),
-        "frame_id": Key("string", _frame),
-        "waypoint_period": Key("double", _positive("s"), required=False),
-        "world_dirs": Key("string_array", required=False),
-        "max_batch_pairs": Key("integer", required=False),
-        "build_timeout": Key("double", _positive("s"), required=False),
-        # ranges of the graph's parameters are checked by GraphParams itself
-        **_dataclass_keys(GraphParams, required=("n_nodes", "k", "w_x", "w_q", "w_c", "interpolation_steps", "seed")),
-        **_COMMON,
-    },
-    "planner": {
-        "robot_config": Key("string", _existing_file),
-        "domain_file": Key("string", _existing_file, required=False),
-        "reachability_service": Key("string", _topic),
-        # heuristic's choices and the ranges of the others are checked by PlannerParams itself
-        **_dataclass_keys(
-            PlannerParams,
-            required=("heuristic", "time_budget"),
-            only=("heuristic", "time_budget", "seed", "search_weight", "exact_search_goals", "search_patience"),
-        ),
-        # robot-furniture margins (clearance.Margins checks them)
-        "base_margin": Key("double", _positive("m"), required=False),
-        "arm_margin": Key("double", _positive("m"), required=False),
-        "service_timeout": Key("double", _positive("s"), required=False),
-        "load_timeout": Key("double", _positive("s"), required=False),
-        "service_wait": Key("double", _non_negative("s"), required=False),
-        "frame_id": Key("string", _frame),
+    "reachability_service": _node_keys(
+        SERVICE_PARAMETERS,
+        {
+            "robot_config": Check(_existing_file),
+            "world_file": Check(_existing_file),
+            "cache_dir": Check(_directory),
+            "frame_id": Check(_frame),
+            **{name: Check() for name in ("n_nodes", "k", "w_x", "w_q", "w_c", "interpolation_steps", "seed")},
+        },
+        {"world_dirs": Key("string_array", required=False), **_COMMON},
+    ),
+    "planner": _node_keys(
+        PLANNER_PARAMETERS,
+        {
+            "robot_config": Check(_existing_file),
+            "domain_file": Check(_existing_file, required=False),
+            "reachability_service": Check(_topic),
+            "heuristic": Check(),
+            "time_budget": Check(),
+            "frame_id": Check(_frame),
+        },
         # velocity_limits.<joint> / acceleration_limits.<joint>: checked against the robot in _check_limits
-        **_COMMON,
-    },
-    "executor": {
-        **_controller_topics(),
-        "base_joints": Key("string_array"),
-        "arm_joints": Key("string_array"),
-        "gripper_joint": Key("string"),
-        "max_base_error": Key("double", _positive("m")),
-        "max_yaw_error": Key("double", _positive("rad")),
-        "max_arm_error": Key("double", _positive("rad")),
-        "joint_state_timeout": Key("double", _positive("s")),
-        "start_delay": Key("double", _non_negative("s")),
-        "timeout_margin": Key("double", _non_negative("s")),
-        "settle_time": Key("double", _non_negative("s"), required=False),
-        "feedback_rate": Key("double", _positive("Hz")),
-        "check_gripper": Key("bool"),
-        "start_base_speed": Key("double", _positive("m/s"), required=False),
-        "start_yaw_speed": Key("double", _positive("rad/s"), required=False),
-        "start_arm_speed": Key("double", _positive("rad/s"), required=False),
-        **_COMMON,
-    },
-    "sim_hsr": {
-        "robot_config": Key("string", _existing_file),
-        "world_file": Key("string", _existing_file),
-        "physics_rate": Key("double", _at_least(100.0, "Hz (the simulated controllers step at 100 Hz or more)")),
-        "publish_rate": Key("double", _positive("Hz")),
-        "state_rate": Key("double", _positive("Hz"), required=False),
-        "real_time_factor": Key("double", _positive("times real time")),
-        **_controller_topics(),
-        "wheel_odom_topic": Key("string", _topic),
-        "sim_state_topic": Key("string", _topic, required=False),
-        "odom_frame": Key("string", _frame),
-        "base_frame": Key("string", _frame),
-        "snapshot_dir": Key("string", _directory),
-        "camera_eye": Key("double_array", _xyz, required=False),
-        "camera_target": Key("double_array", _xyz, required=False),
-        **_COMMON,
-    },
+        _COMMON,
+    ),
+    "executor": _node_keys(
+        EXECUTOR_PARAMETERS,
+        {
+            **_CONTROLLER_TOPICS,
+            **{
+                name: Check()
+                for name in (
+                    "base_joints",
+                    "arm_joints",
+                    "gripper_joint",
+                    "max_base_error",
+                    "max_yaw_error",
+                    "max_arm_error",
+                    "joint_state_timeout",
+                    "start_delay",
+                    "timeout_margin",
+                    "feedback_rate",
+                    "check_gripper",
+                )
+            },
+        },
+        _COMMON,
+    ),
+    "sim_hsr": _node_keys(
+        SIM_PARAMETERS,
+        {
+            "robot_config": Check(_existing_file),
+            "world_file": Check(_existing_file),
+            "physics_rate": Check(),
+            "publish_rate": Check(),
+            "real_time_factor": Check(),
+            **_CONTROLLER_TOPICS,
+            "wheel_odom_topic": Check(_topic),
+            "sim_state_topic": Check(_topic, required=False),
+            "odom_frame": Check(_frame),
+            "base_frame": Check(_frame),
+            "snapshot_dir": Check(_directory),
+        },
+        {
+            "camera_eye": Key("double_array", _xyz, required=False),
+            "camera_target": Key("double_array", _xyz, required=False),
+            **_COMMON,
+        },
+    ),
 }
 LIMIT_GROUPS = ("velocity_limits", "acceleration_limits")  # nested maps joint -> limit in the planner's section
 
@@ -373,7 +385,9 @@ def _check_section(node: str, parameters: dict[str, Any], config_root: Path, pro
                     node, key, f"unknown key, which the node would silently ignore; {hint}valid keys: {sorted(keys)}"
                 )
             continue
-        problem = _type_problem(spec.kind, value) or spec.rule(value, config_root)
+        problem = (
+            _type_problem(spec.kind, value) or _range_problem(spec.declared, value) or spec.rule(value, config_root)
+        )
         if problem:
             problems.add(node, key, f"{problem}; got {value!r}")
 

@@ -39,9 +39,9 @@ from std_srvs.srv import Trigger
 from trajectory_msgs.msg import JointTrajectory
 
 from rlgp_interfaces.msg import SimState as SimStateMsg
-from rlgp_reachability_srv.errors import ConfigError, RlgpError
+from rlgp_reachability_srv.errors import RlgpError
 from rlgp_reachability_srv.robot_model import load_robot
-from rlgp_reachability_srv.ros_node_runner import run_node
+from rlgp_reachability_srv.ros_node_runner import NodeParameter, declare_parameters, run_node
 from rlgp_reachability_srv.world import load_world
 
 from .paths import config_dir
@@ -63,47 +63,45 @@ def pose_message(X) -> Pose:
     return pose
 
 
+PARAMETERS = {
+    "robot_config": NodeParameter("", "robot config YAML; empty: the packaged HSR"),
+    "world_file": NodeParameter("", "world YAML to simulate; empty: the packaged pick_and_place world"),
+    "physics_rate": NodeParameter(240.0, "Hz of the physics steps (the simulated controllers step with them)", 100.0),
+    "publish_rate": NodeParameter(100.0, "Hz of joint states and odometry", 1e-3),
+    "state_rate": NodeParameter(10.0, "Hz of the object poses and contacts on sim_state_topic", 1e-3),
+    "real_time_factor": NodeParameter(1.0, "simulated seconds per wall-clock second", 1e-3),
+    "base_topic": NodeParameter("/omni_base_controller/joint_trajectory", "base trajectories it follows"),
+    "arm_topic": NodeParameter("/arm_trajectory_controller/joint_trajectory", "arm trajectories it follows"),
+    "gripper_topic": NodeParameter("/gripper_controller/joint_trajectory", "gripper trajectories it follows"),
+    "joint_states_topic": NodeParameter("/joint_states", "joint states it publishes"),
+    "wheel_odom_topic": NodeParameter("/omni_base_controller/wheel_odom", "wheel odometry it publishes"),
+    "odom_topic": NodeParameter("/odom", "odometry it publishes"),
+    "sim_state_topic": NodeParameter("/sim/state", "object poses and contact events it publishes"),
+    "odom_frame": NodeParameter("odom", "frame of the odometry it publishes"),
+    "base_frame": NodeParameter("base_footprint", "child frame of that odometry (the base)"),
+    "snapshot_dir": NodeParameter(
+        str(Path(tempfile.gettempdir()) / "sim_hsr_snapshots"), "folder of the ~/snapshot service's pictures"
+    ),
+}
+
+
 class SimHsrNode(Node):
     def __init__(self):
         super().__init__("sim_hsr")
-        declare = self.declare_parameter
-        declare("robot_config", "")
-        declare("world_file", "")
-        for name, default in (
-            ("physics_rate", 240.0),
-            ("publish_rate", 100.0),
-            ("state_rate", 10.0),
-            ("real_time_factor", 1.0),
-        ):
-            declare(name, default)
-        for name, default in (
-            ("base_topic", "/omni_base_controller/joint_trajectory"),
-            ("arm_topic", "/arm_trajectory_controller/joint_trajectory"),
-            ("gripper_topic", "/gripper_controller/joint_trajectory"),
-            ("joint_states_topic", "/joint_states"),
-            ("wheel_odom_topic", "/omni_base_controller/wheel_odom"),
-            ("odom_topic", "/odom"),
-            ("sim_state_topic", "/sim/state"),
-            ("odom_frame", "odom"),
-            ("base_frame", "base_footprint"),
-            ("snapshot_dir", str(Path(tempfile.gettempdir()) / "sim_hsr_snapshots")),
-        ):
-            declare(name, default)
-        get = lambda name: self.get_parameter(name).value  # noqa: E731
+        get = declare_parameters(self, PARAMETERS).__getitem__
         # started bare (as `ros2 run` does): the packaged HSR in the packaged world, as the reachability service
         robot_config = get("robot_config") or str(config_dir() / "robots" / "hsrb.yaml")
         world_file = get("world_file") or str(config_dir() / "worlds" / "pick_and_place.yaml")
         rates = {name: float(get(name)) for name in ("publish_rate", "state_rate", "real_time_factor")}
-        bad = {name: value for name, value in rates.items() if not (math.isfinite(value) and value > 0)}
-        if bad:
-            raise ConfigError(f"sim_hsr: parameters {bad} must be finite and > 0")
         robot, world = load_robot(robot_config), load_world(world_file)
         overview = Camera.overlooking(world)
-        # dynamic typing: [1, 2, 3] (integers) is as good a position as [1.0, 2.0, 3.0]
-        any_numbers = ParameterDescriptor(dynamic_typing=True)
-        declare("camera_eye", list(overview.eye), any_numbers)
-        declare("camera_target", list(overview.target), any_numbers)
-        camera = Camera(eye=tuple(get("camera_eye")), target=tuple(get("camera_target")))
+        # dynamic typing: [1, 2, 3] (integers) is as good a position as [1.0, 2.0, 3.0]; the default overlooks the world
+        for name, default in (("camera_eye", overview.eye), ("camera_target", overview.target)):
+            description = f"{name[7:]} of the snapshot camera (x, y, z in m)"
+            self.declare_parameter(
+                name, list(default), ParameterDescriptor(description=description, dynamic_typing=True, read_only=True)
+            )
+        camera = Camera(*(tuple(self.get_parameter(name).value) for name in ("camera_eye", "camera_target")))
         self.sim = SimHsr(robot, world, physics_rate=float(get("physics_rate")), camera=camera)
         self.real_time_factor = rates["real_time_factor"]
         self.publish_period = 1.0 / rates["publish_rate"]

@@ -14,7 +14,6 @@ run in a reentrant group on a multi-threaded executor, so feedback keeps flowing
 
 from __future__ import annotations
 
-import math
 import sys
 import threading
 
@@ -29,8 +28,8 @@ from sensor_msgs.msg import JointState
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
 from rlgp_interfaces.action import ExecutePlan
-from rlgp_reachability_srv.errors import ConfigError, QueryError
-from rlgp_reachability_srv.ros_node_runner import run_node
+from rlgp_reachability_srv.errors import QueryError
+from rlgp_reachability_srv.ros_node_runner import NodeParameter, declare_parameters, run_node
 
 from .execution import (
     ExecutionMonitor,
@@ -87,31 +86,34 @@ def hold_message(joint_names: tuple[str, ...], positions: list[float]) -> JointT
     )
 
 
+PARAMETERS = {
+    "base_topic": NodeParameter("/omni_base_controller/joint_trajectory", "base trajectory controller topic"),
+    "arm_topic": NodeParameter("/arm_trajectory_controller/joint_trajectory", "arm trajectory controller topic"),
+    "gripper_topic": NodeParameter("/gripper_controller/joint_trajectory", "gripper trajectory controller topic"),
+    "joint_states_topic": NodeParameter("/joint_states", "joint states (arm, gripper) for feedback"),
+    "odom_topic": NodeParameter("/omni_base_controller/wheel_odom", "odometry (base pose) for feedback"),
+    "base_joints": NodeParameter(list(JointGroups().base), "the base controller's joints (x, y, yaw)"),
+    "arm_joints": NodeParameter(list(JointGroups().arm), "the arm controller's joints"),
+    "gripper_joint": NodeParameter(JointGroups().gripper, "the gripper controller's joint"),
+    "max_base_error": NodeParameter(0.15, "m the base may lag its trajectory before the goal aborts", 1e-6),
+    "max_yaw_error": NodeParameter(0.3, "rad the yaw may lag its trajectory before the goal aborts", 1e-6),
+    "max_arm_error": NodeParameter(0.25, "rad (m) an arm joint may lag before the goal aborts", 1e-6),
+    "joint_state_timeout": NodeParameter(0.5, "s without feedback before the goal aborts", 1e-3),
+    "start_delay": NodeParameter(0.5, "s from a goal's acceptance to its first point", 0.0),
+    "timeout_margin": NodeParameter(10.0, "s past the trajectory's end before the goal aborts", 0.0),
+    "settle_time": NodeParameter(MonitorSettings().settle_time, "s the robot gets to settle at the end", 0.0),
+    "feedback_rate": NodeParameter(10.0, "Hz of the action's feedback", 1e-3),
+    "check_gripper": NodeParameter(False, "whether the gripper's tracking counts (max_arm_error)"),
+    "start_base_speed": NodeParameter(StartSpeeds().base, "m/s the base moves from where it is to the start", 1e-6),
+    "start_yaw_speed": NodeParameter(StartSpeeds().yaw, "rad/s of that move's yaw", 1e-6),
+    "start_arm_speed": NodeParameter(StartSpeeds().arm, "rad/s (m/s) of that move's arm joints", 1e-6),
+}
+
+
 class ExecutorNode(Node):
     def __init__(self):
         super().__init__("executor")
-        declare = self.declare_parameter
-        declare("base_topic", "/omni_base_controller/joint_trajectory")
-        declare("arm_topic", "/arm_trajectory_controller/joint_trajectory")
-        declare("gripper_topic", "/gripper_controller/joint_trajectory")
-        declare("joint_states_topic", "/joint_states")
-        declare("odom_topic", "/omni_base_controller/wheel_odom")
-        declare("base_joints", list(JointGroups().base))
-        declare("arm_joints", list(JointGroups().arm))
-        declare("gripper_joint", JointGroups().gripper)
-        declare("max_base_error", 0.15)
-        declare("max_yaw_error", 0.3)
-        declare("max_arm_error", 0.25)
-        declare("joint_state_timeout", 0.5)
-        declare("start_delay", 0.5)
-        declare("timeout_margin", 10.0)
-        declare("settle_time", MonitorSettings().settle_time)
-        declare("feedback_rate", 10.0)
-        declare("check_gripper", False)
-        declare("start_base_speed", StartSpeeds().base)
-        declare("start_yaw_speed", StartSpeeds().yaw)
-        declare("start_arm_speed", StartSpeeds().arm)
-        get = lambda name: self.get_parameter(name).value  # noqa: E731
+        get = declare_parameters(self, PARAMETERS).__getitem__
         self.groups = JointGroups(tuple(get("base_joints")), tuple(get("arm_joints")), get("gripper_joint"))
         check_gripper = bool(get("check_gripper"))
         # the gripper's threshold is the arm's: both are joint angles
@@ -129,10 +131,6 @@ class ExecutorNode(Node):
             float(get("start_base_speed")), float(get("start_yaw_speed")), float(get("start_arm_speed"))
         )
         feedback_rate = float(get("feedback_rate"))
-        if not (math.isfinite(self.start_delay) and self.start_delay >= 0):
-            raise ConfigError(f"start_delay must be a non-negative number of seconds, got {self.start_delay}")
-        if not (math.isfinite(feedback_rate) and feedback_rate > 0):
-            raise ConfigError(f"feedback_rate must be a positive number of Hz, got {feedback_rate}")
         self.feedback_period = 1.0 / feedback_rate
         self.feedback = FeedbackCache(self.groups, check_gripper, get("joint_states_topic"), get("odom_topic"))
 

@@ -47,7 +47,7 @@ from rlgp_interfaces.msg import Plan as PlanMessage
 from rlgp_interfaces.msg import PlanMetrics as PlanMetricsMessage
 from rlgp_reachability_srv.errors import ConfigError, QueryError, RlgpError
 from rlgp_reachability_srv.robot_model import RobotConfig, RobotModel
-from rlgp_reachability_srv.ros_node_runner import run_node
+from rlgp_reachability_srv.ros_node_runner import NodeParameter, declare_parameters, run_node
 from rlgp_reachability_srv.world import World, load_world
 
 from .clearance import Margins
@@ -153,26 +153,35 @@ def plan_markers(plan: Plan, robot: RobotModel, frame_id: str, stamp) -> MarkerA
     return MarkerArray(markers=[clear, base, keyframes])
 
 
+PARAMETERS = {
+    "robot_config": NodeParameter("", "robot config YAML; empty: the packaged HSR"),
+    "domain_file": NodeParameter("", "PDDL domain; empty: the packaged domain.pddl"),
+    "reachability_service": NodeParameter("/reachability_service", "name of the reachability service node"),
+    "heuristic": NodeParameter(PlannerParams().heuristic, "default level-1 heuristic: reachability, euclidean or none"),
+    "time_budget": NodeParameter(PlannerParams().time_budget, "s a plan may take unless its goal says", 1e-3),
+    "seed": NodeParameter(0, "random seed of the level-2 starts", 0),
+    "search_weight": NodeParameter(
+        PlannerParams().search_weight, "weight of the weighted A* beyond exact_search_goals goal atoms", 1.0
+    ),
+    "exact_search_goals": NodeParameter(
+        PlannerParams().exact_search_goals, "goal atoms up to which level 1 is exact A*", 0
+    ),
+    "search_patience": NodeParameter(
+        PlannerParams().search_patience, "expansions of one weighted candidate before the weight rises", 1
+    ),
+    "base_margin": NodeParameter(Margins().base, "m the base keeps from furniture", 0.0, 0.5),
+    "arm_margin": NodeParameter(Margins().arm, "m the arm and hand keep from furniture", 0.0, 0.5),
+    "service_timeout": NodeParameter(30.0, "s a reachability service call may take", 1e-3),
+    "load_timeout": NodeParameter(300.0, "s a world load (a graph build) may take", 1e-3),
+    "service_wait": NodeParameter(5.0, "s a goal waits for the reachability service to appear", 0.0),
+    "frame_id": NodeParameter("odom", "frame of the plan and its markers"),
+}
+
+
 class PlannerNode(Node):
     def __init__(self):
         super().__init__("planner")
-        declare = self.declare_parameter
-        declare("robot_config", "")
-        declare("domain_file", "")
-        declare("reachability_service", "/reachability_service")
-        declare("heuristic", PlannerParams().heuristic)
-        declare("time_budget", PlannerParams().time_budget)
-        declare("seed", 0)
-        declare("search_weight", PlannerParams().search_weight)
-        declare("exact_search_goals", PlannerParams().exact_search_goals)
-        declare("search_patience", PlannerParams().search_patience)
-        declare("base_margin", Margins().base)
-        declare("arm_margin", Margins().arm)
-        declare("service_timeout", 30.0)
-        declare("load_timeout", 300.0)
-        declare("service_wait", 5.0)
-        declare("frame_id", "odom")
-        get = lambda name: self.get_parameter(name).value  # noqa: E731
+        get = declare_parameters(self, PARAMETERS).__getitem__
         robot_config = get("robot_config") or default_config_file("robots", "hsrb.yaml")
         domain_file = get("domain_file") or default_config_file("tasks", "domain.pddl")
         self.robot = RobotModel(RobotConfig.from_yaml(robot_config))

@@ -18,9 +18,11 @@ import signal
 import sys
 import threading
 from concurrent.futures import ThreadPoolExecutor
-from typing import Callable
+from dataclasses import dataclass
+from typing import Any, Callable, Mapping
 
 import rclpy
+from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
 from rclpy.duration import Duration
 from rclpy.exceptions import InvalidParameterTypeException, InvalidParameterValueException
 from rclpy.executors import (
@@ -106,6 +108,44 @@ class CallbackPool(Executor):
         finished = super().shutdown(timeout_sec)
         self._pool.shutdown(wait=True, cancel_futures=True)
         return finished
+
+
+@dataclass(frozen=True)
+class NodeParameter:
+    """A parameter a node declares: its default (whose type is the ROS type: 1.0 a double, 1 an integer), what it
+    means, and the inclusive range of a number. Every node reads its parameters once, at start-up, so all are
+    read-only: `ros2 param set` is refused instead of silently changing nothing, and ROS itself refuses a value
+    outside the range (at start-up: the node exits with code 2 and one line naming it)."""
+
+    default: Any
+    description: str
+    low: float | None = None
+    high: float | None = None
+
+    def descriptor(self, name: str) -> ParameterDescriptor:
+        descriptor = ParameterDescriptor(name=name, description=self.description, read_only=True)
+        if self.low is None and self.high is None:
+            return descriptor
+        if isinstance(self.default, float):
+            low = -sys.float_info.max if self.low is None else float(self.low)
+            high = sys.float_info.max if self.high is None else float(self.high)
+            descriptor.floating_point_range = [FloatingPointRange(from_value=low, to_value=high, step=0.0)]
+        elif isinstance(self.default, int) and not isinstance(self.default, bool):
+            low = -(2**63) if self.low is None else int(self.low)
+            high = 2**63 - 1 if self.high is None else int(self.high)
+            descriptor.integer_range = [IntegerRange(from_value=low, to_value=high, step=1)]
+        return descriptor
+
+    def accepts(self, value: Any) -> bool:
+        """Whether a number lies in the range (what ROS checks; the bringup checker asks the same)."""
+        return (self.low is None or value >= self.low) and (self.high is None or value <= self.high)
+
+
+def declare_parameters(node: Node, parameters: Mapping[str, NodeParameter]) -> dict[str, Any]:
+    """Declares each parameter with its descriptor; their values, by name."""
+    for name, parameter in parameters.items():
+        node.declare_parameter(name, parameter.default, parameter.descriptor(name))
+    return {name: node.get_parameter(name).value for name in parameters}
 
 
 def run_node(make_node: Callable[[], Node], name: str, args: list[str] | None = None, threads: int = 4) -> int:

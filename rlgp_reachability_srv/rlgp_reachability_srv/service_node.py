@@ -24,6 +24,7 @@ import numpy as np
 from ament_index_python.packages import PackageNotFoundError, get_package_share_directory
 from builtin_interfaces.msg import Duration
 from geometry_msgs.msg import Point
+from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.callback_groups import ReentrantCallbackGroup
 from rclpy.node import Node
 from rclpy.parameter import Parameter
@@ -38,12 +39,50 @@ from .errors import ConfigError, RlgpError
 from .input_files import bounded
 from .reachability_graph import GraphParams
 from .reachability_service import ReachabilityService, settings_from_parameters
-from .ros_node_runner import ALIVE_TOPIC, liveliness_qos, run_node
+from .ros_node_runner import ALIVE_TOPIC, NodeParameter, declare_parameters, liveliness_qos, run_node
 
-GRAPH_PARAMETERS = {name: field.default for name, field in GraphParams.__dataclass_fields__.items()}
+MAX_WAYPOINT_PERIOD = 3600.0  # s; bounds the trajectory's times (a Duration's seconds are an int32)
+
+# what each graph parameter means and its least (and greatest) value, as GraphParams.validate has them
+GRAPH_PARAMETER_MEANINGS = {
+    "n_nodes": ("end-effector positions the graph samples and validates by whole-body IK", 2),
+    "k": ("nearest neighbours each node gets lazy edges to", 1),
+    "attach_edges": ("a query node stops checking its k nearest once this many edges are free", 1),
+    "w_x": ("Eq. 3 weight of the Cartesian distance of an edge", 0.0),
+    "w_q": ("Eq. 3 weight of the joint-space distance of an edge", 0.0),
+    "w_c": ("Eq. 3 weight of the node cost (posture) of an edge", 0.0),
+    "interpolation_steps": ("configurations checked along an edge (L of Sec. IV-B)", 1),
+    "enhance_rounds": ("node-enhancement rounds before a query gives up", 1),
+    "enhance_samples": ("samples per enhancement round", 1),
+    "enhance_sigma": ("m, spread of the first enhancement round's samples", 0.0),
+    "enhance_shrink": ("factor the spread shrinks by each round", 0.0, 1.0),
+    "max_replans": ("Dijkstra replans after edge removals per query", 1),
+    "bridge_pairs": ("closest node pairs checked across a gap before enhancing it", 1),
+    "max_sample_attempts": ("samples drawn at most to validate n_nodes nodes", 1),
+    "seed": ("random seed of sampling and enhancement", 0),
+    "library_resolution": ("m, rounding of end points in the solution library's keys (Eq. 4)", 0.0),
+    "endpoint_placements": ("IK nodes at different base placements per query end point", 1),
+    "endpoint_separation": ("m, least distance between those base placements", 0.0),
+}
+PARAMETERS = {
+    "robot_config": NodeParameter("", "robot config YAML; empty: the packaged HSR"),
+    "world_file": NodeParameter("", "world YAML served at start-up; empty: the packaged pick_and_place world"),
+    "cache_dir": NodeParameter("", "folder of the graph cache; empty: no cache"),
+    "frame_id": NodeParameter("odom", "frame of the markers and waypoints"),
+    "waypoint_period": NodeParameter(0.5, "s between waypoints of a returned trajectory", 1e-3, MAX_WAYPOINT_PERIOD),
+    "max_batch_pairs": NodeParameter(1000, "most pairs one heuristic_cost_batch request may hold", 1),
+    "build_timeout": NodeParameter(300.0, "s a graph build may take", 1e-3),
+    **{
+        name: NodeParameter(
+            field.default,
+            f"GraphParams.{name}: {GRAPH_PARAMETER_MEANINGS[name][0]}",
+            *GRAPH_PARAMETER_MEANINGS[name][1:],
+        )
+        for name, field in GraphParams.__dataclass_fields__.items()
+    },
+}
 DEFAULT_ROBOT = ("robots", "hsrb.yaml")
 DEFAULT_WORLD = ("worlds", "pick_and_place.yaml")
-MAX_WAYPOINT_PERIOD = 3600.0  # s; bounds the trajectory's times (a Duration's seconds are an int32)
 
 
 def packaged_config(*parts: str) -> Path | None:
@@ -65,20 +104,6 @@ def default_file(parameter: str, parts: tuple[str, ...]) -> str:
     return str(path)
 
 
-def checked_waypoint_period(value: float) -> float:
-    if not (isinstance(value, (int, float)) and 0.0 < value <= MAX_WAYPOINT_PERIOD):  # NaN fails too
-        raise ConfigError(
-            f"parameter 'waypoint_period' must be a number of seconds in (0, {MAX_WAYPOINT_PERIOD:g}]; got {value!r}"
-        )
-    return float(value)
-
-
-def checked_batch_limit(value: int) -> int:
-    if isinstance(value, bool) or not isinstance(value, int) or value < 1:
-        raise ConfigError(f"parameter 'max_batch_pairs' must be an integer >= 1; got {value!r}")
-    return value
-
-
 def point_to_array(point: Point) -> np.ndarray:
     return np.array([point.x, point.y, point.z], float)
 
@@ -95,19 +120,15 @@ def seconds_to_duration(seconds: float) -> Duration:
 class ReachabilityServiceNode(Node):
     def __init__(self):
         super().__init__("reachability_service")
-        self.declare_parameter("robot_config", "")
-        self.declare_parameter("world_file", "")
-        self.declare_parameter("cache_dir", "")
-        self.declare_parameter("frame_id", "odom")
-        self.declare_parameter("waypoint_period", 0.5)  # seconds between waypoints in the returned trajectory
-        self.declare_parameter("world_dirs", Parameter.Type.STRING_ARRAY)  # besides the packaged worlds
-        self.declare_parameter("max_batch_pairs", 1000)  # a heuristic_cost_batch request's most pairs
-        self.declare_parameter("build_timeout", 300.0)  # s a graph build may take
-        for name, default in GRAPH_PARAMETERS.items():
-            self.declare_parameter(name, default)
-        get = lambda name: self.get_parameter(name).value  # noqa: E731
-        self.waypoint_period = checked_waypoint_period(get("waypoint_period"))
-        self.max_batch_pairs = checked_batch_limit(get("max_batch_pairs"))
+        get = declare_parameters(self, PARAMETERS).__getitem__
+        # a string array has no default to declare it by
+        self.declare_parameter(
+            "world_dirs",
+            Parameter.Type.STRING_ARRAY,
+            ParameterDescriptor(description="folders load_world may read besides the packaged worlds", read_only=True),
+        )
+        self.waypoint_period = float(get("waypoint_period"))
+        self.max_batch_pairs = int(get("max_batch_pairs"))
         robot_config = get("robot_config") or default_file("robot_config", DEFAULT_ROBOT)
         world_file = get("world_file") or default_file("world_file", DEFAULT_WORLD)
         packaged_worlds = packaged_config(DEFAULT_WORLD[0])
@@ -119,7 +140,7 @@ class ReachabilityServiceNode(Node):
             robot_config,
             world_file,
             get("cache_dir"),
-            {name: get(name) for name in GRAPH_PARAMETERS},
+            {name: get(name) for name in GraphParams.__dataclass_fields__},
             world_dirs=world_dirs,
             build_timeout=get("build_timeout"),
         )
