@@ -41,6 +41,7 @@ setup(
             "bench_reachability = rlgp_bringup_scripts.bench_reachability:main",
             "bench_executor = rlgp_bringup_scripts.bench_executor:main",
             "sim_hsr = rlgp_bringup_scripts.sim_hsr_node:main",
+            "recorder = rlgp_bringup_scripts.recorder:main",
         ],
     },
 )

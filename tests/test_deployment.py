@@ -55,6 +55,9 @@ UNDECLARED_IMPORTS = {
     # planner_node's default robot and domain files, imported only when its parameters name none; declaring it
     # would be a dependency cycle, since rlgp_bringup_scripts depends on rlgp_planner
     ("rlgp_planner", "rlgp_bringup_scripts"),
+    # the recorder of a PyPI install (requirements.txt pins it); rosdistro has no key for it, and a full ROS 2
+    # install records with rosbag2 instead (ros2 bag record -s mcap)
+    ("rlgp_bringup_scripts", "mcap"),
 }
 # What rosdistro's rosdep/python.yaml installs for the pip keys on Ubuntu.
 PIP_KEY_PACKAGES = {"casadi-pip": "casadi", "python3-pybullet-pip": "pybullet"}

@@ -4,6 +4,7 @@ all down on Ctrl-C, on SIGTERM, or as soon as one of them dies (no orphans).
     python -m rlgp_bringup_scripts.bringup                                   # sim_hsr.yaml: all four nodes
     python -m rlgp_bringup_scripts.bringup --config real_hsr --nodes reachability_service planner executor
     python -m rlgp_bringup_scripts.bringup --world rlgp_bringup_scripts/config/worlds/sorting.yaml
+    python -m rlgp_bringup_scripts.bringup --record run.mcap        # every topic into an MCAP file (recorder.py)
 """
 
 from __future__ import annotations
@@ -30,6 +31,7 @@ NODE_MODULES = {
     "sim_hsr": "rlgp_bringup_scripts.sim_hsr_node",
 }
 WORLD_NODES = ("reachability_service", "sim_hsr")
+RECORDER_MODULE = "rlgp_bringup_scripts.recorder"
 
 
 class Bringup:
@@ -43,8 +45,10 @@ class Bringup:
         log: Callable[[str], None] = print,
         env: dict | None = None,
         overrides: dict[str, dict] | None = None,
+        record: str | Path | None = None,
     ):
-        """overrides: {node: {parameter: value}} on top of the file (e.g. the simulator's snapshot_dir)."""
+        """overrides: {node: {parameter: value}} on top of the file (e.g. the simulator's snapshot_dir); record:
+        an MCAP file that a recorder process (recorder.py), started before the nodes, writes every topic to."""
         unknown = [n for n in nodes if n not in NODE_MODULES]
         if unknown:
             raise ConfigError(f"bringup: unknown nodes {unknown}; valid: {list(NODE_MODULES)}")
@@ -66,6 +70,7 @@ class Bringup:
         self._scratch = tempfile.TemporaryDirectory(prefix="rlgp_bringup_")
         self.params_file = write_resolved(bringup, Path(self._scratch.name) / "params.yaml")
         self.nodes = list(nodes)
+        self.record = None if record is None else Path(record).resolve()
         self.log = log
         self.env = dict(os.environ if env is None else env)
         self.processes: dict[str, subprocess.Popen] = {}
@@ -73,8 +78,13 @@ class Bringup:
         self.exit_codes: dict[str, int] = {}
 
     def start(self) -> "Bringup":
+        commands = {}
+        if self.record is not None:  # first, so that it is listening when the nodes start
+            commands["recorder"] = [sys.executable, "-m", RECORDER_MODULE, "--output", str(self.record)]
         for name in self.nodes:
-            command = [sys.executable, "-m", NODE_MODULES[name], "--ros-args", "--params-file", str(self.params_file)]
+            commands[name] = [sys.executable, "-m", NODE_MODULES[name], "--ros-args", "--params-file",
+                              str(self.params_file)]  # fmt: skip
+        for name, command in commands.items():
             # a session of its own: the terminal's Ctrl-C reaches only us, and we stop the nodes in order
             process = subprocess.Popen(
                 command,
@@ -102,22 +112,11 @@ class Bringup:
         return None
 
     def stop(self, grace: float = 15.0) -> dict[str, int]:
-        """SIGINT to every node, then SIGTERM, then SIGKILL for what is still running; returns the exit codes."""
-        for signal_number, wait in ((signal.SIGINT, grace), (signal.SIGTERM, 5.0), (signal.SIGKILL, 5.0)):
-            running = [p for p in self.processes.values() if p.poll() is None]
-            if not running:
-                break
-            for process in running:
-                try:
-                    os.killpg(process.pid, signal_number)
-                except ProcessLookupError:
-                    pass
-            deadline = time.monotonic() + wait
-            for process in running:
-                try:
-                    process.wait(timeout=max(0.0, deadline - time.monotonic()))
-                except subprocess.TimeoutExpired:
-                    pass
+        """SIGINT to every node, then SIGTERM, then SIGKILL for what is still running, and the same to the recorder
+        afterwards (it records what the nodes send while they stop); returns the exit codes."""
+        nodes = [p for name, p in self.processes.items() if name != "recorder"]
+        for group in (nodes, [p for name, p in self.processes.items() if name == "recorder"]):
+            _stop_processes(group, grace)
         for reader in self._readers:
             reader.join(timeout=2.0)
         self.exit_codes = {name: p.returncode for name, p in self.processes.items()}
@@ -131,14 +130,33 @@ class Bringup:
         self.stop()
 
 
+def _stop_processes(processes: list[subprocess.Popen], grace: float) -> None:
+    for signal_number, wait in ((signal.SIGINT, grace), (signal.SIGTERM, 5.0), (signal.SIGKILL, 5.0)):
+        running = [p for p in processes if p.poll() is None]
+        if not running:
+            break
+        for process in running:
+            try:
+                os.killpg(process.pid, signal_number)
+            except ProcessLookupError:
+                pass
+        deadline = time.monotonic() + wait
+        for process in running:
+            try:
+                process.wait(timeout=max(0.0, deadline - time.monotonic()))
+            except subprocess.TimeoutExpired:
+                pass
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--config", default="sim_hsr", help="bringup file: sim_hsr, real_hsr or a path")
     parser.add_argument("--nodes", nargs="+", default=list(NODE_MODULES), choices=list(NODE_MODULES))
     parser.add_argument("--world", help="world file for the reachability service and the simulator")
+    parser.add_argument("--record", metavar="FILE", help="record every topic into this MCAP file")
     args = parser.parse_args(argv)
     try:
-        bringup = Bringup(args.config, args.nodes, args.world)
+        bringup = Bringup(args.config, args.nodes, args.world, record=args.record)
     except ConfigError as error:
         print(f"bringup: {error}", file=sys.stderr)
         return 2

@@ -33,6 +33,7 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     parser.add_argument("--budget", type=float, default=120.0, help="planning time budget (s)")
     parser.add_argument("--frames", type=int, default=6, help="rendered frames of the execution")
     parser.add_argument("--out", default=str(default_output_dir()))
+    parser.add_argument("--record", help="MCAP file of every topic (default: OUT/<world>.mcap; 'none': no recording)")
     return parser.parse_args(argv)
 
 
@@ -170,7 +171,8 @@ def main(argv: list[str] | None = None) -> int:
     # the simulator shares this machine's cores with the other nodes (and, in the tests, with other jobs): a
     # feedback gap of half a second means a busy machine here, not a lost robot, so the executor waits longer
     overrides = {"sim_hsr": {"snapshot_dir": str(frames_dir)}, "executor": {"joint_state_timeout": 5.0}}
-    with Bringup("sim_hsr", world=str(world_file), log=node_log, overrides=overrides) as bringup:
+    record = None if args.record == "none" else Path(args.record) if args.record else out / f"{world.name}.mcap"
+    with Bringup("sim_hsr", world=str(world_file), log=node_log, overrides=overrides, record=record) as bringup:
         rclpy.init()
         commander = PlannerCommander("rlgp_demo")
         observer = SimObserver(rclpy.create_node("rlgp_demo_observer"))
@@ -230,6 +232,8 @@ def main(argv: list[str] | None = None) -> int:
                 rclpy.shutdown()
     codes = bringup.exit_codes
     print(f"nodes stopped: {codes}")
+    if record is not None:
+        print(f"recording: {record} (ros2 bag info / Foxglove)")
     log_file.close()
     return status if all(code == 0 for code in codes.values()) else 1
 
