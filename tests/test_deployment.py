@@ -52,9 +52,6 @@ MODULE_KEYS = {
 }
 # Imports a package may make without declaring them, each with its reason.
 UNDECLARED_IMPORTS = {
-    # planner_node's default robot and domain files, imported only when its parameters name none; declaring it
-    # would be a dependency cycle, since rlgp_bringup_scripts depends on rlgp_planner
-    ("rlgp_planner", "rlgp_bringup_scripts"),
     # the recorder of a PyPI install (requirements.txt pins it); rosdistro has no key for it, and a full ROS 2
     # install records with rosbag2 instead (ros2 bag record -s mcap)
     ("rlgp_bringup_scripts", "mcap"),
@@ -768,3 +765,31 @@ def test_the_entrypoint_starts_every_node_of_the_sim_file_with_its_parameters(tm
         endings = {node: stop(process) for node, process in processes.items()}
     for node, (code, output) in endings.items():
         assert code == 0 and "Traceback" not in output, f"{node} ended with exit code {code} on SIGINT:\n{output}"
+
+
+def test_the_packages_depend_on_each_other_without_a_cycle() -> None:
+    """Over every package.xml (exec_depend) and every import of the code: a package that imports another or declares
+    it depends on it, and no chain of dependencies comes back to where it started. planner_node once imported the
+    bringup package for its default files while the bringup package depended on the planner."""
+    ours = {parse_package(str(REPO / p / "package.xml")).name: REPO / p for p in PYTHON_PACKAGES}
+    ours["rlgp_interfaces"] = REPO / "ros_ws/src/rlgp_interfaces"
+    edges: dict[str, set[str]] = {name: set() for name in ours}
+    for name, root in ours.items():
+        manifest = parse_package(str(root / "package.xml"))
+        edges[name] |= {d.name for d in manifest.exec_depends if d.name in ours and d.name != name}
+        for source in (root / name).rglob("*.py") if (root / name).is_dir() else ():
+            edges[name] |= {module for module, _ in imported_modules(source) if module in ours and module != name}
+
+    def cycle_from(start: str, path: list[str]) -> list[str] | None:
+        for following in sorted(edges[path[-1]]):
+            if following == start:
+                return path + [start]
+            if following not in path:
+                found = cycle_from(start, path + [following])
+                if found:
+                    return found
+        return None
+
+    cycles = [cycle for name in sorted(ours) if (cycle := cycle_from(name, [name]))]
+    assert not cycles, f"dependency cycles: {cycles}"
+    assert edges["rlgp_bringup_scripts"] >= {"rlgp_planner", "rlgp_reachability_srv"}  # the check sees edges

@@ -47,7 +47,7 @@ from rlgp_interfaces.msg import Plan as PlanMessage
 from rlgp_interfaces.msg import PlanMetrics as PlanMetricsMessage
 from rlgp_reachability_srv.errors import ConfigError, QueryError, RlgpError
 from rlgp_reachability_srv.robot_model import RobotConfig, RobotModel
-from rlgp_reachability_srv.ros_node_runner import NodeParameter, declare_parameters, run_node
+from rlgp_reachability_srv.ros_node_runner import NodeParameter, declare_parameters, default_file, run_node
 from rlgp_reachability_srv.world import World, load_world
 
 from .clearance import Margins
@@ -69,13 +69,6 @@ class PlanGoal:
     world_file: Path
     task_file: Path | None
     params: PlannerParams
-
-
-def default_config_file(*parts: str) -> Path:
-    # rlgp_bringup_scripts depends on this package, so it is imported only when a default is needed
-    from rlgp_bringup_scripts.paths import config_dir
-
-    return config_dir().joinpath(*parts)
 
 
 def checked_goal(goal: PlanTask.Goal, defaults: PlannerParams) -> PlanGoal:
@@ -182,8 +175,8 @@ class PlannerNode(Node):
     def __init__(self):
         super().__init__("planner")
         get = declare_parameters(self, PARAMETERS).__getitem__
-        robot_config = get("robot_config") or default_config_file("robots", "hsrb.yaml")
-        domain_file = get("domain_file") or default_config_file("tasks", "domain.pddl")
+        robot_config = get("robot_config") or default_file("robot_config", ("robots", "hsrb.yaml"))
+        domain_file = get("domain_file") or default_file("domain_file", ("tasks", "domain.pddl"))
         self.robot = RobotModel(RobotConfig.from_yaml(robot_config))
         self.domain = load_domain(domain_file)
         margins = Margins(base=float(get("base_margin")), arm=float(get("arm_margin")))

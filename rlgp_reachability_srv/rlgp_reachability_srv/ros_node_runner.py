@@ -19,9 +19,11 @@ import sys
 import threading
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any, Callable, Mapping
 
 import rclpy
+from ament_index_python.packages import PackageNotFoundError, get_package_share_directory
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
 from rclpy.duration import Duration
 from rclpy.exceptions import InvalidParameterTypeException, InvalidParameterValueException
@@ -37,7 +39,7 @@ from rclpy.node import Node
 from rclpy.qos import QoSLivelinessPolicy, QoSProfile
 from rclpy.signals import SignalHandlerOptions
 
-from .errors import RlgpError
+from .errors import ConfigError, RlgpError
 from .input_files import bounded
 
 EXECUTOR_SHUTDOWN_WAIT = 15.0  # s for callbacks still running when the node stops
@@ -146,6 +148,27 @@ def declare_parameters(node: Node, parameters: Mapping[str, NodeParameter]) -> d
     for name, parameter in parameters.items():
         node.declare_parameter(name, parameter.default, parameter.descriptor(name))
     return {name: node.get_parameter(name).value for name in parameters}
+
+
+def packaged_config(*parts: str) -> Path | None:
+    """A path in rlgp_bringup_scripts' installed config folder (found through the ament index, so no node package
+    imports the bringup package, which depends on them); None when that package is not installed."""
+    try:
+        return Path(get_package_share_directory("rlgp_bringup_scripts"), "config", *parts)
+    except PackageNotFoundError:
+        return None
+
+
+def default_file(parameter: str, parts: tuple[str, ...]) -> str:
+    """The packaged default of a file parameter that was not given, or a ConfigError saying how to give it."""
+    path = packaged_config(*parts)
+    if path is None or not path.is_file():
+        raise ConfigError(
+            f"parameter '{parameter}' is not set and its packaged default {'/'.join(parts)} was not "
+            "found (rlgp_bringup_scripts is not installed): give it, e.g. -p "
+            f"{parameter}:=/path/to/{parts[-1]}"
+        )
+    return str(path)
 
 
 def run_node(make_node: Callable[[], Node], name: str, args: list[str] | None = None, threads: int = 4) -> int:

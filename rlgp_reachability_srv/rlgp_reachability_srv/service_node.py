@@ -18,10 +18,8 @@ from __future__ import annotations
 import math
 import sys
 import threading
-from pathlib import Path
 
 import numpy as np
-from ament_index_python.packages import PackageNotFoundError, get_package_share_directory
 from builtin_interfaces.msg import Duration
 from geometry_msgs.msg import Point
 from rcl_interfaces.msg import ParameterDescriptor
@@ -35,11 +33,19 @@ from visualization_msgs.msg import Marker, MarkerArray
 
 from rlgp_interfaces.srv import GetWaypoints, GraphStats, HeuristicCost, HeuristicCostBatch, LoadWorld
 
-from .errors import ConfigError, RlgpError
+from .errors import RlgpError
 from .input_files import bounded
 from .reachability_graph import GraphParams
 from .reachability_service import ReachabilityService, settings_from_parameters
-from .ros_node_runner import ALIVE_TOPIC, NodeParameter, declare_parameters, liveliness_qos, run_node
+from .ros_node_runner import (
+    ALIVE_TOPIC,
+    NodeParameter,
+    declare_parameters,
+    default_file,
+    liveliness_qos,
+    packaged_config,
+    run_node,
+)
 
 MAX_WAYPOINT_PERIOD = 3600.0  # s; bounds the trajectory's times (a Duration's seconds are an int32)
 
@@ -83,25 +89,6 @@ PARAMETERS = {
 }
 DEFAULT_ROBOT = ("robots", "hsrb.yaml")
 DEFAULT_WORLD = ("worlds", "pick_and_place.yaml")
-
-
-def packaged_config(*parts: str) -> Path | None:
-    """A path in rlgp_bringup_scripts' installed config folder; None when that package is not installed."""
-    try:
-        return Path(get_package_share_directory("rlgp_bringup_scripts"), "config", *parts)
-    except PackageNotFoundError:
-        return None
-
-
-def default_file(parameter: str, parts: tuple[str, ...]) -> str:
-    path = packaged_config(*parts)
-    if path is None or not path.is_file():
-        raise ConfigError(
-            f"parameter '{parameter}' is not set and its packaged default {'/'.join(parts)} was not "
-            "found (rlgp_bringup_scripts is not installed): give it, e.g. -p "
-            f"{parameter}:=/path/to/{parts[-1]}"
-        )
-    return str(path)
 
 
 def point_to_array(point: Point) -> np.ndarray:
