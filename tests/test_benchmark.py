@@ -125,3 +125,27 @@ def test_minimal_action_counts_follow_the_goal():
         assert bench_scaling.minimal_actions(problem_for_world(world, domain)) == 2 * n + 4
     world = bench_scaling.scaled_world("sorting", 7, 4)
     assert len(world.trays()) == 4 and bench_scaling.minimal_actions(problem_for_world(world, domain)) == 14
+
+
+def test_resume_keeps_the_finished_rows_and_runs_only_the_missing_ones(tmp_path):
+    """A study stopped halfway (one row written, the next cut off mid-line) goes on with --resume: the finished row
+    is kept as it was, the cut-off run is made again, and nothing runs twice."""
+    out = tmp_path / "bench"
+    options = ("--runs", "2", "--tasks", "pick_and_place", "--variants", "LGP", "--workers", "1", "--budget", "3")
+    done = run_benchmark(out, *options)
+    assert done.returncode == 0, done.stderr[-3000:]
+    first, second = benchmark.load_results(out)
+    kept = dict(first, failure="kept from the first run")  # marks the row: a re-run would not say this
+    (out / "results.jsonl").write_text(json.dumps(kept) + "\n" + json.dumps(second)[:40])
+    done = run_benchmark(out, *options, "--resume")
+    assert done.returncode == 0, done.stderr[-3000:]
+    assert "resuming: 1 rows already" in done.stdout
+    rows = benchmark.load_results(out)
+    assert [(r["task"], r["seed"], r["variant"]) for r in rows] == [
+        ("pick_and_place", 0, "LGP"),
+        ("pick_and_place", 1, "LGP"),
+    ]
+    assert rows[0] == kept and rows[1]["failure"] != "kept from the first run"
+    # without --resume the file starts over
+    done = run_benchmark(out, *options)
+    assert [r["failure"] for r in benchmark.load_results(out)].count("kept from the first run") == 0

@@ -198,10 +198,16 @@ def run_suite(args) -> list[dict]:
         for variant in args.variants
     ]
     results_file = out / "results.jsonl"
-    results_file.write_text("")
+    done = resumed_rows(results_file) if args.resume else []
+    # the rows kept, without a line a stopped run left half written
+    results_file.write_text("".join(json.dumps(row) + "\n" for row in done))
+    finished = {(row["task"], row["seed"], row["variant"]) for row in done}
+    jobs = [job for job in jobs if job not in finished]
+    if done:
+        print(f"resuming: {len(done)} rows already in {results_file}, {len(jobs)} runs to go", flush=True)
     context = multiprocessing.get_context("spawn")
     hard_limit = args.hard_limit or args.budget * 2 + 120  # a run past this is recorded as a timeout
-    rows: list[dict] = []
+    rows: list[dict] = list(done)
     pool = context.Pool(
         args.workers,
         initializer=_worker_init,
@@ -210,7 +216,7 @@ def run_suite(args) -> list[dict]:
     )
     try:
         pending = [(job, pool.apply_async(run_one, job)) for job in jobs]
-        for index, (job, future) in enumerate(pending, 1):
+        for index, (job, future) in enumerate(pending, len(done) + 1):
             try:
                 row = future.get(timeout=hard_limit)
             except multiprocessing.TimeoutError:
@@ -222,13 +228,29 @@ def run_suite(args) -> list[dict]:
                 stream.write(json.dumps(row) + "\n")
             status = "ok  " if row["success"] else "FAIL"
             print(
-                f"[{index:4d}/{len(jobs)}] {status} {row['task']:15s} seed {row['seed']:3d} {row['variant']:8s} "
-                f"{row['planning_time']:7.2f} s  {row['failure'][:90]}",
+                f"[{index:4d}/{len(jobs) + len(done)}] {status} {row['task']:15s} seed {row['seed']:3d} "
+                f"{row['variant']:8s} {row['planning_time']:7.2f} s  {row['failure'][:90]}",
                 flush=True,
             )
     finally:
         pool.terminate()
         pool.join()
+    return rows
+
+
+def resumed_rows(results_file: Path) -> list[dict]:
+    """The complete rows of an earlier run's results.jsonl (none when there is no file); a last line cut off by a
+    stopped run is left out, so that run is made again."""
+    if not results_file.exists():
+        return []
+    rows = []
+    for line in results_file.read_text().splitlines():
+        try:
+            row = json.loads(line)
+        except json.JSONDecodeError:
+            continue
+        if isinstance(row, dict) and set(row) == set(RESULT_FIELDS):
+            rows.append(row)
     return rows
 
 
@@ -364,6 +386,11 @@ def main(argv: list[str] | None = None) -> int:
         action="store_true",
         help="run each verified plan on the pybullet simulator core as the executor streams it; a "
         "furniture contact or a goal not met there fails the run",
+    )
+    parser.add_argument(
+        "--resume",
+        action="store_true",
+        help="keep the rows already in OUT/results.jsonl and run only the (task, seed, variant) runs it lacks",
     )
     args = parser.parse_args(argv)
     if args.render:
