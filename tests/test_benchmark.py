@@ -8,6 +8,8 @@ import subprocess
 import sys
 from pathlib import Path
 
+import pytest
+
 from rlgp_bringup_scripts import bench_scaling, benchmark
 
 REPO = Path(__file__).resolve().parents[1]
@@ -149,3 +151,27 @@ def test_resume_keeps_the_finished_rows_and_runs_only_the_missing_ones(tmp_path)
     # without --resume the file starts over
     done = run_benchmark(out, *options)
     assert [r["failure"] for r in benchmark.load_results(out)].count("kept from the first run") == 0
+
+
+TIMINGS = ("planning_time", "symbolic_time", "switch_time", "path_time", "wall_time", "graph_build_time")
+
+
+def test_the_ray_backend_gives_the_process_pool_s_rows_on_a_local_instance(tmp_path):
+    """The same jobs as Ray tasks on a local 2-CPU instance: the same rows, field by field, timings aside."""
+    pytest.importorskip("ray")
+    options = ("--runs", "2", "--tasks", "pick_and_place", "--variants", "R-LGP", "--workers", "2", "--budget", "60")
+    rows = {}
+    for backend in ("process", "ray"):
+        done = run_benchmark(tmp_path / backend, *options, "--backend", backend)
+        assert done.returncode == 0, done.stderr[-3000:]
+        rows[backend] = benchmark.load_results(tmp_path / backend)
+    assert len(rows["ray"]) == len(rows["process"]) == 2
+    assert all(row["success"] for row in rows["process"]), [row["failure"] for row in rows["process"]]
+    for pool_row, ray_row in zip(rows["process"], rows["ray"]):
+        for field in benchmark.RESULT_FIELDS:
+            if field in TIMINGS:
+                continue
+            if isinstance(pool_row[field], float):
+                assert ray_row[field] == pytest.approx(pool_row[field], rel=1e-9, nan_ok=True), field
+            else:
+                assert ray_row[field] == pool_row[field], field

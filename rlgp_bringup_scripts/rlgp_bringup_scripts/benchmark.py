@@ -205,37 +205,77 @@ def run_suite(args) -> list[dict]:
     jobs = [job for job in jobs if job not in finished]
     if done:
         print(f"resuming: {len(done)} rows already in {results_file}, {len(jobs)} runs to go", flush=True)
-    context = multiprocessing.get_context("spawn")
     hard_limit = args.hard_limit or args.budget * 2 + 120  # a run past this is recorded as a timeout
+    init_args = (args.robot, str(cache), args.budget, args.execute)
     rows: list[dict] = list(done)
-    pool = context.Pool(
-        args.workers,
-        initializer=_worker_init,
-        initargs=(args.robot, str(cache), args.budget, args.execute),
-        maxtasksperchild=None,
+    runs = _ray_rows if args.backend == "ray" else _pool_rows
+    for index, row in enumerate(runs(jobs, init_args, args, hard_limit), len(done) + 1):
+        rows.append(row)
+        with results_file.open("a") as stream:
+            stream.write(json.dumps(row) + "\n")
+        status = "ok  " if row["success"] else "FAIL"
+        print(
+            f"[{index:4d}/{len(jobs) + len(done)}] {status} {row['task']:15s} seed {row['seed']:3d} "
+            f"{row['variant']:8s} {row['planning_time']:7.2f} s  {row['failure'][:90]}",
+            flush=True,
+        )
+    return rows
+
+
+def _pool_rows(jobs: list[tuple], init_args: tuple, args, hard_limit: float):
+    """The rows of the jobs on this machine's process pool, in job order; a timeout or a dead worker is a row."""
+    pool = multiprocessing.get_context("spawn").Pool(
+        args.workers, initializer=_worker_init, initargs=init_args, maxtasksperchild=None
     )
     try:
         pending = [(job, pool.apply_async(run_one, job)) for job in jobs]
-        for index, (job, future) in enumerate(pending, len(done) + 1):
+        for job, future in pending:
             try:
-                row = future.get(timeout=hard_limit)
+                yield future.get(timeout=hard_limit)
             except multiprocessing.TimeoutError:
-                row = asdict(RunResult(*job, failure=f"timeout: no answer within {hard_limit:.0f} s"))
+                yield asdict(RunResult(*job, failure=f"timeout: no answer within {hard_limit:.0f} s"))
             except Exception as error:  # a worker that died
-                row = asdict(RunResult(*job, failure=f"worker crashed: {error!r}"))
-            rows.append(row)
-            with results_file.open("a") as stream:
-                stream.write(json.dumps(row) + "\n")
-            status = "ok  " if row["success"] else "FAIL"
-            print(
-                f"[{index:4d}/{len(jobs) + len(done)}] {status} {row['task']:15s} seed {row['seed']:3d} "
-                f"{row['variant']:8s} {row['planning_time']:7.2f} s  {row['failure'][:90]}",
-                flush=True,
-            )
+                yield asdict(RunResult(*job, failure=f"worker crashed: {error!r}"))
     finally:
         pool.terminate()
         pool.join()
-    return rows
+
+
+def _ray_run(job: tuple, init_args: tuple) -> dict:
+    """One run as a Ray task: a Ray worker process is reused across tasks, so it sets up once per configuration."""
+    if _WORKER.get("init_args") != init_args:
+        _worker_init(*init_args)
+        _WORKER["init_args"] = init_args
+    return run_one(*job)
+
+
+def _ray_rows(jobs: list[tuple], init_args: tuple, args, hard_limit: float):
+    """The same rows as _pool_rows, from Ray tasks: on a local Ray instance of `workers` CPUs, or on the cluster at
+    `address`. A task past the hard limit is cancelled and recorded as a timeout; one whose worker died, as a
+    crash."""
+    import ray
+    from ray.exceptions import GetTimeoutError
+
+    ray.init(
+        address=args.address,
+        num_cpus=None if args.address else args.workers,
+        include_dashboard=False,
+        log_to_driver=False,
+        ignore_reinit_error=True,
+    )
+    task = ray.remote(num_cpus=1, max_retries=0)(_ray_run)
+    try:
+        pending = [(job, task.remote(job, init_args)) for job in jobs]
+        for job, reference in pending:
+            try:
+                yield ray.get(reference, timeout=hard_limit)
+            except GetTimeoutError:
+                ray.cancel(reference, force=True)
+                yield asdict(RunResult(*job, failure=f"timeout: no answer within {hard_limit:.0f} s"))
+            except Exception as error:  # the task's worker died
+                yield asdict(RunResult(*job, failure=f"worker crashed: {error!r}"))
+    finally:
+        ray.shutdown()
 
 
 def resumed_rows(results_file: Path) -> list[dict]:
@@ -387,6 +427,14 @@ def main(argv: list[str] | None = None) -> int:
         help="run each verified plan on the pybullet simulator core as the executor streams it; a "
         "furniture contact or a goal not met there fails the run",
     )
+    parser.add_argument(
+        "--backend",
+        choices=("process", "ray"),
+        default="process",
+        help="process: a process pool on this machine; ray: Ray tasks (a local instance of --workers CPUs, or the "
+        "cluster at --address)",
+    )
+    parser.add_argument("--address", help="a running Ray cluster's address (ray start --head prints it)")
     parser.add_argument(
         "--resume",
         action="store_true",
