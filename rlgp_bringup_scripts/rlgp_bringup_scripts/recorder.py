@@ -26,6 +26,7 @@ from pathlib import Path
 from typing import Sequence
 
 from ament_index_python.packages import PackageNotFoundError, get_package_share_directory
+from rclpy.event_handler import SubscriptionEventCallbacks
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 
@@ -130,9 +131,11 @@ class McapRecorder(Node):
                     self._schemas[type_name] = self._writer.register_schema(type_name, "ros2msg", schema.encode())
                 self._channels[topic] = self._writer.register_channel(topic, "cdr", self._schemas[type_name])
                 self.counts[topic] = 0
+            # no QoS event handlers: each is one more entity rclpy's executor puts into its wait set at every wake-up,
+            # and that rebuild was most of the recorder's CPU time at 300 messages/s
             self._recorded[topic] = self.create_subscription(
                 message_type, topic, lambda data, topic=topic: self._write(topic, data), _matching_qos(publishers),
-                raw=True,
+                raw=True, event_callbacks=SubscriptionEventCallbacks(use_default_callbacks=False),
             )  # fmt: skip
 
     def _write(self, topic: str, data: bytes) -> None:
