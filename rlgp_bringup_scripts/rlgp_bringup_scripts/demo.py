@@ -37,9 +37,25 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     return parser.parse_args(argv)
 
 
+PLAIN_PROGRESS_PERIOD = 10.0  # s between progress lines when the output is a file or a pipe
+_last_plain_progress = [-math.inf]
+
+
 def progress_line(text: str) -> None:
-    sys.stdout.write("\r" + text[:110].ljust(110))
-    sys.stdout.flush()
+    """One line redrawn in place on a terminal; into a file or a pipe, a plain line every PLAIN_PROGRESS_PERIOD."""
+    if sys.stdout.isatty():
+        sys.stdout.write("\r" + text[:110].ljust(110))
+        sys.stdout.flush()
+    elif text and time.monotonic() - _last_plain_progress[0] >= PLAIN_PROGRESS_PERIOD:
+        _last_plain_progress[0] = time.monotonic()
+        print(text[2:] if text[:1] in SPINNER else text, flush=True)
+
+
+def end_progress() -> None:
+    if sys.stdout.isatty():
+        progress_line("")
+        sys.stdout.write("\r")
+    _last_plain_progress[0] = -math.inf
 
 
 def wait_with_progress(commander, describe) -> object:
@@ -47,8 +63,7 @@ def wait_with_progress(commander, describe) -> object:
     while not commander.is_task_complete():
         progress_line(f"{SPINNER[tick % 4]} {describe(commander.feedback())}")
         tick += 1
-    progress_line("")
-    sys.stdout.write("\r")
+    end_progress()
     return commander.result()
 
 
@@ -205,8 +220,7 @@ def main(argv: list[str] | None = None) -> int:
                 tick += 1
                 if len(frames) < len(frame_times) and time.monotonic() - started >= frame_times[len(frames)]:
                     frames.append(observer.save_snapshot())
-            progress_line("")
-            sys.stdout.write("\r")
+            end_progress()
             executed = commander.result()
             frames.append(observer.save_snapshot())
             print(
