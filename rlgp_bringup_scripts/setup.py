@@ -27,7 +27,7 @@ setup(
     data_files=[
         ("share/ament_index/resource_index/packages", ["resource/" + package_name]),
         ("share/" + package_name, ["package.xml"]),
-        *tree_data_files("config", "urdf"),
+        *tree_data_files("config", "urdf", "launch"),
     ],
     install_requires=["setuptools"],
     zip_safe=True,

@@ -55,6 +55,8 @@ UNDECLARED_IMPORTS = {
     # the recorder of a PyPI install (requirements.txt pins it); rosdistro has no key for it, and a full ROS 2
     # install records with rosbag2 instead (ros2 bag record -s mcap)
     ("rlgp_bringup_scripts", "mcap"),
+    # the benchmark's --backend ray, imported only then (requirements.txt pins it); a study tool, not a robot's
+    ("rlgp_bringup_scripts", "ray"),
 }
 # What rosdistro's rosdep/python.yaml installs for the pip keys on Ubuntu.
 PIP_KEY_PACKAGES = {"casadi-pip": "casadi", "python3-pybullet-pip": "pybullet"}
@@ -793,3 +795,36 @@ def test_the_packages_depend_on_each_other_without_a_cycle() -> None:
     cycles = [cycle for name in sorted(ours) if (cycle := cycle_from(name, [name]))]
     assert not cycles, f"dependency cycles: {cycles}"
     assert edges["rlgp_bringup_scripts"] >= {"rlgp_planner", "rlgp_reachability_srv"}  # the check sees edges
+
+
+LAUNCH_FILE = REPO / "rlgp_bringup_scripts" / "launch" / "rlgp.launch.py"
+
+
+def test_the_launch_file_runs_packaged_executables_with_packaged_bringup_files() -> None:
+    """Read statically (launch is not on PyPI): every executable it names is a console script of its package, its
+    node sections are the bringup files' and the bringup tool's, and its default bringup file exists and checks."""
+    tree = ast.parse(LAUNCH_FILE.read_text())
+    tables = {
+        target.id: ast.literal_eval(node.value)
+        for node in tree.body
+        if isinstance(node, ast.Assign)
+        for target in node.targets
+        if isinstance(target, ast.Name) and target.id in ("EXECUTABLES", "WORLD_NODES")
+    }
+    executables = tables["EXECUTABLES"]
+    for node, (package, executable) in executables.items():
+        assert executable in console_scripts(package), f"{package}/setup.py has no executable {executable}"
+    from rlgp_bringup_scripts.bringup import NODE_MODULES, WORLD_NODES
+
+    assert set(executables) == set(NODE_MODULES) and tuple(tables["WORLD_NODES"]) == WORLD_NODES
+    defaults = {
+        call.args[0].value: next(k.value.value for k in call.keywords if k.arg == "default_value")
+        for call in ast.walk(tree)
+        if isinstance(call, ast.Call) and getattr(call.func, "id", "") == "DeclareLaunchArgument"
+    }
+    assert set(defaults) == {"bringup", "world", "record"}
+    for name in (defaults["bringup"], "real_hsr"):
+        assert set(load_bringup(BRINGUP / f"{name}.yaml").sections) <= set(executables)
+    # installed where ros2 launch looks: share/rlgp_bringup_scripts/launch
+    setup = (REPO / "rlgp_bringup_scripts" / "setup.py").read_text()
+    assert '"launch"' in setup

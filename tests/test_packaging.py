@@ -40,6 +40,8 @@ NON_AMENT_KEY_MODULES = {
     "casadi-pip": "casadi",
     "pinocchio": "pinocchio",
 }
+# what only `ros2 launch` on a full ROS 2 install needs (launch/rlgp.launch.py); not on PyPI, so not in this venv
+FULL_INSTALL_KEYS = {"launch_ros"}
 
 
 def console_scripts(package: str) -> dict[str, str]:
@@ -113,7 +115,7 @@ def test_every_declared_dependency_is_provided_here(package: str) -> None:
         + manifest.test_depends
     }
     missing = []
-    for key in sorted(keys):
+    for key in sorted(keys - FULL_INSTALL_KEYS):
         if key in NON_AMENT_KEY_MODULES:
             if importlib.util.find_spec(NON_AMENT_KEY_MODULES[key]) is None:
                 missing.append(f"{key} (module {NON_AMENT_KEY_MODULES[key]})")
