@@ -3,6 +3,7 @@ pybullet stand-in HSR, judged by the simulator's ground truth; and the executor'
 
 from __future__ import annotations
 
+import ast
 import os
 import re
 import signal
@@ -12,6 +13,7 @@ import time
 from pathlib import Path
 
 import pytest
+from mcap.reader import make_reader
 from robot_helpers import node_env
 
 from rlgp_reachability_srv.scenes import generate
@@ -58,10 +60,17 @@ def assert_demo_succeeded(done: subprocess.CompletedProcess, out: Path, objects:
     for name in objects:
         assert re.search(rf"ok\s+{name} on tray", text), text[-3000:]
     assert "contact events during the run: 0" in text
-    codes = re.search(r"nodes stopped: (\{.*\})", text).group(1)
-    assert codes.count(": 0") == 4, codes  # every process exited cleanly
+    codes = ast.literal_eval(re.search(r"nodes stopped: (\{.*\})", text).group(1))
+    assert codes == dict.fromkeys(("recorder", "reachability_service", "planner", "executor", "sim_hsr"), 0), codes
     assert list(out.glob("*_plan_top_down.png")) and list((out / "frames").glob("*.png"))
     assert "Traceback" not in log
+    # the run's recording holds what the demo went through: the plan, the commands and the robot's streams
+    (recording,) = out.glob("*.mcap")
+    with recording.open("rb") as stream:
+        summary = make_reader(stream).get_summary()
+    counts = {summary.channels[c].topic: n for c, n in summary.statistics.channel_message_counts.items()}
+    assert counts["/planner/plan"] == 1 and counts["/arm_trajectory_controller/joint_trajectory"] >= 1
+    assert counts["/joint_states"] > 1000 and counts["/sim/state"] > 100, counts
 
 
 def test_sorting_is_planned_and_executed_and_every_object_ends_in_its_tray(tmp_path):
