@@ -5,7 +5,8 @@ section per node: reachability_service, planner, executor and, in the simulator'
 what ROS itself lets through or only reports once the robot is running: a missing or misspelt key (rclpy ignores
 overrides nobody declares), an integer where a node declares a double (rclpy then refuses to start the node), a limit
 above the HSR's hardware maximum, an invalid topic name, a robot or world file that does not exist, and nodes that
-disagree on the robot, the world, the joints or the controller topics.
+disagree on the robot, the world, the joints or the controller topics. Each key's type and range come from the
+node's own declaration (the PARAMETERS table in its module), so the check and ROS refuse the same values.
 
 Paths in the files: robot_config, world_file and domain_file are relative to the package's config folder (robots/...,
 worlds/..., tasks/...); directories (cache_dir, snapshot_dir) are absolute or start with `~/`. The planner's section
