@@ -31,6 +31,8 @@
   <!-- The simulator sizes each motor's force from the pinocchio model's subtree masses. -->
   <exec_depend>pinocchio</exec_depend>
   <exec_depend>python3-matplotlib</exec_depend>
+  <!-- the demo's GIF (video.py); matplotlib needs it too -->
+  <exec_depend>python3-pil</exec_depend>
   <!-- ros2 launch on a full ROS 2 install (launch/rlgp.launch.py) -->
   <exec_depend>launch_ros</exec_depend>
 

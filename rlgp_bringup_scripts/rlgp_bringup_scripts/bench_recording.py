@@ -31,7 +31,7 @@ def run_demo(world: Path, out: Path, record: bool) -> tuple[float, int, Path | N
     """(CPU seconds, exit code, recording)."""
     recording = out / "run.mcap"
     command = [sys.executable, "-m", "rlgp_bringup_scripts.demo", "--world", str(world), "--out", str(out),
-               "--record", str(recording) if record else "none"]  # fmt: skip
+               "--record", str(recording) if record else "none", "--gif", "none"]  # fmt: skip
     before = children_cpu()
     code = subprocess.run(command, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL).returncode
     return children_cpu() - before, code, recording if record else None

@@ -34,6 +34,7 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     parser.add_argument("--frames", type=int, default=6, help="rendered frames of the execution")
     parser.add_argument("--out", default=str(default_output_dir()))
     parser.add_argument("--record", help="MCAP file of every topic (default: OUT/<world>.mcap; 'none': no recording)")
+    parser.add_argument("--gif", help="animated GIF of the plan executed (default: OUT/<world>.gif; 'none': none)")
     return parser.parse_args(argv)
 
 
@@ -159,6 +160,22 @@ def save_picture(world, trajectory_xy: np.ndarray, markers, path: Path) -> None:
     save_top_down(world, path, title=f"{world.name}: R-LGP plan (base path) and reachability graph", extra=overlay)
 
 
+def write_gif(world, trajectory_message, path: Path) -> None:
+    """The plan replayed on the simulator core, as a GIF (video.py), once the nodes are down; a failure here costs
+    the GIF, not the demo."""
+    from rlgp_reachability_srv.robot_model import load_robot
+
+    from .paths import config_dir
+    from .video import message_trajectory, record_gif
+
+    try:
+        robot = load_robot(config_dir() / "robots" / "hsrb.yaml")
+        _, frames = record_gif(robot, world, message_trajectory(robot, trajectory_message), path)
+        print(f"saved {path} ({frames} frames)")
+    except Exception as error:  # noqa: BLE001 -- reported, and the run's result stands
+        print(f"no GIF: {type(error).__name__}: {error}")
+
+
 def main(argv: list[str] | None = None) -> int:
     args = parse_args(argv)
     out = Path(args.out)
@@ -182,6 +199,7 @@ def main(argv: list[str] | None = None) -> int:
     from rlgp_planner.ros_commander import PlannerCommander
 
     status = 1
+    planned = None
     frames_dir = out / "frames"
     # the simulator shares this machine's cores with the other nodes (and, in the tests, with other jobs): a
     # feedback gap of half a second means a busy machine here, not a lost robot, so the executor waits longer
@@ -201,6 +219,7 @@ def main(argv: list[str] | None = None) -> int:
                 print(f"planning failed: {result.message if result else 'no result'}")
                 return 1
             plan = result.plan
+            planned = plan.trajectory
             metrics = plan.metrics
             print(f"plan ({len(plan.actions)} actions): {', '.join(plan.actions)}")
             print(
@@ -248,6 +267,8 @@ def main(argv: list[str] | None = None) -> int:
     print(f"nodes stopped: {codes}")
     if record is not None:
         print(f"recording: {record} (ros2 bag info / Foxglove)")
+    if args.gif != "none" and planned is not None:
+        write_gif(world, planned, Path(args.gif) if args.gif else out / f"{world.name}.gif")
     log_file.close()
     return status if all(code == 0 for code in codes.values()) else 1
 

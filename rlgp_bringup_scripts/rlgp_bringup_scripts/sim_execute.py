@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import Callable
 
 import numpy as np
 import pybullet as p
@@ -82,7 +83,11 @@ def _measured(sim: SimHsr, robot: RobotModel) -> RobotState:
     return RobotState(q[:3], q[3:], gripper)
 
 
-def execute_in_sim(robot: RobotModel, world: World, trajectory) -> SimExecution:
+def execute_in_sim(
+    robot: RobotModel, world: World, trajectory, on_sample: Callable[[SimHsr, float], None] | None = None
+) -> SimExecution:
+    """`on_sample(sim, t)` is called every SAMPLE_PERIOD of simulated time, t from the plan's start (a video's
+    frames)."""
     names = list(robot.joint_names) + [robot.config.gripper_joint]
     plan = build_execution_plan(names, trajectory.times, np.column_stack([trajectory.q, trajectory.gripper]))
     with SimHsr(robot, world) as sim:
@@ -102,6 +107,8 @@ def execute_in_sim(robot: RobotModel, world: World, trajectory) -> SimExecution:
         steps = max(1, int(round(SAMPLE_PERIOD / sim.dt)))
         while sim.time < start + plan.duration + SETTLE_TIME:
             sim.step(steps)
+            if on_sample is not None:
+                on_sample(sim, sim.time - start)
             state = sim.state()
             for body_id, name in furniture.items():
                 for point in p.getClosestPoints(sim.body, body_id, CLEARANCE_REACH, physicsClientId=sim.client):
