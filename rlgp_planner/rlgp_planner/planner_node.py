@@ -249,7 +249,8 @@ class PlannerNode(Node):
     def _finish(self, goal_handle, success: bool, message: str, plan: Plan | None) -> PlanTask.Result:
         if goal_handle.is_cancel_requested:
             detail = "a plan had been found; it is discarded" if success else message
-            success, message = False, "cancelled" + ("" if detail.startswith("cancel") else f" ({detail})")
+            # the planner's own "cancelled in the <level> level (...)" is kept: it says where planning stopped
+            success, message = False, detail if detail.startswith("cancel") else f"cancelled ({detail})"
             goal_handle.canceled()
         elif self._stopping.is_set() and not success:
             message = f"the planner is shutting down ({message})"
