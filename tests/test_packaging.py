@@ -10,7 +10,6 @@ import os
 import re
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import pytest
@@ -188,18 +187,21 @@ def test_requirements_are_exact_pins_that_this_venv_satisfies() -> None:
     assert not mismatched, f"venv differs from requirements.txt: {mismatched}; {SETUP_HINT}"
 
 
-def test_second_setup_run_skips_pip_and_colcon_and_takes_seconds() -> None:
+def test_second_setup_run_does_no_work() -> None:
+    """What a set-up run does is what it logs: with nothing changed, it installs, creates, patches and builds
+    nothing (counted by its steps, not timed: the machine is shared)."""
     environment = {**os.environ, "RLGP_VENV": sys.prefix}
     command = ["bash", str(SCRIPTS / "setup_env.sh")]
     subprocess.run(command, env=environment, capture_output=True, text=True, timeout=600, check=True)
     # In a work tree others edit, a file may change between two runs and rightly cause a rebuild; a
     # few tries tell that apart from a stamp that never matches.
     for _ in range(3):
-        started = time.monotonic()
         run = subprocess.run(command, env=environment, capture_output=True, text=True, timeout=600, check=True)
-        elapsed = time.monotonic() - started
         if "ros_ws build up to date" in run.stdout:
             break
-    assert "python packages up to date" in run.stdout
-    assert "ros_ws build up to date" in run.stdout, f"every run rebuilt ros_ws:\n{run.stdout}"
-    assert elapsed < 20.0, f"a set-up run with nothing to do took {elapsed:.1f} s"
+    steps = [line for line in run.stdout.splitlines() if line.startswith("[setup_env] ")]
+    assert steps == [
+        "[setup_env] python packages up to date",
+        "[setup_env] ros_ws build up to date",
+        "[setup_env] ready: source rlgp_bringup_scripts/scripts/env.sh",
+    ], f"a set-up run with nothing to do did work:\n{run.stdout}"

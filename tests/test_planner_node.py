@@ -9,6 +9,7 @@ plan to the executor's action.
 from __future__ import annotations
 
 import math
+import re
 import signal
 import subprocess
 import sys
@@ -62,7 +63,6 @@ JOINTS = [
 LATCHED = QoSProfile(depth=1, durability=DurabilityPolicy.TRANSIENT_LOCAL, reliability=ReliabilityPolicy.RELIABLE)
 PLAN_BUDGET = 150.0  # s: generous, the planner takes ~10-30 s for pick-and-place on these machines
 NO_TIME = 1e-6  # s: a budget used up before the first candidate, so the goal ends right after its checks
-CANCEL_BOUND = 3.0  # s from a cancel request to the goal's end; bench_cancel measures the 0.5 s target
 
 
 def _start(module: str, *parameters: str) -> subprocess.Popen:
@@ -178,10 +178,12 @@ def test_the_client_answers_heuristic_batches_and_waypoints_of_the_service(reach
         client.path([math.nan, 0.0, 0.8], b)
     assert client.graph_stats().robot == "hsrb"
     absent = RosReachabilityClient(node, prefix="/no_such_service", timeout=0.5)
-    started = time.monotonic()
-    with pytest.raises(ServiceUnavailable, match="/no_such_service/heuristic_cost_batch is not available"):
+    # the client waited its own timeout for discovery, not the default 30 s (said, not timed: the machine is shared)
+    with pytest.raises(
+        ServiceUnavailable,
+        match=r"/no_such_service/heuristic_cost_batch is not available \(not discovered within 0.5 s\)",
+    ):
         absent.heuristic_costs([(a, b)])
-    assert time.monotonic() - started < 5.0
 
 
 def test_plans_pick_and_place_through_the_service(commander, reachability, robot):
@@ -294,13 +296,12 @@ def test_cancel_mid_planning_and_a_second_goal_is_rejected(commander):
     finally:
         other.destroy()
     assert not rejected.success and "one goal at a time" in rejected.message
-    cancelled_at = time.monotonic()
     assert commander.cancel(timeout=120.0)
-    # IPOPT stops at its next iteration: before, the goal ended only after the solve under way (7-9 s measured)
-    assert time.monotonic() - cancelled_at < CANCEL_BOUND, "the goal took too long to end after the cancel"
     assert commander.is_task_complete()
     result = commander.result()
-    assert not result.success and "cancel" in result.message.lower(), result.message
+    # stopped inside the level it was in (IPOPT at its next iteration, or a level's own check), not after the solve
+    # under way: before, the goal ended 7-9 s later; bench_cancel measures the time (the 0.5 s target)
+    assert not result.success and re.search(r"cancelled in the (switch|path) level", result.message), result.message
     assert commander.status() == GoalStatus.STATUS_CANCELED
 
 

@@ -195,10 +195,11 @@ class RosReachabilityClient:
             time.sleep(POLL_PERIOD)
         if self._lost():
             raise ServiceUnavailable(lost)
-        if not client.service_is_ready() and not client.wait_for_service(timeout_sec=min(timeout, 5.0)):
+        discovery_wait = min(timeout, 5.0)
+        if not client.service_is_ready() and not client.wait_for_service(timeout_sec=discovery_wait):
             raise ServiceUnavailable(
-                f"{self._name(kind)} is not available: is the reachability service node running "
-                f"(its prefix here is '{self.prefix}')?"
+                f"{self._name(kind)} is not available (not discovered within {discovery_wait:g} s): is the "
+                f"reachability service node running (its prefix here is '{self.prefix}')?"
             )
         answered = threading.Event()
         future = client.call_async(request)
