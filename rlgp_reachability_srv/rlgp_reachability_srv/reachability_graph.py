@@ -42,6 +42,30 @@ EdgeKey = tuple[int, int]
 ENDPOINT_IK_ROUNDS = 12
 
 
+# Valid values of each graph parameter, in field order: (low, high, low open, high open); high None: an integer
+# >= low. GraphParams.validate checks them; the service node declares the same ranges to ROS.
+GRAPH_PARAMETER_BOUNDS: dict[str, tuple[float, float | None, bool, bool]] = {
+    "n_nodes": (2, None, False, False),
+    "k": (1, None, False, False),
+    "attach_edges": (1, None, False, False),
+    "w_x": (0.0, math.inf, False, True),
+    "w_q": (0.0, math.inf, False, True),
+    "w_c": (0.0, math.inf, False, True),
+    "interpolation_steps": (1, None, False, False),
+    "enhance_rounds": (1, None, False, False),
+    "enhance_samples": (1, None, False, False),
+    "enhance_sigma": (0.0, math.inf, True, True),
+    "enhance_shrink": (0.0, 1.0, True, False),
+    "max_replans": (1, None, False, False),
+    "bridge_pairs": (1, None, False, False),
+    "max_sample_attempts": (1, None, False, False),
+    "seed": (0, None, False, False),
+    "library_resolution": (0.0, math.inf, True, True),
+    "endpoint_placements": (1, None, False, False),
+    "endpoint_separation": (0.0, math.inf, False, True),
+}
+
+
 @dataclass(frozen=True)
 class GraphParams:
     """Every tunable of the graph; lengths in metres, sigma of enhancement in Cartesian space."""
@@ -74,42 +98,32 @@ class GraphParams:
     def validate(self) -> None:
         """Raise ConfigError naming the first field outside its valid range."""
 
-        def integer(name: str, minimum: int) -> None:
+        for name, (low, high, low_open, high_open) in GRAPH_PARAMETER_BOUNDS.items():
             value = getattr(self, name)
-            if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < minimum:
-                raise ConfigError(f"graph parameter {name} must be an integer >= {minimum}; got {value!r}")
-
-        def real(name: str, low: float, high: float, low_open: bool, high_open: bool = False) -> None:
-            value = getattr(self, name)
-            ok = not isinstance(value, bool) and isinstance(value, (int, float, np.floating)) and math.isfinite(value)
-            ok = ok and (value > low if low_open else value >= low) and (value < high if high_open else value <= high)
-            if not ok:
-                interval = f"{'(' if low_open else '['}{low}, {high}{')' if high_open else ']'}"
-                raise ConfigError(f"graph parameter {name} must be a finite number in {interval}; got {value!r}")
-
-        integer("n_nodes", 2)
-        integer("k", 1)
-        integer("attach_edges", 1)
-        for weight in ("w_x", "w_q", "w_c"):
-            real(weight, 0.0, math.inf, low_open=False, high_open=True)
-        if self.w_x + self.w_q + self.w_c <= 0.0:
-            raise ConfigError("graph parameters w_x, w_q, w_c must not all be 0 (every edge would cost 0)")
-        integer("interpolation_steps", 1)
-        integer("enhance_rounds", 1)
-        integer("enhance_samples", 1)
-        real("enhance_sigma", 0.0, math.inf, low_open=True, high_open=True)
-        real("enhance_shrink", 0.0, 1.0, low_open=True)
-        integer("max_replans", 1)
-        integer("bridge_pairs", 1)
-        integer("max_sample_attempts", 1)
-        if self.max_sample_attempts < self.n_nodes:
-            raise ConfigError(
-                f"graph parameter max_sample_attempts ({self.max_sample_attempts}) must be >= n_nodes ({self.n_nodes})"
-            )
-        integer("seed", 0)
-        real("library_resolution", 0.0, math.inf, low_open=True, high_open=True)
-        integer("endpoint_placements", 1)
-        real("endpoint_separation", 0.0, math.inf, low_open=False, high_open=True)
+            if high is None:  # an integer
+                if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < low:
+                    raise ConfigError(f"graph parameter {name} must be an integer >= {low}; got {value!r}")
+            else:
+                ok = (
+                    not isinstance(value, bool)
+                    and isinstance(value, (int, float, np.floating))
+                    and math.isfinite(value)
+                )
+                ok = (
+                    ok
+                    and (value > low if low_open else value >= low)
+                    and (value < high if high_open else value <= high)
+                )
+                if not ok:
+                    interval = f"{'(' if low_open else '['}{low}, {high}{')' if high_open else ']'}"
+                    raise ConfigError(f"graph parameter {name} must be a finite number in {interval}; got {value!r}")
+            if name == "w_c" and self.w_x + self.w_q + self.w_c <= 0.0:
+                raise ConfigError("graph parameters w_x, w_q, w_c must not all be 0 (every edge would cost 0)")
+            if name == "max_sample_attempts" and self.max_sample_attempts < self.n_nodes:
+                raise ConfigError(
+                    f"graph parameter max_sample_attempts ({self.max_sample_attempts}) must be >= n_nodes "
+                    f"({self.n_nodes})"
+                )
 
     @classmethod
     def from_mapping(cls, values: Mapping[str, Any], source: str) -> GraphParams:

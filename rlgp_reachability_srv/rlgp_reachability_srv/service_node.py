@@ -35,7 +35,7 @@ from rlgp_interfaces.srv import GetWaypoints, GraphStats, HeuristicCost, Heurist
 
 from .errors import RlgpError
 from .input_files import bounded
-from .reachability_graph import GraphParams
+from .reachability_graph import GRAPH_PARAMETER_BOUNDS, GraphParams
 from .reachability_service import ReachabilityService, settings_from_parameters
 from .ros_node_runner import (
     ALIVE_TOPIC,
@@ -49,26 +49,26 @@ from .ros_node_runner import (
 
 MAX_WAYPOINT_PERIOD = 3600.0  # s; bounds the trajectory's times (a Duration's seconds are an int32)
 
-# what each graph parameter means and its least (and greatest) value, as GraphParams.validate has them
+# what each graph parameter means; its range is GraphParams' own (GRAPH_PARAMETER_BOUNDS)
 GRAPH_PARAMETER_MEANINGS = {
-    "n_nodes": ("end-effector positions the graph samples and validates by whole-body IK", 2),
-    "k": ("nearest neighbours each node gets lazy edges to", 1),
-    "attach_edges": ("a query node stops checking its k nearest once this many edges are free", 1),
-    "w_x": ("Eq. 3 weight of the Cartesian distance of an edge", 0.0),
-    "w_q": ("Eq. 3 weight of the joint-space distance of an edge", 0.0),
-    "w_c": ("Eq. 3 weight of the node cost (posture) of an edge", 0.0),
-    "interpolation_steps": ("configurations checked along an edge (L of Sec. IV-B)", 1),
-    "enhance_rounds": ("node-enhancement rounds before a query gives up", 1),
-    "enhance_samples": ("samples per enhancement round", 1),
-    "enhance_sigma": ("m, spread of the first enhancement round's samples", 0.0),
-    "enhance_shrink": ("factor the spread shrinks by each round", 0.0, 1.0),
-    "max_replans": ("Dijkstra replans after edge removals per query", 1),
-    "bridge_pairs": ("closest node pairs checked across a gap before enhancing it", 1),
-    "max_sample_attempts": ("samples drawn at most to validate n_nodes nodes", 1),
-    "seed": ("random seed of sampling and enhancement", 0),
-    "library_resolution": ("m, rounding of end points in the solution library's keys (Eq. 4)", 0.0),
-    "endpoint_placements": ("IK nodes at different base placements per query end point", 1),
-    "endpoint_separation": ("m, least distance between those base placements", 0.0),
+    "n_nodes": "end-effector positions the graph samples and validates by whole-body IK",
+    "k": "nearest neighbours each node gets lazy edges to",
+    "attach_edges": "a query node stops checking its k nearest once this many edges are free",
+    "w_x": "Eq. 3 weight of the Cartesian distance of an edge",
+    "w_q": "Eq. 3 weight of the joint-space distance of an edge",
+    "w_c": "Eq. 3 weight of the node cost (posture) of an edge",
+    "interpolation_steps": "configurations checked along an edge (L of Sec. IV-B)",
+    "enhance_rounds": "node-enhancement rounds before a query gives up",
+    "enhance_samples": "samples per enhancement round",
+    "enhance_sigma": "m, spread of the first enhancement round's samples",
+    "enhance_shrink": "factor the spread shrinks by each round",
+    "max_replans": "Dijkstra replans after edge removals per query",
+    "bridge_pairs": "closest node pairs checked across a gap before enhancing it",
+    "max_sample_attempts": "samples drawn at most to validate n_nodes nodes",
+    "seed": "random seed of sampling and enhancement",
+    "library_resolution": "m, rounding of end points in the solution library's keys (Eq. 4)",
+    "endpoint_placements": "IK nodes at different base placements per query end point",
+    "endpoint_separation": "m, least distance between those base placements",
 }
 PARAMETERS = {
     "robot_config": NodeParameter("", "robot config YAML; empty: the packaged HSR"),
@@ -81,8 +81,9 @@ PARAMETERS = {
     **{
         name: NodeParameter(
             field.default,
-            f"GraphParams.{name}: {GRAPH_PARAMETER_MEANINGS[name][0]}",
-            *GRAPH_PARAMETER_MEANINGS[name][1:],
+            f"GraphParams.{name}: {GRAPH_PARAMETER_MEANINGS[name]}",
+            GRAPH_PARAMETER_BOUNDS[name][0],
+            None if GRAPH_PARAMETER_BOUNDS[name][1] in (None, math.inf) else GRAPH_PARAMETER_BOUNDS[name][1],
         )
         for name, field in GraphParams.__dataclass_fields__.items()
     },
