@@ -55,7 +55,7 @@ from .collision_model import (
     PhaseScene,
     SphereSet,
     active_pairs,
-    clearances,
+    clearances_along,
     collision_rows,
     half_extent,
     pair_margins,
@@ -940,14 +940,13 @@ class SwitchOptimiser:
         reached = self.robot.ee_position(q_pre) - self.robot.ee_position(q)
         if np.linalg.norm(reached - offset) > self.params.approach_slack:
             return ""  # no configuration puts the palm there: level 3 finds its own way onto the line
+        if not obstacles:
+            return ""
+        at_switch, back = clearances_along(spheres, obstacles, np.array([q, q_pre]))  # one mapped call for both
         moving = np.isin(spheres.kinds, ("hand", "held"))
-        shortfall = np.where(
-            moving & (clearances(spheres, obstacles, q) >= margins),
-            margins - clearances(spheres, obstacles, q_pre),
-            -np.inf,
-        )
-        j, i = np.unravel_index(int(np.argmax(shortfall)), shortfall.shape) if shortfall.size else (0, 0)
-        if not shortfall.size or shortfall[j, i] <= self.params.approach_slack:
+        shortfall = np.where(moving & (at_switch >= margins), margins - back, -np.inf)
+        j, i = np.unravel_index(int(np.argmax(shortfall)), shortfall.shape)
+        if shortfall[j, i] <= self.params.approach_slack:
             return ""
         return (
             f"the approach line is blocked: {self.params.pre_distance} m back along it a {spheres.kinds[i]} "
