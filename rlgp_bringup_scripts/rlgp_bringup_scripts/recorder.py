@@ -104,7 +104,6 @@ class McapRecorder(Node):
         self._lock = threading.Lock()
         self._schemas: dict[str, int] = {}
         self._channels: dict[str, int] = {}
-        self._recorded = {}
         self._skipped: set[str] = set()
         self.counts: dict[str, int] = {}
         self._finished = False
@@ -113,7 +112,7 @@ class McapRecorder(Node):
 
     def _discover(self) -> None:
         for topic, types in self.get_topic_names_and_types():
-            if topic in self._recorded or topic in self._skipped or (self._wanted and topic not in self._wanted):
+            if topic in self._channels or topic in self._skipped or (self._wanted and topic not in self._wanted):
                 continue
             publishers = self.get_publishers_info_by_topic(topic)
             if not publishers:
@@ -133,7 +132,7 @@ class McapRecorder(Node):
                 self.counts[topic] = 0
             # no QoS event handlers: each is one more entity rclpy's executor puts into its wait set at every wake-up,
             # and that rebuild was most of the recorder's CPU time at 300 messages/s
-            self._recorded[topic] = self.create_subscription(
+            self.create_subscription(
                 message_type, topic, lambda data, topic=topic: self._write(topic, data), _matching_qos(publishers),
                 raw=True, event_callbacks=SubscriptionEventCallbacks(use_default_callbacks=False),
             )  # fmt: skip
