@@ -28,7 +28,14 @@ from rlgp_reachability_srv.world import World, WorldGeometry
 
 from .casadi_kinematics import SymbolicKinematics
 from .clearance import Margins, bounding_radius, lever_arms, sweep_checks
-from .sphere_model import SphereModel, cover_geometry, mesh_arrays, sd_point_box, sd_point_cylinder
+from .sphere_model import (
+    SphereModel,
+    cover_geometry,
+    mesh_arrays,
+    primitive_parameters,
+    sd_point_box,
+    sd_point_cylinder,
+)
 
 E_Z = np.array([0.0, 0.0, 1.0])
 HELD_OBJECT_SPHERES = 8  # covering budget of a held object (it is small)
@@ -79,7 +86,9 @@ def footprint(geometry, X_WG: np.ndarray) -> tuple[np.ndarray, np.ndarray, float
 class Obstacle:
     """A world box or cylinder: `sd(p)` its signed distance (3x1 -> 1; a 3xn argument maps over columns), `prism(p)`
     the signed distance in the plane to its outline seen from above (p's z is ignored), which is what a planar
-    disc of the robot keeps off when the heights overlap; the obstacle spans world heights z_low .. z_high."""
+    disc of the robot keeps off when the heights overlap; the obstacle spans world heights z_low .. z_high.
+    `spatial` and `planar` are the same two primitives as parameters (sphere_model.primitive_parameters) for an NLP
+    built once for many worlds; the planar one is evaluated at its own height, planar[11]."""
 
     name: str
     body: str
@@ -88,6 +97,8 @@ class Obstacle:
     prism: ca.Function
     z_low: float
     z_high: float
+    spatial: np.ndarray
+    planar: np.ndarray
 
     @classmethod
     def from_geometry(cls, item: WorldGeometry) -> Obstacle:
@@ -95,16 +106,19 @@ class Obstacle:
         geometry, X_WG = item.geometry, np.asarray(item.X_WG, float)
         if isinstance(geometry, coal.Box):
             expression = sd_point_box(p, X_WG, np.asarray(geometry.halfSide, float))
+            spatial = primitive_parameters(X_WG, np.asarray(geometry.halfSide, float))
         else:
             expression = sd_point_cylinder(p, X_WG, float(geometry.radius), float(geometry.halfLength))
+            spatial = primitive_parameters(X_WG, cylinder=(float(geometry.radius), float(geometry.halfLength)))
         # the plane distance is the distance to an upright prism, evaluated at the prism's own mid height
         X_WF, half_xy, radius = footprint(geometry, X_WG)
         level = ca.vertcat(p[0], p[1], X_WF[2, 3])
-        planar = (
-            sd_point_cylinder(level, X_WF, radius, 1.0)
-            if radius is not None
-            else sd_point_box(level, X_WF, np.append(half_xy, 1.0))
-        )
+        if radius is not None:
+            planar = sd_point_cylinder(level, X_WF, radius, 1.0)
+            planar_parameters = primitive_parameters(X_WF, cylinder=(radius, 1.0))
+        else:
+            planar = sd_point_box(level, X_WF, np.append(half_xy, 1.0))
+            planar_parameters = primitive_parameters(X_WF, np.append(half_xy, 1.0))
         vertical = half_extent(geometry, X_WG[:3, :3], E_Z)
         return cls(
             item.name,
@@ -114,6 +128,8 @@ class Obstacle:
             ca.Function("prism", [p], [planar]),
             float(X_WG[2, 3] - vertical),
             float(X_WG[2, 3] + vertical),
+            spatial,
+            planar_parameters,
         )
 
 

@@ -104,10 +104,12 @@ class NlpProgram:
         max_iter: int = 500,
         warm: bool = False,
         should_stop: StopCondition | None = None,
+        derivatives: dict | None = None,
     ) -> NlpSolution:
         """`warm`: x0 is nearly the answer (a feasible-looking path): start IPOPT's barrier small and x0 close to
         the bounds it sits at, which saves about a third of the iterations. `should_stop` is asked before the solve
-        and at every IPOPT iteration; once it is true the solve raises Cancelled."""
+        and at every IPOPT iteration; once it is true the solve raises Cancelled. `derivatives`: nlpsol's jac_g
+        and hess_lag Functions, when the caller assembles them (path_program) instead of CasADi deriving them."""
         if should_stop is not None and should_stop():
             raise Cancelled("optimisation stopped before IPOPT started")
         g, lbg, ubg = self.stacked()
@@ -124,7 +126,7 @@ class NlpProgram:
             ipopt.update(
                 mu_init=1e-4, warm_start_init_point="yes", warm_start_bound_push=1e-6, warm_start_mult_bound_push=1e-6
             )
-        options = {"print_time": False, "ipopt": ipopt}
+        options = {"print_time": False, "ipopt": ipopt, **(derivatives or {})}
         if should_stop is not None:
             # `options` holds the callback for as long as the solver lives: CasADi keeps no Python reference
             options["iteration_callback"] = _StopCallback(self.x.numel(), g.numel(), should_stop)

@@ -27,8 +27,9 @@ where the base can drive straight (FloorMap) and, where it still cannot, replace
 furniture. A guess that already meets every constraint (limits, coal, approach lines) is kept without an NLP.
 dt follows from the guess and the velocity limits, so |dq| <= v_max dt is satisfiable by the guess itself.
 
-The NLP calls the CasADi functions of the collision model (sphere centres, obstacle distances) on MX symbols, so
-their derivatives are generated once per function and shared by every phase and candidate plan of a scene.
+The NLP (path_program.PathRows) is a few batched calls of functions shared by every phase of the robot, with its
+Jacobian and Hessian assembled from derivative functions generated once per robot and sphere set, so building
+IPOPT for a phase costs milliseconds instead of as much as the solve.
 """
 
 from __future__ import annotations
@@ -39,7 +40,6 @@ import time
 from dataclasses import dataclass, field
 from typing import NamedTuple, Sequence
 
-import casadi as ca
 import numpy as np
 from pinocchio import log3 as pin_log3
 
@@ -57,13 +57,13 @@ from .collision_model import (
     SphereSet,
     clearances,
     clearances_along,
-    collision_rows,
     pair_margins,
     planar_discs,
 )
 from .floor_map import FloorMap
 from .grasp_geometry import displaced_configuration, pose_configuration
-from .nlp import NlpProgram, StopCondition
+from .nlp import StopCondition
+from .path_program import DrawerMotion, Line, PathRows, Phase, axis_of, perpendicular_basis
 from .switch_optimiser import Keyframe, phase_scenes
 from .trajectory import Trajectory
 
@@ -288,54 +288,6 @@ def unwrap_path(robot: RobotModel, path: Sequence[np.ndarray]) -> np.ndarray:
 # ----------------------------------------------------------------------------------------------- the optimiser
 
 
-@dataclass(frozen=True)
-class _Line:
-    """The palm stays within `tolerance` of the line through `origin` along `direction` at the given steps, at
-    least `distance` out at `far_step`, with its z axis within `angle` of `palm_z`."""
-
-    steps: tuple[int, ...]
-    far_step: int
-    origin: np.ndarray
-    direction: np.ndarray
-    distance: float
-    palm_z: np.ndarray
-    tolerance: float
-    angle: float
-    excluded: frozenset[tuple[int, int]]  # (obstacle, sphere) pairs in contact at the switch: free on the line
-
-
-@dataclass(frozen=True)
-class _DrawerMotion:
-    """A held drawer: the palm on the segment start -> end, orientation fixed."""
-
-    start: np.ndarray
-    end: np.ndarray
-    R_WE: np.ndarray
-    tolerance: float
-    angle: float
-
-
-@dataclass
-class _Phase:
-    """One phase's NLP data: the fixed ends, step count and time, sphere set and obstacles, the active pairs at each
-    step and at points between steps (segment k, fraction s), the lines and the drawer motion, and the clearance
-    each obstacle-sphere pair keeps in the NLP (pair_margins, with the step slack) and in a guess kept as it is
-    (without)."""
-
-    q_from: np.ndarray
-    q_to: np.ndarray
-    steps: int
-    dt: float
-    spheres: SphereSet
-    obstacles: list[Obstacle]
-    step_pairs: list[set[tuple[int, int]]]
-    between: dict[tuple[int, float], set[tuple[int, int]]]
-    lines: list[_Line]
-    drawer: _DrawerMotion | None
-    margins: np.ndarray
-    kept: np.ndarray
-
-
 class PathOptimiser:
     """Build once per robot (it shares the sphere model with the switch optimiser), then `solve` plans."""
 
@@ -351,6 +303,7 @@ class PathOptimiser:
         self._trust = np.where(self._prismatic, params.trust_translation, params.trust_rotation)
         self._step_length = np.where(self._prismatic, params.step_translation, params.step_rotation)
         self.clearance = FurnitureClearance(robot, params.margins, self.model.planar_geometries)
+        self.rows = PathRows(self.model, weights, params.acceleration_weight)
 
     def solve(
         self,
@@ -487,14 +440,14 @@ class PathOptimiser:
         drawer = None
         if drawer_phase:
             X_from, X_to = robot.frame_pose(q_from), robot.frame_pose(q_to)
-            drawer = _DrawerMotion(
+            drawer = DrawerMotion(
                 X_from[:3, 3],
                 X_to[:3, 3],
                 X_from[:3, :3],
                 params.drawer_line_tolerance,
                 0.1 * params.orientation_tolerance,
             )
-        phase = _Phase(
+        phase = Phase(
             q_from,
             q_to,
             T,
@@ -523,7 +476,7 @@ class PathOptimiser:
             budget = params.max_cpu_time if deadline is None else min(params.max_cpu_time, deadline - time.monotonic())
             if budget <= 0:
                 return path, dt, report, f"{where}: the time budget ran out after {round_index} rounds"
-            X, program, objective = self._program(phase)
+            X, program, objective, derivatives = self.rows.program(phase)
             solution = program.solve(
                 objective,
                 x0,
@@ -535,6 +488,7 @@ class PathOptimiser:
                 max_iter=params.max_iterations,
                 warm=init == "waypoints",
                 should_stop=should_stop,
+                derivatives=derivatives,
             )
             seconds += solution.seconds
             path = np.vstack([q_from, solution.x.reshape(T - 1, robot.nq), q_to])
@@ -571,7 +525,7 @@ class PathOptimiser:
             ),
         )
 
-    def _acceptable(self, phase: _Phase, path: np.ndarray, scene: PhaseScene, checker) -> bool:
+    def _acceptable(self, phase: Phase, path: np.ndarray, scene: PhaseScene, checker) -> bool:
         """Whether a path already meets the constraints of the phase NLP: joint limits, every sphere-obstacle pair
         (not only the active ones) at least its margin apart at every step, the palm on its approach and
         retreat lines and on the drawer's axis (the velocity limits hold by the choice of dt); and coal finds it
@@ -592,7 +546,7 @@ class PathOptimiser:
         for line in phase.lines:
             if not line.distance:
                 continue
-            basis = _perpendicular_basis(line.direction)
+            basis = perpendicular_basis(line.direction)
             for t in line.steps:
                 X = robot.frame_pose(path[t])
                 offset = X[:3, 3] - line.origin
@@ -604,9 +558,7 @@ class PathOptimiser:
                     return False
         if phase.drawer is not None:
             drawer = phase.drawer
-            axis = drawer.end - drawer.start
-            length = float(np.linalg.norm(axis))
-            direction = axis / length if length > 1e-9 else np.array([1.0, 0.0, 0.0])
+            direction, length = axis_of(drawer)
             for q in path[1:-1]:
                 X = robot.frame_pose(q)
                 offset = X[:3, 3] - drawer.start
@@ -648,7 +600,7 @@ class PathOptimiser:
             f"the passage {where} is too narrow"
         )
 
-    def _refine(self, phase: _Phase, path: np.ndarray, hits: list[tuple[int, float]]) -> bool:
+    def _refine(self, phase: Phase, path: np.ndarray, hits: list[tuple[int, float]]) -> bool:
         """Adds the pairs near the solution at every step and at the colliding points between steps; False when
         nothing new was added (coal sees a collision the spheres cannot)."""
         added = False
@@ -742,7 +694,7 @@ class PathOptimiser:
         retreat: np.ndarray | None,
         approach: np.ndarray | None,
         T: int,
-    ) -> list[_Line]:
+    ) -> list[Line]:
         """The retreat window after the start switch and the approach window before the end switch. Hand and held
         pairs nearer than their margin at a switch (fingers around the object, the object on its support, the
         fingers at a knob) are free in its window: the line keeps that motion straight instead; the keyframe keeps
@@ -760,7 +712,7 @@ class PathOptimiser:
             in_contact = np.nonzero(touching)
             X_end = self.robot.frame_pose(q_end)
             lines.append(
-                _Line(
+                Line(
                     tuple(steps),
                     far,
                     X_end[:3, 3],
@@ -780,7 +732,7 @@ class PathOptimiser:
         obstacles: Sequence[Obstacle],
         configurations: np.ndarray,
         steps: Sequence[int],
-        lines: list[_Line],
+        lines: list[Line],
     ) -> list[set[tuple[int, int]]]:
         """For each configuration, the pairs nearer than the activation distance, less those the lines of its step
         exempt."""
@@ -793,60 +745,6 @@ class PathOptimiser:
                     pairs -= line.excluded
             found.append(pairs)
         return found
-
-    def _smoothness(self, Q: ca.MX, dt: float) -> ca.MX:
-        weights = ca.DM(self._weights)
-        velocity = Q[:, 1:] - Q[:, :-1]
-        acceleration = Q[:, 2:] - 2 * Q[:, 1:-1] + Q[:, :-2]
-        return (
-            ca.sum2(ca.sum1(weights * velocity**2)) / dt
-            + self.params.acceleration_weight * ca.sum2(ca.sum1(weights * acceleration**2)) / dt**3
-        )
-
-    def _program(self, phase: _Phase) -> tuple[ca.MX, NlpProgram, ca.MX]:
-        """(X, the NLP's rows, objective): velocity limits, then per step its collision, line and drawer rows, then
-        the points between steps, all as calls of the collision model's cached functions."""
-        robot = self.robot
-        T = phase.steps
-        X = ca.MX.sym("q", robot.nq, T - 1)
-        Q = ca.horzcat(ca.DM(phase.q_from), X, ca.DM(phase.q_to))
-        program = NlpProgram(ca.vec(X))
-        step_limit = np.tile(robot.velocity_limits * phase.dt, (T, 1)).T
-        program.constrain(Q[:, 1:] - Q[:, :-1], -step_limit.ravel(order="F"), step_limit.ravel(order="F"))
-        spheres, obstacles = phase.spheres, phase.obstacles
-        for t in range(1, T):
-            q = Q[:, t]
-            program.constrain(
-                collision_rows(spheres, obstacles, spheres.centres(q), phase.step_pairs[t], phase.margins), 0.0, np.inf
-            )
-            for line in phase.lines:
-                if line.distance and t in line.steps:
-                    self._line_rows(program, q, line, t)
-            if phase.drawer is not None:
-                self._drawer_rows(program, q, phase.drawer)
-        for (k, s), pairs in sorted(phase.between.items()):
-            q = (1 - s) * Q[:, k] + s * Q[:, k + 1]
-            program.constrain(collision_rows(spheres, obstacles, spheres.centres(q), pairs, phase.margins), 0.0, np.inf)
-        return X, program, self._smoothness(Q, phase.dt)
-
-    def _line_rows(self, rows: NlpProgram, q: ca.MX, line: _Line, t: int) -> None:
-        R_WE, p_WE = self.model.ee_pose(q)
-        offset = p_WE - ca.DM(line.origin)
-        rows.constrain(ca.mtimes(ca.DM(_perpendicular_basis(line.direction)), offset), -line.tolerance, line.tolerance)
-        rows.constrain(ca.dot(offset, ca.DM(line.direction)), line.distance if t == line.far_step else 0.0, np.inf)
-        rows.constrain(ca.dot(R_WE[:, 2], ca.DM(line.palm_z)), math.cos(line.angle), 1.0)
-
-    def _drawer_rows(self, rows: NlpProgram, q: ca.MX, drawer: _DrawerMotion) -> None:
-        axis = drawer.end - drawer.start
-        length = float(np.linalg.norm(axis))
-        direction = axis / length if length > 1e-9 else np.array([1.0, 0.0, 0.0])
-        R_WE, p_WE = self.model.ee_pose(q)
-        offset = p_WE - ca.DM(drawer.start)
-        rows.constrain(ca.mtimes(ca.DM(_perpendicular_basis(direction)), offset), -drawer.tolerance, drawer.tolerance)
-        rows.constrain(ca.dot(offset, ca.DM(direction)), 0.0, length)
-        error = ca.mtimes(ca.DM(drawer.R_WE.T), R_WE)
-        skew = 0.5 * ca.vertcat(error[2, 1] - error[1, 2], error[0, 2] - error[2, 0], error[1, 0] - error[0, 1])
-        rows.constrain(skew, -drawer.angle, drawer.angle)
 
     # ----- the trajectory ---------------------------------------------------------------------------------
     def _assemble(self, blocks: list[tuple[np.ndarray, float]], scenes: Sequence[PhaseScene]) -> Trajectory:
@@ -871,15 +769,6 @@ class PathOptimiser:
                 gripper.append(command[index + 1])
                 phase.append(index + 1)
         return Trajectory(np.array(times), np.array(rows), np.array(gripper), np.array(phase, dtype=int))
-
-
-def _perpendicular_basis(direction: np.ndarray) -> np.ndarray:
-    """2 x 3: two unit vectors orthogonal to `direction` and to each other."""
-    direction = direction / np.linalg.norm(direction)
-    helper = np.array([1.0, 0.0, 0.0]) if abs(direction[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
-    first = np.cross(direction, helper)
-    first /= np.linalg.norm(first)
-    return np.vstack([first, np.cross(direction, first)])
 
 
 def _describe(keyframe: Keyframe) -> str:

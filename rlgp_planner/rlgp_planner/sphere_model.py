@@ -622,3 +622,40 @@ def sd_point_cylinder(p: Expression | np.ndarray, X_WC: np.ndarray, radius: floa
     p_C = ca.mtimes(ca.DM(R_WC.T), _as_point(p, who) - ca.DM(p_WC))
     excess = ca.vertcat(_guarded_norm(p_C[:2]) - radius, ca.fabs(p_C[2]) - half_length)
     return _signed_from_excess(excess)
+
+
+# ----- the same signed distances with the primitive as parameters (an NLP built once for many worlds) -----------
+PRIMITIVE_PARAMETERS = 16  # R_WG column-major (9), p_WG (3), half extents (3), cylinder flag (1)
+_ABSENT_AXIS = -1e3  # the cylinder's third excess: below every real one, so it never decides the distance
+
+
+def primitive_parameters(X_WG: np.ndarray, half_extents: np.ndarray | None = None, cylinder: tuple | None = None):
+    """The 16 numbers sd_points_primitives reads for a box (half_extents) or a cylinder ((radius, half_length))."""
+    X_WG = np.asarray(X_WG, float)
+    if (half_extents is None) == (cylinder is None):
+        raise QueryError("primitive_parameters: give either half_extents (a box) or cylinder=(radius, half_length)")
+    if cylinder is not None:
+        size, flag = np.array([cylinder[0], 0.0, cylinder[1]], float), 1.0
+    else:
+        size, flag = np.asarray(half_extents, float), 0.0
+    return np.concatenate([X_WG[:3, :3].ravel(order="F"), X_WG[:3, 3], size, [flag]])
+
+
+def sd_points_primitives(points: Expression, parameters: Expression) -> Expression:
+    """1 x K: the signed distance of point k (column of 3 x K `points`) to primitive k (column of 16 x K
+    `parameters`, primitive_parameters), the same value as sd_point_box / sd_point_cylinder."""
+    R = [parameters[index, :] for index in range(9)]
+    offset = points - parameters[9:12, :]
+    local = [R[3 * b] * offset[0, :] + R[3 * b + 1] * offset[1, :] + R[3 * b + 2] * offset[2, :] for b in range(3)]
+    size, cylinder = parameters[12:15, :], parameters[15, :]
+    radial_squared = local[0] ** 2 + local[1] ** 2
+    positive = radial_squared > 0
+    radial = ca.if_else(positive, ca.sqrt(ca.if_else(positive, radial_squared, 1.0)), 0.0)
+    box = [ca.fabs(local[b]) - size[b, :] for b in range(3)]
+    round_ = [radial - size[0, :], ca.fabs(local[2]) - size[2, :], _ABSENT_AXIS]
+    excess = [(1 - cylinder) * box[b] + cylinder * round_[b] for b in range(3)]
+    squared = sum(ca.fmax(e, 0.0) ** 2 for e in excess)
+    outside_positive = squared > 0
+    outside = ca.if_else(outside_positive, ca.sqrt(ca.if_else(outside_positive, squared, 1.0)), 0.0)
+    inside = ca.fmin(ca.fmax(excess[0], ca.fmax(excess[1], excess[2])), 0.0)
+    return outside + inside
