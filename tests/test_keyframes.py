@@ -18,6 +18,7 @@ from robot_helpers import rotation_angle
 from rlgp_planner.collision_model import clearances, clearances_along
 from rlgp_planner.grasp_geometry import finger_gap, pose_configuration
 from rlgp_planner.pddl_model import Switch
+from rlgp_planner.sphere_model import sd_point_box, sd_point_cylinder
 from rlgp_planner.switch_optimiser import KeyframeParams, SwitchOptimiser
 from rlgp_reachability_srv.errors import QueryError
 from rlgp_reachability_srv.ik import WholeBodyIk
@@ -106,6 +107,14 @@ def timed_solve(opt, world, switches, q_start, label):
     per_switch = [round(k.seconds, 3) for k in result.keyframes]
     print(f"{label}: {time.perf_counter() - start:.3f} s ({per_switch} per switch)")
     return result
+
+
+def _signed_distance(item, point: np.ndarray) -> float:
+    """The point's signed distance to a world box or cylinder, by the per-primitive functions."""
+    geometry = item.geometry
+    if isinstance(geometry, coal.Box):
+        return float(sd_point_box(point, item.X_WG, np.asarray(geometry.halfSide, float)))
+    return float(sd_point_cylinder(point, item.X_WG, float(geometry.radius), float(geometry.halfLength)))
 
 
 def test_top_grasp_puts_the_box_between_the_fingers_palm_down_and_collision_free(robot, collision_model, pick_world):
@@ -424,7 +433,7 @@ def test_clearances_along_a_path_equal_each_pair_evaluated_alone_and_coal_distan
             for i, radius in enumerate(spheres.radii):
                 if spheres.is_planar[i]:
                     continue
-                alone = float(obstacle.sd(centres[:, i])) - radius
+                alone = _signed_distance(item, centres[:, i]) - radius
                 assert batched[k, j, i] == pytest.approx(alone, abs=1e-12)
                 if alone > 1e-3:
                     request, result = coal.DistanceRequest(), coal.DistanceResult()

@@ -1,6 +1,6 @@
 """Level 3's batched phase NLP (path_program): the parametric signed distance against the per-primitive ones, the
 assembled Jacobian and Hessian against CasADi's own differentiation of the same rows, and the solution against an
-NLP built the direct way (a call of the centres and of each obstacle's distance per step, collision_rows)."""
+NLP built the direct way (per step a call of the centres and one of the pair row per pair: collision_rows)."""
 
 from __future__ import annotations
 
@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 from test_path_optimisation import box, make_world, table
 
-from rlgp_planner.collision_model import collision_rows
+from rlgp_planner.collision_model import pair_row, pair_tables
 from rlgp_planner.nlp import NlpProgram
 from rlgp_planner.path_optimisation import PathOptimiser, PathParams
 from rlgp_planner.path_program import PathRows, perpendicular_basis
@@ -131,9 +131,18 @@ def phases(robot, collision_model):
     return optimiser, captured + [with_points]
 
 
+def collision_rows(spheres, obstacles, centres, pairs, margins):
+    """The pairs' rows at one configuration, one pair_row call per pair."""
+    rows = [
+        pair_row()(centres[:, i], ca.DM(pair_tables(spheres, obstacles, [j], [i], margins[j, i])))
+        for j, i in sorted(pairs)
+    ]
+    return ca.vertcat(*rows) if rows else ca.MX(0, 1)
+
+
 def _direct_program(rows: PathRows, phase):
     """The same NLP built the direct way: per step a call of the centres and of each obstacle's distance
-    (collision_model.collision_rows), the hand pose per line step."""
+    (collision_rows), the hand pose per line step."""
     model = rows.model
     robot = model.robot
     T = phase.steps
@@ -212,7 +221,7 @@ def test_the_assembled_jacobian_and_hessian_equal_casadis_differentiation(phases
 
 def test_the_batched_nlp_solves_to_the_direct_nlps_solution(phases, robot):
     optimiser, captured = phases
-    generated = len(optimiser.rows._centres)
+    generated = optimiser.rows.functions.generated_sets
     for phase in captured:
         x0 = robot.interpolate(phase.q_from, phase.q_to, phase.steps)[1:-1].ravel()
         lower = np.tile(robot.lower, phase.steps - 1)
@@ -239,4 +248,42 @@ def test_the_batched_nlp_solves_to_the_direct_nlps_solution(phases, robot):
         assert batched.iterations == direct.iterations
         np.testing.assert_allclose(batched.x, direct.x, atol=1e-6)
     # the derivative functions of each sphere set were generated once, when the optimiser first met it
-    assert len(optimiser.rows._centres) == generated
+    assert optimiser.rows.functions.generated_sets == generated
+
+
+def test_level_two_assembled_derivatives_equal_casadis_differentiation(robot, collision_model, monkeypatch):
+    """The switch NLPs (palm pose rows differentiated by CasADi, pair rows assembled) of a grasp and a place."""
+    from rlgp_planner.assembled_nlp import AssembledNlp
+
+    built = []
+    finish = AssembledNlp.finish
+
+    def record(nlp, objective, objective_hessian):
+        result = finish(nlp, objective, objective_hessian)
+        built.append(result)
+        return result
+
+    monkeypatch.setattr(AssembledNlp, "finish", record)
+    world = generate_table_clearing(0)
+    q_start = robot.home.copy()
+    q_start[:3] = world.robot_start
+    target = next(body.name for body in world.objects() if body.name not in world.drawers)
+    SwitchOptimiser(robot, collision_model=collision_model).solve(
+        world, [Switch("grasp", target, None)], q_start, np.random.default_rng(0)
+    )
+    assert built
+    rng = np.random.default_rng(2)
+    for program, objective, derivatives in built[:6]:
+        g, _, _ = program.stacked()
+        automatic = ca.nlpsol("automatic", "ipopt", {"x": program.x, "f": objective, "g": g}, {"print_time": False})
+        x = q_start + 0.1 * rng.normal(size=robot.nq)
+        lam_g = rng.normal(size=g.numel())
+        np.testing.assert_allclose(
+            np.asarray(derivatives["jac_g"](x, [])[1]),
+            np.asarray(automatic.get_function("nlp_jac_g")(x, [])[1]),
+            atol=1e-10,
+        )
+        expected = np.asarray(automatic.get_function("nlp_hess_l")(x, [], 1.3, lam_g))
+        np.testing.assert_allclose(
+            np.triu(np.asarray(derivatives["hess_lag"](x, [], 1.3, lam_g))), np.triu(expected), atol=1e-9
+        )

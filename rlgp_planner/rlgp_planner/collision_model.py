@@ -4,7 +4,7 @@ Obstacles (a world box or cylinder as a CasADi signed distance, and its outline 
 (Held) and the scene of a phase (PhaseScene); the robot's collision model (CollisionModel): upright discs for the parts
 only the base moves in the plane (PlanarDisc, planar_discs) and spheres for the arm, the hand and a held object
 (SphereSet); the sphere-obstacle pairs an NLP keeps apart (PairRules, active_pairs), their margins (pair_margins) and
-constraint rows (collision_rows); and FurnitureClearance, the exact (coal) side of those margins.
+constraint rows (pair_row, pair_tables); and FurnitureClearance, the exact (coal) side of those margins.
 
 sphere_model holds the primitives this is built from (spheres covering one collision geometry, signed distances to a
 box or cylinder); this module puts them together into one robot in one world. Shared by switch_optimiser (level 2),
@@ -13,6 +13,7 @@ path_optimisation (level 3) and floor_map.
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass, field
 from typing import Sequence
@@ -29,17 +30,22 @@ from rlgp_reachability_srv.world import World, WorldGeometry
 from .casadi_kinematics import SymbolicKinematics
 from .clearance import Margins, bounding_radius, lever_arms, sweep_checks
 from .sphere_model import (
+    CASADI_OPS,
+    NUMPY_OPS,
+    PRIMITIVE_PARAMETERS,
+    ElementwiseOps,
     SphereModel,
     cover_geometry,
     mesh_arrays,
     primitive_parameters,
-    sd_point_box,
-    sd_point_cylinder,
+    sd_points_primitives,
 )
 
 E_Z = np.array([0.0, 0.0, 1.0])
 HELD_OBJECT_SPHERES = 8  # covering budget of a held object (it is small)
 HELD_OBJECT_OVERSHOOT = 0.02  # m
+PAIR_PARAMETERS = PRIMITIVE_PARAMETERS + 6  # + planar flag, z_low, z_high, half height, radius, margin
+_FAR = 1e6  # the height range of a spatial pair: its vertical gap never decides
 
 
 # ----------------------------------------------------------------------------------------------- obstacles
@@ -84,17 +90,14 @@ def footprint(geometry, X_WG: np.ndarray) -> tuple[np.ndarray, np.ndarray, float
 
 @dataclass(frozen=True, eq=False)
 class Obstacle:
-    """A world box or cylinder: `sd(p)` its signed distance (3x1 -> 1; a 3xn argument maps over columns), `prism(p)`
-    the signed distance in the plane to its outline seen from above (p's z is ignored), which is what a planar
-    disc of the robot keeps off when the heights overlap; the obstacle spans world heights z_low .. z_high.
-    `spatial` and `planar` are the same two primitives as parameters (sphere_model.primitive_parameters) for an NLP
-    built once for many worlds; the planar one is evaluated at its own height, planar[11]."""
+    """A world box or cylinder as pair_row sees it: `spatial` the primitive (sphere_model.primitive_parameters),
+    `planar` its outline seen from above as an upright prism, evaluated at the prism's own height (planar[11]),
+    which is what a planar disc of the robot keeps off when the heights overlap; the obstacle spans world heights
+    z_low .. z_high."""
 
     name: str
     body: str
     X_WG: np.ndarray
-    sd: ca.Function
-    prism: ca.Function
     z_low: float
     z_high: float
     spatial: np.ndarray
@@ -102,34 +105,25 @@ class Obstacle:
 
     @classmethod
     def from_geometry(cls, item: WorldGeometry) -> Obstacle:
-        p = ca.SX.sym("p", 3)
         geometry, X_WG = item.geometry, np.asarray(item.X_WG, float)
         if isinstance(geometry, coal.Box):
-            expression = sd_point_box(p, X_WG, np.asarray(geometry.halfSide, float))
             spatial = primitive_parameters(X_WG, np.asarray(geometry.halfSide, float))
         else:
-            expression = sd_point_cylinder(p, X_WG, float(geometry.radius), float(geometry.halfLength))
             spatial = primitive_parameters(X_WG, cylinder=(float(geometry.radius), float(geometry.halfLength)))
-        # the plane distance is the distance to an upright prism, evaluated at the prism's own mid height
         X_WF, half_xy, radius = footprint(geometry, X_WG)
-        level = ca.vertcat(p[0], p[1], X_WF[2, 3])
         if radius is not None:
-            planar = sd_point_cylinder(level, X_WF, radius, 1.0)
-            planar_parameters = primitive_parameters(X_WF, cylinder=(radius, 1.0))
+            planar = primitive_parameters(X_WF, cylinder=(radius, 1.0))
         else:
-            planar = sd_point_box(level, X_WF, np.append(half_xy, 1.0))
-            planar_parameters = primitive_parameters(X_WF, np.append(half_xy, 1.0))
+            planar = primitive_parameters(X_WF, np.append(half_xy, 1.0))
         vertical = half_extent(geometry, X_WG[:3, :3], E_Z)
         return cls(
             item.name,
             item.body,
             X_WG,
-            ca.Function("sd", [p], [expression]),
-            ca.Function("prism", [p], [planar]),
             float(X_WG[2, 3] - vertical),
             float(X_WG[2, 3] + vertical),
             spatial,
-            planar_parameters,
+            planar,
         )
 
 
@@ -477,20 +471,70 @@ class PairRules:
         )
 
 
-def _separation(obstacle: Obstacle, centres, radii, half_heights):
-    """Planar discs: max(distance in the plane - radius, vertical gap); >= 0 exactly when the upright cylinder and
-    the obstacle's upright prism are apart (numeric or symbolic centres, 3 x n)."""
-    plane = obstacle.prism(centres)
-    z = centres[2, :]
-    if isinstance(plane, ca.DM):
-        plane, z = np.asarray(plane).ravel(), np.asarray(z).ravel()
-        return np.maximum(
-            plane - radii, np.maximum(obstacle.z_low - (z + half_heights), z - half_heights - obstacle.z_high)
-        )
-    return ca.fmax(
-        ca.vec(plane) - ca.DM(radii),
-        ca.fmax(obstacle.z_low - (ca.vec(z) + ca.DM(half_heights)), ca.vec(z) - ca.DM(half_heights) - obstacle.z_high),
+@functools.cache
+def pair_row() -> ca.Function:
+    """(sphere centre 3, pair_tables column) -> sd(centre, obstacle) - radius - margin, a planar disc's being its
+    separation from the obstacle's upright prism, max(distance in the plane - radius, vertical gap) - margin, which
+    is >= 0 exactly when the upright cylinder and the prism are apart. One function for every pair of every
+    robot and world; a 3 x n and a PAIR_PARAMETERS x n argument evaluate n pairs in one call."""
+    point, table = ca.SX.sym("point", 3), ca.SX.sym("pair", PAIR_PARAMETERS)
+    return ca.Function("pair_row", [point, table], [pair_values(point, table, CASADI_OPS)])
+
+
+def pair_values(points, tables, ops: ElementwiseOps):
+    """pair_row's formula for columns of points and pair_tables (CasADi), or arrays 3 x ... and
+    PAIR_PARAMETERS x ... that broadcast (numpy)."""
+    primitive = tables[:PRIMITIVE_PARAMETERS, :]
+    planar, z_low, z_high, half_height, radius, margin = (tables[PRIMITIVE_PARAMETERS + k, :] for k in range(6))
+    x, y, z = (points[a, :] for a in range(3))
+    # a planar disc is measured against its outline at the outline's own height
+    level = ops.stack([x, y, z + planar * (primitive[11, :] - z)])
+    gap = ops.fmax(z_low - (z + half_height), z - half_height - z_high)
+    return ops.fmax(sd_points_primitives(level, primitive, ops) - radius, gap) - margin
+
+
+@functools.cache
+def pair_curvature_functions(nq: int) -> tuple[ca.Function, ca.Function]:
+    """For an NLP that assembles its own derivatives: (centre, table, J) -> (row, its gradient in q: g^T J) and
+    (centre, table, J, weight) -> (weight x g, weight x J^T H J), where J (3 x nq) is the centre's Jacobian and g, H
+    the row's gradient and Hessian in the centre."""
+    point, table = ca.SX.sym("point", 3), ca.SX.sym("pair", PAIR_PARAMETERS)
+    jacobian, weight = ca.SX.sym("jacobian", 3, nq), ca.SX.sym("weight")
+    row = pair_row()(point, table)
+    curvature, gradient = ca.hessian(row, point)
+    return (
+        ca.Function("pair_jacobian", [point, table, jacobian], [row, ca.mtimes(gradient.T, jacobian)]),
+        ca.Function(
+            "pair_curvature",
+            [point, table, jacobian, weight],
+            [weight * gradient, weight * ca.mtimes(ca.mtimes(jacobian.T, curvature), jacobian)],
+        ),
     )
+
+
+def pair_tables(
+    spheres: SphereSet, obstacles: Sequence[Obstacle], obstacle_of: np.ndarray, sphere_of: np.ndarray, margins
+) -> np.ndarray:
+    """PAIR_PARAMETERS x n: the numbers of pairs (obstacles[obstacle_of[k]], sphere sphere_of[k]) for pair_row: the
+    obstacle's primitive (its outline for a planar disc), whether the sphere is a planar disc, the heights the
+    disc's vertical gap is taken against, its half height, the sphere's radius and the pair's margin."""
+    obstacle_of, sphere_of = np.asarray(obstacle_of, int), np.asarray(sphere_of, int)
+    planar = spheres.is_planar[sphere_of]
+    spatial_table = np.array([o.spatial for o in obstacles]).reshape(-1, PRIMITIVE_PARAMETERS)[obstacle_of]
+    planar_table = np.array([o.planar for o in obstacles]).reshape(-1, PRIMITIVE_PARAMETERS)[obstacle_of]
+    low = np.array([o.z_low for o in obstacles])[obstacle_of]
+    high = np.array([o.z_high for o in obstacles])[obstacle_of]
+    return np.column_stack(
+        [
+            np.where(planar[:, None], planar_table, spatial_table),
+            planar.astype(float),
+            np.where(planar, low, -_FAR),
+            np.where(planar, high, _FAR),
+            spheres.half_heights[sphere_of],
+            spheres.radii[sphere_of],
+            np.broadcast_to(np.asarray(margins, float), planar.shape),
+        ]
+    ).T
 
 
 def clearances(spheres: SphereSet, obstacles: Sequence[Obstacle], q: np.ndarray) -> np.ndarray:
@@ -501,23 +545,19 @@ def clearances(spheres: SphereSet, obstacles: Sequence[Obstacle], q: np.ndarray)
 
 def clearances_along(spheres: SphereSet, obstacles: Sequence[Obstacle], qs: np.ndarray) -> np.ndarray:
     """clearances at each row of qs (k x nq): k x obstacles x spheres. One call of the centres function mapped over
-    the k configurations and one call per obstacle over all k x spheres centres, instead of a call per
-    configuration and obstacle (the per-call overhead, not the arithmetic, was the cost)."""
+    the k configurations, then pair_row's formula in numpy over every configuration, obstacle and sphere at once
+    (CasADi calls per configuration and obstacle cost more in overhead than in arithmetic)."""
     qs = np.asarray(qs, float)
-    count, radii = len(qs), spheres.radii
+    count, n_obstacles, n_spheres = len(qs), len(obstacles), len(spheres.radii)
     if not obstacles or count == 0:
-        return np.zeros((count, len(obstacles), len(radii)))
-    centres = spheres.centres.map(count)(qs.T) if count > 1 else spheres.centres(qs[0])  # 3 x (k * spheres)
-    tiled = [np.tile(values, count) for values in (radii, spheres.is_planar, spheres.half_heights)]
-    rows = np.array(
-        [
-            np.where(
-                tiled[1], _separation(o, centres, tiled[0], tiled[2]), np.asarray(o.sd(centres)).ravel() - tiled[0]
-            )
-            for o in obstacles
-        ]
+        return np.zeros((count, n_obstacles, n_spheres))
+    centres = np.asarray(spheres.centres.map(count)(qs.T) if count > 1 else spheres.centres(qs[0]))
+    obstacle_of, sphere_of = (
+        v.ravel() for v in np.meshgrid(np.arange(n_obstacles), np.arange(n_spheres), indexing="ij")
     )
-    return rows.reshape(len(obstacles), count, len(radii)).transpose(1, 0, 2)
+    tables = pair_tables(spheres, obstacles, obstacle_of, sphere_of, 0.0)[:, None, :]  # broadcast over the k
+    points = centres.reshape(3, count, n_spheres)[:, :, sphere_of]  # 3 x k x (obstacle, sphere)
+    return pair_values(points, tables, NUMPY_OPS).reshape(count, n_obstacles, n_spheres)
 
 
 def active_pairs(
@@ -549,24 +589,3 @@ def pair_margins(
         if obstacle.body in world.bodies and world.bodies[obstacle.body].movable:
             result[j] = np.where(held, margins.carried + slack, margins.objects)
     return result
-
-
-def collision_rows(
-    spheres: SphereSet, obstacles: Sequence[Obstacle], centres, pairs: set[tuple[int, int]], margins: np.ndarray
-):
-    """sd - radius - margin (planar discs: the separation - margin) for the given pairs, as one column that must be
-    >= 0, grouped by obstacle so each sd function maps once. `centres`: spheres.centres of a symbolic q; `margins`:
-    obstacles x spheres (pair_margins)."""
-    radii, planar, half_heights = spheres.radii, spheres.is_planar, spheres.half_heights
-    rows = []
-    for j, obstacle in enumerate(obstacles):
-        indices = sorted(i for (k, i) in pairs if k == j)
-        spatial = [i for i in indices if not planar[i]]
-        flat = [i for i in indices if planar[i]]
-        if spatial:
-            rows.append(ca.vec(obstacle.sd(centres[:, spatial])) - ca.DM(radii[spatial] + margins[j, spatial]))
-        if flat:
-            rows.append(
-                _separation(obstacle, centres[:, flat], radii[flat], half_heights[flat]) - ca.DM(margins[j, flat])
-            )
-    return ca.vertcat(*rows) if rows else type(centres)(0, 1)

@@ -641,21 +641,41 @@ def primitive_parameters(X_WG: np.ndarray, half_extents: np.ndarray | None = Non
     return np.concatenate([X_WG[:3, :3].ravel(order="F"), X_WG[:3, 3], size, [flag]])
 
 
-def sd_points_primitives(points: Expression, parameters: Expression) -> Expression:
+@dataclass(frozen=True)
+class ElementwiseOps:
+    """The elementwise operations the batched distances use, so one formula serves CasADi (symbolic, for the
+    NLPs) and numpy (numeric, for clearances over many configurations at once, where CasADi's per-call cost of
+    converting arrays is what counts)."""
+
+    fabs: object
+    fmax: object
+    fmin: object
+    sqrt: object
+    if_else: object
+    stack: object  # rows on top of each other
+
+
+CASADI_OPS = ElementwiseOps(ca.fabs, ca.fmax, ca.fmin, ca.sqrt, ca.if_else, lambda rows: ca.vertcat(*rows))
+NUMPY_OPS = ElementwiseOps(np.abs, np.maximum, np.minimum, np.sqrt, np.where, np.stack)
+
+
+def sd_points_primitives(points, parameters, ops: ElementwiseOps = CASADI_OPS):
     """1 x K: the signed distance of point k (column of 3 x K `points`) to primitive k (column of 16 x K
-    `parameters`, primitive_parameters), the same value as sd_point_box / sd_point_cylinder."""
+    `parameters`, primitive_parameters), the same value as sd_point_box / sd_point_cylinder. With NUMPY_OPS the
+    arguments may be arrays of 3 x ... and 16 x ... that broadcast."""
+    # [k, :] is row k of a CasADi matrix and the k-th slice of an array (a CasADi [k] would be its k-th element)
     R = [parameters[index, :] for index in range(9)]
-    offset = points - parameters[9:12, :]
-    local = [R[3 * b] * offset[0, :] + R[3 * b + 1] * offset[1, :] + R[3 * b + 2] * offset[2, :] for b in range(3)]
-    size, cylinder = parameters[12:15, :], parameters[15, :]
+    offset = [points[a, :] - parameters[9 + a, :] for a in range(3)]
+    local = [R[3 * b] * offset[0] + R[3 * b + 1] * offset[1] + R[3 * b + 2] * offset[2] for b in range(3)]
+    size, cylinder = [parameters[12 + b, :] for b in range(3)], parameters[15, :]
     radial_squared = local[0] ** 2 + local[1] ** 2
     positive = radial_squared > 0
-    radial = ca.if_else(positive, ca.sqrt(ca.if_else(positive, radial_squared, 1.0)), 0.0)
-    box = [ca.fabs(local[b]) - size[b, :] for b in range(3)]
-    round_ = [radial - size[0, :], ca.fabs(local[2]) - size[2, :], _ABSENT_AXIS]
+    radial = ops.if_else(positive, ops.sqrt(ops.if_else(positive, radial_squared, 1.0)), 0.0)
+    box = [ops.fabs(local[b]) - size[b] for b in range(3)]
+    round_ = [radial - size[0], ops.fabs(local[2]) - size[2], _ABSENT_AXIS]
     excess = [(1 - cylinder) * box[b] + cylinder * round_[b] for b in range(3)]
-    squared = sum(ca.fmax(e, 0.0) ** 2 for e in excess)
+    squared = sum(ops.fmax(e, 0.0) ** 2 for e in excess)
     outside_positive = squared > 0
-    outside = ca.if_else(outside_positive, ca.sqrt(ca.if_else(outside_positive, squared, 1.0)), 0.0)
-    inside = ca.fmin(ca.fmax(excess[0], ca.fmax(excess[1], excess[2])), 0.0)
+    outside = ops.if_else(outside_positive, ops.sqrt(ops.if_else(outside_positive, squared, 1.0)), 0.0)
+    inside = ops.fmin(ops.fmax(excess[0], ops.fmax(excess[1], excess[2])), 0.0)
     return outside + inside

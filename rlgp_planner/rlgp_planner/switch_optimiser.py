@@ -44,6 +44,7 @@ from rlgp_reachability_srv.ik import IkParams, WholeBodyIk
 from rlgp_reachability_srv.robot_model import RobotModel
 from rlgp_reachability_srv.world import Body, Drawer, World
 
+from .assembled_nlp import AssembledNlp, RowFunctions
 from .clearance import Margins
 from .collision_model import (
     E_Z,
@@ -56,7 +57,6 @@ from .collision_model import (
     SphereSet,
     active_pairs,
     clearances_along,
-    collision_rows,
     half_extent,
     pair_margins,
 )
@@ -74,7 +74,7 @@ from .grasp_geometry import (
     support_region,
     unwrapped_near,
 )
-from .nlp import NlpProgram, StopCondition
+from .nlp import StopCondition
 from .pddl_model import Switch
 
 # switches whose keyframe level 3 enters along an approach line (a held drawer moves on its axis instead)
@@ -274,6 +274,7 @@ class SwitchOptimiser:
     ):
         self.robot, self.params = robot, params
         self.model = collision_model if collision_model is not None else CollisionModel(robot)
+        self.functions = RowFunctions.for_model(self.model)
         self.clearance = FurnitureClearance(robot, params.margins, self.model.planar_geometries)
         self.ik_params = ik_params
         self._gap_open = finger_gap(robot, robot.config.gripper_open)
@@ -864,16 +865,17 @@ class SwitchOptimiser:
         obstacles = self.model.obstacles_near(
             problem.world, np.array([g[:2] for g in guesses]), params.reach_radius, problem.exclude
         )
-        # MX calls of the collision model's functions: their derivatives are built once, not per NLP
+        # the collision rows' derivatives come from functions generated once (assembled_nlp), not per NLP
         q = ca.MX.sym("q", robot.nq)
         R_WE, p_WE = self.model.ee_pose(q)
         pose_rows = problem.pose_constraints(R_WE, p_WE)
-        centres = spheres.centres(q)
         weights = ca.DM(self._weights)
         home_arm = ca.DM(robot.home[self._arm])
         objective = ca.sum1(weights * (q - ca.DM(reference)) ** 2) + params.posture_weight * ca.sumsqr(
             q[self._arm] - home_arm
         )
+        objective_hessian = np.diag(2 * self._weights)
+        objective_hessian[self._arm, self._arm] += 2 * params.posture_weight * np.eye(robot.nq - 3)
         lbx, ubx = robot.lower.copy(), robot.upper.copy()
         margins = pair_margins(spheres, obstacles, problem.world, params.margins)
         failures = []
@@ -882,10 +884,11 @@ class SwitchOptimiser:
             pairs = active_pairs(spheres, obstacles, [guess], params.activation_distance, problem.rules)
             x0 = guess
             for _ in range(params.max_rounds):
-                program = NlpProgram(q)
+                nlp = AssembledNlp(self.functions, q, q, lambda column: 0)
                 for expression, lower, upper in pose_rows:
-                    program.constrain(expression, lower, upper)
-                program.constrain(collision_rows(spheres, obstacles, centres, pairs, margins), 0.0, np.inf)
+                    nlp.general(ca.vec(expression), lower, upper)
+                nlp.pairs(spheres, obstacles, margins, [((0, 1.0),)], [pairs])
+                program, objective, derivatives = nlp.finish(objective, objective_hessian)
                 solution = program.solve(
                     objective,
                     x0,
@@ -896,6 +899,7 @@ class SwitchOptimiser:
                     tolerance=params.constraint_tolerance,
                     max_iter=params.max_iterations,
                     should_stop=should_stop,
+                    derivatives=derivatives,
                 )
                 if not solution.success:
                     failures.append(f"IPOPT {solution.status} (constraint violation {solution.violation:.2g})")
