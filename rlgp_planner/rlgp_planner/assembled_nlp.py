@@ -106,7 +106,7 @@ class RowFunctions:
         self.model = model
         self.nq = model.robot.nq
         self.pair = pair_row()
-        self.pair_jacobian, self.pair_curvature = pair_curvature_functions(self.nq)
+        self.pair_jacobian, self.pair_curvature, self.sphere_curvature = pair_curvature_functions(self.nq)
         self._centres: dict[int, tuple[ca.Function, ca.Function, ca.Function]] = {}
         self._maps: dict[tuple[int, int], tuple[ca.Function, ca.Function]] = {}
         self._lock = threading.Lock()
@@ -220,11 +220,18 @@ class AssembledNlp:
         group_of, obstacle_of, sphere_of = (np.array(v) for v in zip(*pairs))
         tables = ca.DM(pair_tables(spheres, obstacles, obstacle_of, sphere_of, margins[obstacle_of, sphere_of]))
         points = centres[:, (group_of * count + sphere_of).tolist()]
-        # the 3 x nq block of the sphere's centre Jacobian at its group: rows 3i.., columns g nq.. of 3n x nq G
         a, d = np.meshgrid(np.arange(3), np.arange(nq), indexing="ij")
-        linear = (group_of[:, None, None] * nq + d[None]) * (3 * count) + 3 * sphere_of[:, None, None] + a[None]
-        blocks = ca.reshape(ca.vec(centre_jacobian)[linear.transpose(0, 2, 1).ravel().tolist()], 3, nq * len(pairs))
-        self.program.constrain(ca.vec(functions.mapped(functions.pair, len(pairs))(points, tables)), 0.0, np.inf)
+
+        def jacobian_blocks(groups_of: np.ndarray, spheres_of: np.ndarray) -> ca.MX:
+            """3 x nq per (group, sphere), side by side: rows 3i.., columns g nq.. of the 3n x nq G Jacobian."""
+            linear = (groups_of[:, None, None] * nq + d[None]) * (3 * count) + 3 * spheres_of[:, None, None] + a[None]
+            gathered = ca.vec(centre_jacobian)[linear.transpose(0, 2, 1).ravel().tolist()]
+            return ca.reshape(gathered, 3, nq * len(groups_of))
+
+        blocks = jacobian_blocks(group_of, sphere_of)
+        # the rows from the centres alone, so that evaluating them does not evaluate the Jacobian too
+        plain = functions.mapped(spheres.centres, n_groups)(configurations)[:, (group_of * count + sphere_of).tolist()]
+        self.program.constrain(ca.vec(functions.mapped(functions.pair, len(pairs))(plain, tables)), 0.0, np.inf)
         _, rows_jacobian = functions.mapped(functions.pair_jacobian, len(pairs))(points, tables, blocks)
         source = self._jacobian_source(ca.vec(rows_jacobian))  # pair p's derivative in joint d at p nq + d
         for g, group in enumerate(groups):
@@ -240,17 +247,29 @@ class AssembledNlp:
                     weight,
                 )
         first = self.rows
+        # pairs of one sphere at one configuration share its centre: their curvatures are summed before the
+        # product with the centre's Jacobian
+        spheres_used, sphere_of_pair = np.unique(group_of * count + sphere_of, return_inverse=True)
+        to_sphere = _summed(np.arange(len(pairs)), sphere_of_pair, np.ones(len(pairs)), len(pairs), len(spheres_used))
         selector = _summed(
-            np.arange(len(pairs)), group_of * count + sphere_of, np.ones(len(pairs)), len(pairs), count * n_groups
+            np.arange(len(spheres_used)), spheres_used, np.ones(len(spheres_used)), len(spheres_used), count * n_groups
         )
-        per_group = _summed(np.arange(len(pairs)), group_of, np.ones(len(pairs)), len(pairs), n_groups)
+        per_group = _summed(
+            np.arange(len(spheres_used)), spheres_used // count, np.ones(len(spheres_used)), len(spheres_used), n_groups
+        )
+        sphere_blocks = jacobian_blocks(spheres_used // count, spheres_used % count)
 
         def curvature(lam: ca.MX) -> ca.MX:
             multipliers = lam[first : first + len(pairs)].T
-            weighted, own = functions.mapped(functions.pair_curvature, len(pairs))(points, tables, blocks, multipliers)
+            weighted, own = functions.mapped(functions.pair_curvature, len(pairs))(points, tables, multipliers)
             # the centres' own curvature, weighted by each pair's multiplier x its gradient
-            centre_part = functions.mapped(centre_curvature, n_groups)(configurations, ca.mtimes(weighted, selector))
-            pair_part = ca.reshape(ca.mtimes(ca.reshape(own, nq * nq, len(pairs)), per_group), nq, nq * n_groups)
+            spread = ca.mtimes(ca.mtimes(weighted, to_sphere), selector)
+            centre_part = functions.mapped(centre_curvature, n_groups)(configurations, spread)
+            summed = ca.reshape(ca.mtimes(own, to_sphere), 3, 3 * len(spheres_used))
+            products = functions.mapped(functions.sphere_curvature, len(spheres_used))(sphere_blocks, summed)
+            pair_part = ca.reshape(
+                ca.mtimes(ca.reshape(products, nq * nq, len(spheres_used)), per_group), nq, nq * n_groups
+            )
             return ca.vertcat(ca.vec(centre_part), ca.vec(pair_part))
 
         def place(offset: int) -> None:

@@ -494,20 +494,20 @@ def pair_values(points, tables, ops: ElementwiseOps):
 
 
 @functools.cache
-def pair_curvature_functions(nq: int) -> tuple[ca.Function, ca.Function]:
-    """For an NLP that assembles its own derivatives: (centre, table, J) -> (row, its gradient in q: g^T J) and
-    (centre, table, J, weight) -> (weight x g, weight x J^T H J), where J (3 x nq) is the centre's Jacobian and g, H
-    the row's gradient and Hessian in the centre."""
+def pair_curvature_functions(nq: int) -> tuple[ca.Function, ca.Function, ca.Function]:
+    """For an NLP that assembles its own derivatives, with g and H the row's gradient and Hessian in the centre
+    and J (3 x nq) the centre's Jacobian: (centre, table, J) -> (row, g^T J); (centre, table, weight) ->
+    (weight x g, weight x H), summed per sphere before (J, sum of weight x H) -> J^T (sum) J, so the nq x nq product
+    is taken once per sphere instead of once per pair."""
     point, table = ca.SX.sym("point", 3), ca.SX.sym("pair", PAIR_PARAMETERS)
-    jacobian, weight = ca.SX.sym("jacobian", 3, nq), ca.SX.sym("weight")
+    jacobian, weight, curvature_sum = ca.SX.sym("jacobian", 3, nq), ca.SX.sym("weight"), ca.SX.sym("curvature", 3, 3)
     row = pair_row()(point, table)
     curvature, gradient = ca.hessian(row, point)
     return (
         ca.Function("pair_jacobian", [point, table, jacobian], [row, ca.mtimes(gradient.T, jacobian)]),
+        ca.Function("pair_curvature", [point, table, weight], [weight * gradient, ca.vec(weight * curvature)]),
         ca.Function(
-            "pair_curvature",
-            [point, table, jacobian, weight],
-            [weight * gradient, weight * ca.mtimes(ca.mtimes(jacobian.T, curvature), jacobian)],
+            "sphere_curvature", [jacobian, curvature_sum], [ca.mtimes(ca.mtimes(jacobian.T, curvature_sum), jacobian)]
         ),
     )
 

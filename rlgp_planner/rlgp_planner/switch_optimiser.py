@@ -91,7 +91,8 @@ class KeyframeParams:
     finger_clearance: float = 0.01  # m per side between an object and the open fingers
     approach_tolerance: float = 0.25  # rad, palm z vs the approach direction (and finger axis vs an object face)
     knob_alignment: float = 0.05  # rad, palm z vs the drawer axis (a tilted hand's fingertips reach the front)
-    knob_standoff: float = 0.025  # m, fingertips short of the drawer front (beyond the finger spheres' reach)
+    knob_standoff: float = 0.028  # m, fingertips short of the drawer front: at 0.025 the finger spheres sat 1.8 mm
+    # inside the arm margin of the front with the palm square to it, so IPOPT failed from most starts (10 of 12)
     side_grasp_from_top: float = 0.025  # m from an object's top down to the palm axis of a side grasp (the wrist
     # stays clear of the support)
     side_cone: float = 1.05  # rad, a side approach points within this of the robot -> object direction
@@ -865,10 +866,19 @@ class SwitchOptimiser:
         obstacles = self.model.obstacles_near(
             problem.world, np.array([g[:2] for g in guesses]), params.reach_radius, problem.exclude
         )
-        # the collision rows' derivatives come from functions generated once (assembled_nlp), not per NLP
+        # the collision rows' derivatives come from functions generated once (assembled_nlp), not per NLP;
+        # the pose rows as one SX function: CasADi differentiates it once, as one call, for every NLP of the problem
+        q_pose = ca.SX.sym("q", robot.nq)
+        pose_rows = [
+            (ca.vec(e), lower, upper) for e, lower, upper in problem.pose_constraints(*self.model.ee_pose(q_pose))
+        ]
+        pose_function = ca.Function("pose_rows", [q_pose], [ca.vertcat(*[e for e, _, _ in pose_rows])])
+        pose_lower, pose_upper = (
+            np.concatenate([np.broadcast_to(np.asarray(row[k], float), (row[0].numel(),)) for row in pose_rows])
+            for k in (1, 2)
+        )
         q = ca.MX.sym("q", robot.nq)
-        R_WE, p_WE = self.model.ee_pose(q)
-        pose_rows = problem.pose_constraints(R_WE, p_WE)
+        pose_expression = pose_function(q)
         weights = ca.DM(self._weights)
         home_arm = ca.DM(robot.home[self._arm])
         objective = ca.sum1(weights * (q - ca.DM(reference)) ** 2) + params.posture_weight * ca.sumsqr(
@@ -885,8 +895,7 @@ class SwitchOptimiser:
             x0 = guess
             for _ in range(params.max_rounds):
                 nlp = AssembledNlp(self.functions, q, q, lambda column: 0)
-                for expression, lower, upper in pose_rows:
-                    nlp.general(ca.vec(expression), lower, upper)
+                nlp.general(pose_expression, pose_lower, pose_upper)
                 nlp.pairs(spheres, obstacles, margins, [((0, 1.0),)], [pairs])
                 program, objective, derivatives = nlp.finish(objective, objective_hessian)
                 solution = program.solve(
