@@ -175,8 +175,8 @@ def test_verify_catches_a_base_driving_through_the_table(robot, around_table):
     assert verify_trajectory(robot, scenes, short).ok
 
 
-@pytest.fixture(scope="module")
-def pick_and_place(robot, collision_model):
+def pick_and_place_keyframes(robot, collision_model):
+    """(world, start, keyframes) of a box on a table put on a tray beside it."""
     world = make_world(
         [
             table("table", (1.0, 0.0), (0.6, 1.0, 0.7)),
@@ -197,6 +197,12 @@ def pick_and_place(robot, collision_model):
         world, [Switch("grasp", "box1", None), Switch("place", "box1", "tray")], q_start, np.random.default_rng(0)
     )
     assert keyframes.success, keyframes.reason
+    return world, q_start, keyframes
+
+
+@pytest.fixture(scope="module")
+def pick_and_place(robot, collision_model):
+    world, q_start, keyframes = pick_and_place_keyframes(robot, collision_model)
     start = time.perf_counter()
     result = PathOptimiser(robot, collision_model=collision_model).solve(world, q_start, keyframes.keyframes)
     print(f"\npick and place path: {time.perf_counter() - start:.2f} s; phases {result.phases}")
@@ -384,7 +390,8 @@ def test_without_guess_acceptance_every_phase_is_optimised_and_still_verified(ro
     assert verify_trajectory(robot, phase_scenes(world, keyframes.keyframes), result.trajectory).ok
 
 
-def test_a_drawer_is_pulled_with_the_palm_on_its_axis(robot, collision_model):
+def drawer_pull_keyframes(robot, collision_model):
+    """(world, start, keyframes) of a generated table-clearing world's drawer taken by its knob and pulled open."""
     world = generate_table_clearing(2)
     q_start = robot.home.copy()
     q_start[:3] = world.robot_start
@@ -395,6 +402,11 @@ def test_a_drawer_is_pulled_with_the_palm_on_its_axis(robot, collision_model):
         np.random.default_rng(0),
     )
     assert keyframes.success, keyframes.reason
+    return world, q_start, keyframes
+
+
+def test_a_drawer_is_pulled_with_the_palm_on_its_axis(robot, collision_model):
+    world, q_start, keyframes = drawer_pull_keyframes(robot, collision_model)
     params = PathParams()
     result = PathOptimiser(robot, params, collision_model).solve(world, q_start, keyframes.keyframes)
     assert result.success, result.reason

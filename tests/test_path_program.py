@@ -9,7 +9,7 @@ import math
 import casadi as ca
 import numpy as np
 import pytest
-from test_path_optimisation import box, make_world, table
+from test_path_optimisation import drawer_pull_keyframes, pick_and_place_keyframes
 
 from rlgp_planner.collision_model import pair_row, pair_tables
 from rlgp_planner.nlp import NlpProgram
@@ -87,38 +87,9 @@ def phases(robot, collision_model):
     added to one of them as the active-set rounds add them."""
     monkeypatch = pytest.MonkeyPatch()
     optimiser = PathOptimiser(robot, PathParams(accept_valid_guess=False), collision_model)
-    world = make_world(
-        [
-            table("table", (1.0, 0.0), (0.6, 1.0, 0.7)),
-            box("box1", (0.85, 0.1, 0.75)),
-            {
-                "name": "tray",
-                "kind": "tray",
-                "pose": {"xyz": [0.95, -0.3, 0.7], "rpy": [0, 0, 0]},
-                "size": [0.27, 0.27, 0.04],
-                "wall_thickness": 0.01,
-                "colour": "blue",
-            },
-        ],
-        "pick_and_place",
-    )
-    q_start = robot.home.copy()
-    switches = [Switch("grasp", "box1", None), Switch("place", "box1", "tray")]
-    keyframes = SwitchOptimiser(robot, collision_model=collision_model).solve(
-        world, switches, q_start, np.random.default_rng(0)
-    )
-    assert keyframes.success, keyframes.reason
+    world, q_start, keyframes = pick_and_place_keyframes(robot, collision_model)
     captured = _captured_phases(optimiser, monkeypatch, lambda: optimiser.solve(world, q_start, keyframes.keyframes))
-    drawer_world = generate_table_clearing(2)
-    q_drawer = robot.home.copy()
-    q_drawer[:3] = drawer_world.robot_start
-    pull = SwitchOptimiser(robot, collision_model=collision_model).solve(
-        drawer_world,
-        [Switch("grasp_knob", "drawer", None), Switch("open_drawer", "drawer", None)],
-        q_drawer,
-        np.random.default_rng(0),
-    )
-    assert pull.success, pull.reason
+    drawer_world, q_drawer, pull = drawer_pull_keyframes(robot, collision_model)
     captured += _captured_phases(
         optimiser, monkeypatch, lambda: optimiser.solve(drawer_world, q_drawer, pull.keyframes)
     )
