@@ -33,6 +33,8 @@
   <exec_depend>python3-matplotlib</exec_depend>
   <!-- the demo's GIF (video.py); matplotlib needs it too -->
   <exec_depend>python3-pil</exec_depend>
+  <!-- the demo's MP4 (video.py; Debian's python3-imageio uses the system's ffmpeg, pip's imageio-ffmpeg its own) -->
+  <exec_depend>python3-imageio</exec_depend>
   <!-- ros2 launch on a full ROS 2 install (launch/rlgp.launch.py) -->
   <exec_depend>launch_ros</exec_depend>
 

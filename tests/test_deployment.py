@@ -44,6 +44,7 @@ MODULE_KEYS = {
     "scipy": "python3-scipy",
     "matplotlib": "python3-matplotlib",
     "PIL": "python3-pil",
+    "imageio": "python3-imageio",
     "pinocchio": "pinocchio",
     "coal": "pinocchio",  # ships with pinocchio (ros-jazzy-pinocchio depends on ros-jazzy-coal)
     "casadi": "casadi-pip",

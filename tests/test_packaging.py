@@ -35,6 +35,7 @@ NON_AMENT_KEY_MODULES = {
     "python3-yaml": "yaml",
     "python3-matplotlib": "matplotlib",
     "python3-pil": "PIL",
+    "python3-imageio": "imageio",
     "python3-pytest": "pytest",
     "python3-pybullet-pip": "pybullet",
     "casadi-pip": "casadi",

@@ -3,14 +3,17 @@ base path drawn on the floor, and the plan message's joints put in the robot's o
 
 from __future__ import annotations
 
+import imageio.v2 as imageio
 import numpy as np
+import pytest
 from builtin_interfaces.msg import Duration
 from PIL import Image
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
 from rlgp_bringup_scripts.paths import config_dir
-from rlgp_bringup_scripts.video import PATH_COLOUR, message_trajectory, path_dots, record_gif
+from rlgp_bringup_scripts.video import PATH_COLOUR, message_trajectory, path_dots, record_video
 from rlgp_planner.trajectory import Trajectory
+from rlgp_reachability_srv.errors import QueryError
 from rlgp_reachability_srv.world import load_world
 
 
@@ -34,7 +37,7 @@ def test_a_plan_message_becomes_a_trajectory_in_the_robot_s_joint_order(robot):
     assert np.allclose(trajectory.gripper, [0.5, 0.0])
 
 
-def test_the_gif_has_a_frame_per_period_and_shows_the_base_path(robot, tmp_path):
+def test_the_gif_and_mp4_have_a_frame_per_period_and_show_the_base_path(robot, tmp_path):
     world = load_world(config_dir() / "worlds" / "pick_and_place.yaml")
     start = robot.home.copy()
     start[:3] = world.robot_start
@@ -43,8 +46,8 @@ def test_the_gif_has_a_frame_per_period_and_shows_the_base_path(robot, tmp_path)
     times = np.linspace(0.0, 6.0, 13)
     q = np.array([start + (goal - start) * t / 6.0 for t in times])
     trajectory = Trajectory(times, q, np.full(len(times), robot.config.gripper_open), np.zeros(len(times), int))
-    path = tmp_path / "move.gif"
-    result, frames = record_gif(robot, world, trajectory, path, fps=5.0, speedup=2.0)
+    path, mp4 = tmp_path / "move.gif", tmp_path / "move.mp4"
+    result, frames = record_video(robot, world, trajectory, path, mp4, fps=5.0, speedup=2.0)
     assert result.contact_events == 0
     image = Image.open(path)
     assert image.size == (320, 240)
@@ -63,3 +66,21 @@ def test_the_gif_has_a_frame_per_period_and_shows_the_base_path(robot, tmp_path)
     gold = (red - blue > 60) & (green - blue > 40) & (red > 90)
     assert gold.sum() > 20, gold.sum()  # the dots of the path are in the picture
     assert PATH_COLOUR[0] - PATH_COLOUR[2] > 0.6  # the colour the check looks for
+    # the MP4: the same frames at the same rate, the picture's size kept, the path in it too
+    reader = imageio.get_reader(mp4, format="FFMPEG")
+    meta = reader.get_meta_data()
+    assert meta["fps"] == 5.0 and tuple(meta["size"]) == (320, 240) and meta["codec"] == "h264"
+    assert reader.count_frames() == frames
+    red, green, blue = np.moveaxis(reader.get_data(0).astype(int), 2, 0)
+    assert ((red - blue > 60) & (green - blue > 40) & (red > 90)).sum() > 20
+    reader.close()
+
+
+def test_a_video_needs_a_file_and_an_even_size(robot):
+    world = load_world(config_dir() / "worlds" / "pick_and_place.yaml")
+    q = np.vstack([robot.home, robot.home])
+    trajectory = Trajectory(np.array([0.0, 1.0]), q, np.full(2, robot.config.gripper_open), np.zeros(2, int))
+    with pytest.raises(QueryError, match="give a GIF or an MP4"):
+        record_video(robot, world, trajectory)
+    with pytest.raises(QueryError, match="even"):
+        record_video(robot, world, trajectory, gif="x.gif", size=(321, 240))

@@ -35,6 +35,7 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     parser.add_argument("--out", default=str(default_output_dir()))
     parser.add_argument("--record", help="MCAP file of every topic (default: OUT/<world>.mcap; 'none': no recording)")
     parser.add_argument("--gif", help="animated GIF of the plan executed (default: OUT/<world>.gif; 'none': none)")
+    parser.add_argument("--mp4", help="MP4 video of the plan executed (default: OUT/<world>.mp4; 'none': none)")
     return parser.parse_args(argv)
 
 
@@ -160,20 +161,20 @@ def save_picture(world, trajectory_xy: np.ndarray, markers, path: Path) -> None:
     save_top_down(world, path, title=f"{world.name}: R-LGP plan (base path) and reachability graph", extra=overlay)
 
 
-def write_gif(world, trajectory_message, path: Path) -> None:
-    """The plan replayed on the simulator core, as a GIF (video.py), once the nodes are down; a failure here costs
-    the GIF, not the demo."""
+def write_videos(world, trajectory_message, gif: Path | None, mp4: Path | None) -> None:
+    """The plan replayed on the simulator core, as a GIF and an MP4 (video.py), once the nodes are down; a failure
+    here costs the videos, not the demo."""
     from rlgp_reachability_srv.robot_model import load_robot
 
     from .paths import config_dir
-    from .video import message_trajectory, record_gif
+    from .video import message_trajectory, record_video
 
     try:
         robot = load_robot(config_dir() / "robots" / "hsrb.yaml")
-        _, frames = record_gif(robot, world, message_trajectory(robot, trajectory_message), path)
-        print(f"saved {path} ({frames} frames)")
+        _, frames = record_video(robot, world, message_trajectory(robot, trajectory_message), gif, mp4)
+        print(f"saved {', '.join(str(path) for path in (gif, mp4) if path is not None)} ({frames} frames)")
     except Exception as error:  # noqa: BLE001 -- reported, and the run's result stands
-        print(f"no GIF: {type(error).__name__}: {error}")
+        print(f"no video: {type(error).__name__}: {error}")
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -267,8 +268,12 @@ def main(argv: list[str] | None = None) -> int:
     print(f"nodes stopped: {codes}")
     if record is not None:
         print(f"recording: {record} (ros2 bag info / Foxglove)")
-    if args.gif != "none" and planned is not None:
-        write_gif(world, planned, Path(args.gif) if args.gif else out / f"{world.name}.gif")
+    videos = {
+        kind: None if choice == "none" else Path(choice) if choice else out / f"{world.name}.{kind}"
+        for kind, choice in (("gif", args.gif), ("mp4", args.mp4))
+    }
+    if planned is not None and any(videos.values()):
+        write_videos(world, planned, videos["gif"], videos["mp4"])
     log_file.close()
     return status if all(code == 0 for code in codes.values()) else 1
 

@@ -1,14 +1,16 @@
-"""An animated GIF of a plan as the robot executes it: the plan run on the pybullet simulator core as the executor
-streams it (sim_execute.py), rendered by TinyRenderer at a fixed rate of simulated time, with the planned base path
-drawn on the floor as a line of gold dots (visual shapes only: they collide with nothing).
+"""An animated GIF and an MP4 of a plan as the robot executes it: the plan run on the pybullet simulator core as the
+executor streams it (sim_execute.py), rendered by TinyRenderer at a fixed rate of simulated time, with the planned
+base path drawn on the floor as a line of gold dots (visual shapes only: they collide with nothing). The MP4 (H.264,
+yuv420p, with imageio's ffmpeg) has the same frames at the same rate, without the GIF's 128-colour palette.
 
-    python -m rlgp_bringup_scripts.demo --gif out/sorting.gif          # the demo writes one next to its picture
+    python -m rlgp_bringup_scripts.demo --gif out/sorting.gif --mp4 out/sorting.mp4   # the demo writes both by default
 """
 
 from __future__ import annotations
 
 from pathlib import Path
 
+import imageio.v2 as imageio
 import numpy as np
 import pybullet as p
 from PIL import Image
@@ -60,18 +62,23 @@ def _draw_path(sim: SimHsr, base_xy: np.ndarray) -> None:
         )
 
 
-def record_gif(
+def record_video(
     robot: RobotModel,
     world: World,
     trajectory,
-    path: str | Path,
+    gif: str | Path | None = None,
+    mp4: str | Path | None = None,
     fps: float = 5.0,
     speedup: float = 4.0,
     size: tuple[int, int] = (320, 240),
 ) -> tuple[SimExecution, int]:
-    """Runs the trajectory and writes the GIF: a frame every speedup / fps seconds of simulated time, played at
-    fps (so the robot moves `speedup` times faster than it did). Returns the run's result and the frame count."""
-    path = Path(path)
+    """Runs the trajectory and writes the GIF and the MP4 (either may be None, not both): a frame every
+    speedup / fps seconds of simulated time, played at fps (so the robot moves `speedup` times faster than it did).
+    Returns the run's result and the frame count. `size` must be even both ways for the MP4's yuv420p."""
+    if gif is None and mp4 is None:
+        raise QueryError("record_video: give a GIF or an MP4 path (or both)")
+    if size[0] % 2 or size[1] % 2:
+        raise QueryError(f"record_video: the frame size must be even both ways (yuv420p), got {size}")
     overview = Camera.overlooking(world)
     camera = Camera(overview.eye, overview.target, size[0], size[1], overview.fov_deg)
     period = speedup / fps
@@ -86,7 +93,14 @@ def record_gif(
             frames.append(sim.render(camera))
 
     result = execute_in_sim(robot, world, trajectory, on_sample=on_sample)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    images = [Image.fromarray(frame).convert("P", palette=Image.Palette.ADAPTIVE, colors=128) for frame in frames]
-    images[0].save(path, save_all=True, append_images=images[1:], duration=int(1000 / fps), loop=0, optimize=True)
+    if gif is not None:
+        Path(gif).parent.mkdir(parents=True, exist_ok=True)
+        images = [Image.fromarray(frame).convert("P", palette=Image.Palette.ADAPTIVE, colors=128) for frame in frames]
+        images[0].save(gif, save_all=True, append_images=images[1:], duration=int(1000 / fps), loop=0, optimize=True)
+    if mp4 is not None:
+        Path(mp4).parent.mkdir(parents=True, exist_ok=True)
+        # macro_block_size 2: keep the picture's size (imageio would pad it to a multiple of 16)
+        imageio.mimwrite(
+            mp4, frames, format="FFMPEG", fps=fps, codec="libx264", pixelformat="yuv420p", macro_block_size=2
+        )
     return result, len(frames)
