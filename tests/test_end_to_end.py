@@ -63,7 +63,8 @@ def assert_demo_succeeded(done: subprocess.CompletedProcess, out: Path, objects:
     codes = ast.literal_eval(re.search(r"nodes stopped: (\{.*\})", text).group(1))
     assert codes == dict.fromkeys(("recorder", "reachability_service", "planner", "executor", "sim_hsr"), 0), codes
     assert list(out.glob("*_plan_top_down.png")) and list((out / "frames").glob("*.png"))
-    assert re.search(r"saved .*\.gif \(\d+ frames\)", text) and list(out.glob("*.gif")), text[-2000:]
+    assert re.search(r"saved .*\.gif, .*\.mp4 \(\d+ frames\)", text), text[-2000:]
+    assert list(out.glob("*.gif")) and list(out.glob("*.mp4"))
     assert "Traceback" not in log
     # the run's recording holds what the demo went through: the plan, the commands and the robot's streams
     (recording,) = out.glob("*.mcap")
