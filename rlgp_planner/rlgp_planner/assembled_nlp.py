@@ -15,7 +15,7 @@ per robot (a sphere-obstacle pair, a line or drawer row family) or per sphere se
 
 The Jacobian and Hessian are then sparse matrices whose nonzeros are one constant sparse matrix times the column of
 all these derivative values (_Assembly), handed to nlpsol as its jac_g and hess_lag. tests/test_path_program.py
-and tests/test_keyframes.py check them against CasADi's own differentiation of the same rows.
+checks them, for both levels, against CasADi's own differentiation of the same rows.
 """
 
 from __future__ import annotations

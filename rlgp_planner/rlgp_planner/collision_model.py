@@ -1,6 +1,6 @@
 """The robot and the world as the NLPs of levels 2 and 3 see them, and coal's check of the same margins.
 
-Obstacles (a world box or cylinder as a CasADi signed distance, and its outline seen from above), what the hand holds
+Obstacles (a world box or cylinder, and its outline seen from above, as the numbers pair_row reads), what the hand holds
 (Held) and the scene of a phase (PhaseScene); the robot's collision model (CollisionModel): upright discs for the parts
 only the base moves in the plane (PlanarDisc, planar_discs) and spheres for the arm, the hand and a held object
 (SphereSet); the sphere-obstacle pairs an NLP keeps apart (PairRules, active_pairs), their margins (pair_margins) and

@@ -109,7 +109,7 @@ class NlpProgram:
         """`warm`: x0 is nearly the answer (a feasible-looking path): start IPOPT's barrier small and x0 close to
         the bounds it sits at, which saves about a third of the iterations. `should_stop` is asked before the solve
         and at every IPOPT iteration; once it is true the solve raises Cancelled. `derivatives`: nlpsol's jac_g
-        and hess_lag Functions, when the caller assembles them (path_program) instead of CasADi deriving them."""
+        and hess_lag Functions, when the caller assembles them (assembled_nlp) instead of CasADi deriving them."""
         if should_stop is not None and should_stop():
             raise Cancelled("optimisation stopped before IPOPT started")
         g, lbg, ubg = self.stacked()

@@ -562,11 +562,33 @@ class SphereModel:
 
 
 # ----- signed distances (CasADi expressions) ---------------------------------------------------------------------
+@dataclass(frozen=True)
+class ElementwiseOps:
+    """The elementwise operations the batched distances use, so one formula serves CasADi (symbolic, for the
+    NLPs) and numpy (numeric, for clearances over many configurations at once, where CasADi's per-call cost of
+    converting arrays is what counts)."""
+
+    fabs: object
+    fmax: object
+    fmin: object
+    sqrt: object
+    if_else: object
+    stack: object  # rows on top of each other
+
+
+CASADI_OPS = ElementwiseOps(ca.fabs, ca.fmax, ca.fmin, ca.sqrt, ca.if_else, lambda rows: ca.vertcat(*rows))
+NUMPY_OPS = ElementwiseOps(np.abs, np.maximum, np.minimum, np.sqrt, np.where, np.stack)
+
+
+def _guarded_sqrt(squared, ops: ElementwiseOps):
+    """sqrt(squared) whose derivative is 0, not NaN, at 0."""
+    positive = squared > 0
+    return ops.if_else(positive, ops.sqrt(ops.if_else(positive, squared, 1.0)), 0.0)
+
+
 def _guarded_norm(v: Expression) -> Expression:
     """|v| whose derivative is 0, not NaN, at v = 0."""
-    squared = ca.sumsqr(v)
-    positive = squared > 0
-    return ca.if_else(positive, ca.sqrt(ca.if_else(positive, squared, 1.0)), 0.0)
+    return _guarded_sqrt(ca.sumsqr(v), CASADI_OPS)
 
 
 def _as_point(p: Expression | np.ndarray, who: str) -> Expression:
@@ -624,7 +646,7 @@ def sd_point_cylinder(p: Expression | np.ndarray, X_WC: np.ndarray, radius: floa
     return _signed_from_excess(excess)
 
 
-# ----- the same signed distances with the primitive as parameters (an NLP built once for many worlds) -----------
+# ----- the same signed distances with the primitive as numbers (one function for every obstacle of every world) --
 PRIMITIVE_PARAMETERS = 16  # R_WG column-major (9), p_WG (3), half extents (3), cylinder flag (1)
 _ABSENT_AXIS = -1e3  # the cylinder's third excess: below every real one, so it never decides the distance
 
@@ -641,24 +663,6 @@ def primitive_parameters(X_WG: np.ndarray, half_extents: np.ndarray | None = Non
     return np.concatenate([X_WG[:3, :3].ravel(order="F"), X_WG[:3, 3], size, [flag]])
 
 
-@dataclass(frozen=True)
-class ElementwiseOps:
-    """The elementwise operations the batched distances use, so one formula serves CasADi (symbolic, for the
-    NLPs) and numpy (numeric, for clearances over many configurations at once, where CasADi's per-call cost of
-    converting arrays is what counts)."""
-
-    fabs: object
-    fmax: object
-    fmin: object
-    sqrt: object
-    if_else: object
-    stack: object  # rows on top of each other
-
-
-CASADI_OPS = ElementwiseOps(ca.fabs, ca.fmax, ca.fmin, ca.sqrt, ca.if_else, lambda rows: ca.vertcat(*rows))
-NUMPY_OPS = ElementwiseOps(np.abs, np.maximum, np.minimum, np.sqrt, np.where, np.stack)
-
-
 def sd_points_primitives(points, parameters, ops: ElementwiseOps = CASADI_OPS):
     """1 x K: the signed distance of point k (column of 3 x K `points`) to primitive k (column of 16 x K
     `parameters`, primitive_parameters), the same value as sd_point_box / sd_point_cylinder. With NUMPY_OPS the
@@ -668,14 +672,10 @@ def sd_points_primitives(points, parameters, ops: ElementwiseOps = CASADI_OPS):
     offset = [points[a, :] - parameters[9 + a, :] for a in range(3)]
     local = [R[3 * b] * offset[0] + R[3 * b + 1] * offset[1] + R[3 * b + 2] * offset[2] for b in range(3)]
     size, cylinder = [parameters[12 + b, :] for b in range(3)], parameters[15, :]
-    radial_squared = local[0] ** 2 + local[1] ** 2
-    positive = radial_squared > 0
-    radial = ops.if_else(positive, ops.sqrt(ops.if_else(positive, radial_squared, 1.0)), 0.0)
+    radial = _guarded_sqrt(local[0] ** 2 + local[1] ** 2, ops)
     box = [ops.fabs(local[b]) - size[b] for b in range(3)]
     round_ = [radial - size[0], ops.fabs(local[2]) - size[2], _ABSENT_AXIS]
     excess = [(1 - cylinder) * box[b] + cylinder * round_[b] for b in range(3)]
-    squared = sum(ops.fmax(e, 0.0) ** 2 for e in excess)
-    outside_positive = squared > 0
-    outside = ops.if_else(outside_positive, ops.sqrt(ops.if_else(outside_positive, squared, 1.0)), 0.0)
+    outside = _guarded_sqrt(sum(ops.fmax(e, 0.0) ** 2 for e in excess), ops)
     inside = ops.fmin(ops.fmax(excess[0], ops.fmax(excess[1], excess[2])), 0.0)
     return outside + inside
