@@ -510,7 +510,11 @@ def test_a_grasp_whose_approach_runs_into_the_next_box_is_infeasible_at_level_2(
         np.random.default_rng(0),
     )
     assert not blocked.success and blocked.failed_index == 8
-    assert "side grasp: the approach line is blocked" in blocked.reason and "box_red5" in blocked.reason
+    # box_red5 is named either as what the line runs into or as what its point 0.1 m back lies in (the IK seeds
+    # for the NLP try that point too), depending on where the earlier keyframes left the robot
+    side = blocked.reason.split("side grasp: ", 1)[1]
+    assert "box_red5" in side
+    assert "the approach line is blocked" in side or "is inside obstacle 'box_red5'" in side
     free = opt.solve(
         world,
         sorting_switches(world, ["box_red4", "box_red2", "box_blue1", "box_red5"], "box_green3"),

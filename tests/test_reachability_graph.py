@@ -562,3 +562,41 @@ def test_verify_edges_rejects_unknown_node_ids():
     graph = built(table_world())
     with pytest.raises(QueryError, match="no node 9999"):
         graph.verify_edges([9999])
+
+
+class ArmTooShortGeometry(ToyGeometry):
+    """Toy geometry whose IK cannot reach points above a height (no obstacle there), counting IK calls per point."""
+
+    def __init__(self, regions: list[Box], ceiling: float) -> None:
+        super().__init__(regions=regions)
+        self.ceiling = ceiling
+        self.ik_calls: dict[tuple[float, ...], int] = {}
+
+    def solve_ik_placements(self, x, rng, count, min_separation, q_hint=None):
+        key = tuple(np.round(x, 6))
+        self.ik_calls[key] = self.ik_calls.get(key, 0) + 1
+        return [] if x[2] > self.ceiling else super().solve_ik_placements(x, rng, count, min_separation, q_hint)
+
+
+def test_an_unreachable_end_point_is_remembered_until_the_world_changes():
+    """The symbolic search asks for one unreachable grasp point from many states: the second query gives the same
+    answer without running the IK rounds again; a world change may bring the point into reach, so it forgets."""
+    geometry = ArmTooShortGeometry(table_world().regions, ceiling=1.05)
+    graph = built(geometry)
+    high = np.array([-0.7, -0.7, 1.1])
+    key = tuple(np.round(high, 6))
+    with pytest.raises(QueryError, match=r"goal point .*: unreachable \(IK"):
+        graph.query(START, high)
+    first_answer_calls = geometry.ik_calls[key]
+    assert first_answer_calls > 1, "an unreachable point gets several IK rounds"
+    with pytest.raises(QueryError, match=r"goal point .*: unreachable \(IK"):
+        graph.query(np.array([-0.7, -0.8, 0.9]), high)
+    with pytest.raises(QueryError, match=r"start point .*: unreachable \(IK"):
+        graph.query(high, START)
+    assert geometry.ik_calls[key] == first_answer_calls
+    assert graph.stats().failed_queries == 3
+
+    geometry.ceiling = 1.2
+    graph.invalidate_for_world_change(geometry.node_valid)
+    assert graph.query(START, high).cost > 0
+    assert geometry.ik_calls[key] == first_answer_calls + 1

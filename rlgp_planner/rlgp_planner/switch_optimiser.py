@@ -102,6 +102,8 @@ class KeyframeParams:
     support_margin: float = 0.01  # m, object footprint inside the support's inner region
     drop_height: tuple[float, float] = (0.02, 0.15)  # m, object bottom above the drawer floor
     margins: Margins = field(default_factory=Margins)  # robot to furniture, kept by the NLP and checked by coal
+    margin_slack: float = 0.001  # m the NLP keeps beyond each margin: a keyframe IPOPT leaves on its margin (within
+    # constraint_tolerance) is in collision for coal at that margin, and costs another active-set round or start
     pre_distance: float = 0.1  # m, IK seeds also try the palm this far back along the approach, and the hand
     # must be free there (level 3 enters along that line: PathParams.approach_distance)
     approach_slack: float = 0.005  # m the hand there may fall short of its margins (PathParams.line_tolerance)
@@ -146,6 +148,7 @@ class KeyframeParams:
             "place_lift",
             "support_margin",
             "pre_distance",
+            "margin_slack",
             "base_weight",
             "yaw_weight",
             "arm_weight",
@@ -887,7 +890,7 @@ class SwitchOptimiser:
         objective_hessian = np.diag(2 * self._weights)
         objective_hessian[self._arm, self._arm] += 2 * params.posture_weight * np.eye(robot.nq - 3)
         lbx, ubx = robot.lower.copy(), robot.upper.copy()
-        margins = pair_margins(spheres, obstacles, problem.world, params.margins)
+        margins = pair_margins(spheres, obstacles, problem.world, params.margins, params.margin_slack)
         failures = []
         for guess in guesses:
             guess = unwrapped_near(robot, guess, reference)

@@ -30,7 +30,7 @@ from scipy.spatial import cKDTree
 from scipy.spatial.distance import cdist
 
 from .errors import ConfigError, QueryError, RlgpError
-from .solution_library import PathResult, SolutionKey, SolutionLibrary, as_point
+from .solution_library import PathResult, PointKey, SolutionKey, SolutionLibrary, as_point
 
 EdgeKey = tuple[int, int]
 
@@ -40,6 +40,7 @@ EdgeKey = tuple[int, int]
 # 1 IK call in 4 (most converged solutions collide), so two rounds declared it unreachable and R-LGP pruned every plan
 # through it; twelve rounds leave about 3 % of such points. Only unreachable points pay for all rounds.
 ENDPOINT_IK_ROUNDS = 12
+UNREACHABLE = "unreachable (IK of Eq. 2 found no collision-free configuration reaching it)"
 
 
 # Valid values of each graph parameter, in field order: (low, high, low open, high open); high None: an integer
@@ -304,6 +305,9 @@ class ReachabilityGraph:
         self.geometry = geometry
         self.params = params
         self.library = SolutionLibrary(params.library_resolution)
+        # end points no IK round reached, until the graph or its world changes: the symbolic search asks for the
+        # same unreachable grasp point from many states, and each answer costs ENDPOINT_IK_ROUNDS of restarts
+        self._unreachable: set[PointKey] = set()
         self._rng = np.random.default_rng(params.seed)
         self._lock = threading.RLock()  # guards the structure and the generator
         self._counter_lock = threading.Lock()  # query counters, updated on the lock-free library path too
@@ -337,6 +341,7 @@ class ReachabilityGraph:
                     self._add_edge(i, int(j), checked=False)
             self._join_components()
             self.library.clear()
+            self._unreachable.clear()
             self._build = BuildReport(time.perf_counter() - start, attempts, dict(rejections))
             self._built = True
             return self._build
@@ -449,6 +454,9 @@ class ReachabilityGraph:
 
     def _solve_endpoint(self, point: np.ndarray, name: str) -> list[IkSolution]:
         p = self.params
+        key = self.library.point_key(point)
+        if key in self._unreachable:
+            raise QueryError(f"{name} point {point.tolist()}: {UNREACHABLE}")
         hint = self._nearest_configuration(point)
         solutions = self.geometry.solve_ik_placements(
             point, self._rng, p.endpoint_placements, p.endpoint_separation, q_hint=hint
@@ -463,10 +471,8 @@ class ReachabilityGraph:
                 point, self._rng, p.endpoint_placements, p.endpoint_separation, q_hint=None
             )
         if not solutions:
-            raise QueryError(
-                f"{name} point {point.tolist()}: unreachable (IK of Eq. 2 found no collision-free "
-                "configuration reaching it)"
-            )
+            self._unreachable.add(key)
+            raise QueryError(f"{name} point {point.tolist()}: {UNREACHABLE}")
         return solutions
 
     def _attach_endpoint(self, point: np.ndarray, name: str) -> list[int]:
@@ -750,6 +756,7 @@ class ReachabilityGraph:
         with self._lock:
             s = self._s
             self.library.clear()
+            self._unreachable.clear()
             dropped = [i for i in self._alive_ids() if not node_valid(s.q[i])]
             for i in dropped:
                 self._kill_node(i)
