@@ -102,8 +102,9 @@ class KeyframeParams:
     support_margin: float = 0.01  # m, object footprint inside the support's inner region
     drop_height: tuple[float, float] = (0.02, 0.15)  # m, object bottom above the drawer floor
     margins: Margins = field(default_factory=Margins)  # robot to furniture, kept by the NLP and checked by coal
-    margin_slack: float = 0.001  # m the NLP keeps beyond each margin: a keyframe IPOPT leaves on its margin (within
-    # constraint_tolerance) is in collision for coal at that margin, and costs another active-set round or start
+    margin_slack: float = 2e-4  # m the NLP keeps beyond each margin, 20x IPOPT's constraint tolerance: a keyframe
+    # IPOPT leaves on its margin is in collision for coal at that margin, and costs another round or start (1 mm
+    # cost crowded trays their last place: 8-object sorting seeds 4 and 9 replanned 10 and 3 times)
     pre_distance: float = 0.1  # m, IK seeds also try the palm this far back along the approach, and the hand
     # must be free there (level 3 enters along that line: PathParams.approach_distance)
     approach_slack: float = 0.005  # m the hand there may fall short of its margins (PathParams.line_tolerance)
