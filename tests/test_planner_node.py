@@ -165,8 +165,8 @@ def test_the_client_answers_heuristic_batches_and_waypoints_of_the_service(reach
     answers = client.heuristic_costs([(a, b), (b, c), (inside_table, b), ([math.nan, 0.0, 0.8], b)])
     assert [answer.ok for answer in answers] == [True, True, False, False]
     assert all(answer.cost > 0 and math.isfinite(answer.cost) for answer in answers[:2])
-    assert all(answer.cost == math.inf and answer.error for answer in answers[2:])
-    assert "inside" in answers[2].error
+    assert all(answer.cost == math.inf and answer.failure for answer in answers[2:])
+    assert "inside" in answers[2].failure
     path = client.path(a, b)
     # the batch's cost is the one the path query gives (the library answers both)
     assert path.cost == pytest.approx(answers[0].cost, rel=1e-9)

@@ -61,9 +61,9 @@ def main(argv: list[str] | None = None) -> int:
         x, y, z = body.X_WB[:3, 3]
         print(f"  {body.kind:8s} {body.name:14s} at ({x:+.2f}, {y:+.2f}, {z:+.2f}) colour {body.colour}")
     print(f"  goal: {world.goal}")
-    stats = service.stats()
+    stats = service.stats().graph
     print(
-        f"reachability graph: {stats['nodes']} nodes, {stats['edges']} edges "
+        f"reachability graph: {stats.nodes} nodes, {stats.edges} edges "
         f"({'cache' if report.from_cache else 'built'} in {report.build_time:.2f} s)"
     )
 

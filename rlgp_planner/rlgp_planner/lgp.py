@@ -16,6 +16,7 @@ from __future__ import annotations
 import math
 import time
 from dataclasses import dataclass, field
+from enum import StrEnum
 from typing import Callable, Protocol, Sequence
 
 import numpy as np
@@ -25,13 +26,22 @@ from rlgp_reachability_srv.robot_model import RobotModel
 from rlgp_reachability_srv.world import World
 
 from .heuristics import CachedProvider, EuclideanHeuristic, HeuristicProvider, NoHeuristic
-from .path_optimisation import PathOptimiser, PathParams
+from .path_optimisation import INITIALISATIONS, PathInit, PathOptimiser, PathParams
 from .pddl_model import Domain, GroundAction, Problem, State, parse_problem, problem_from_world, with_capacities
 from .switch_optimiser import KeyframeParams, SwitchOptimiser, SwitchResult
 from .symbolic_search import SymbolicSearch
 from .trajectory import Trajectory
 
-HEURISTICS = ("reachability", "euclidean", "none")
+
+class Heuristic(StrEnum):
+    """What level 1 prices a move with."""
+
+    REACHABILITY = "reachability"  # the reachability graph's path cost (the paper)
+    EUCLIDEAN = "euclidean"  # straight-line distance of the end effector
+    NONE = "none"  # nothing: uniform-cost search over action counts
+
+
+HEURISTICS = tuple(Heuristic)
 KNOB_STANDOFF = 0.1  # m the palm stays in front of the knob along the drawer axis (the knob itself is an obstacle)
 ABOVE_SUPPORT = 0.15  # m above a tray floor / table top / drawer floor where a placing hand is, for the heuristic
 # m above an object's centre where a grasping hand is by default (a top grasp's palm; the HSR's grasp.depth): the
@@ -88,8 +98,9 @@ class ReachabilityHeuristic:
 
 @dataclass(frozen=True)
 class PlannerParams:
-    heuristic: str = "reachability"
-    init: str | None = None  # level-3 initialisation; None: waypoints with the graph, linear without
+    heuristic: Heuristic = Heuristic.REACHABILITY  # a Heuristic or its value
+    init: PathInit | None = None  # level-3 initialisation (a PathInit or its value); None: waypoints with the graph,
+    # linear without
     time_budget: float = 60.0  # s for the whole plan() call
     node_budget: int = 50000  # symbolic expansions
     action_cost: float = 2.0  # per action, in heuristic-cost units: a grasp or release is not free
@@ -109,9 +120,16 @@ class PlannerParams:
 
     def __post_init__(self) -> None:
         if self.heuristic not in HEURISTICS:
-            raise ConfigError(f"planner: heuristic must be one of {HEURISTICS}, got {self.heuristic!r}")
-        if self.init not in (None, "waypoints", "linear"):
-            raise ConfigError(f"planner: init must be 'waypoints', 'linear' or None, got {self.init!r}")
+            raise ConfigError(
+                f"planner: heuristic must be one of {[str(h) for h in HEURISTICS]}, got {self.heuristic!r}"
+            )
+        if self.init is not None and self.init not in INITIALISATIONS:
+            raise ConfigError(
+                f"planner: init must be one of {[str(i) for i in INITIALISATIONS]} or None, got {self.init!r}"
+            )
+        # frozen: the validated values become the enums they name
+        object.__setattr__(self, "heuristic", Heuristic(self.heuristic))
+        object.__setattr__(self, "init", None if self.init is None else PathInit(self.init))
         if not (math.isfinite(self.time_budget) and self.time_budget > 0):
             raise ConfigError(f"planner: time_budget must be a positive number of seconds, got {self.time_budget}")
         if self.max_candidates < 1 or self.node_budget < 1:
@@ -132,8 +150,10 @@ class PlannerParams:
             )
 
     @property
-    def path_init(self) -> str:
-        return self.init or ("waypoints" if self.heuristic == "reachability" else "linear")
+    def path_init(self) -> PathInit:
+        if self.init is not None:
+            return self.init
+        return PathInit.WAYPOINTS if self.heuristic is Heuristic.REACHABILITY else PathInit.LINEAR
 
 
 @dataclass(frozen=True)
@@ -314,7 +334,8 @@ class LgpPlanner:
         params: PlannerParams = PlannerParams(),
         reachability: ReachabilityQueries | None = None,
     ):
-        if (params.heuristic == "reachability" or params.path_init == "waypoints") and reachability is None:
+        needs_graph = params.heuristic is Heuristic.REACHABILITY or params.path_init is PathInit.WAYPOINTS
+        if needs_graph and reachability is None:
             raise ConfigError(
                 "planner: the reachability heuristic and waypoint initialisation need a reachability "
                 "graph (service or in-process)"
@@ -325,9 +346,9 @@ class LgpPlanner:
         self.paths = PathOptimiser(robot, params.path, self.switches.model)
 
     def _provider(self, world: World) -> HeuristicProvider:
-        if self.params.heuristic == "reachability":
+        if self.params.heuristic is Heuristic.REACHABILITY:
             return CachedProvider(ReachabilityHeuristic(self.reachability, world))
-        return CachedProvider(EuclideanHeuristic() if self.params.heuristic == "euclidean" else NoHeuristic())
+        return CachedProvider(EuclideanHeuristic() if self.params.heuristic is Heuristic.EUCLIDEAN else NoHeuristic())
 
     def start_configuration(self, world: World) -> np.ndarray:
         q = self.robot.home.copy()
@@ -456,7 +477,8 @@ class LgpPlanner:
                 level = "path"
                 report(level, search.nodes_expanded, candidate.estimated_cost, time.perf_counter() - started)
                 try:
-                    guidance_paths = self._waypoints(candidate.ee_points) if params.path_init == "waypoints" else None
+                    guided = params.path_init is PathInit.WAYPOINTS
+                    guidance_paths = self._waypoints(candidate.ee_points) if guided else None
                 except ServiceUnavailable as error:
                     # not an unreachable pair: planning on without the graph would hide it
                     return Plan(False, f"getWaypoints failed: {error}", world.name, metrics=metrics())

@@ -38,6 +38,7 @@ import dataclasses
 import math
 import time
 from dataclasses import dataclass, field
+from enum import StrEnum
 from typing import NamedTuple, Sequence
 
 import numpy as np
@@ -67,7 +68,15 @@ from .path_program import DrawerMotion, Line, PathRows, Phase, axis_of, perpendi
 from .switch_optimiser import Keyframe, phase_scenes
 from .trajectory import Trajectory
 
-INITIALISATIONS = ("waypoints", "linear")
+
+class PathInit(StrEnum):
+    """How level 3 starts a phase."""
+
+    WAYPOINTS = "waypoints"  # through the reachability graph's joint-space waypoints
+    LINEAR = "linear"  # a straight line in joint space
+
+
+INITIALISATIONS = tuple(PathInit)
 
 
 @dataclass(frozen=True)
@@ -171,6 +180,13 @@ class PhaseReport:
     status: str
     steps: int = 0  # T of the phase
     cached: bool = False  # the same phase was solved for an earlier candidate
+
+
+class PhaseOutcome(NamedTuple):
+    path: np.ndarray  # (T+1) x nq
+    step_time: float
+    report: PhaseReport
+    failure: str | None = None  # why the phase has no path; None when it has one
 
 
 @dataclass(frozen=True, eq=False)
@@ -311,7 +327,7 @@ class PathOptimiser:
         q_start: np.ndarray,
         keyframes: Sequence[Keyframe],
         guidance: Sequence[np.ndarray | None] | None = None,
-        init: str = "waypoints",
+        init: PathInit = PathInit.WAYPOINTS,
         held: Held | None = None,
         cache: PhaseCache | None = None,
         deadline: float | None = None,
@@ -325,7 +341,9 @@ class PathOptimiser:
         start_time = time.perf_counter()
         robot = self.robot
         if init not in INITIALISATIONS:
-            raise QueryError(f"path optimisation: init must be one of {INITIALISATIONS}, got {init!r}")
+            raise QueryError(
+                f"path optimisation: init must be one of {[str(i) for i in INITIALISATIONS]}, got {init!r}"
+            )
         q_start = np.asarray(q_start, float)
         if q_start.shape != (robot.nq,) or not np.all(np.isfinite(q_start)):
             raise QueryError(f"path optimisation: q_start must be {robot.nq} finite numbers, got {q_start.tolist()}")
@@ -347,7 +365,7 @@ class PathOptimiser:
         scenes = phase_scenes(world, keyframes, held)
         blocks, reports = [], []
         q_from = q_start
-        failure, failed = "", None
+        failure, failed = None, None
         for index, keyframe in enumerate(keyframes):
             previous = keyframes[index - 1] if index > 0 else None
             key = (
@@ -368,26 +386,27 @@ class PathOptimiser:
                 Q, dt, report, failure = self._solve_phase(
                     index, scenes[index], q_from, previous, keyframe, checked[index], init, deadline, should_stop
                 )
-                if failure and init == "waypoints" and (deadline is None or time.monotonic() < deadline):
+                time_left = deadline is None or time.monotonic() < deadline
+                if failure is not None and init == PathInit.WAYPOINTS and time_left:
                     # the graph's guidance can lead IPOPT into a corner a straight start avoids (measured: the drop
                     # into an open drawer in 5 of 100 generated table-clearing worlds); only this phase starts over
                     Q_line, dt_line, report_line, failure_line = self._solve_phase(
-                        index, scenes[index], q_from, previous, keyframe, None, "linear", deadline, should_stop
+                        index, scenes[index], q_from, previous, keyframe, None, PathInit.LINEAR, deadline, should_stop
                     )
-                    if not failure_line:
+                    if failure_line is None:
                         status = f"{report_line.status} (straight start after: {failure})"
-                        Q, dt, report, failure = Q_line, dt_line, dataclasses.replace(report_line, status=status), ""
+                        Q, dt, report, failure = Q_line, dt_line, dataclasses.replace(report_line, status=status), None
                 if cache is not None:
-                    cache[key] = (Q, dt, report, failure)
+                    cache[key] = PhaseOutcome(Q, dt, report, failure)
             blocks.append((Q, dt))
             reports.append(report)
-            if failure:
+            if failure is not None:
                 failed = index
                 break
             q_from = Q[-1]
         # the budget may run out before the first phase: then there is nothing to show
         trajectory = self._assemble(blocks, scenes) if blocks else None
-        if failure:
+        if failure is not None:
             return PathResult(
                 False, failure, trajectory, tuple(reports), None, time.perf_counter() - start_time, failed
             )
@@ -406,17 +425,17 @@ class PathOptimiser:
         previous: Keyframe | None,
         keyframe: Keyframe,
         guidance: np.ndarray | None,
-        init: str,
+        init: PathInit,
         deadline: float | None,
         should_stop: StopCondition | None,
     ):
-        """(path (T+1) x nq, dt, report, failure reason or "")."""
+        """The phase's path (T+1) x nq, its step time and report, and why it failed (None when it did not)."""
         robot, params = self.robot, self.params
         held = scene.held
         drawer_phase = held is not None and held.kind == "drawer"
         via = [] if guidance is None or drawer_phase else list(guidance)
         passage = ""
-        if init == "waypoints" and not drawer_phase:
+        if init == PathInit.WAYPOINTS and not drawer_phase:
             via, passage = self._repaired(scene, q_from, via, keyframe.q)
         q_to = unwrap_path(robot, [q_from] + via + [keyframe.q])[-1]  # the guidance decides which way the yaw turns
         spheres = self.model.sphere_set(scene.gripper(robot), None if drawer_phase else held)
@@ -465,8 +484,8 @@ class PathOptimiser:
         gripper = scene.gripper(robot)
         where = f"phase {index} (-> {_describe(keyframe)})" + (f" [{passage}]" if passage else "")
         if params.accept_valid_guess and self._acceptable(phase, guess, scene, checker):
-            return guess, dt, PhaseReport(index, dt, 0.0, 0, 0, "guess accepted", T), ""
-        trust_region = self._trust * (params.linear_trust_factor if init == "linear" else 1.0)
+            return PhaseOutcome(guess, dt, PhaseReport(index, dt, 0.0, 0, 0, "guess accepted", T))
+        trust_region = self._trust * (params.linear_trust_factor if init == PathInit.LINEAR else 1.0)
         lower, upper, trust = (np.tile(v, T - 1) for v in (robot.lower, robot.upper, trust_region))
         x0 = guess[1:-1].ravel()
         seconds = 0.0
@@ -475,7 +494,7 @@ class PathOptimiser:
         for round_index in range(params.max_rounds):
             budget = params.max_cpu_time if deadline is None else min(params.max_cpu_time, deadline - time.monotonic())
             if budget <= 0:
-                return path, dt, report, f"{where}: the time budget ran out after {round_index} rounds"
+                return PhaseOutcome(path, dt, report, f"{where}: the time budget ran out after {round_index} rounds")
             X, program, objective, derivatives = self.rows.program(phase)
             solution = program.solve(
                 objective,
@@ -486,7 +505,7 @@ class PathOptimiser:
                 hessian=params.hessian,
                 tolerance=params.constraint_tolerance,
                 max_iter=params.max_iterations,
-                warm=init == "waypoints",
+                warm=init == PathInit.WAYPOINTS,
                 should_stop=should_stop,
                 derivatives=derivatives,
             )
@@ -494,7 +513,7 @@ class PathOptimiser:
             path = np.vstack([q_from, solution.x.reshape(T - 1, robot.nq), q_to])
             report = PhaseReport(index, dt, seconds, round_index + 1, program.num_constraints, solution.status, T)
             if not solution.success:
-                return (
+                return PhaseOutcome(
                     path,
                     dt,
                     report,
@@ -502,11 +521,11 @@ class PathOptimiser:
                 )
             hits = _colliding_points(self.clearance, scene, checker, path, every=True)
             if not hits:
-                return path, dt, report, ""
+                return PhaseOutcome(path, dt, report)
             if not self._refine(phase, path, hits):
                 k, s = hits[0]
                 pairs = checker.colliding_pairs(path[k] + s * (path[min(k + 1, T)] - path[k]), gripper)
-                return (
+                return PhaseOutcome(
                     path,
                     dt,
                     report,
@@ -515,7 +534,7 @@ class PathOptimiser:
             x0 = solution.x
         k, s = hits[0]
         pairs = checker.colliding_pairs(path[k] + s * (path[min(k + 1, T)] - path[k]), gripper)
-        return (
+        return PhaseOutcome(
             path,
             dt,
             report,
@@ -638,13 +657,13 @@ class PathOptimiser:
         retreat: np.ndarray | None,
         approach: np.ndarray | None,
         via: list[np.ndarray],
-        init: str,
+        init: PathInit,
     ) -> np.ndarray:
         """(T+1) x nq initial path: 'linear' the straight line; 'waypoints' out along the retreat line, through the
         guidance (resampled by time), in along the approach line. T from the path's length (see PathParams)."""
         robot, params = self.robot, self.params
         window, d = params.window_steps, params.approach_distance
-        if init == "linear":
+        if init == PathInit.LINEAR:
             return robot.interpolate(
                 q_from, q_to, self._step_count(np.vstack([q_from, q_to]), params.steps, params.max_steps)
             )

@@ -51,7 +51,7 @@ from rlgp_reachability_srv.ros_node_runner import NodeParameter, declare_paramet
 from rlgp_reachability_srv.world import World, load_world
 
 from .clearance import Margins
-from .lgp import LgpPlanner, Plan, PlannerParams
+from .lgp import Heuristic, LgpPlanner, Plan, PlannerParams
 from .path_optimisation import PathParams
 from .pddl_model import Problem, load_domain, load_problem
 from .ros_reachability_client import RosReachabilityClient
@@ -282,7 +282,7 @@ class PlannerNode(Node):
             if problem is not None:
                 check_task_fits_world(problem, world)
             reachability = None
-            if goal.params.heuristic == "reachability":
+            if goal.params.heuristic is Heuristic.REACHABILITY:
                 reachability = self._reachability_for(world, goal.world_file)
             planner = LgpPlanner(self.robot, self.domain, goal.params, reachability)
         except RlgpError as error:

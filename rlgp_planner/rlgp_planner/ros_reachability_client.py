@@ -1,6 +1,6 @@
 """The reachability service node seen through ROS 2 with the in-process ReachabilityService's query interface.
 
-LgpPlanner needs `heuristic_costs(pairs)` (answers with .cost, .ok, .error) and `path(start, goal)` (.configurations,
+LgpPlanner needs `heuristic_costs(pairs)` (answers with .cost, .ok, .failure) and `path(start, goal)` (.configurations,
 .cost; QueryError when unreachable). RosReachabilityClient offers exactly these over the service node's
 ~/heuristic_cost_batch and ~/get_waypoints (one batch call per search expansion), plus graph_stats and load_world.
 
@@ -141,7 +141,7 @@ class RosReachabilityClient:
             )
         # the batch answer does not say which costs came from the library
         return [
-            PairAnswer(cost if ok else math.inf, False, message if not ok else "")
+            PairAnswer(cost, False) if ok else PairAnswer(math.inf, False, message or "unreachable (no reason given)")
             for cost, ok, message in zip(response.costs, response.reachable, response.messages)
         ]
 

@@ -23,7 +23,7 @@ from .errors import ConfigError, QueryError, RlgpError
 from .graph_store import load_or_build, remove_orphan_temporaries
 from .ik import IkParams
 from .input_files import inside_directories, shown_path
-from .reachability_graph import GraphParams, ReachabilityGraph
+from .reachability_graph import GraphParams, GraphStats, ReachabilityGraph
 from .robot_geometry import RobotGraphGeometry
 from .robot_model import RobotConfig, RobotModel
 from .solution_library import PathResult
@@ -46,11 +46,19 @@ class LoadReport:
 class PairAnswer:
     cost: float  # math.inf when the pair failed
     from_library: bool
-    error: str  # "" when fine
+    failure: str | None = None  # why the pair has no path; None when it has one
 
     @property
     def ok(self) -> bool:
-        return not self.error
+        return self.failure is None
+
+
+@dataclass(frozen=True)
+class ServiceStats:
+    robot: str
+    world: str  # "" before a world is loaded
+    cache_file: Path | None  # None: the graph is not persisted
+    graph: GraphStats
 
 
 @dataclass
@@ -234,20 +242,16 @@ class ReachabilityService:
             result = self.path(start, goal)
         except QueryError as error:
             return PairAnswer(math.inf, False, str(error))
-        return PairAnswer(result.cost, result.from_library, "")
+        return PairAnswer(result.cost, result.from_library)
 
     def heuristic_costs(self, pairs: Sequence[tuple[Sequence[float], Sequence[float]]]) -> list[PairAnswer]:
         return [self.heuristic_cost(start, goal) for start, goal in pairs]
 
-    def stats(self) -> dict:
+    def stats(self) -> ServiceStats:
         graph = self._require_graph()
-        stats = asdict(graph.stats())
-        stats.update(
-            robot=self.robot.config.name,
-            world=self.world.name if self.world else "",
-            cache_file=str(self.cache_file or ""),
+        return ServiceStats(
+            self.robot.config.name, self.world.name if self.world else "", self.cache_file, graph.stats()
         )
-        return stats
 
 
 def _geometry_digest(world: World) -> str:
@@ -294,6 +298,7 @@ def settings_from_parameters(
 __all__ = [
     "ReachabilityService",
     "ServiceSettings",
+    "ServiceStats",
     "LoadReport",
     "PairAnswer",
     "settings_from_parameters",

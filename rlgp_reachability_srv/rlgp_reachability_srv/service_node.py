@@ -155,7 +155,7 @@ class ReachabilityServiceNode(Node):
     # ----- callbacks ---------------------------------------------------------------------------------------
     def on_heuristic_cost(self, request, response):
         answer = self.service.heuristic_cost(point_to_array(request.start), point_to_array(request.goal))
-        response.success, response.message = answer.ok, answer.error
+        response.success, response.message = answer.ok, answer.failure or ""
         response.cost, response.from_library = answer.cost, answer.from_library
         return response
 
@@ -176,7 +176,7 @@ class ReachabilityServiceNode(Node):
         )
         response.costs = [a.cost for a in answers]
         response.reachable = [a.ok for a in answers]
-        response.messages = [a.error for a in answers]
+        response.messages = [a.failure or "" for a in answers]
         failed = sum(not a.ok for a in answers)
         response.success = failed == 0
         response.message = "" if failed == 0 else f"{failed} of {len(answers)} pairs failed; see messages"
@@ -209,14 +209,15 @@ class ReachabilityServiceNode(Node):
             response.success, response.message = False, str(error)
             return response
         response.success = True
-        response.robot, response.world = stats["robot"], stats["world"]
-        response.num_nodes, response.num_edges = stats["nodes"], stats["edges"]
-        response.num_checked_edges = stats["checked_edges"]
-        response.num_removed_edges = stats["removed_edges"]
-        response.num_enhanced_nodes = stats["enhanced_nodes"]
-        response.library_size = stats["library_size"]
-        response.build_time = float(stats["build"]["build_time_s"])
-        response.cache_file = stats["cache_file"]
+        graph = stats.graph
+        response.robot, response.world = stats.robot, stats.world
+        response.num_nodes, response.num_edges = graph.nodes, graph.edges
+        response.num_checked_edges = graph.checked_edges
+        response.num_removed_edges = graph.removed_edges
+        response.num_enhanced_nodes = graph.enhanced_nodes
+        response.library_size = graph.library_size
+        response.build_time = float(graph.build.build_time_s)
+        response.cache_file = str(stats.cache_file or "")
         return response
 
     def on_load_world(self, request, response):
