@@ -208,3 +208,58 @@ def test_a_callback_exception_ends_the_spin_with_that_exception(context):
         timer.cancel()
         assert spinner.errors and isinstance(spinner.errors[0], ValueError)
         assert str(spinner.errors[0]) == "callback broke"
+
+
+def test_the_rclpy_defect_the_pool_works_around_is_still_there(context):
+    """Canary for ros2/rclpy#1452 (fixed on rolling by #1547, rclpy 10.0.4; not in Jazzy's 7.1.6 that this project
+    installs): rclpy's MultiThreadedExecutor hands a task that waits for a free thread to its thread pool again on
+    every wake-up. When this test fails, the installed rclpy submits each task once: check that
+    test_a_running_action_goal_does_not_delay_a_100_hz_subscription passes with rclpy's executor (bench_executor
+    compares both), then CallbackPool can go."""
+    from collections import Counter
+
+    from rclpy.executors import MultiThreadedExecutor
+
+    node = rclpy.create_node("callback_pool_canary", context=context)
+    executor = MultiThreadedExecutor(num_threads=2, context=context)
+    executor.add_node(node)
+    thread_pool = getattr(executor, "_executor", None)
+    assert thread_pool is not None, "rclpy's MultiThreadedExecutor has no _executor pool any more: see the docstring"
+    submits: Counter[int] = Counter()
+    submit = thread_pool.submit
+
+    def counting_submit(task, *args, **kwargs):
+        submits[id(task)] += 1
+        return submit(task, *args, **kwargs)
+
+    thread_pool.submit = counting_submit
+    node.create_subscription(
+        JointState, "/pool_canary/slow", lambda m: time.sleep(0.3), 100, callback_group=ReentrantCallbackGroup()
+    )
+    publisher = node.create_publisher(JointState, "/pool_canary/slow", 100)
+    stop = threading.Event()
+
+    def spin() -> None:
+        while not stop.is_set():
+            executor.spin_once(timeout_sec=0.05)
+
+    spinner = threading.Thread(target=spin, daemon=True)
+    spinner.start()
+    try:
+        deadline = time.monotonic() + 10.0
+        while publisher.get_subscription_count() == 0 and time.monotonic() < deadline:
+            time.sleep(0.01)
+        time.sleep(0.3)  # discovery of both ends
+        for _ in range(10):  # two threads, each callback 0.3 s: most tasks wait for a thread
+            publisher.publish(JointState(name=["k"], position=[0.0]))
+            time.sleep(0.01)
+        time.sleep(2.0)
+    finally:
+        stop.set()
+        spinner.join(timeout=5.0)
+        executor.shutdown(timeout_sec=5.0)
+        node.destroy_node()
+    assert submits, "no callback ran: the test did not exercise the executor"
+    assert max(submits.values()) > 1, (
+        f"every task was submitted once ({len(submits)} tasks): the upstream fix is installed, see the docstring"
+    )

@@ -64,7 +64,11 @@ class CallbackPool(Executor):
     spends its time walking that list, and the sensor callbacks wait seconds behind it (measured: joint-state gaps of
     0.5-2.6 s in the executor node on an idle machine). Here a task already queued is not queued again, and the
     spinning thread waits for a submitted task to start (or, when all threads are busy, for one to finish) before it
-    looks for more work, instead of yielding the same task thousands of times a second."""
+    looks for more work, instead of yielding the same task thousands of times a second.
+
+    Upstream: ros2/rclpy#1452, fixed on rolling by ros2/rclpy#1547 (rclpy 10.0.4); Jazzy's rclpy 7.1.6, which this
+    project installs, does not have it. test_callback_pool's canary fails once the installed rclpy submits each
+    task once; then this class can go, after the 100 Hz test passes with rclpy's executor."""
 
     def __init__(self, num_threads: int, *, context=None):
         super().__init__(context=context)
