@@ -537,3 +537,24 @@ def _shifted(X: np.ndarray, delta: np.ndarray) -> np.ndarray:
     shifted = X.copy()
     shifted[:3, 3] += delta
     return shifted
+
+
+def test_ik_starts_are_computed_only_when_the_given_starts_fail(robot, collision_model, pick_world, monkeypatch):
+    """The IK starts cost about as much as an NLP, and most keyframes come from the first start: with the graph's
+    configuration near the target as a seed, no IK runs; without one, IK provides the starts."""
+    opt = optimiser(robot, collision_model, grasp_approaches=("top",))
+    calls = []
+    ik_starts = opt._ik_starts
+    monkeypatch.setattr(opt, "_ik_starts", lambda *args: calls.append(args) or ik_starts(*args))
+    grasp = [Switch("grasp", "box1", None)]
+    unseeded = opt.solve(pick_world, grasp, robot.home, np.random.default_rng(0))
+    assert unseeded.success, unseeded.reason
+    assert len(calls) == 1, "without a seed the starts come from IK"
+    seed = unseeded.keyframes[0].q
+    seeded = opt.solve(pick_world, grasp, robot.home, np.random.default_rng(0), seeds=[seed])
+    assert seeded.success, seeded.reason
+    assert len(calls) == 1, "a seed that IPOPT solves from needs no IK"
+    q = seeded.keyframes[0].q
+    assert robot.distance(q, seed) < 0.05  # the seed is the objective's reference (the posture term pulls a little)
+    checker = robot.collision_checker(pick_world.collision_geometries())
+    assert not checker.in_collision(q, robot.config.gripper_open)

@@ -827,30 +827,39 @@ class SwitchOptimiser:
                 kept.append(q)
         return kept[: self.params.ik_candidates], ""
 
-    def _guesses(
+    def _given_starts(
+        self, problem: _SwitchProblem, seed: np.ndarray | None, q_previous: np.ndarray
+    ) -> list[np.ndarray]:
+        """The NLP's first starts, at no IK cost: the graph's configuration near the target and the previous
+        keyframe moved onto it (when the problem can)."""
+        moved = problem.from_previous(q_previous) if problem.from_previous is not None else None
+        return self._distinct([g for g in (seed, moved) if g is not None], [])
+
+    def _ik_starts(
         self, problem: _SwitchProblem, seed: np.ndarray | None, q_previous: np.ndarray, rng: np.random.Generator
-    ) -> tuple[np.ndarray | None, list[np.ndarray], str]:
-        """(reference for the objective, initial guesses, why IK failed)."""
-        robot = self.robot
+    ) -> tuple[list[np.ndarray], str]:
+        """(more starts, why IK found none): IK at the palm target and backed off along the approach (where the
+        palm is free of what it grasps), each also moved onto the problem's ideal palm poses. IPOPT's answer
+        depends on its start, and these give different ones."""
         ik = self._ik(problem.world, problem.exclude)
         hint = seed if seed is not None else q_previous
-        # IPOPT's answer depends on its start: IK at the palm target and backed off along the approach (where the
-        # palm is free of what it grasps) give different starts
         solutions, reasons = [], []
         for target in (problem.palm_target, problem.palm_target - self.params.pre_distance * problem.approach_W):
             found, reason = self._ik_solutions(ik, target, rng, hint, q_previous)
             solutions += found
             reasons.append(reason)
-        moved = problem.from_previous(q_previous) if problem.from_previous is not None else None
         # an IK solution moved onto an ideal palm pose satisfies the pose constraints: IPOPT only has collisions
         # left to fix from there
-        posed = [pose_configuration(robot, q, X) for q in solutions for X in problem.palm_poses(q)[:2]]
-        guesses = []
-        for guess in [g for g in (seed, moved) if g is not None] + posed + solutions:
-            if all(robot.distance(guess, other) > 1e-3 for other in guesses):
-                guesses.append(guess)
-        reference = guesses[0] if guesses else None
-        return reference, guesses, "; ".join(r for r in reasons if r)
+        posed = [pose_configuration(self.robot, q, X) for q in solutions for X in problem.palm_poses(q)[:2]]
+        return posed + solutions, "; ".join(r for r in reasons if r)
+
+    def _distinct(self, candidates: list[np.ndarray], known: list[np.ndarray]) -> list[np.ndarray]:
+        """The candidates farther than 1 mm (joint space) from the known starts and from each other."""
+        kept: list[np.ndarray] = []
+        for guess in candidates:
+            if all(self.robot.distance(guess, other) > 1e-3 for other in known + kept):
+                kept.append(guess)
+        return kept
 
     def _solve_problem(
         self,
@@ -861,14 +870,11 @@ class SwitchOptimiser:
         should_stop: StopCondition | None,
         check_approach: bool = False,
     ):
+        """The keyframe of one problem variant, or why it has none. The given starts come first; the IK starts,
+        which cost about as much as an NLP, are computed only when those fail (most keyframes come from the first
+        start). The first start is also the objective's reference."""
         params, robot = self.params, self.robot
-        reference, guesses, ik_reason = self._guesses(problem, seed, q_previous, rng)
-        if reference is None:
-            return f"no seed given and the whole-body IK found none ({ik_reason})"
         spheres = self.model.sphere_set(problem.gripper, problem.held, problem.release)
-        obstacles = self.model.obstacles_near(
-            problem.world, np.array([g[:2] for g in guesses]), params.reach_radius, problem.exclude
-        )
         # the collision rows' derivatives come from functions generated once (assembled_nlp), not per NLP;
         # the pose rows as one SX function: CasADi differentiates it once, as one call, for every NLP of the problem
         q_pose = ca.SX.sym("q", robot.nq)
@@ -882,59 +888,77 @@ class SwitchOptimiser:
         )
         q = ca.MX.sym("q", robot.nq)
         pose_expression = pose_function(q)
-        weights = ca.DM(self._weights)
-        home_arm = ca.DM(robot.home[self._arm])
-        objective = ca.sum1(weights * (q - ca.DM(reference)) ** 2) + params.posture_weight * ca.sumsqr(
-            q[self._arm] - home_arm
-        )
         objective_hessian = np.diag(2 * self._weights)
         objective_hessian[self._arm, self._arm] += 2 * params.posture_weight * np.eye(robot.nq - 3)
         lbx, ubx = robot.lower.copy(), robot.upper.copy()
-        margins = pair_margins(spheres, obstacles, problem.world, params.margins, params.margin_slack)
-        failures = []
-        for guess in guesses:
-            guess = unwrapped_near(robot, guess, reference)
-            pairs = active_pairs(spheres, obstacles, [guess], params.activation_distance, problem.rules)
-            x0 = guess
-            for _ in range(params.max_rounds):
-                nlp = AssembledNlp(self.functions, q, q, lambda column: 0)
-                nlp.general(pose_expression, pose_lower, pose_upper)
-                nlp.pairs(spheres, obstacles, margins, [((0, 1.0),)], [pairs])
-                program, objective, derivatives = nlp.finish(objective, objective_hessian)
-                solution = program.solve(
-                    objective,
-                    x0,
-                    lbx,
-                    ubx,
-                    max_cpu_time=params.max_cpu_time,
-                    hessian=params.hessian,
-                    tolerance=params.constraint_tolerance,
-                    max_iter=params.max_iterations,
-                    should_stop=should_stop,
-                    derivatives=derivatives,
-                )
-                if not solution.success:
-                    failures.append(f"IPOPT {solution.status} (constraint violation {solution.violation:.2g})")
-                    break
-                q_found = solution.x.copy()
-                q_found[robot.continuous] = (q_found[robot.continuous] + np.pi) % (2 * np.pi) - np.pi
-                colliding = problem.check(q_found)
-                if not colliding:
-                    blocked = (
-                        self._approach_blocked(problem, spheres, obstacles, margins, q_found) if check_approach else ""
-                    )
-                    if not blocked:
-                        return q_found
-                    failures.append(blocked)
-                    break
-                more = active_pairs(spheres, obstacles, [q_found], params.activation_distance, problem.rules)
-                if more <= pairs:
-                    failures.append(f"coal finds collisions {colliding[:3]} that the sphere model does not see")
-                    break
-                pairs |= more
-                x0 = q_found
+        failures: list[str] = []
+        tried: list[np.ndarray] = []
+        reference, objective, ik_reason = None, None, ""
+        for batch in ("given", "ik"):
+            if batch == "given":
+                starts = self._given_starts(problem, seed, q_previous)
             else:
-                failures.append(f"still colliding after {params.max_rounds} active-set rounds")
+                more, ik_reason = self._ik_starts(problem, seed, q_previous, rng)
+                starts = self._distinct(more, tried)
+            if not starts:
+                continue
+            if reference is None:
+                reference = starts[0]
+                objective = ca.sum1(ca.DM(self._weights) * (q - ca.DM(reference)) ** 2) + (
+                    params.posture_weight * ca.sumsqr(q[self._arm] - ca.DM(robot.home[self._arm]))
+                )
+            obstacles = self.model.obstacles_near(
+                problem.world, np.array([g[:2] for g in tried + starts]), params.reach_radius, problem.exclude
+            )
+            margins = pair_margins(spheres, obstacles, problem.world, params.margins, params.margin_slack)
+            for guess in starts:
+                guess = unwrapped_near(robot, guess, reference)
+                pairs = active_pairs(spheres, obstacles, [guess], params.activation_distance, problem.rules)
+                x0 = guess
+                for _ in range(params.max_rounds):
+                    nlp = AssembledNlp(self.functions, q, q, lambda column: 0)
+                    nlp.general(pose_expression, pose_lower, pose_upper)
+                    nlp.pairs(spheres, obstacles, margins, [((0, 1.0),)], [pairs])
+                    program, round_objective, derivatives = nlp.finish(objective, objective_hessian)
+                    solution = program.solve(
+                        round_objective,
+                        x0,
+                        lbx,
+                        ubx,
+                        max_cpu_time=params.max_cpu_time,
+                        hessian=params.hessian,
+                        tolerance=params.constraint_tolerance,
+                        max_iter=params.max_iterations,
+                        should_stop=should_stop,
+                        derivatives=derivatives,
+                    )
+                    if not solution.success:
+                        failures.append(f"IPOPT {solution.status} (constraint violation {solution.violation:.2g})")
+                        break
+                    q_found = solution.x.copy()
+                    q_found[robot.continuous] = (q_found[robot.continuous] + np.pi) % (2 * np.pi) - np.pi
+                    colliding = problem.check(q_found)
+                    if not colliding:
+                        blocked = (
+                            self._approach_blocked(problem, spheres, obstacles, margins, q_found)
+                            if check_approach
+                            else ""
+                        )
+                        if not blocked:
+                            return q_found
+                        failures.append(blocked)
+                        break
+                    more_pairs = active_pairs(spheres, obstacles, [q_found], params.activation_distance, problem.rules)
+                    if more_pairs <= pairs:
+                        failures.append(f"coal finds collisions {colliding[:3]} that the sphere model does not see")
+                        break
+                    pairs |= more_pairs
+                    x0 = q_found
+                else:
+                    failures.append(f"still colliding after {params.max_rounds} active-set rounds")
+            tried += starts
+        if reference is None:
+            return f"no seed given and the whole-body IK found none ({ik_reason})"
         return "; ".join(failures)
 
     def _approach_blocked(
