@@ -150,7 +150,9 @@ PARAMETERS = {
     "robot_config": NodeParameter("", "robot config YAML; empty: the packaged HSR"),
     "domain_file": NodeParameter("", "PDDL domain; empty: the packaged domain.pddl"),
     "reachability_service": NodeParameter("/reachability_service", "name of the reachability service node"),
-    "heuristic": NodeParameter(PlannerParams().heuristic, "default level-1 heuristic: reachability, euclidean or none"),
+    "heuristic": NodeParameter(
+        str(PlannerParams().heuristic), "default level-1 heuristic: reachability, euclidean or none"
+    ),
     "time_budget": NodeParameter(PlannerParams().time_budget, "s a plan may take unless its goal says", 1e-3),
     "seed": NodeParameter(0, "random seed of the level-2 starts", 0),
     "search_weight": NodeParameter(
