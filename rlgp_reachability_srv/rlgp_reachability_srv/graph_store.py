@@ -100,7 +100,7 @@ def _library_entries(arrays: dict[str, np.ndarray]) -> list[tuple[SolutionKey, P
         raise ValueError("library arrays are inconsistent (keys, costs and offsets disagree)")
     entries = []
     for row, cost, begin, end in zip(keys.tolist(), costs, offsets[:-1], offsets[1:]):
-        key: SolutionKey = (tuple(row[:3]), tuple(row[3:]))  # type: ignore[assignment]
+        key: SolutionKey = (tuple(row[:3]), tuple(row[3:]))
         entries.append(
             (
                 key,
@@ -149,7 +149,8 @@ def save(path: str | os.PathLike[str], graph: ReachabilityGraph, fingerprint: st
     descriptor, temporary = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
     try:
         with os.fdopen(descriptor, "wb") as stream:
-            np.savez(stream, **{_METADATA: blob}, **arrays)
+            # numpy's stub: mypy matches the ** entries against savez's allow_pickle: bool as well
+            np.savez(stream, **{_METADATA: blob}, **arrays)  # type: ignore[arg-type]
             stream.flush()
             os.fsync(stream.fileno())
         os.replace(temporary, path)

@@ -213,19 +213,21 @@ class WholeBodyIk:
                 IkResult(None, math.inf, None, f"target {np.round(x0, 3).tolist()} is inside obstacle '{obstacle}'")
             ]
         found: list[IkResult] = []
+        found_q: list[np.ndarray] = []  # the q of each result in found
         colliding = converged_any = False
         for seed in self.seeds(x0, rng, q_hint):
             q, error = self.descend(seed, x0)
             if error > self.params.position_tolerance:
                 continue
             converged_any = True
-            if any(np.linalg.norm(q[:2] - other.q[:2]) < min_separation for other in found):
+            if any(np.linalg.norm(q[:2] - other[:2]) < min_separation for other in found_q):
                 continue
             if self.checker.in_collision(q):
                 colliding = True
                 continue
             q[self.robot.continuous] = (q[self.robot.continuous] + np.pi) % (2 * np.pi) - np.pi
             found.append(IkResult(q, self.node_cost(q, x0), self.robot.ee_position(q), ""))
+            found_q.append(q)
             if len(found) == count:
                 break
         if found:

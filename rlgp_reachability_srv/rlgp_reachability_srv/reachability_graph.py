@@ -236,7 +236,7 @@ class GraphState:
     replaced_nodes: int
     dropped_nodes: int
     build: BuildReport
-    rng_state: dict[str, Any]
+    rng_state: Mapping[str, Any]  # numpy's bit_generator.state
     library: list[tuple[SolutionKey, PathResult]]
 
 

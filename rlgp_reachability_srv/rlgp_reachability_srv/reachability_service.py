@@ -18,6 +18,7 @@ from pathlib import Path
 from typing import Callable, Sequence
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from .errors import ConfigError, QueryError, RlgpError
 from .graph_store import load_or_build, remove_orphan_temporaries
@@ -231,20 +232,20 @@ class ReachabilityService:
                     )
 
     # ----- queries -----------------------------------------------------------------------------------------
-    def path(self, start: Sequence[float], goal: Sequence[float]) -> PathResult:
+    def path(self, start: ArrayLike, goal: ArrayLike) -> PathResult:
         graph = self._require_graph()
         result = graph.query(np.asarray(start, float), np.asarray(goal, float))
         self.last_path = result
         return result
 
-    def heuristic_cost(self, start: Sequence[float], goal: Sequence[float]) -> PairAnswer:
+    def heuristic_cost(self, start: ArrayLike, goal: ArrayLike) -> PairAnswer:
         try:
             result = self.path(start, goal)
         except QueryError as error:
             return PairAnswer(math.inf, False, str(error))
         return PairAnswer(result.cost, result.from_library)
 
-    def heuristic_costs(self, pairs: Sequence[tuple[Sequence[float], Sequence[float]]]) -> list[PairAnswer]:
+    def heuristic_costs(self, pairs: Sequence[tuple[ArrayLike, ArrayLike]]) -> list[PairAnswer]:
         return [self.heuristic_cost(start, goal) for start, goal in pairs]
 
     def stats(self) -> ServiceStats:

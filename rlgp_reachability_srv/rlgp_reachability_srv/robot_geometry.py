@@ -12,7 +12,7 @@ from typing import Callable
 import numpy as np
 
 from .errors import QueryError
-from .ik import IkParams, WholeBodyIk
+from .ik import IkParams, IkResult, WholeBodyIk
 from .reachability_graph import IkSolution
 from .robot_model import RobotModel
 from .world import World
@@ -52,10 +52,7 @@ class RobotGraphGeometry:
         return rng.uniform(self._region_lo[k], self._region_hi[k])
 
     def solve_ik(self, x: np.ndarray, rng: np.random.Generator, q_hint: np.ndarray | None = None) -> IkSolution | None:
-        result = self.ik.solve(x, rng, q_hint)
-        if not result.ok:
-            return None
-        return IkSolution(q=result.q, cost=result.cost, x=result.x)
+        return _solution(self.ik.solve(x, rng, q_hint))
 
     def solve_ik_placements(
         self,
@@ -65,11 +62,8 @@ class RobotGraphGeometry:
         min_separation: float,
         q_hint: np.ndarray | None = None,
     ) -> list[IkSolution]:
-        return [
-            IkSolution(q=result.q, cost=result.cost, x=result.x)
-            for result in self.ik.solve_placements(x, rng, q_hint, count, min_separation)
-            if result.ok
-        ]
+        solutions = (_solution(result) for result in self.ik.solve_placements(x, rng, q_hint, count, min_separation))
+        return [solution for solution in solutions if solution is not None]
 
     def explain_ik_failure(self, x: np.ndarray, rng: np.random.Generator) -> str:
         return self.ik.solve(x, rng).reason
@@ -96,3 +90,12 @@ class RobotGraphGeometry:
         obstacle = self._static_obstacle_at(x)
         if obstacle is not None:
             raise QueryError(f"point {np.round(x, 3).tolist()} is inside obstacle '{obstacle}'")
+
+
+def _solution(result: IkResult) -> IkSolution | None:
+    """The graph's IkSolution of an IK result; None for a failed one (no q)."""
+    if result.q is None:
+        return None
+    if result.x is None:  # WholeBodyIk sets x with every q
+        raise ValueError("IK result with a configuration but no end-effector position")
+    return IkSolution(q=result.q, cost=result.cost, x=result.x)

@@ -108,7 +108,7 @@ class RobotConfig:
             name=need("name", str),
             urdf_path=_resolve(path, _expand_package_dir(need("urdf", str))),
             package_dirs=package_dirs,
-            base_joints=base_joints,  # type: ignore[arg-type]
+            base_joints=base_joints,
             base_link=str(base.get("base_link", "base_footprint")),
             add_planar_base=bool(base.get("add_to_urdf", False)),
             arm_joints=tuple(need("arm_joints", list)),
@@ -122,13 +122,13 @@ class RobotConfig:
                 {str(k): float(v) for k, v in posture.items()}
                 for posture in (data.get("ik_seed_postures") or [data.get("home") or {}])
             ),
-            ignore_pairs=pairs,  # type: ignore[arg-type]
+            ignore_pairs=pairs,
             velocity_limits={str(k): float(v) for k, v in (data.get("velocity_limits") or {}).items()},
             acceleration_limits={str(k): float(v) for k, v in (data.get("acceleration_limits") or {}).items()},
             base_limits=(float(base_limits[0]), float(base_limits[1])),
             source=str(path),
             srdf_path=_resolve(path, _expand_package_dir(srdf)) if srdf else None,
-            hand_rpy=hand_rpy,  # type: ignore[arg-type]
+            hand_rpy=hand_rpy,
             grasp_depth=depth,
             fingertip_length=fingertip,
         )
@@ -182,7 +182,7 @@ def add_planar_base(urdf_text: str, base_link: str, joint_names: Sequence[str], 
         limits = {"effort": "1000", "velocity": "1.0"}
         if kind == "prismatic":
             limits.update(lower=str(-xy_limit), upper=str(xy_limit))
-        ET.SubElement(joint, "limit", **limits)
+        ET.SubElement(joint, "limit", limits)
     return ET.tostring(root, encoding="unicode")
 
 
@@ -196,7 +196,7 @@ def resolve_mesh_paths(urdf_text: str, urdf_dir: Path, package_dirs: Sequence[Pa
     if not meshes:
         return urdf_text
     for mesh in meshes:
-        filename = mesh.get("filename")
+        filename = mesh.attrib["filename"]  # there: the XPath selects meshes with a filename
         if filename.startswith("package://"):
             relative = filename[len("package://") :]
             candidates = [Path(directory) / relative for directory in package_dirs]
@@ -232,11 +232,13 @@ def read_srdf_disabled_pairs(srdf_path: Path, links: set[str], config_source: st
         raise ConfigError(f"{name}: not valid XML: line {line}, column {column + 1}") from None
     if root.tag != "robot":
         raise ConfigError(f"{name}: not an SRDF: the root element is <{bounded(root.tag, 40)}>, expected <robot>")
-    pairs, unknown = [], set()
+    pairs: list[tuple[str, str]] = []
+    unknown: set[str] = set()
     for index, entry in enumerate(root.iter("disable_collisions")):
-        pair = (entry.get("link1"), entry.get("link2"))
-        if None in pair or "" in pair:
+        link1, link2 = entry.get("link1"), entry.get("link2")
+        if not link1 or not link2:  # missing (None) or empty
             raise ConfigError(f"{name}: <disable_collisions> entry {index + 1} needs both link1 and link2")
+        pair = (link1, link2)
         unknown.update(link for link in pair if link not in links)
         pairs.append(pair)
     if unknown:
@@ -247,7 +249,7 @@ def read_srdf_disabled_pairs(srdf_path: Path, links: set[str], config_source: st
                 f"{listed[:5]}{' ...' if len(listed) > 5 else ''}"
             )
         )
-    return tuple(pairs)  # type: ignore[return-value]
+    return tuple(pairs)
 
 
 @dataclass(frozen=True)
@@ -268,15 +270,19 @@ class UrdfStructure:
     @classmethod
     def parse(cls, urdf_text: str) -> "UrdfStructure":
         root = ET.fromstring(urdf_text)
-        mimics, link_parent = [], {}
+        mimics: list[MimicRule] = []
+        link_parent: dict[str, str] = {}
         for joint in root.findall("joint"):
-            link_parent[joint.find("child").get("link")] = joint.find("parent").get("link")
+            name = _urdf_attribute(joint, "name", "a <joint>")
+            link_parent[_urdf_attribute(joint.find("child"), "link", f"joint '{name}': <child>")] = _urdf_attribute(
+                joint.find("parent"), "link", f"joint '{name}': <parent>"
+            )
             mimic = joint.find("mimic")
             if mimic is not None:
                 mimics.append(
                     MimicRule(
-                        joint.get("name"),
-                        mimic.get("joint"),
+                        name,
+                        _urdf_attribute(mimic, "joint", f"joint '{name}': <mimic>"),
                         float(mimic.get("multiplier", 1.0)),
                         float(mimic.get("offset", 0.0)),
                     )
@@ -284,10 +290,23 @@ class UrdfStructure:
         return cls(tuple(mimics), link_parent)
 
 
+def _urdf_attribute(element: ET.Element | None, key: str, what: str) -> str:
+    """The attribute `key` of a URDF element; ConfigError when the element or the attribute is missing (pinocchio,
+    which reads the URDF after UrdfStructure.parse, rejects such a file too)."""
+    value = None if element is None else element.get(key)
+    if value is None:
+        raise ConfigError(f"URDF: {what} needs a '{key}' attribute" if element is not None else f"URDF: {what} missing")
+    return value
+
+
 class WorldGeometryLike(Protocol):
-    name: str
-    geometry: object  # coal.CollisionGeometry
-    X_WG: np.ndarray
+    # read-only, so that frozen dataclasses (world.WorldGeometry) match
+    @property
+    def name(self) -> str: ...
+    @property
+    def geometry(self) -> object: ...  # coal.CollisionGeometry
+    @property
+    def X_WG(self) -> np.ndarray: ...
 
 
 def _is_mesh(geometry: object) -> bool:
@@ -540,10 +559,10 @@ class RobotModel:
         parent = self.structure.link_parent
 
         def nearest_geometry_ancestor(link: str) -> str | None:
-            link = parent.get(link)
-            while link is not None and link not in links_with_geometry:
-                link = parent.get(link)
-            return link
+            ancestor = parent.get(link)
+            while ancestor is not None and ancestor not in links_with_geometry:
+                ancestor = parent.get(ancestor)
+            return ancestor
 
         allowed = {
             frozenset((link, ancestor))

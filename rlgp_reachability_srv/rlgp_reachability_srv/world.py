@@ -52,6 +52,7 @@ import coal
 import numpy as np
 import pybullet
 import yaml
+from numpy.typing import ArrayLike
 from scipy.spatial.transform import Rotation
 
 from .errors import ConfigError, QueryError, RlgpError
@@ -772,7 +773,7 @@ class World:
         return [g for g, keep in zip(self._geometries, mask) if keep]
 
     def point_in_obstacle(
-        self, x: Sequence[float], margin: float = 0.0, *, include_objects: bool = True, exclude: Iterable[str] = ()
+        self, x: ArrayLike, margin: float = 0.0, *, include_objects: bool = True, exclude: Iterable[str] = ()
     ) -> str | None:
         """Name of the body (or drawer) whose geometry, inflated by margin, contains x; None if x is free.
 
@@ -787,7 +788,7 @@ class World:
         nearest = int(np.argmin(distances))
         return str(self._signed_distance.owners[mask][nearest]) if distances[nearest] <= margin else None
 
-    def in_workspace(self, x: Sequence[float]) -> bool:
+    def in_workspace(self, x: ArrayLike) -> bool:
         """True if x (x, y) or (x, y, z) lies inside the workspace box."""
         point = self._checked_point(x, "in_workspace: x", lengths=(2, 3))
         n = len(point)
@@ -1051,7 +1052,7 @@ _SceneLoader.add_implicit_resolver(
 )
 
 
-def world_from_dict(data: dict, source: str) -> World:
+def world_from_dict(data: Mapping, source: str) -> World:
     """Validate a scene (as read from YAML) and build it; ConfigError names source, body and field on any fault."""
     world = _build_world(_parse_world(data, source), source)
     _check_layout(world)
@@ -1134,6 +1135,8 @@ def _body_urdf(body: Body, drawer: Drawer | None, X_CD0: np.ndarray | None) -> s
         _urdf_link(body.name, body.primitives, OBJECT_MASS if body.movable else 0.0),
     ]
     if drawer is not None:
+        if X_CD0 is None:  # the caller passes the drawer's pose with the drawer
+            raise ValueError(f"body '{body.name}': drawer '{drawer.name}' without its pose in the cabinet")
         parts.append(_urdf_link(drawer.name, drawer.primitives, DRAWER_MASS))
         parts.append(
             f'<joint name="{drawer.name}_joint" type="prismatic"><parent link="{body.name}"/>'
