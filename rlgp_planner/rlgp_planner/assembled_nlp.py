@@ -286,11 +286,11 @@ class AssembledNlp:
             return
         functions, nq, n_rows = self.functions, self.nq, family.rows
         configurations = self.columns[:, list(columns)]
-        tables = ca.DM(tables)
+        table_values = ca.DM(tables)
         self.program.constrain(
-            ca.vec(functions.mapped(family.value, len(columns))(configurations, tables)), lower, upper
+            ca.vec(functions.mapped(family.value, len(columns))(configurations, table_values)), lower, upper
         )
-        _, rows_jacobian = functions.mapped(family.jacobian, len(columns))(configurations, tables)
+        _, rows_jacobian = functions.mapped(family.jacobian, len(columns))(configurations, table_values)
         source = self._jacobian_source(ca.vec(rows_jacobian))  # n_rows x nq per column, side by side
         r, d = np.meshgrid(np.arange(n_rows), np.arange(nq), indexing="ij")
         for index, column in enumerate(columns):
@@ -303,7 +303,7 @@ class AssembledNlp:
 
         def curvature(lam: ca.MX) -> ca.MX:
             multipliers = ca.reshape(lam[first : first + n_rows * len(columns)], n_rows, len(columns))
-            return ca.vec(functions.mapped(family.curvature, len(columns))(configurations, tables, multipliers))
+            return ca.vec(functions.mapped(family.curvature, len(columns))(configurations, table_values, multipliers))
 
         def place(offset: int) -> None:
             for index, column in enumerate(columns):
@@ -324,7 +324,7 @@ class AssembledNlp:
                 if block_first is not None and block_second is not None:
                     self._hessian.add(block_first * nq + a, block_second * nq + b, source, weight_first * weight_second)
 
-    def finish(self, objective: ca.MX, objective_hessian: np.ndarray) -> tuple[NlpProgram, ca.MX, dict]:
+    def finish(self, objective: ca.MX, objective_hessian: np.ndarray) -> tuple[NlpProgram[ca.MX], ca.MX, dict]:
         """(the program, the objective, nlpsol options jac_g and hess_lag); objective_hessian: the objective's
         constant Hessian in x (the objectives of both levels are quadratic)."""
         g, _, _ = self.program.stacked()
@@ -346,10 +346,10 @@ class AssembledNlp:
             offset += size
         for first, expression in self._general:
             multipliers = lam_g[first : first + expression.numel()]
-            curvature = ca.hessian(ca.dot(multipliers, expression), self.x)[0]
-            rows, cols = curvature.sparsity().get_triplet()
+            hessian = ca.hessian(ca.dot(multipliers, expression), self.x)[0]
+            rows, cols = hessian.sparsity().get_triplet()
             self._hessian.add(rows, cols, offset + np.arange(len(rows)))
-            sources.append(ca.vec(curvature.nz[:]))
+            sources.append(ca.vec(hessian.nz[:]))
             offset += len(rows)
         hess_lag = ca.Function(
             "hess_lag",

@@ -15,7 +15,7 @@ from __future__ import annotations
 import re
 import time
 from dataclasses import dataclass
-from typing import Callable, Sequence
+from typing import Any, Callable, Sequence, TypeVar
 
 import casadi as ca
 import numpy as np
@@ -24,6 +24,8 @@ from rlgp_reachability_srv.errors import ConfigError, QueryError
 from rlgp_reachability_srv.robot_model import RobotModel
 
 Expression = ca.SX | ca.MX
+# One of the two kinds, the same throughout a signature: casadi's stubs type each operation per kind, not for the union
+SymbolicT = TypeVar("SymbolicT", ca.SX, ca.MX)
 
 _AXIS_OF_SUFFIX = {"X": np.array([1.0, 0.0, 0.0]), "Y": np.array([0.0, 1.0, 0.0]), "Z": np.array([0.0, 0.0, 1.0])}
 _SUPPORTED_JOINTS = (
@@ -128,8 +130,12 @@ class SymbolicKinematics:
         p_WJ0 = p_WP + ca.mtimes(R_WP, ca.DM(placement.translation))
         motion = self._joint_motion(joint_id)
         if motion.kind == "prismatic":
+            if motion.offset is None:  # _joint_motion gives every prismatic joint its offset
+                raise RuntimeError(f"symbolic kinematics: prismatic joint {joint_id} without its offset")
             R_WJ, p_WJ = R_WJ0, p_WJ0 + ca.mtimes(R_WJ0, ca.DM(motion.axis)) * motion.offset
         else:
+            if motion.cos_sin is None:  # and every revolute joint its cos and sin
+                raise RuntimeError(f"symbolic kinematics: revolute joint {joint_id} without its cos and sin")
             c, s = motion.cos_sin
             axis = motion.axis
             # Rodrigues: R = c I + s [a]x + (1 - c) a a^T
@@ -161,7 +167,7 @@ class SymbolicKinematics:
             self._position_functions[frame] = ca.Function(_function_name("fk", frame), [self.q], [p_WF], ["q"], ["p"])
         return self._position_functions[frame]
 
-    def frame_pose(self, q_sym: Expression, frame: str) -> tuple[Expression, Expression]:
+    def frame_pose(self, q_sym: SymbolicT, frame: str) -> tuple[SymbolicT, SymbolicT]:
         """(R_WF 3x3, p_WF 3x1) of `frame` as expressions of q_sym (SX inlines the chain; MX calls the function)."""
         if not isinstance(q_sym, (ca.SX, ca.MX)) or q_sym.shape != (self.nq, 1):
             raise QueryError(
@@ -211,7 +217,10 @@ class IpoptPositionIk:
             lower.append(np.broadcast_to(np.asarray(constraint.lower, float), (g.numel(),)))
             upper.append(np.broadcast_to(np.asarray(constraint.upper, float), (g.numel(),)))
         nlp = {"x": q, "p": ca.vertcat(x0, q_init), "f": ca.sumsqr(q - q_init), "g": ca.vertcat(*constraints)}
-        options = {"print_time": False, "ipopt": {"print_level": 0, "sb": "yes", "max_iter": max_iterations}}
+        options: dict[str, Any] = {
+            "print_time": False,
+            "ipopt": {"print_level": 0, "sb": "yes", "max_iter": max_iterations},
+        }
         self._solver = ca.nlpsol(_function_name("ik", self.frame), "ipopt", nlp, options)
         self._lbg, self._ubg = np.concatenate(lower), np.concatenate(upper)
         self._lbx, self._ubx = robot.lower, robot.upper

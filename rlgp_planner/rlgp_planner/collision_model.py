@@ -24,7 +24,7 @@ import numpy as np
 import pinocchio as pin
 
 from rlgp_reachability_srv.errors import ConfigError, QueryError
-from rlgp_reachability_srv.robot_model import RobotModel
+from rlgp_reachability_srv.robot_model import CollisionChecker, RobotModel
 from rlgp_reachability_srv.world import World, WorldGeometry
 
 from .casadi_kinematics import SymbolicKinematics
@@ -34,6 +34,7 @@ from .sphere_model import (
     NUMPY_OPS,
     PRIMITIVE_PARAMETERS,
     ElementwiseOps,
+    Sphere,
     SphereModel,
     cover_geometry,
     mesh_arrays,
@@ -301,7 +302,8 @@ class CollisionModel:
                 f"collision model of robot {robot.config.name}: links {partial} have geometries that "
                 f"move with the arm and others that do not; split them into separate links"
             )
-        spheres, overshoots = [], {}
+        spheres: list[Sphere] = []
+        overshoots: dict[str, float] = {}
         for selection, overshoot in ((sorted(links & hand), hand_overshoot), (sorted(links - hand), arm_overshoot)):
             if selection:
                 part = SphereModel.from_robot(robot, 32, overshoot, links=selection)
@@ -422,7 +424,7 @@ class FurnitureClearance:
             return None
         return self.margins.base if robot_geometry in self._planar else self.margins.arm
 
-    def checker(self, scene: PhaseScene):
+    def checker(self, scene: PhaseScene) -> CollisionChecker:
         held = scene.held
         checker = self.robot.collision_checker(
             scene.world.collision_geometries(exclude=held.bodies if held is not None else ()),

@@ -14,9 +14,10 @@ import enum
 import math
 import threading
 from dataclasses import dataclass, field
-from typing import Sequence
+from typing import Sequence, overload
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from rlgp_reachability_srv.errors import ConfigError, QueryError
 
@@ -133,8 +134,8 @@ class ExecutionPlan:
 
 def build_execution_plan(
     joint_names: Sequence[str],
-    times: Sequence[float],
-    positions: Sequence[Sequence[float]],
+    times: ArrayLike,
+    positions: Sequence[Sequence[float]] | np.ndarray,
     groups: JointGroups = JointGroups(),
 ) -> ExecutionPlan:
     """Checks a plan and puts its joints in controller order. The planning joints (base and arm) are required, the
@@ -358,23 +359,35 @@ class FeedbackCache:
         """When the latest base pose and the latest tracked joint positions (the oldest of them) were taken; call
         only once `measured()` is not None."""
         with self._lock:
+            if self._base is None:
+                raise RuntimeError("measurement_times: no base pose received yet; call it once measured() is not None")
             return self._base[2], min(self._joints[name][2] for name in self.tracked_joints)
 
+    @overload
+    def measured(self, fallback: RobotState) -> RobotState: ...
+    @overload
+    def measured(self, fallback: None = None) -> RobotState | None: ...
     def measured(self, fallback: RobotState | None = None) -> RobotState | None:
         """The latest measurement; values never received come from `fallback`, or, without one, give None."""
         with self._lock:
             joints, base = dict(self._joints), self._base
         if fallback is None and (base is None or any(name not in joints for name in self.groups.arm)):
             return None
+
+        def fallback_state() -> RobotState:  # asked only for a value not received: then there is a fallback (above)
+            if fallback is None:
+                raise RuntimeError("measured: a value was never received and there is no fallback")
+            return fallback
+
         arm = np.array(
-            [joints[name][0] if name in joints else fallback.arm[k] for k, name in enumerate(self.groups.arm)]
+            [joints[name][0] if name in joints else fallback_state().arm[k] for k, name in enumerate(self.groups.arm)]
         )
         gripper = (
             joints[self.groups.gripper][0]
             if self.groups.gripper in joints
             else (fallback.gripper if fallback is not None else None)
         )
-        return RobotState(base[0].copy() if base is not None else np.array(fallback.base, float), arm, gripper)
+        return RobotState(base[0].copy() if base is not None else np.array(fallback_state().base, float), arm, gripper)
 
     def staleness(self, now: float, timeout: float, waiting_since: float) -> str | None:
         """Why the feedback cannot be trusted at `now` (a source silent for longer than `timeout`, or never heard

@@ -253,6 +253,8 @@ class ExecutorNode(Node):
         self.publishers_by_group["base"].publish(hold_message(self.groups.base, list(hold.base)))
         self.publishers_by_group["arm"].publish(hold_message(self.groups.arm, list(hold.arm)))
         if plan.has_gripper:
+            if hold.gripper is None:  # the plan commands the gripper, so its desired state has a gripper value
+                raise RuntimeError("hold: a plan with a gripper column gave no gripper command")
             self.publishers_by_group["gripper"].publish(hold_message((self.groups.gripper,), [hold.gripper]))
         self.get_logger().info("published hold commands at the measured position")
 

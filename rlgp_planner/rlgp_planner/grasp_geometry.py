@@ -146,12 +146,12 @@ def release_poses(
     X_SW = np.linalg.inv(X_WS)
     reach = max((float(np.linalg.norm(corner[:2])) for corner in held.footprint_O), default=held.footprint_radius)
     room = np.minimum(np.maximum(half_inner - reach + held.footprint_radius, 0.0), central)
-    others = []
+    other_points: list[np.ndarray] = []
     for body in world.objects():
         local = X_SW[:3, :3] @ body.X_WB[:3, 3] + X_SW[:3, 3]
         if body.name not in held.bodies and np.all(np.abs(local[:2]) <= half) and 0 < local[2] < 0.3:
-            others.append(local[:2])
-    others = np.array(others).reshape(-1, 2)
+            other_points.append(local[:2])
+    others = np.array(other_points).reshape(-1, 2)
     u, v = np.meshgrid(np.linspace(-room[0], room[0], grid), np.linspace(-room[1], room[1], grid), indexing="ij")
     spots = np.column_stack([u.ravel(), v.ravel()])
     gap = (

@@ -225,7 +225,14 @@ def problem_for_world(world: World, domain: Domain) -> Problem:
 def container_capacities(world: World, problem: Problem) -> dict[str, int]:
     """World.capacity of the problem's trays and drawers (a task file may name only some of the world's)."""
     containers = [t.name for t in world.trays()] + list(world.drawers)
-    return {name: world.capacity(name) for name in containers if name in problem.objects}
+    capacities: dict[str, int] = {}
+    for name in containers:
+        if name in problem.objects:
+            capacity = world.capacity(name)
+            if capacity is None:  # World.capacity is None only for tables and cabinets
+                raise QueryError(f"world '{world.name}': container {name!r} has no capacity")
+            capacities[name] = capacity
+    return capacities
 
 
 def _penalise_blocked_grasp(
@@ -315,6 +322,8 @@ class EndEffectorTargets:
                 return self._placed[switch.object, moved_to[0]]  # re-picked where an earlier action put it
             return position
         if switch.kind in ("place", "drop"):
+            if switch.target is None:  # ground actions of place and drop always name their target
+                raise QueryError(f"ee_target: {action} has no target")
             return self._above[switch.target]
         # knob switches: open_drawer ends at the opened knob, close_drawer at the closed one
         if switch.kind == "open_drawer":
@@ -347,6 +356,8 @@ class LgpPlanner:
 
     def _provider(self, world: World) -> HeuristicProvider:
         if self.params.heuristic is Heuristic.REACHABILITY:
+            if self.reachability is None:  # refused by __init__
+                raise ConfigError("planner: the reachability heuristic needs a reachability graph")
             return CachedProvider(ReachabilityHeuristic(self.reachability, world))
         return CachedProvider(EuclideanHeuristic() if self.params.heuristic is Heuristic.EUCLIDEAN else NoHeuristic())
 
@@ -468,6 +479,10 @@ class LgpPlanner:
                 )
                 times["switch"] += time.perf_counter() - t0
                 if not switch_result.success:
+                    if switch_result.failed_index is None:  # a failed SwitchResult names the failing switch
+                        raise RuntimeError(
+                            f"switch optimisation failed without a failed switch: {switch_result.reason}"
+                        )
                     search.reject(candidate.actions[: switch_result.failed_index + 1])
                     _penalise_blocked_grasp(search, problem, world, candidate, switch_result)
                     replans += 1
@@ -508,6 +523,8 @@ class LgpPlanner:
                     say(f"candidate {[str(a) for a in candidate.actions]} replanned: {last_failure}")
                     continue
                 trajectory = path_result.trajectory
+                if trajectory is None:  # a successful PathResult has its trajectory
+                    raise RuntimeError("full-path optimisation succeeded without a trajectory")
                 return Plan(
                     True,
                     "",
@@ -534,6 +551,8 @@ class LgpPlanner:
         """getWaypoints(RG, n): the graph's joint-space path between consecutive end-effector points."""
         paths: list[np.ndarray | None] = []
         for a, b in zip(ee_points[:-1], ee_points[1:]):
+            if self.reachability is None:  # refused by __init__ for waypoint initialisation
+                raise ConfigError("planner: waypoint initialisation needs a reachability graph")
             try:
                 paths.append(np.asarray(self.reachability.path(a, b).configurations))
             except QueryError:

@@ -10,6 +10,7 @@ from __future__ import annotations
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
+from typing import Generic, TypeVar
 
 import casadi as ca
 import numpy as np
@@ -17,6 +18,8 @@ import numpy as np
 from rlgp_reachability_srv.errors import Cancelled
 
 StopCondition = Callable[[], bool]
+# The program's symbol kind: its rows are of the kind of x, and casadi's stubs type each operation per kind
+Symbolic = TypeVar("Symbolic", ca.SX, ca.MX)
 USER_STOP = "User_Requested_Stop"  # IPOPT's status when its intermediate callback asks it to stop
 
 
@@ -61,13 +64,13 @@ class _StopCallback(ca.Callback):
         return [1 if self.should_stop() else 0]
 
 
-class NlpProgram:
+class NlpProgram(Generic[Symbolic]):
     """min f(x) s.t. lower <= g(x) <= upper, bounds on x: rows are collected, then built once and solved."""
 
-    def __init__(self, x: ca.SX | ca.MX):
-        self.x = x
-        self._symbol = type(x)
-        self._rows: list[ca.SX | ca.MX] = []
+    def __init__(self, x: Symbolic):
+        self.x: Symbolic = x
+        self._symbol: type[Symbolic] = type(x)
+        self._rows: list[Symbolic] = []
         self._lower: list[np.ndarray] = []
         self._upper: list[np.ndarray] = []
 
@@ -84,7 +87,7 @@ class NlpProgram:
     def num_constraints(self) -> int:
         return int(sum(len(lower) for lower in self._lower))
 
-    def stacked(self) -> tuple[ca.SX | ca.MX, np.ndarray, np.ndarray]:
+    def stacked(self) -> tuple[Symbolic, np.ndarray, np.ndarray]:
         """(g, lower, upper) of all rows so far."""
         g = ca.vertcat(*self._rows) if self._rows else self._symbol(0, 1)
         lbg = np.concatenate(self._lower) if self._lower else np.zeros(0)

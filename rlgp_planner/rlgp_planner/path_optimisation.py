@@ -45,7 +45,7 @@ import numpy as np
 from pinocchio import log3 as pin_log3
 
 from rlgp_reachability_srv.errors import QueryError
-from rlgp_reachability_srv.robot_model import RobotModel
+from rlgp_reachability_srv.robot_model import CollisionChecker, RobotModel
 from rlgp_reachability_srv.world import World
 
 from .clearance import Margins, is_prismatic
@@ -254,7 +254,7 @@ def verify_trajectory(
             f"{len(scenes)} scenes were given (one per phase)"
         )
     clearance = FurnitureClearance(robot, margins, planar_discs(robot, 0.03)[1])
-    checkers: dict[int, object] = {}
+    checkers: dict[int, CollisionChecker] = {}
 
     def colliding(phase: int, q: np.ndarray) -> bool:
         if phase not in checkers:
@@ -368,11 +368,12 @@ class PathOptimiser:
         failure, failed = None, None
         for index, keyframe in enumerate(keyframes):
             previous = keyframes[index - 1] if index > 0 else None
+            checked_q = checked[index]
             key = (
                 np.round(q_from, 9).tobytes(),
                 previous,
                 keyframe,
-                None if checked[index] is None else np.round(checked[index], 9).tobytes(),
+                None if checked_q is None else np.round(checked_q, 9).tobytes(),
                 init,
             )
             if cache is not None and key in cache:
@@ -629,15 +630,15 @@ class PathOptimiser:
             if not more <= phase.step_pairs[t]:
                 phase.step_pairs[t] |= more
                 added = True
-        points = set()
+        point_set: set[tuple[int, float]] = set()
         for k, s in hits:
             if (k == 0 and s == 0.0) or (k == T - 1 and s == 1.0):
                 continue  # a fixed end collides: no variable to move
             # the solution moves the cut to the next segment otherwise (a base rounding a table corner): the
             # neighbouring segments' midpoints are held too
-            points.add((k, s))
-            points.update((j, 0.5) for j in range(max(k - 2, 0), min(k + 3, T)))
-        points = sorted(points)
+            point_set.add((k, s))
+            point_set.update((j, 0.5) for j in range(max(k - 2, 0), min(k + 3, T)))
+        points = sorted(point_set)
         between = np.array([path[k] + s * (path[k + 1] - path[k]) for k, s in points]).reshape(-1, self.robot.nq)
         # a point inside a switch's window keeps the window's allowed contacts
         nearest_steps = [k if s < 0.5 else k + 1 for k, s in points]

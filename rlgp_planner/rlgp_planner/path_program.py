@@ -111,7 +111,7 @@ class PathRows:
         self._line = RowFamily("line", q, line, line_rows)
         self._drawer = RowFamily("drawer", q, drawer, drawer_rows)
 
-    def program(self, phase: Phase) -> tuple[ca.MX, NlpProgram, ca.MX, dict]:
+    def program(self, phase: Phase) -> tuple[ca.MX, NlpProgram[ca.MX], ca.MX, dict]:
         """(X, the NLP's rows, objective, nlpsol options with its Jacobian and Hessian): velocity limits, the pairs
         of every step, the pairs of the points between steps, the line rows, the drawer rows."""
         robot = self.model.robot
@@ -125,7 +125,7 @@ class PathRows:
         ]
         nlp.linear(ca.vec(Q[:, 1:] - Q[:, :-1]), -step_limit, step_limit, differences)
         # the pairs at the steps, then at the points between steps (fixed weights on the two steps)
-        groups = [((t, 1.0),) for t in range(1, T)]
+        groups: list[tuple[tuple[int, float], ...]] = [((t, 1.0),) for t in range(1, T)]
         pair_groups = list(phase.step_pairs[1:T])
         for k, s in sorted(phase.between):
             groups.append(((k, 1.0 - s), (k + 1, s)))

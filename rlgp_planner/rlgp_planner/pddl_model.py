@@ -187,13 +187,13 @@ def _sections(
 ) -> dict[str, list[_List]]:
     sections: dict[str, list[_List]] = {}
     for expr in exprs:
-        if not (isinstance(expr, _List) and expr.items and _keyword(expr.items[0]) in valid):
+        keyword = _keyword(expr.items[0]) if isinstance(expr, _List) and expr.items else None
+        if not isinstance(expr, _List) or keyword is None or keyword not in valid:
             raise _error(
                 source,
                 expr,
                 f"unknown or unsupported section {_describe(expr)[:40]}; valid sections: {', '.join(valid)}",
             )
-        keyword = expr.items[0].text.lower()
         if keyword in sections and keyword not in repeatable:
             raise _error(source, expr, f"section {keyword} appears twice")
         sections.setdefault(keyword, []).append(expr)
@@ -751,7 +751,12 @@ class GroundAction:
         return self.pre_pos <= state and self.pre_neg.isdisjoint(state) and not self._container_full(state)
 
     def _container_full(self, state: State) -> bool:
-        return self.capacity is not None and contents(state, self.switch.target) >= self.capacity
+        # a capacity comes with a target (ground_actions sets it for actions that fill one)
+        return (
+            self.capacity is not None
+            and self.switch.target is not None
+            and contents(state, self.switch.target) >= self.capacity
+        )
 
     def apply(self, state: State) -> State:
         if not self.applicable(state):
@@ -814,7 +819,8 @@ def ground_actions(problem: Problem) -> tuple[GroundAction, ...]:
                     add,
                     bind(schema.delete),
                     switch,
-                    problem.capacities.get(switch.target) if fills else None,
+                    # fills: an atom names the target, so it is not None
+                    problem.capacities.get(switch.target) if fills and switch.target is not None else None,
                 )
             )
     return tuple(grounded)

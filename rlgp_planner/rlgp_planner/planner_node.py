@@ -136,6 +136,8 @@ def plan_markers(plan: Plan, robot: RobotModel, frame_id: str, stamp) -> MarkerA
         return m
 
     trajectory = plan.trajectory
+    if trajectory is None:  # markers are drawn for a found plan only
+        raise ValueError(f"plan_markers: the plan for '{plan.task}' has no trajectory")
     base = marker("planner_base_path", Marker.LINE_STRIP, 0.02, (1.0, 0.6, 0.0, 1.0))
     base.points = [Point(x=float(q[0]), y=float(q[1]), z=BASE_PATH_HEIGHT) for q in trajectory.q]
     keyframes = marker("planner_keyframes", Marker.SPHERE_LIST, KEYFRAME_DIAMETER, (0.1, 0.9, 0.3, 0.9))
@@ -268,6 +270,8 @@ class PlannerNode(Node):
                     plan_markers(plan, self.robot, self.frame_id, self.get_clock().now().to_msg())
                 )
         if success:
+            if plan is None:  # _plan returns its Plan with every success
+                raise RuntimeError("the planner reported a success without a plan")
             self.get_logger().info(f"plan for {goal_handle.request.world_file}: {plan.action_names}")
         else:
             self.get_logger().warning(f"no plan for {goal_handle.request.world_file!r}: {message}")

@@ -17,12 +17,15 @@ destroy()), and it spins only while one of its methods runs.
 from __future__ import annotations
 
 import math
+from typing import Any
 
 import rclpy
 from action_msgs.msg import GoalStatus
 from rclpy.action import ActionClient
+from rclpy.action.client import ClientGoalHandle
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
+from rclpy.task import Future
 
 from rlgp_interfaces.action import ExecutePlan, PlanTask
 from rlgp_interfaces.msg import Plan
@@ -49,10 +52,10 @@ class PlannerCommander(Node):
         self._actions = {kind: ActionClient(self, kind, name) for kind, name in self._action_names.items()}
         self._spinner = SingleThreadedExecutor(context=self.context)
         self._spinner.add_node(self)
-        self._goal_handle = None
-        self._result_future = None
-        self._feedback = None
-        self._result = None
+        self._goal_handle: ClientGoalHandle | None = None
+        self._result_future: Future | None = None
+        self._feedback: Any = None  # the running action's Feedback message
+        self._result: Any = None  # the action's Result message
         self._status: int | None = None
 
     # ----- readiness -------------------------------------------------------------------------------------------
@@ -121,12 +124,13 @@ class PlannerCommander(Node):
 
     def cancel(self, timeout: float = 30.0) -> bool:
         """Cancels the running task and waits up to timeout s for its final result; True if the server accepted."""
-        if self._goal_handle is None or self._collect():
+        result_future = self._result_future  # None: _collect() would say the task is over
+        if self._goal_handle is None or result_future is None or self._collect():
             return False
         future = self._goal_handle.cancel_goal_async()
         self._spinner.spin_until_future_complete(future, timeout_sec=min(timeout, SEND_TIMEOUT))
         accepted = future.done() and len(future.result().goals_canceling) > 0
-        self._spinner.spin_until_future_complete(self._result_future, timeout_sec=timeout)
+        self._spinner.spin_until_future_complete(result_future, timeout_sec=timeout)
         self._collect()
         return accepted
 
@@ -143,7 +147,7 @@ class PlannerCommander(Node):
             rclpy.shutdown()
 
     # ----- plumbing --------------------------------------------------------------------------------------------
-    def _run(self, kind: type, goal, wait: bool, timeout: float):
+    def _run(self, kind: type[Any], goal, wait: bool, timeout: float):
         if not self._collect():
             raise QueryError("PlannerCommander: a task is still running; wait for is_task_complete() or cancel() it")
         client, name = self._actions[kind], self._action_names[kind]
@@ -159,17 +163,19 @@ class PlannerCommander(Node):
             return self._fail(
                 kind, f"{name} rejected the goal: it serves one goal at a time, is another one running?", wait
             )
-        self._goal_handle, self._result_future = handle, handle.get_result_async()
+        result_future: Future = handle.get_result_async()
+        self._goal_handle, self._result_future = handle, result_future
         if not wait:
             return None
-        self._spinner.spin_until_future_complete(self._result_future, timeout_sec=timeout)
+        self._spinner.spin_until_future_complete(result_future, timeout_sec=timeout)
         if not self._collect():
             self.cancel(timeout=SEND_TIMEOUT)
-            final = f" (its final result: {self._result.message})" if self._result is not None else ""
+            result = self.result()  # what cancel() collected, if anything
+            final = f" (its final result: {result.message})" if result is not None else ""
             self._fail(kind, f"{name}: no result within {timeout:.1f} s; the goal was cancelled{final}", wait)
         return self._result
 
-    def _fail(self, kind: type, message: str, wait: bool):
+    def _fail(self, kind: type[Any], message: str, wait: bool):
         self.get_logger().warning(message)
         self._result, self._status = kind.Result(success=False, message=message), GoalStatus.STATUS_UNKNOWN
         return self._result if wait else None

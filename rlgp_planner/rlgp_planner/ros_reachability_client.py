@@ -65,7 +65,11 @@ class WorldLoad:
     from_cache: bool
 
 
-def _point(x: Sequence[float]) -> Point:
+# a workspace point: a list, a tuple or an array of 3 numbers
+PointLike = Sequence[float] | np.ndarray
+
+
+def _point(x: PointLike) -> Point:
     values = [float(v) for v in x]
     if len(values) != 3:
         raise QueryError(f"reachability client: a workspace point has 3 coordinates, got {values}")
@@ -128,7 +132,7 @@ class RosReachabilityClient:
         return all(client.wait_for_service(timeout_sec=timeout) for client in self._clients.values())
 
     # ----- ReachabilityService's query interface ---------------------------------------------------------------
-    def heuristic_costs(self, pairs: Sequence[tuple[Sequence[float], Sequence[float]]]) -> list[PairAnswer]:
+    def heuristic_costs(self, pairs: Sequence[tuple[PointLike, PointLike]]) -> list[PairAnswer]:
         """One answer per (start, goal) pair, in one service call; an unreachable pair has cost inf and an error."""
         if not pairs:
             return []
@@ -145,7 +149,7 @@ class RosReachabilityClient:
             for cost, ok, message in zip(response.costs, response.reachable, response.messages)
         ]
 
-    def path(self, start: Sequence[float], goal: Sequence[float]) -> WaypointPath:
+    def path(self, start: PointLike, goal: PointLike) -> WaypointPath:
         response = self._call(GetWaypoints, GetWaypoints.Request(start=_point(start), goal=_point(goal)), self.timeout)
         if not response.success:
             raise QueryError(f"{self._name(GetWaypoints)}: {response.message}")

@@ -23,6 +23,7 @@ slow (tenths of a second per link), so SphereModel.from_robot keeps them in a ca
 
 from __future__ import annotations
 
+import enum
 import hashlib
 import math
 import os
@@ -30,6 +31,7 @@ import tempfile
 from collections.abc import Iterable
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any, Callable, Final, Literal, Sequence, TypeVar
 
 import casadi as ca
 import coal
@@ -38,7 +40,11 @@ import numpy as np
 from rlgp_reachability_srv.errors import ConfigError, QueryError
 from rlgp_reachability_srv.robot_model import RobotModel
 
-from .casadi_kinematics import Expression, SymbolicKinematics
+from .casadi_kinematics import SymbolicKinematics, SymbolicT
+
+_Candidate = TypeVar("_Candidate")
+# a CasADi value of one kind throughout a signature (casadi's stubs type each operation per kind, not for the union)
+_Value = TypeVar("_Value", ca.SX, ca.MX, ca.DM)
 
 # bounds of the cylinder layout search (a robot link's cylinder needs far fewer)
 _MAX_RINGS = 8
@@ -70,7 +76,7 @@ def _validate_budget(max_spheres: int, max_overshoot: float) -> None:
         raise ConfigError(f"sphere model: max_overshoot must be a finite number > 0 (metres), got {max_overshoot!r}")
 
 
-def _pick(candidates: list[tuple[int, float, object]], max_overshoot: float) -> object:
+def _pick(candidates: Sequence[tuple[int, float, _Candidate]], max_overshoot: float) -> _Candidate:
     """The fewest spheres within the overshoot bound, else the least overshoot; candidates are (count, overshoot, x)."""
     within = [c for c in candidates if c[1] <= max_overshoot]
     if within:
@@ -174,7 +180,7 @@ _SURFACE_CANDIDATE_STRIDE = 3  # every third surface sample is a candidate centr
 _INTERIOR_POINTS = 800  # grid points in a closed mesh's bounding box (candidate centres)
 
 
-def mesh_arrays(geometry: object) -> tuple[np.ndarray, np.ndarray]:
+def mesh_arrays(geometry: coal.BVHModelBase) -> tuple[np.ndarray, np.ndarray]:
     """(vertices n x 3, triangles m x 3 vertex indices) of a coal BVH mesh, in its own frame (scale applied)."""
     vertices = np.array(geometry.vertices(), float).reshape(-1, 3)
     triangles = np.array(
@@ -197,7 +203,7 @@ def _surface_samples(vertices: np.ndarray, triangles: np.ndarray, spacing: float
     corners (its circumradius if acute, half its longest edge if not)."""
     points, gap = [vertices], 0.0
     for a, b, c in vertices[triangles]:
-        longest = max(np.linalg.norm(b - a), np.linalg.norm(c - b), np.linalg.norm(a - c))
+        longest = max(float(np.linalg.norm(b - a)), float(np.linalg.norm(c - b)), float(np.linalg.norm(a - c)))
         n = max(1, math.ceil(longest / spacing))
         gap = max(gap, longest / n / math.sqrt(3.0))
         i, j = np.meshgrid(np.arange(n + 1), np.arange(n + 1), indexing="ij")
@@ -381,6 +387,8 @@ def cover_mesh(vertices: np.ndarray, triangles: np.ndarray, max_spheres: int, ma
             best, high_reach = found, middle
         else:
             low_reach = middle
+    if best is None:  # the widest reach (the mesh's extent) left a sample outside every ball
+        raise ConfigError(f"sphere model: no covering of the mesh found, even reaching {high_reach:.3f} m beyond it")
     return best
 
 
@@ -471,7 +479,13 @@ def cover_mesh_cached(
     return covering
 
 
-_DEFAULT_CACHE = object()
+class _Default(enum.Enum):
+    """cover_geometry's default cache_dir (sphere_cache_dir()), told apart from None (no cache)."""
+
+    CACHE = enum.auto()
+
+
+_DEFAULT_CACHE: Final = _Default.CACHE
 
 
 def cover_geometry(
@@ -479,7 +493,7 @@ def cover_geometry(
     max_spheres: int,
     max_overshoot: float,
     name: str,
-    cache_dir: Path | None | object = _DEFAULT_CACHE,
+    cache_dir: Path | None | Literal[_Default.CACHE] = _DEFAULT_CACHE,
 ) -> Covering:
     """The covering of one coal geometry; a mesh's fit comes from (and goes to) cache_dir (default
     sphere_cache_dir(); None: fitted every time)."""
@@ -511,7 +525,7 @@ class SphereModel:
         max_spheres_per_geometry: int = 64,
         max_overshoot: float = 0.035,
         links: Iterable[str] | None = None,
-        cache_dir: Path | None | object = _DEFAULT_CACHE,
+        cache_dir: Path | None | Literal[_Default.CACHE] = _DEFAULT_CACHE,
     ) -> "SphereModel":
         """Covers the collision geometries of `links` (default: all links with geometry); mesh fits are cached in
         cache_dir (see cover_geometry)."""
@@ -525,7 +539,8 @@ class SphereModel:
                 f"sphere model of robot {robot.config.name}: links {sorted(unknown)} have no collision "
                 f"geometry; links with geometry: {links_with_geometry}"
             )
-        spheres, overshoot = [], {}
+        spheres: list[Sphere] = []
+        overshoot: dict[str, float] = {}
         for obj in objects:
             frame = model.frames[obj.parentFrame]
             if frame.name not in wanted:
@@ -546,10 +561,10 @@ class SphereModel:
     def radii(self) -> np.ndarray:
         return np.array([s.radius for s in self.spheres])
 
-    def sphere_centres(self, kin: SymbolicKinematics, q_sym: Expression) -> list[tuple[Expression, float, str]]:
+    def sphere_centres(self, kin: SymbolicKinematics, q_sym: SymbolicT) -> list[tuple[SymbolicT, float, str]]:
         """(p_WS 3x1 expression, radius, link) per sphere; each link's pose is built once."""
         poses = {link: kin.frame_pose(q_sym, link) for link in self.links}
-        result = []
+        result: list[tuple[SymbolicT, float, str]] = []
         for sphere in self.spheres:
             R_WL, p_WL = poses[sphere.link]
             result.append((p_WL + ca.mtimes(R_WL, ca.DM(sphere.centre)), sphere.radius, sphere.link))
@@ -568,12 +583,12 @@ class ElementwiseOps:
     NLPs) and numpy (numeric, for clearances over many configurations at once, where CasADi's per-call cost of
     converting arrays is what counts)."""
 
-    fabs: object
-    fmax: object
-    fmin: object
-    sqrt: object
-    if_else: object
-    stack: object  # rows on top of each other
+    fabs: Callable[..., Any]
+    fmax: Callable[..., Any]
+    fmin: Callable[..., Any]
+    sqrt: Callable[..., Any]
+    if_else: Callable[..., Any]
+    stack: Callable[..., Any]  # rows on top of each other
 
 
 CASADI_OPS = ElementwiseOps(ca.fabs, ca.fmax, ca.fmin, ca.sqrt, ca.if_else, lambda rows: ca.vertcat(*rows))
@@ -586,12 +601,12 @@ def _guarded_sqrt(squared, ops: ElementwiseOps):
     return ops.if_else(positive, ops.sqrt(ops.if_else(positive, squared, 1.0)), 0.0)
 
 
-def _guarded_norm(v: Expression) -> Expression:
+def _guarded_norm(v: _Value) -> _Value:
     """|v| whose derivative is 0, not NaN, at v = 0."""
     return _guarded_sqrt(ca.sumsqr(v), CASADI_OPS)
 
 
-def _as_point(p: Expression | np.ndarray, who: str) -> Expression:
+def _as_point(p: _Value | np.ndarray, who: str) -> _Value | ca.DM:
     if isinstance(p, (ca.SX, ca.MX, ca.DM)):
         if p.shape != (3, 1):
             raise QueryError(f"{who}: point p must be 3x1, got shape {p.shape}")
@@ -616,14 +631,14 @@ def _positive_size(value: float, what: str, who: str) -> float:
     return value
 
 
-def _signed_from_excess(excess: Expression) -> Expression:
+def _signed_from_excess(excess: _Value) -> _Value:
     """Signed distance from per-axis excesses over a convex product shape (box faces; cylinder side and caps)."""
     outside = _guarded_norm(ca.fmax(excess, 0.0))
     inside = ca.fmin(ca.mmax(excess), 0.0)
     return outside + inside
 
 
-def sd_point_box(p: Expression | np.ndarray, X_WB: np.ndarray, half_extents: np.ndarray) -> Expression:
+def sd_point_box(p: _Value | np.ndarray, X_WB: np.ndarray, half_extents: np.ndarray) -> _Value | ca.DM:
     """Exact signed distance of point p (world) to the box of half extents (a, b, c) centred at pose X_WB."""
     who = "sd_point_box"
     R_WB, p_WB = _as_pose(X_WB, who)
@@ -635,7 +650,7 @@ def sd_point_box(p: Expression | np.ndarray, X_WB: np.ndarray, half_extents: np.
     return _signed_from_excess(ca.fabs(p_B) - ca.DM(h))
 
 
-def sd_point_cylinder(p: Expression | np.ndarray, X_WC: np.ndarray, radius: float, half_length: float) -> Expression:
+def sd_point_cylinder(p: _Value | np.ndarray, X_WC: np.ndarray, radius: float, half_length: float) -> _Value | ca.DM:
     """Exact signed distance of point p (world) to the cylinder along the z axis of X_WC, centred at its origin."""
     who = "sd_point_cylinder"
     R_WC, p_WC = _as_pose(X_WC, who)

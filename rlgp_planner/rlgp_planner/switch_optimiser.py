@@ -407,13 +407,18 @@ class SwitchOptimiser:
                 raise QueryError(f"{label}: a {kind} needs a target ({wanted})")
             if kind == "drop":
                 self._drawer(world, switch.target, label)
-            return [lambda: self._release_problem(world, held, switch.target, kind, label, q_near)]
+            if held is None:  # refused above: a place or a drop needs the object in the hand
+                raise QueryError(f"{label}: needs '{switch.object}' in the hand, but the hand holds nothing")
+            target = switch.target
+            return [lambda: self._release_problem(world, held, target, kind, label, q_near)]
         if kind == "grasp_knob":
             drawer = self._drawer(world, switch.object, label)
             return [lambda: self._knob_problem(world, drawer, label)]
         if kind in ("open_drawer", "close_drawer"):
             drawer = self._drawer(world, switch.object, label)
             opening = drawer.max_opening if kind == "open_drawer" else 0.0
+            if held is None:  # refused above: moving a drawer needs its knob in the hand
+                raise QueryError(f"{label}: needs '{switch.object}' in the hand, but the hand holds nothing")
             return [lambda: self._drawer_problem(world, held, drawer, opening, label)]
         raise QueryError(
             f"{label}: unknown switch kind '{kind}'; valid: grasp, place, drop, grasp_knob, open_drawer, close_drawer"
@@ -554,7 +559,7 @@ class SwitchOptimiser:
         def pose_constraints(R_WE, p_WE):
             R_WO = ca.mtimes(R_WE, ca.DM(X_EO[:3, :3]))
             p_WO = p_WE + ca.mtimes(R_WE, ca.DM(X_EO[:3, 3]))
-            rows = [
+            rows: list[tuple[ca.SX, object, object]] = [  # (expression, lower, upper) as _SwitchProblem's
                 (ca.dot(ca.mtimes(R_WO, ca.DM(held.up_axis_O)), ca.DM(E_Z)), math.cos(tilt), 1.0),
                 (p_WO[2] - held.half_height, *bottom_range),
             ]
@@ -990,7 +995,7 @@ class SwitchOptimiser:
             return ""
         return (
             f"the approach line is blocked: {self.params.pre_distance} m back along it a {spheres.kinds[i]} "
-            f"sphere is {shortfall[j, i]:.3f} m inside its margin of '{obstacles[j].name}'"
+            f"sphere is {shortfall[j, i]:.3f} m inside its margin of '{obstacles[int(j)].name}'"
         )
 
 

@@ -31,14 +31,14 @@ import heapq
 import math
 import time
 from dataclasses import dataclass
-from typing import Callable, Sequence
+from typing import Callable, Final, Literal, Sequence
 
 import numpy as np
 
 from rlgp_reachability_srv.errors import Cancelled, ConfigError, QueryError
 
 from .heuristics import HeuristicProvider
-from .pddl_model import Atom, GroundAction, Problem, State, Switch, ground_actions
+from .pddl_model import Atom, GroundAction, Problem, State, Switch, SwitchKind, ground_actions
 
 EeTarget = Callable[[GroundAction, State], np.ndarray]
 """End-effector position of an action, given the symbolic state the action is applied in."""
@@ -68,7 +68,15 @@ class SearchStatus(enum.Enum):
 
 
 _OFF_TRIE = -1  # the sequence has left every excluded sequence behind
-_IMPATIENT = object()  # a weighted attempt used up its patience
+
+
+class _Impatient(enum.Enum):
+    """_attempt's answer when a weighted attempt used up its patience (an enum, so that the type says it)."""
+
+    IMPATIENT = enum.auto()
+
+
+_IMPATIENT: Final = _Impatient.IMPATIENT
 
 
 class _ExclusionTrie:
@@ -192,26 +200,29 @@ class RemainingCostBound:
         }
         # drawer -> (goal open?, goal closed?, closed knob grasp, open_drawer point, open knob grasp, close point)
         self._drawers: dict[str, tuple[bool, bool, np.ndarray, np.ndarray, np.ndarray, np.ndarray]] = {}
-        knob_kinds = ("grasp_knob", "open_drawer", "close_drawer")
+        knob_kinds: tuple[SwitchKind, ...] = ("grasp_knob", "open_drawer", "close_drawer")
         by_kind = {(a.switch.kind, a.switch.object): a for a in actions if a.switch.kind in knob_kinds}
         for drawer in sorted({obj for _, obj in by_kind}):
             take, opening, closing = (by_kind.get((kind, drawer)) for kind in knob_kinds)
             if take is None or opening is None or closing is None:
                 continue
-            knob_points = (
+            closed_grasp, open_point, open_grasp, close_point = (
                 point(take, frozenset({("closed", drawer)})),
                 point(opening),
                 point(take, frozenset({("open", drawer)})),
                 point(closing),
             )
-            if any(p is None for p in knob_points):
+            if closed_grasp is None or open_point is None or open_grasp is None or close_point is None:
                 continue
             self._drawers[drawer] = (
                 ("open", drawer) in problem.goal_pos,
                 ("closed", drawer) in problem.goal_pos,
-                *knob_points,
+                closed_grasp,
+                open_point,
+                open_grasp,
+                close_point,
             )
-            releases.update((p.tobytes(), p) for p in (knob_points[1], knob_points[3]))
+            releases.update((p.tobytes(), p) for p in (open_point, close_point))
         self._releases = list(releases.values())
         self._release_keys = frozenset(releases)
 
@@ -419,9 +430,11 @@ class SymbolicSearch:
                 return goal
             # each rise also doubles the patience, so that a plan deeper than the patience is still reached
             self.weight = 1.0 + 2.0 * (self.weight - 1.0)
+            if patience is None:  # without a patience _attempt is never impatient
+                raise RuntimeError("symbolic search: an attempt ran out of a patience it did not have")
             patience *= 2
 
-    def _attempt(self, patience: int | None) -> "_Node | None | object":
+    def _attempt(self, patience: int | None) -> "_Node | None | Literal[_Impatient.IMPATIENT]":
         """One A* run at the current weight; _IMPATIENT after `patience` expansions at a weight above 1."""
         open_list: list[tuple[float, float, int, _Node]] = []
         closed: set[tuple[State, State | None, bytes, int]] = set()
