@@ -37,6 +37,8 @@ def main(argv: list[str] | None = None) -> int:
                 ServiceSettings(Path(args.robot), None, Path(cache), GraphParams()), log=lambda text: None
             )
             service.load_world(Path(args.world))
+            if service.world is None:  # load_world returned, so the service holds the world
+                raise RuntimeError(f"{args.world}: loaded, but the service holds no world")
             planner = LgpPlanner(service.robot, domain, PlannerParams(time_budget=args.budget), service)
             plan = planner.plan(service.world)
         m = plan.metrics

@@ -20,7 +20,7 @@ from pathlib import Path
 
 import numpy as np
 
-from rlgp_reachability_srv.reachability_graph import GraphParams, ReachabilityGraph
+from rlgp_reachability_srv.reachability_graph import GraphGeometry, GraphParams, ReachabilityGraph
 from rlgp_reachability_srv.robot_geometry import RobotGraphGeometry
 from rlgp_reachability_srv.robot_model import load_robot
 from rlgp_reachability_srv.world import load_world
@@ -42,13 +42,15 @@ def bench_build(
         started = time.perf_counter()
         graph.build()
         times.append(time.perf_counter() - started)
+    if graph is None:
+        raise ValueError(f"bench_build: builds must be at least 1, got {builds}")
     return times, graph
 
 
-def query_points(geometry: RobotGraphGeometry, count: int, seed: int) -> list[tuple]:
+def query_points(geometry: GraphGeometry, count: int, seed: int) -> list[tuple]:
     """Pairs of fresh points in the sampling regions that IK accepts (so timings are of answered queries)."""
     rng = np.random.default_rng(seed)
-    pairs = []
+    pairs: list[tuple[np.ndarray, np.ndarray]] = []
     while len(pairs) < count:
         a, b = geometry.sample_point(rng), geometry.sample_point(rng)
         if geometry.solve_ik(a, rng) is not None and geometry.solve_ik(b, rng) is not None:
@@ -128,7 +130,9 @@ def bench_dds(world_file: Path, robot_file: Path, calls: int) -> None:
 
 def bench_queries(graph: ReachabilityGraph, pairs: list[tuple]) -> tuple[list[float], list[float], list]:
     """Uncached query times, library-hit times of the reversed pairs, and each pair's cost (None if it failed)."""
-    uncached, hits, costs = [], [], []
+    uncached: list[float] = []
+    hits: list[float] = []
+    costs: list[float | None] = []
     for a, b in pairs:
         started = time.perf_counter()
         try:

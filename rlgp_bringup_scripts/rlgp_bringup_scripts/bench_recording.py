@@ -42,6 +42,8 @@ def topic_counts(recording: Path) -> Counter:
 
     with recording.open("rb") as stream:
         summary = make_reader(stream).get_summary()
+    if summary is None or summary.statistics is None:  # the recorder closes its file with both
+        raise ValueError(f"{recording}: no summary with message statistics (was the recording cut short?)")
     return Counter({summary.channels[c].topic: n for c, n in summary.statistics.channel_message_counts.items()})
 
 
@@ -52,7 +54,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--out", default=None, help="folder for the runs' outputs (default: a temporary one)")
     args = parser.parse_args(argv)
     out = Path(args.out or tempfile.mkdtemp(prefix="bench_recording_"))
-    cpu = {False: [], True: []}
+    cpu: dict[bool, list[float]] = {False: [], True: []}
     for pair in range(args.pairs):
         for record in (False, True):
             started = time.monotonic()

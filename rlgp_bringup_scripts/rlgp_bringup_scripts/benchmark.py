@@ -28,17 +28,20 @@ import time
 import traceback
 from dataclasses import asdict, dataclass
 from pathlib import Path
+from typing import Any
 
 TASKS = {
     "pick_and_place": {"n_objects": 3},
     "sorting": {"n_colours": 2, "n_objects": 2},
     "table_clearing": {"n_objects": 1},
 }
-VARIANTS = {
+# PlannerParams fields by their values (strings), validated there
+VARIANTS: dict[str, dict[str, Any]] = {
     "R-LGP": {"heuristic": "reachability", "init": "waypoints"},
     "RHH-LGP": {"heuristic": "euclidean", "init": "linear"},
     "LGP": {"heuristic": "none", "init": "linear"},
 }
+Job = tuple[str, int, str]  # (task, seed, variant): RunResult's first fields
 PAPER = {  # published figures (paper Sec. V) shown next to ours
     ("sorting", "R-LGP"): "2 s planning, 100% success",
     ("sorting", "RHH-LGP"): "about 50% success",
@@ -191,7 +194,7 @@ def run_suite(args) -> list[dict]:
     out.mkdir(parents=True, exist_ok=True)
     cache = out / "cache"
     cache.mkdir(exist_ok=True)
-    jobs = [
+    jobs: list[Job] = [
         (task, seed, variant)
         for task in args.tasks
         for seed in range(args.seed0, args.seed0 + args.runs)
@@ -222,7 +225,7 @@ def run_suite(args) -> list[dict]:
     return rows
 
 
-def _pool_rows(jobs: list[tuple], init_args: tuple, args, hard_limit: float):
+def _pool_rows(jobs: list[Job], init_args: tuple, args, hard_limit: float):
     """The rows of the jobs on this machine's process pool, in job order; a timeout or a dead worker is a row."""
     pool = multiprocessing.get_context("spawn").Pool(
         args.workers, initializer=_worker_init, initargs=init_args, maxtasksperchild=None
@@ -241,7 +244,7 @@ def _pool_rows(jobs: list[tuple], init_args: tuple, args, hard_limit: float):
         pool.join()
 
 
-def _ray_run(job: tuple, init_args: tuple) -> dict:
+def _ray_run(job: Job, init_args: tuple) -> dict:
     """One run as a Ray task: a Ray worker process is reused across tasks, so it sets up once per configuration."""
     if _WORKER.get("init_args") != init_args:
         _worker_init(*init_args)
@@ -249,7 +252,7 @@ def _ray_run(job: tuple, init_args: tuple) -> dict:
     return run_one(*job)
 
 
-def _ray_rows(jobs: list[tuple], init_args: tuple, args, hard_limit: float):
+def _ray_rows(jobs: list[Job], init_args: tuple, args, hard_limit: float):
     """The same rows as _pool_rows, from Ray tasks: on a local Ray instance of `workers` CPUs, or on the cluster at
     `address`. A task past the hard limit is cancelled and recorded as a timeout; one whose worker died, as a
     crash."""

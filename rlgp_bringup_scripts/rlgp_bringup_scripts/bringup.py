@@ -102,6 +102,8 @@ class Bringup:
         return self
 
     def _forward(self, name: str, process: subprocess.Popen) -> None:
+        if process.stdout is None:  # start() opens every node with stdout=PIPE
+            raise RuntimeError(f"node {name}: no output pipe to forward")
         for line in process.stdout:
             self.log(f"[{name}] {line.rstrip()}")
 

@@ -13,6 +13,7 @@ import math
 import sys
 import time
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -60,7 +61,7 @@ def end_progress() -> None:
     _last_plain_progress[0] = -math.inf
 
 
-def wait_with_progress(commander, describe) -> object:
+def wait_with_progress(commander, describe) -> Any:  # the action's Result message, None without one
     tick = 0
     while not commander.is_task_complete():
         progress_line(f"{SPINNER[tick % 4]} {describe(commander.feedback())}")
@@ -204,7 +205,10 @@ def main(argv: list[str] | None = None) -> int:
     frames_dir = out / "frames"
     # the simulator shares this machine's cores with the other nodes (and, in the tests, with other jobs): a
     # feedback gap of half a second means a busy machine here, not a lost robot, so the executor waits longer
-    overrides = {"sim_hsr": {"snapshot_dir": str(frames_dir)}, "executor": {"joint_state_timeout": 5.0}}
+    overrides: dict[str, dict] = {
+        "sim_hsr": {"snapshot_dir": str(frames_dir)},
+        "executor": {"joint_state_timeout": 5.0},
+    }
     record = None if args.record == "none" else Path(args.record) if args.record else out / f"{world.name}.mcap"
     with Bringup("sim_hsr", world=str(world_file), log=node_log, overrides=overrides, record=record) as bringup:
         rclpy.init()
@@ -230,8 +234,8 @@ def main(argv: list[str] | None = None) -> int:
                 f"{metrics.num_steps} steps; {metrics.nodes_expanded} nodes expanded; {metrics.replans} replans"
             )
             duration = plan.trajectory.points[-1].time_from_start.sec if plan.trajectory.points else 0
-            frame_times = np.linspace(0.0, duration, args.frames) if args.frames > 0 else []
-            frames = []
+            frame_times: np.ndarray | list[float] = np.linspace(0.0, duration, args.frames) if args.frames > 0 else []
+            frames: list[str | None] = []
             commander.execute(plan, wait=False)
             started = time.monotonic()
             tick = 0

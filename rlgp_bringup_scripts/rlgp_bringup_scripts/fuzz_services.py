@@ -16,6 +16,7 @@ without a message.
 from __future__ import annotations
 
 import argparse
+import functools
 import json
 import math
 import os
@@ -135,7 +136,7 @@ def bad_world_files(directory: Path, world_file: Path) -> dict[str, str]:
     """name -> path of a world file load_world must refuse; all inside `directory` (allowed) unless named outside."""
     directory.mkdir(parents=True, exist_ok=True)
     text = world_file.read_text()
-    files = {"missing": directory / "missing.yaml", "directory": directory}
+    files: dict[str, Path | str] = {"missing": directory / "missing.yaml", "directory": directory}
     fifo = directory / "world.fifo"
     os.mkfifo(fifo)
     files["fifo"] = fifo
@@ -198,7 +199,7 @@ class Tally:
         }
 
 
-BAD_GOALS = {
+BAD_GOALS: dict[str, dict[str, Any]] = {
     "nan_budget": dict(time_budget=math.nan),
     "negative_budget": dict(time_budget=-1.0),
     "infinite_budget": dict(time_budget=math.inf),
@@ -275,9 +276,9 @@ class Fuzzer:
 
     def valid(self) -> dict[str, Callable[[], Any]]:
         checks: dict[str, Callable[[], Any]] = {
-            f"single_{k}": (lambda k=k: self.single(k)) for k in range(len(self.pairs))
+            f"single_{k}": functools.partial(self.single, k) for k in range(len(self.pairs))
         }
-        checks.update({f"waypoints_{k}": (lambda k=k: self.waypoints(k)) for k in range(len(self.pairs))})
+        checks.update({f"waypoints_{k}": functools.partial(self.waypoints, k) for k in range(len(self.pairs))})
         checks.update(batch=self.batch, stats=self.stats)
         return checks
 
@@ -364,6 +365,7 @@ class Fuzzer:
         files = list(self.bad_files)
         choice = list(BAD_GOALS) + [f"world_{name}" for name in files] + [f"task_{name}" for name in files]
         name = choice[self.rng.integers(len(choice))]
+        goal: dict[str, Any]
         if name in BAD_GOALS:
             goal = {"world_file": self.world_file, "heuristic": "none", **BAD_GOALS[name]}
         elif name.startswith("world_"):
@@ -373,6 +375,8 @@ class Fuzzer:
         if name == "task_empty":
             return  # an empty task_file means the world's own goal: a valid goal
         label = f"plan_goal_{name}"
+        if self.commander is None:  # run() asks for bad goals only with a commander
+            raise RuntimeError("bad_goal: no planner commander")
         started = time.perf_counter()
         answer = self.commander.plan(**goal, timeout=ANSWER_TIMEOUT)
         elapsed = time.perf_counter() - started

@@ -56,6 +56,8 @@ def main(argv: list[str] | None = None) -> int:
         print(f"error: {error}", file=sys.stderr)
         return 2
     world = service.world
+    if world is None:  # load_world returned, so the service holds the world
+        raise RuntimeError(f"{args.world}: loaded, but the service holds no world")
     print(f"world '{world.name}' from {args.world}:")
     for body in world.bodies.values():
         x, y, z = body.X_WB[:3, 3]

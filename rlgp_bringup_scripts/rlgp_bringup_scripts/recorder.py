@@ -17,6 +17,7 @@ mcap's reader still reads up to the last complete chunk.
 from __future__ import annotations
 
 import argparse
+import functools
 import importlib
 import re
 import sys
@@ -133,7 +134,7 @@ class McapRecorder(Node):
             # no QoS event handlers: each is one more entity rclpy's executor puts into its wait set at every wake-up,
             # and that rebuild was most of the recorder's CPU time at 300 messages/s
             self.create_subscription(
-                message_type, topic, lambda data, topic=topic: self._write(topic, data), _matching_qos(publishers),
+                message_type, topic, functools.partial(self._write, topic), _matching_qos(publishers),
                 raw=True, event_callbacks=SubscriptionEventCallbacks(use_default_callbacks=False),
             )  # fmt: skip
 

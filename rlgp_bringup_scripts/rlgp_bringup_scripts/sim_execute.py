@@ -14,6 +14,7 @@ import pybullet as p
 
 from rlgp_planner.execution import RobotState, StartSpeeds, Tolerances, build_execution_plan, split_plan
 from rlgp_planner.grasp_geometry import support_region
+from rlgp_reachability_srv.errors import ConfigError
 from rlgp_reachability_srv.robot_model import RobotModel
 from rlgp_reachability_srv.world import World
 
@@ -77,9 +78,9 @@ def goal_report(
     return report
 
 
-def _measured(sim: SimHsr, robot: RobotModel) -> RobotState:
+def _measured(sim: SimHsr, gripper_joint: str) -> RobotState:
     q = sim.planning_configuration()
-    gripper = sim.state().joint_positions[robot.config.gripper_joint]
+    gripper = sim.state().joint_positions[gripper_joint]
     return RobotState(q[:3], q[3:], gripper)
 
 
@@ -88,11 +89,14 @@ def execute_in_sim(
 ) -> SimExecution:
     """`on_sample(sim, t)` is called every SAMPLE_PERIOD of simulated time, t from the plan's start (a video's
     frames)."""
-    names = list(robot.joint_names) + [robot.config.gripper_joint]
+    gripper_joint = robot.config.gripper_joint
+    if gripper_joint is None:  # as SimHsr refuses it
+        raise ConfigError(f"robot config {robot.config.source}: the simulator needs a gripper joint (field 'gripper')")
+    names = list(robot.joint_names) + [gripper_joint]
     plan = build_execution_plan(names, trajectory.times, np.column_stack([trajectory.q, trajectory.gripper]))
     with SimHsr(robot, world) as sim:
         # the executor node's default start check and start speeds
-        plan = plan.starting_from(_measured(sim, robot), Tolerances(), StartSpeeds())
+        plan = plan.starting_from(_measured(sim, gripper_joint), Tolerances(), StartSpeeds())
         start = sim.time + START_DELAY
         for stream in split_plan(plan):
             sim.command(stream.group, stream.joint_names, stream.times, stream.positions, start_time=start)

@@ -37,6 +37,7 @@ import numpy as np
 import pinocchio as pin
 import pybullet as p
 from matplotlib.image import imsave
+from numpy.typing import ArrayLike
 from scipy.spatial.transform import Rotation
 
 from rlgp_reachability_srv.errors import ConfigError, QueryError
@@ -100,7 +101,10 @@ class Camera:
         span = float(max(hi[0] - lo[0], hi[1] - lo[1]))
         target = ((lo[0] + hi[0]) / 2, (lo[1] + hi[1]) / 2, 0.4)
         eye = (lo[0] - 0.1 * span, lo[1] - 0.1 * span, 0.8 * span)
-        return cls(eye=tuple(float(v) for v in eye), target=tuple(float(v) for v in target))
+        return cls(
+            eye=(float(eye[0]), float(eye[1]), float(eye[2])),
+            target=(float(target[0]), float(target[1]), float(target[2])),
+        )
 
 
 @dataclass(frozen=True)
@@ -165,6 +169,7 @@ class SimHsr:
         config = robot.config
         if config.gripper_joint is None:
             raise ConfigError(f"robot config {config.source}: the simulator needs a gripper joint (field 'gripper')")
+        self._gripper_joint: str = config.gripper_joint
         self.robot, self.world = robot, world
         self.camera = camera if camera is not None else Camera.overlooking(world)
         self.dt = 1.0 / physics_rate
@@ -209,7 +214,7 @@ class SimHsr:
             if name in self.joint_index:
                 p.resetJointState(self.body, self.joint_index[name], value, physicsClientId=client)
         planning = dict(zip(robot.joint_names, start))
-        planning[config.gripper_joint] = config.gripper_open
+        planning[self._gripper_joint] = config.gripper_open
         self._commands = {name: self._hold_command(name, planning[name]) for name in planning}
         self._held: tuple[_Graspable, int] | None = None
         self._contacts = _ContactLog()
@@ -332,8 +337,8 @@ class SimHsr:
         self,
         group: str,
         joint_names: Sequence[str],
-        times_from_start: Sequence[float],
-        positions: Sequence[Sequence[float]],
+        times_from_start: ArrayLike,
+        positions: Sequence[Sequence[float]] | np.ndarray,
         start_time: float | None = None,
     ) -> None:
         """Replace the trajectory of `joint_names` (all of controller `group`, or some) with points
@@ -400,7 +405,7 @@ class SimHsr:
         self._commands.update(new_commands)  # all or nothing: a rejected trajectory leaves every joint as it was
 
     def gripper_command(self) -> float:
-        return self._commands[self.robot.config.gripper_joint].value
+        return self._commands[self._gripper_joint].value
 
     # ----- simulation --------------------------------------------------------------------------------------
     def step(self, count: int = 1) -> None:
@@ -599,7 +604,7 @@ class SimHsr:
         """Poses robot, objects and drawers as in `state` (another instance's), without physics: a render copy."""
         positions = state.joint_positions
         q = np.array([positions[n] for n in self.robot.joint_names])
-        for name, value in self.robot.full_joint_values(q, positions[self.robot.config.gripper_joint]).items():
+        for name, value in self.robot.full_joint_values(q, positions[self._gripper_joint]).items():
             if name in self.joint_index:
                 p.resetJointState(self.body, self.joint_index[name], value, physicsClientId=self.client)
         for name, X_WO in state.object_poses.items():

@@ -17,6 +17,7 @@ pick_and_place world.
 
 from __future__ import annotations
 
+import functools
 import math
 import multiprocessing
 import os
@@ -101,7 +102,9 @@ class SimHsrNode(Node):
             self.declare_parameter(
                 name, list(default), ParameterDescriptor(description=description, dynamic_typing=True, read_only=True)
             )
-        camera = Camera(*(tuple(self.get_parameter(name).value) for name in ("camera_eye", "camera_target")))
+        # Camera checks that each is 3 finite numbers
+        eye, target = (tuple(self.get_parameter(name).value) for name in ("camera_eye", "camera_target"))
+        camera = Camera(eye, target)
         self.sim = SimHsr(robot, world, physics_rate=float(get("physics_rate")), camera=camera)
         self.real_time_factor = rates["real_time_factor"]
         self.publish_period = 1.0 / rates["publish_rate"]
@@ -117,7 +120,7 @@ class SimHsrNode(Node):
             self.create_subscription(
                 JointTrajectory,
                 get(f"{group}_topic"),
-                lambda message, group=group: self.on_trajectory(group, message),
+                functools.partial(self.on_trajectory, group),
                 10,
             )
         self.joint_state_publisher = self.create_publisher(JointState, get("joint_states_topic"), 10)

@@ -13,6 +13,7 @@ from pathlib import Path
 import imageio.v2 as imageio
 import numpy as np
 import pybullet as p
+from numpy.typing import ArrayLike
 from PIL import Image
 
 from rlgp_planner.trajectory import Trajectory
@@ -83,7 +84,7 @@ def record_video(
     camera = Camera(overview.eye, overview.target, size[0], size[1], overview.fov_deg)
     period = speedup / fps
     frames: list[np.ndarray] = []
-    drawn = []
+    drawn: list[bool] = []
 
     def on_sample(sim: SimHsr, t: float) -> None:
         if not drawn:
@@ -100,7 +101,8 @@ def record_video(
     if mp4 is not None:
         Path(mp4).parent.mkdir(parents=True, exist_ok=True)
         # macro_block_size 2: keep the picture's size (imageio would pad it to a multiple of 16)
+        images_mp4: list[ArrayLike] = list(frames)  # imageio's stub asks for a list of ArrayLike (lists are invariant)
         imageio.mimwrite(
-            mp4, frames, format="FFMPEG", fps=fps, codec="libx264", pixelformat="yuv420p", macro_block_size=2
+            mp4, images_mp4, format="FFMPEG", fps=fps, codec="libx264", pixelformat="yuv420p", macro_block_size=2
         )
     return result, len(frames)
