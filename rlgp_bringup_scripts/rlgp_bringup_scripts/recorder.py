@@ -16,7 +16,8 @@ mcap's reader still reads up to the last complete chunk.
 No executor: rclpy's rebuilt its wait set and ran a task per message, most of the recorder's CPU time at the demo's
 300 messages/s. One loop waits on a wait set of every subscription, lets messages pile up for GATHER_PERIOD, takes
 what each subscription holds, and looks for topics between waits. A message's log time is when DDS received it, its
-publish time when its publisher sent it.
+publish time when its publisher sent it. On a topic with several publishers (/rosout) the file can hold messages a
+few ms out of log-time order; readers order them by log time.
 """
 
 from __future__ import annotations
