@@ -332,9 +332,9 @@ def test_the_first_candidate_does_not_depend_on_python_hash_seeds():
 
 def test_a_grasp_level_2_found_infeasible_is_tried_later_while_its_neighbours_stand_where_they_did():
     """After level 2 fails the first grasp of a candidate, the search's next candidate does not begin with that
-    grasp again: it costs BLOCKED_GRASP_PENALTY more while the boxes within BLOCKING_RADIUS stand where they did."""
+    grasp again: it costs BLOCKED_SWITCH_PENALTY more while the boxes within BLOCKING_RADIUS stand where they did."""
     from rlgp_planner.heuristics import EuclideanHeuristic
-    from rlgp_planner.lgp import BLOCKED_GRASP_PENALTY, BLOCKING_RADIUS, _penalise_blocked_grasp
+    from rlgp_planner.lgp import BLOCKED_SWITCH_PENALTY, BLOCKING_RADIUS, _penalise_blocked_grasp
     from rlgp_planner.switch_optimiser import SwitchResult
 
     world = generate("sorting", 0, n_colours=3, n_objects=6)
@@ -375,5 +375,68 @@ def test_a_grasp_level_2_found_infeasible_is_tried_later_while_its_neighbours_st
     assert not moved_before_grasp(unlearnt) & neighbours
     assert (
         moved_before_grasp(learnt) & neighbours
-        or learnt.estimated_cost >= unlearnt.estimated_cost + BLOCKED_GRASP_PENALTY - 1e-9
+        or learnt.estimated_cost >= unlearnt.estimated_cost + BLOCKED_SWITCH_PENALTY - 1e-9
     )
+
+
+def test_a_placement_level_2_found_infeasible_is_tried_later_while_its_target_holds_what_it_held():
+    """After level 2 fails a placement into a tray that already holds a box, the next candidate does not make the
+    same placement into the same tray contents (swapping two unrelated boxes is not a new attempt): it fills the
+    tray in another order, or the placement costs BLOCKED_SWITCH_PENALTY more."""
+    from rlgp_planner.heuristics import EuclideanHeuristic
+    from rlgp_planner.lgp import BLOCKED_SWITCH_PENALTY, _penalise_blocked_place
+    from rlgp_planner.switch_optimiser import SwitchResult
+
+    world = generate("sorting", 4, n_colours=4, n_objects=8)
+    problem = problem_for_world(world, DOMAIN)
+    robot_start = np.array([*world.robot_start[:2], 0.9])
+
+    def search() -> SymbolicSearch:
+        return SymbolicSearch(
+            problem,
+            CachedProvider(EuclideanHeuristic()),
+            EndEffectorTargets(world),
+            robot_start,
+            action_cost=PlannerParams().action_cost,
+            weight=1.25,
+        )
+
+    def beside(plan, index: int) -> frozenset:
+        target = plan.actions[index].switch.target
+        return frozenset(atom for atom in plan.states[index] if atom[0] == "on" and atom[2] == target)
+
+    def placements_into_filled_target(plan) -> set:
+        return {
+            (plan.actions[k], beside(plan, k))
+            for k in range(len(plan.actions))
+            if plan.actions[k].switch.kind == "place" and beside(plan, k)
+        }
+
+    plain, learning = search(), search()
+    first = plain.next_plan()
+    assert learning.next_plan().actions == first.actions
+    failed = next(
+        k
+        for k in range(len(first.actions))
+        if (first.actions[k], beside(first, k)) in placements_into_filled_target(first)
+    )
+    blocked = (first.actions[failed], beside(first, failed))
+    failure = SwitchResult(False, (), failed, "infeasible", 0.0)
+    for each in (plain, learning):
+        each.reject(first.actions[: failed + 1])
+    _penalise_blocked_place(learning, first, failure)
+    unlearnt, learnt = plain.next_plan(), learning.next_plan()
+    # without the rule the next candidate makes the same placement beside the same boxes again
+    assert blocked in placements_into_filled_target(unlearnt)
+    assert (
+        blocked not in placements_into_filled_target(learnt)
+        or learnt.estimated_cost >= unlearnt.estimated_cost + BLOCKED_SWITCH_PENALTY - 1e-9
+    )
+    # an empty target teaches nothing: the placement failed for reasons of its own
+    empty = next(
+        k for k in range(len(first.actions)) if first.actions[k].switch.kind == "place" and not beside(first, k)
+    )
+    unchanged = search()
+    unchanged.next_plan()
+    _penalise_blocked_place(unchanged, first, SwitchResult(False, (), empty, "infeasible", 0.0))
+    assert not unchanged._penalties

@@ -53,8 +53,9 @@ GRASP_STANDOFF = 0.08
 UNCONFIRMED_PENALTY = 20.0
 UNCONFIRMED_COST_PER_METRE = 5.0
 # a grasp level 2 found infeasible costs this much more wherever the objects within BLOCKING_RADIUS (m) of it stand
-# as they stood then (SymbolicSearch.penalise): the search moves the neighbour out of the way first
-BLOCKED_GRASP_PENALTY = 20.0
+# as they stood then (SymbolicSearch.penalise): the search moves the neighbour out of the way first; the same for a
+# placement beside the objects already on or in its target
+BLOCKED_SWITCH_PENALTY = 20.0
 BLOCKING_RADIUS = 0.6
 
 
@@ -262,7 +263,22 @@ def _penalise_blocked_grasp(
             if atom not in state:
                 return
             facts.add(atom)
-    search.penalise(action, frozenset(facts), BLOCKED_GRASP_PENALTY)
+    search.penalise(action, frozenset(facts), BLOCKED_SWITCH_PENALTY)
+
+
+def _penalise_blocked_place(search: SymbolicSearch, candidate, failure: SwitchResult) -> None:
+    """After level 2 found a placement infeasible beside the objects already on or in its target: the same placement
+    is penalised in any state where those objects are there (the search fills the target in another order first).
+    Measured on 8-object sorting, seed 4: two candidates in a row, differing only in the order of two boxes of
+    another colour, each spent about 15 s of level 2 failing the same second box into the same tray. Nothing is
+    learnt for an empty target: the placement then failed for reasons of its own."""
+    action = candidate.actions[failure.failed_index]
+    if action.switch.kind not in ("place", "drop"):
+        return
+    state = candidate.states[failure.failed_index]
+    beside = frozenset(atom for atom in state if atom[0] in ("on", "in") and atom[2] == action.switch.target)
+    if beside:
+        search.penalise(action, beside, BLOCKED_SWITCH_PENALTY)
 
 
 def _first_repeat(states: Sequence[State]) -> int | None:
@@ -485,6 +501,7 @@ class LgpPlanner:
                         )
                     search.reject(candidate.actions[: switch_result.failed_index + 1])
                     _penalise_blocked_grasp(search, problem, world, candidate, switch_result)
+                    _penalise_blocked_place(search, candidate, switch_result)
                     replans += 1
                     last_failure = switch_result.reason
                     say(f"candidate {[str(a) for a in candidate.actions]} pruned: {last_failure}")
