@@ -41,6 +41,11 @@ def test_a_small_run_writes_every_output_with_consistent_counts_and_rerenders_id
             assert f"| {task} | {variant} | 1 |" in summary
     failures = [r for r in rows if not r["success"]]
     assert summary.count("\n| ") - 2 * (len(failures) > 0) - 1 >= len(failures)  # header rows aside
+    # every failure falls in one category, and the category table counts each group's failures
+    assert all(benchmark.failure_category(r) in benchmark.FAILURE_CATEGORIES for r in failures)
+    for task, variant in {(r["task"], r["variant"]) for r in failures}:
+        lost = [r for r in failures if (r["task"], r["variant"]) == (task, variant)]
+        assert f"| {task} | {variant} | 1 | {len(lost)} | " in summary
     benchmark.render(out)
     assert (out / "summary.md").read_text() == summary
 
@@ -66,11 +71,59 @@ def test_runs_that_raise_or_time_out_are_recorded_as_failures(tmp_path):
     rows = benchmark.load_results(out)
     assert len(rows) == 2 and not any(r["success"] for r in rows)
     assert any(r["failure"].startswith("timeout") for r in rows)
+    assert all(benchmark.failure_category(r) == "budget" for r in rows if r["failure"].startswith("timeout"))
     # a run that raises inside the worker: an unknown task kind
     benchmark._worker_init(str(REPO / "rlgp_bringup_scripts/config/robots/hsrb.yaml"), str(tmp_path), 1.0)
     row = benchmark.run_one("no_such_task", 0, "LGP")
     assert not row["success"] and "no_such_task" in row["failure"]
+    assert benchmark.failure_category(row) == "crash"
     json.dumps(row)  # rows stay serialisable
+
+
+@pytest.mark.parametrize(
+    ("row", "category"),
+    [
+        # the planner's messages (lgp.py), as the study's baseline rows hold them
+        (
+            {
+                "failure": "time budget of 30.0 s used up after 11 replans; last failure: full-path optimisation: "
+                "phase 5 (-> place box3 -> table2): the time budget ran out"
+            },
+            "budget",
+        ),
+        (
+            {
+                "failure": "no feasible action sequence (exhausted) after 6 replans; last failure: full-path "
+                "optimisation: phase 1 (-> place box3 -> table2): IPOPT Infeasible_Problem_Detected, constraint "
+                "violation 0.062"
+            },
+            "level 3",
+        ),
+        (
+            {
+                "failure": "no feasible action sequence (exhausted) after 2 replans; last failure: switch 8 (grasp "
+                "box_green3) is infeasible: switch 8 (grasp box_green3), top grasp: IPOPT Infeasible_Problem_Detected"
+            },
+            "level 2",
+        ),
+        ({"failure": "every action sequence has an unreachable step (infinite heuristic cost)"}, "level 1"),
+        ({"failure": "task not understood: world 'w': unknown object 'box9'"}, "level 1"),
+        # a plan came back: plan_check's problems, or the simulator's
+        (
+            {
+                "failure": "robot link 'base_link' comes within 0.0040 m short of half its margin of 'table1' "
+                "at t = 3.10 s",
+                "num_steps": 8,
+            },
+            "not verified",
+        ),
+        ({"failure": "2 furniture contact events in simulation", "num_steps": 8, "executed": True}, "execution"),
+        ({"failure": "worker crashed: BrokenProcessPool()"}, "crash"),
+        ({"failure": "", "success": True}, ""),
+    ],
+)
+def test_failure_categories_follow_the_level_that_stopped_the_run(row, category):
+    assert benchmark.failure_category({"success": False, "num_steps": 0, "executed": False, **row}) == category
 
 
 def test_the_scaling_benchmark_records_both_sweeps_and_rerenders_identically(tmp_path):

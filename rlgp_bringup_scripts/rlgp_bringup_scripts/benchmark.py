@@ -344,19 +344,75 @@ def summary_table(rows: list[dict]) -> str:
     return "\n".join(lines)
 
 
+# What stopped a failed run, from its row alone (rows written before this field existed included):
+FAILURE_CATEGORIES = {
+    "budget": "the time budget ran out (or the worker gave no answer within the hard limit)",
+    "level 3": "the search ran out of candidates, the last failing the full-path optimisation (no collision-free path)",
+    "level 2": "the search ran out of candidates, the last failing a keyframe",
+    "level 1": "the symbolic search found no candidate (or the task was refused)",
+    "not verified": "a plan came back, but plan_check refused it",
+    "execution": "a verified plan failed in the simulator (contact or goal not met)",
+    "crash": "an exception or a crashed worker",
+}
+
+
+def failure_category(row: dict) -> str:
+    """The FAILURE_CATEGORIES key of a failed row ("" for a success). A run out of budget is "budget" whatever
+    level its last candidate failed at; otherwise the planner's message names the level of its last failure."""
+    if row["success"]:
+        return ""
+    failure = row["failure"]
+    if failure.startswith("worker crashed") or " | Traceback" in failure:
+        return "crash"
+    if row.get("executed"):
+        return "execution"
+    if row.get("num_steps", 0) > 0:  # only a plan the planner returned has steps
+        return "not verified"
+    if failure.startswith(("timeout:", "time budget of")):
+        return "budget"
+    if "full-path optimisation" in failure:
+        return "level 3"
+    if " is infeasible: " in failure:
+        return "level 2"
+    return "level 1"
+
+
+def failure_category_table(rows: list[dict]) -> str:
+    """Failed runs per task and planner, counted by failure_category, with what each category means."""
+    failed = [r for r in rows if not r["success"]]
+    if not failed:
+        return "No failed runs."
+    categories = [c for c in FAILURE_CATEGORIES if any(failure_category(r) == c for r in failed)]
+    lines = [
+        "| task | planner | runs | failed | " + " | ".join(categories) + " |",
+        "|---|---|---|---|" + "---|" * len(categories),
+    ]
+    for task in dict.fromkeys(r["task"] for r in rows):
+        for variant in dict.fromkeys(r["variant"] for r in rows):
+            group = [r for r in rows if r["task"] == task and r["variant"] == variant]
+            lost = [failure_category(r) for r in group if not r["success"]]
+            if lost:
+                counts = " | ".join(str(lost.count(c)) for c in categories)
+                lines.append(f"| {task} | {variant} | {len(group)} | {len(lost)} | {counts} |")
+    lines.append("")
+    lines += [f"- {c}: {FAILURE_CATEGORIES[c]}" for c in categories]
+    return "\n".join(lines)
+
+
 def failure_table(
     rows: list[dict],
     columns: tuple[tuple[str, str], ...] = (("task", "task"), ("seed", "seed"), ("planner", "variant")),
 ) -> str:
-    """A markdown row per failed run: the (header, key) columns, then the failure's first 160 characters."""
+    """A markdown row per failed run: the (header, key) columns, its failure_category, then the failure's first
+    160 characters."""
     failed = [r for r in rows if not r["success"]]
     if not failed:
         return "No failed runs."
-    lines = ["| " + " | ".join(header for header, _ in columns) + " | reason |", "|---" * (len(columns) + 1) + "|"]
+    headers = [header for header, _ in columns] + ["category", "reason"]
+    lines = ["| " + " | ".join(headers) + " |", "|---" * len(headers) + "|"]
     for r in failed:
-        lines.append(
-            "| " + " | ".join(str(r[key]) for _, key in columns) + f" | {r['failure'][:160].replace('|', '/')} |"
-        )
+        cells = [str(r[key]) for _, key in columns] + [failure_category(r), r["failure"][:160].replace("|", "/")]
+        lines.append("| " + " | ".join(cells) + " |")
     return "\n".join(lines)
 
 
@@ -399,7 +455,7 @@ def render(directory: Path) -> str:
         f"# Benchmark results\n\n{len(rows)} runs; success = verified plan (goal replayed, limits, pybullet "
         f"clearance of at least half the margin) and, for executed runs, every goal met in the simulation with no "
         f"furniture contact.\n\n{summary_table(rows)}\n\n![bar plots](benchmark.png)\n\n## Failed runs\n\n"
-        f"{failure_table(rows)}\n"
+        f"{failure_category_table(rows)}\n\n{failure_table(rows)}\n"
     )
     (directory / "summary.md").write_text(text)
     return text
