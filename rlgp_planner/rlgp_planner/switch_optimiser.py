@@ -265,6 +265,8 @@ class _SwitchProblem:
     release: bool = False  # the gripper opens at this switch: its open fingers must be free too
     # ideal palm poses for a seed configuration, best first: a seed moved onto one satisfies the pose constraints
     palm_poses: Callable[[np.ndarray], list[np.ndarray]] = lambda q: []
+    # the direction the palm comes in along, from its rotation (finish's approach_W), symbolic or numeric
+    approach_of: Callable[[ca.SX], ca.SX] = lambda R_WE: R_WE[:, 2]
 
 
 class SwitchOptimiser:
@@ -618,6 +620,7 @@ class SwitchOptimiser:
             finish,
             release=True,
             palm_poses=palm_poses,
+            approach_of=lambda R_WE: ca.DM(-E_Z),
         )
 
     # ----- drawers ----------------------------------------------------------------------------------------
@@ -875,10 +878,11 @@ class SwitchOptimiser:
         rng: np.random.Generator,
         should_stop: StopCondition | None,
         check_approach: bool = False,
+        ik_starts: bool = True,
     ):
         """The keyframe of one problem variant, or why it has none. The given starts come first; the IK starts,
         which cost about as much as an NLP, are computed only when those fail (most keyframes come from the first
-        start). The first start is also the objective's reference."""
+        start; not at all without `ik_starts`). The first start is also the objective's reference."""
         params, robot = self.params, self.robot
         spheres = self.model.sphere_set(problem.gripper, problem.held, problem.release)
         # the collision rows' derivatives come from functions generated once (assembled_nlp), not per NLP;
@@ -900,7 +904,7 @@ class SwitchOptimiser:
         failures: list[str] = []
         tried: list[np.ndarray] = []
         reference, objective, ik_reason = None, None, ""
-        for batch in ("given", "ik"):
+        for batch in ("given", "ik") if ik_starts else ("given",):
             if batch == "given":
                 starts = self._given_starts(problem, seed, q_previous)
             else:
@@ -945,15 +949,22 @@ class SwitchOptimiser:
                     q_found[robot.continuous] = (q_found[robot.continuous] + np.pi) % (2 * np.pi) - np.pi
                     colliding = problem.check(q_found)
                     if not colliding:
-                        blocked = (
-                            self._approach_blocked(problem, spheres, obstacles, margins, q_found)
-                            if check_approach
-                            else ""
-                        )
-                        if not blocked:
+                        if not check_approach:
                             return q_found
-                        failures.append(blocked)
-                        break
+                        approached = self._approached(
+                            problem,
+                            spheres,
+                            obstacles,
+                            margins,
+                            q_found,
+                            q_previous,
+                            rng,
+                            should_stop,
+                        )
+                        if isinstance(approached, str):
+                            failures.append(approached)
+                            break
+                        return approached
                     more_pairs = active_pairs(spheres, obstacles, [q_found], params.activation_distance, problem.rules)
                     if more_pairs <= pairs:
                         failures.append(f"coal finds collisions {colliding[:3]} that the sphere model does not see")
@@ -967,6 +978,71 @@ class SwitchOptimiser:
             return f"no seed given and the whole-body IK found none ({ik_reason})"
         return "; ".join(failures)
 
+    def _along_approach(self, problem: _SwitchProblem, q: np.ndarray, sign: float) -> tuple[np.ndarray, bool]:
+        """(a configuration near q with the palm pre_distance along the approach (sign +1) or back along it (-1),
+        orientation kept; whether the palm got there: damped least squares stops at the joint limits)."""
+        offset = sign * self.params.pre_distance * problem.finish(q)[4]
+        moved = unwrapped_near(self.robot, displaced_configuration(self.robot, q, offset), q)
+        reached = self.robot.ee_position(moved) - self.robot.ee_position(q)
+        return moved, bool(np.linalg.norm(reached - offset) <= self.params.approach_slack)
+
+    def _backed_off(self, problem: _SwitchProblem) -> _SwitchProblem:
+        """The switch's problem with the palm pre_distance back along its approach: where level 3's line starts.
+        The pairs in contact at the switch stay free (the rules), as on level 3's line; coal judges the keyframe
+        reached from here, and level 3 the line."""
+        d = self.params.pre_distance
+
+        def back(X: np.ndarray) -> np.ndarray:
+            X = X.copy()
+            X[:3, 3] -= d * np.asarray(ca.DM(problem.approach_of(X[:3, :3]))).ravel()
+            return X
+
+        return dataclasses.replace(
+            problem,
+            label=f"{problem.label}, {d} m back",
+            pose_constraints=lambda R_WE, p_WE: problem.pose_constraints(R_WE, p_WE + d * problem.approach_of(R_WE)),
+            palm_target=problem.palm_target - d * problem.approach_W,
+            check=lambda q: [],
+            release=False,  # the gripper opens or closes at the switch, not on the way to it
+            palm_poses=lambda q: [back(X) for X in problem.palm_poses(q)],
+        )
+
+    def _approached(
+        self,
+        problem: _SwitchProblem,
+        spheres: SphereSet,
+        obstacles: Sequence[Obstacle],
+        margins: np.ndarray,
+        q: np.ndarray,
+        q_previous: np.ndarray,
+        rng: np.random.Generator,
+        should_stop: StopCondition | None,
+    ) -> np.ndarray | str:
+        """The keyframe with a free approach line level 3 can enter it along, or why there is none: q itself when
+        the palm can back off from it; otherwise the keyframe reached along the line from a pre-pose solved as its
+        own NLP. A keyframe moves least from the previous one, so it lies at the edge of the reach, where backing
+        off can be out of reach (the PR2 placing: torso and shoulder lift at their limits, 0.1 m up unreachable);
+        from a pre-pose at that edge the palm moves on towards the switch within reach."""
+        q_pre, reached = self._along_approach(problem, q, -1.0)
+        if not reached:
+            q_pre = self._solve_problem(self._backed_off(problem), q_pre, q_previous, rng, should_stop)
+            if isinstance(q_pre, str):
+                return f"the palm cannot back off along the approach, and no pre-pose was found ({q_pre})"
+            q_in, reached = self._along_approach(problem, q_pre, 1.0)
+            if not reached:
+                return "the palm cannot come in along the approach from the pre-pose"
+            # the arm came in as damped least squares moved it (the torso down, say, and the tucked arm into the
+            # table): the keyframe NLP repairs that, kept near q_in
+            repaired = self._solve_problem(problem, q_in, q_previous, rng, should_stop, ik_starts=False)
+            if isinstance(repaired, str):
+                return f"the keyframe reached from the pre-pose is infeasible ({repaired})"
+            q = repaired
+            q_pre, reached = self._along_approach(problem, q, -1.0)
+            if not reached:
+                return "the palm cannot back off along the approach, even from a keyframe reached from a pre-pose"
+        blocked = self._approach_blocked(problem, spheres, obstacles, margins, q, q_pre)
+        return blocked if blocked else q
+
     def _approach_blocked(
         self,
         problem: _SwitchProblem,
@@ -974,18 +1050,13 @@ class SwitchOptimiser:
         obstacles: Sequence[Obstacle],
         margins: np.ndarray,
         q: np.ndarray,
+        q_pre: np.ndarray,
     ) -> str:
-        """Why the hand cannot be pre_distance back along the keyframe's approach, or "". Level 3 enters the
-        keyframe along that line; a keyframe whose line runs into a neighbouring object failed there, after the
+        """Why the hand cannot be at q_pre, pre_distance back along the keyframe's approach, or "". Level 3 enters
+        the keyframe along that line; a keyframe whose line runs into a neighbouring object failed there, after the
         plan's other phases were solved (sorting, 6 objects: a side grasp that came in past the next box). Only the
         hand and what it holds are checked, since the palm pose fixes them; pairs in contact at the keyframe are
         free on the line, as in level 3."""
-        approach_W = problem.finish(q)[4]
-        offset = -self.params.pre_distance * approach_W
-        q_pre = displaced_configuration(self.robot, q, offset)
-        reached = self.robot.ee_position(q_pre) - self.robot.ee_position(q)
-        if np.linalg.norm(reached - offset) > self.params.approach_slack:
-            return ""  # no configuration puts the palm there: level 3 finds its own way onto the line
         if not obstacles:
             return ""
         at_switch, back = clearances_along(spheres, obstacles, np.array([q, q_pre]))  # one mapped call for both
