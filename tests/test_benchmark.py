@@ -11,6 +11,7 @@ from pathlib import Path
 import pytest
 
 from rlgp_bringup_scripts import bench_scaling, benchmark
+from rlgp_reachability_srv import scenes
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -175,3 +176,11 @@ def test_the_ray_backend_gives_the_process_pool_s_rows_on_a_local_instance(tmp_p
                 assert ray_row[field] == pytest.approx(pool_row[field], rel=1e-9, nan_ok=True), field
             else:
                 assert ray_row[field] == pool_row[field], field
+
+
+def test_robot_is_a_config_file_or_a_packaged_name_and_the_pr2_has_its_own_pick_and_place_scenes(capsys):
+    with pytest.raises(SystemExit) as stopped:
+        benchmark.main(["--robot", "no_such_robot", "--runs", "1"])
+    assert stopped.value.code == 2
+    assert "no_such_robot: no such file, nor a packaged robot config" in capsys.readouterr().err
+    assert benchmark.ROBOT_SCENES[("pr2", "pick_and_place")] in scenes.GENERATORS

@@ -1,5 +1,6 @@
 """The PR2 at levels 2 and 3: one box from a table onto a tray on another table (pick_and_place.yaml with box3
-only), its mesh links covered by fitted spheres and its hand frame and grasp depth from its config."""
+only), its mesh links covered by fitted spheres and its hand frame and grasp depth from its config; and the generated
+3-object PR2 pick-and-place scenes of the benchmark."""
 
 from __future__ import annotations
 
@@ -11,12 +12,14 @@ import yaml
 from robot_helpers import PR2_CONFIG, REPO
 
 from rlgp_bringup_scripts.plan_check import check_plan
-from rlgp_planner.grasp_geometry import finger_gap
+from rlgp_planner.grasp_geometry import displaced_configuration, finger_gap
 from rlgp_planner.lgp import LgpPlanner, PlannerParams, problem_for_world
 from rlgp_planner.pddl_model import Switch, load_domain
 from rlgp_planner.switch_optimiser import KeyframeParams
 from rlgp_reachability_srv.reachability_graph import GraphParams
 from rlgp_reachability_srv.reachability_service import ReachabilityService, ServiceSettings
+from rlgp_reachability_srv.scenes import generate
+from rlgp_reachability_srv.world import save_world
 
 CONFIG = REPO / "rlgp_bringup_scripts/config"
 
@@ -62,8 +65,15 @@ def test_pr2_top_grasp_and_place_keyframes_put_the_fingertips_around_the_box(set
     tray = world.bodies["tray"].X_WB[:3, 3]
     X_WO = robot.frame_pose(place.q) @ place.X_EO if place.X_EO is not None else robot.frame_pose(place.q) @ grasp.X_EO
     assert np.linalg.norm(X_WO[:2, 3] - tray[:2]) < 0.135
+    # level 3 enters each keyframe along its approach: the palm can back off 0.1 m from it (at the place keyframe it
+    # could not, with the torso and shoulder lift at their limits, before level 2 solved the pre-pose)
+    back = {"grasp": X_WE[:3, 2], "place": np.array([0.0, 0.0, -1.0])}
     for keyframe in result.keyframes:
         assert robot.within_limits(keyframe.q)
+        offset = -KeyframeParams().pre_distance * back[keyframe.switch.kind]
+        q_pre = displaced_configuration(robot, keyframe.q, offset)
+        reached = robot.ee_position(q_pre) - robot.ee_position(keyframe.q)
+        assert np.linalg.norm(reached - offset) < KeyframeParams().approach_slack, keyframe.switch.kind
 
 
 def test_pr2_pick_and_place_plans_and_verifies_in_process(setup):
@@ -71,28 +81,51 @@ def test_pr2_pick_and_place_plans_and_verifies_in_process(setup):
     world = service.world
     plan = planner.plan(world)
     print(f"PR2 one box: success {plan.success} in {plan.metrics.planning_time:.1f} s: {plan.message}")
-    if not plan.success and "full-path optimisation" in plan.message:
-        pytest.xfail(f"level 3 on the PR2: {plan.message}")
     assert plan.success, plan.message
     result = check_plan(service.robot, world, problem_for_world(world, planner.domain), plan)
     assert result.ok, result.problems
 
 
-def test_pr2_pick_and_place_plans_and_verifies_with_looser_approach_lines(setup):
-    """What level 3 lacks on the PR2 with the defaults: with the palm allowed 3 cm off its approach / retreat lines
-    and 0.4 rad off their direction (defaults 5 mm, 0.1 rad) the plan is found and pybullet verifies it."""
-    from rlgp_planner.path_optimisation import PathParams
+# ----- the generated 3-object PR2 task (scenes.generate_pr2_pick_and_place, the benchmark's PR2 pick_and_place) -----
+SEEDS = range(5)
 
+
+@pytest.fixture(scope="module")
+def generated(setup, tmp_path_factory):
+    """The service on each generated scene (seeds 0-4) in turn: (seed, world)."""
+    service, _ = setup
+    directory = tmp_path_factory.mktemp("pr2_generated")
+    worlds = []
+    for seed in SEEDS:
+        path = directory / f"pr2_pick_and_place-{seed}.yaml"
+        save_world(generate("pr2_pick_and_place", seed), path)
+        worlds.append(path)
+    return worlds
+
+
+def test_generated_pr2_scenes_start_free_and_their_grasp_points_are_reachable(setup, generated):
     service, planner = setup
+    robot = service.robot
+    for path in generated:
+        service.load_world(path)
+        world = service.world
+        q_start = planner.start_configuration(world)
+        checker = robot.collision_checker(world.collision_geometries())
+        assert not checker.in_collision(q_start), path.name
+        hand = robot.ee_position(q_start)
+        for body in world.objects():
+            above = body.X_WB[:3, 3] + [0.0, 0.0, 0.05 + robot.config.grasp_depth]  # a top grasp's palm
+            result = service.graph.query(hand, above)  # raises QueryError when unreachable
+            assert np.linalg.norm(robot.ee_position(result.configurations[-1]) - above) < 3e-3, (path.name, body.name)
+
+
+def test_a_generated_three_object_pr2_instance_plans_and_verifies_in_process(setup, generated):
+    service, planner = setup
+    service.load_world(generated[0])
     world = service.world
-    loose = LgpPlanner(
-        service.robot,
-        planner.domain,
-        PlannerParams(time_budget=300.0, path=PathParams(line_tolerance=0.03, orientation_tolerance=0.4)),
-        service,
-    )
-    plan = loose.plan(world)
-    print(f"PR2 one box, loose approach lines: {plan.metrics}")
+    assert len(world.objects()) == 3
+    plan = planner.plan(world)
+    print(f"PR2 3 objects (seed 0): {plan.metrics}")
     assert plan.success, plan.message
     result = check_plan(service.robot, world, problem_for_world(world, planner.domain), plan)
     assert result.ok, result.problems

@@ -30,7 +30,7 @@ from rlgp_reachability_srv.world import (
 ROOT = Path(__file__).resolve().parents[1]
 WORLDS = ROOT / "rlgp_bringup_scripts" / "config" / "worlds"
 BAD = Path(__file__).resolve().parent / "data" / "bad_worlds"
-KINDS = ("pick_and_place", "sorting", "table_clearing")
+KINDS = ("pick_and_place", "sorting", "table_clearing", "pr2_pick_and_place")
 PROBE_RADIUS = 5e-4
 # pybullet rounds box edges and corners by its 1 mm collision margin and works in float32: near the surface
 # its inside/outside answer may differ from the exact one

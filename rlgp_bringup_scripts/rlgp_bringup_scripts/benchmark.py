@@ -35,6 +35,8 @@ TASKS = {
     "sorting": {"n_colours": 2, "n_objects": 2},
     "table_clearing": {"n_objects": 1},
 }
+# a robot's own scene generator for a task (scenes.GENERATORS); other tasks use the task's (HSR) scenes
+ROBOT_SCENES = {("pr2", "pick_and_place"): "pr2_pick_and_place"}
 # PlannerParams fields by their values (strings), validated there
 VARIANTS: dict[str, dict[str, Any]] = {
     "R-LGP": {"heuristic": "reachability", "init": "waypoints"},
@@ -148,9 +150,10 @@ def run_one(task: str, seed: int, variant: str) -> dict:
     started = time.perf_counter()
     try:
         service = _WORKER["service"]
-        world_file = _WORKER["cache_dir"] / f"{task}-{seed}.yaml"
+        kind = ROBOT_SCENES.get((service.robot.config.name, task), task)
+        world_file = _WORKER["cache_dir"] / f"{kind}-{seed}.yaml"
         if not world_file.exists():
-            save_world(generate(task, seed, **TASKS[task]), world_file)
+            save_world(generate(kind, seed, **TASKS[task]), world_file)
         report = service.load_world(world_file)
         result.graph_build_time = report.build_time
         world = service.world
@@ -421,7 +424,12 @@ def main(argv: list[str] | None = None) -> int:
         default=0.0,
         help="seconds to wait for one run's answer before recording a timeout (0: 2 x budget + 120)",
     )
-    parser.add_argument("--robot", default=str(config_dir() / "robots" / "hsrb.yaml"))
+    parser.add_argument(
+        "--robot",
+        default="hsrb",
+        help="a robot config file, or the name of a packaged one (hsrb, pr2; the PR2 has its own pick-and-place "
+        "scenes)",
+    )
     parser.add_argument("--out", default="out/benchmark")
     parser.add_argument("--render", metavar="DIR", help="only re-render the report from DIR/results.jsonl")
     parser.add_argument(
@@ -444,6 +452,11 @@ def main(argv: list[str] | None = None) -> int:
         help="keep the rows already in OUT/results.jsonl and run only the (task, seed, variant) runs it lacks",
     )
     args = parser.parse_args(argv)
+    packaged = config_dir() / "robots" / f"{args.robot}.yaml"
+    if not Path(args.robot).exists() and packaged.is_file():
+        args.robot = str(packaged)
+    if not Path(args.robot).is_file():
+        parser.error(f"--robot {args.robot}: no such file, nor a packaged robot config (hsrb, pr2)")
     if args.render:
         print(render(Path(args.render)))
         return 0

@@ -51,6 +51,7 @@ TRAY_HOLDS = 3  # objects on a TRAY_SIZE tray: the paper's pick-and-place puts 3
 # those already there, and the open fingers need room beside it
 TRAY_PITCH = 0.1
 TRAY_WALL = 0.01
+PR2_TABLE_HEIGHT = (0.6, 0.75)  # m
 MAX_OBJECTS = 8  # pick-and-place and sorting
 MAX_DRAWER_OBJECTS = 3  # table clearing
 TRAY_FROM_EDGE = 0.2  # m: tray centre distance from the table edge facing the robot
@@ -253,13 +254,24 @@ def _check_count(generator: str, what: str, value: Any, lo: int, hi: int) -> int
 def generate_pick_and_place(seed: int, n_objects: int = 3) -> World:
     """The paper's PR2 pick-and-place scene scaled for the HSR: boxes on a table in front of the robot, all
     reachable from the side it faces, and a tray on a second table beside the robot; goal: every box on the tray."""
-    source = f"generate_pick_and_place(seed={seed})"
-    n_objects = _check_count("generate_pick_and_place", "n_objects", n_objects, 1, MAX_OBJECTS)
+    return _pick_and_place("pick_and_place", seed, n_objects, (0.55, 0.75))
+
+
+def generate_pr2_pick_and_place(seed: int, n_objects: int = 3) -> World:
+    """The same task for the PR2 (after PDDLStream's PR2 examples and the paper's Sec. V-A): its tables 0.6-0.75 m
+    high (the lineage's 0.6 m, PDDLStream's 0.73 m). The HSR's layout already suits it: its reach at table height
+    is longer than the HSR's, and its 0.67 m square base fits the floor the corridors keep."""
+    return _pick_and_place("pr2_pick_and_place", seed, n_objects, PR2_TABLE_HEIGHT)
+
+
+def _pick_and_place(name: str, seed: int, n_objects: int, table_height: tuple[float, float]) -> World:
+    source = f"generate_{name}(seed={seed})"
+    n_objects = _check_count(f"generate_{name}", "n_objects", n_objects, 1, MAX_OBJECTS)
     rng = np.random.default_rng(seed)
-    size1 = (0.6, 1.2, _uniform(rng, 0.55, 0.75, 2))
+    size1 = (0.6, 1.2, _uniform(rng, *table_height, 2))
     centre1 = (_uniform(rng, 0.6, 0.75) + size1[0] / 2, _uniform(rng, -0.1, 0.1))
     side = 1.0 if rng.random() < 0.5 else -1.0  # tray table to the robot's left or right
-    size2 = (1.2, 0.6, _uniform(rng, 0.55, 0.75, 2))
+    size2 = (1.2, 0.6, _uniform(rng, *table_height, 2))
     centre2 = (_uniform(rng, -0.1, 0.3), side * (size1[1] / 2 + abs(centre1[1]) + CORRIDOR + size2[1] / 2 + 0.05))
     table1, table2 = _table("table1", centre1, size1), _table("table2", centre2, size2)
     half1, half2 = np.array(size1[:2]) / 2, np.array(size2[:2]) / 2
@@ -288,7 +300,7 @@ def generate_pick_and_place(seed: int, n_objects: int = 3) -> World:
     corners = np.array(
         [np.subtract(centre1, half1), np.add(centre1, half1), np.subtract(centre2, half2), np.add(centre2, half2)]
     )
-    return _finish("pick_and_place", bodies, regions, goal, source, corners.min(axis=0), corners.max(axis=0))
+    return _finish(name, bodies, regions, goal, source, corners.min(axis=0), corners.max(axis=0))
 
 
 def generate_sorting(seed: int, n_colours: int | None = None, n_objects: int | None = None) -> World:
@@ -494,6 +506,7 @@ GENERATORS: dict[str, Callable[..., World]] = {
     "pick_and_place": generate_pick_and_place,
     "sorting": generate_sorting,
     "table_clearing": generate_table_clearing,
+    "pr2_pick_and_place": generate_pr2_pick_and_place,
 }
 
 
