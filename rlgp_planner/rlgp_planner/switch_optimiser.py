@@ -33,7 +33,7 @@ import dataclasses
 import math
 import time
 from dataclasses import dataclass, field
-from typing import Callable, Sequence
+from typing import Any, Callable, Sequence
 
 import casadi as ca
 import coal
@@ -266,7 +266,7 @@ class _SwitchProblem:
     # ideal palm poses for a seed configuration, best first: a seed moved onto one satisfies the pose constraints
     palm_poses: Callable[[np.ndarray], list[np.ndarray]] = lambda q: []
     # the direction the palm comes in along, from its rotation (finish's approach_W), symbolic or numeric
-    approach_of: Callable[[ca.SX], ca.SX] = lambda R_WE: R_WE[:, 2]
+    approach_of: Callable[[Any], Any] = lambda R_WE: R_WE[:, 2]  # (SX or numpy) -> (SX, DM or numpy)
 
 
 class SwitchOptimiser:
