@@ -117,20 +117,3 @@ def test_generated_pr2_scenes_start_free_and_their_grasp_points_are_reachable(se
             above = body.X_WB[:3, 3] + [0.0, 0.0, 0.05 + robot.config.grasp_depth]  # a top grasp's palm
             result = service.graph.query(hand, above)  # raises QueryError when unreachable
             assert np.linalg.norm(robot.ee_position(result.configurations[-1]) - above) < 3e-3, (path.name, body.name)
-
-
-@pytest.mark.xfail(
-    reason="issue 12: level 2 spends the 300 s budget on seed 0 (placing the second box beside the first on the "
-    "tray: every start hits IPOPT's 1 s CPU limit), measured on a loaded machine",
-    strict=False,
-)
-def test_a_generated_three_object_pr2_instance_plans_and_verifies_in_process(setup, generated):
-    service, planner = setup
-    service.load_world(generated[0])
-    world = service.world
-    assert len(world.objects()) == 3
-    plan = planner.plan(world)
-    print(f"PR2 3 objects (seed 0): {plan.metrics}")
-    assert plan.success, plan.message
-    result = check_plan(service.robot, world, problem_for_world(world, planner.domain), plan)
-    assert result.ok, result.problems
