@@ -115,7 +115,9 @@ class KeyframeParams:
     yaw_weight: float = 0.3  # per rad^2
     arm_weight: float = 0.1  # per rad^2 (m^2): the arm adjusts before the base does
     posture_weight: float = 0.001  # towards the home posture: keeps the arm away from odd elbow flips
-    max_cpu_time: float = 1.0  # s per IPOPT call
+    max_cpu_time: float = 3.0  # s per IPOPT call; max_iterations is what ends a hopeless start on the HSR (0.6 s
+    # at 150 iterations). The PR2's keyframe NLPs (1,000-1,500 pair rows, 25 ms an iteration) stopped at 1 s a few
+    # iterations short of converging (violation 1e-7): 3-object seed 0 used up its budget in level 2
     max_rounds: int = 3  # active-set rounds after a coal collision
     constraint_tolerance: float = 1e-4
     hessian: str = "exact"  # quasi-Newton needs hundreds of iterations between crowded obstacles
