@@ -330,26 +330,31 @@ def test_the_first_candidate_does_not_depend_on_python_hash_seeds():
     assert len(answers) == 1, answers
 
 
+def _weighted_euclidean_search(world, problem) -> SymbolicSearch:
+    """The planner's bounded-suboptimal search with the Euclidean heuristic: level 1 alone, no geometry."""
+    from rlgp_planner.heuristics import EuclideanHeuristic
+
+    return SymbolicSearch(
+        problem,
+        CachedProvider(EuclideanHeuristic()),
+        EndEffectorTargets(world),
+        np.array([*world.robot_start[:2], 0.9]),
+        action_cost=PlannerParams().action_cost,
+        weight=1.25,
+    )
+
+
 def test_a_grasp_level_2_found_infeasible_is_tried_later_while_its_neighbours_stand_where_they_did():
     """After level 2 fails the first grasp of a candidate, the search's next candidate does not begin with that
     grasp again: it costs BLOCKED_SWITCH_PENALTY more while the boxes within BLOCKING_RADIUS stand where they did."""
-    from rlgp_planner.heuristics import EuclideanHeuristic
     from rlgp_planner.lgp import BLOCKED_SWITCH_PENALTY, BLOCKING_RADIUS, _penalise_blocked_grasp
     from rlgp_planner.switch_optimiser import SwitchResult
 
     world = generate("sorting", 0, n_colours=3, n_objects=6)
     problem = problem_for_world(world, DOMAIN)
-    robot_start = np.array([*world.robot_start[:2], 0.9])
 
     def search() -> SymbolicSearch:
-        return SymbolicSearch(
-            problem,
-            CachedProvider(EuclideanHeuristic()),
-            EndEffectorTargets(world),
-            robot_start,
-            action_cost=PlannerParams().action_cost,
-            weight=1.25,
-        )
+        return _weighted_euclidean_search(world, problem)
 
     plain = search()
     first = plain.next_plan()
@@ -383,23 +388,14 @@ def test_a_placement_level_2_found_infeasible_is_tried_later_while_its_target_ho
     """After level 2 fails a placement into a tray that already holds a box, the next candidate does not make the
     same placement into the same tray contents (swapping two unrelated boxes is not a new attempt): it fills the
     tray in another order, or the placement costs BLOCKED_SWITCH_PENALTY more."""
-    from rlgp_planner.heuristics import EuclideanHeuristic
     from rlgp_planner.lgp import BLOCKED_SWITCH_PENALTY, _penalise_blocked_place
     from rlgp_planner.switch_optimiser import SwitchResult
 
     world = generate("sorting", 4, n_colours=4, n_objects=8)
     problem = problem_for_world(world, DOMAIN)
-    robot_start = np.array([*world.robot_start[:2], 0.9])
 
     def search() -> SymbolicSearch:
-        return SymbolicSearch(
-            problem,
-            CachedProvider(EuclideanHeuristic()),
-            EndEffectorTargets(world),
-            robot_start,
-            action_cost=PlannerParams().action_cost,
-            weight=1.25,
-        )
+        return _weighted_euclidean_search(world, problem)
 
     def beside(plan, index: int) -> frozenset:
         target = plan.actions[index].switch.target
