@@ -24,11 +24,15 @@ RUN apt-get update \
 RUN python3 -m venv --system-site-packages "$RLGP_VENV" \
     && pip install --no-cache-dir casadi==3.8.2 pybullet==3.2.7
 
-# The packages in the repository's own layout: three ament_python packages at the root, the interfaces in ros_ws/src.
+# The packages in the repository's own layout: three ament_python packages at the root; the interfaces, the core,
+# the ROS helpers and the description in ros_ws/src.
 COPY rlgp_reachability_srv $RLGP_WS/src/rlgp/rlgp_reachability_srv
 COPY rlgp_planner $RLGP_WS/src/rlgp/rlgp_planner
 COPY rlgp_bringup_scripts $RLGP_WS/src/rlgp/rlgp_bringup_scripts
 COPY ros_ws/src/rlgp_interfaces $RLGP_WS/src/rlgp/ros_ws/src/rlgp_interfaces
+COPY ros_ws/src/rlgp_core $RLGP_WS/src/rlgp/ros_ws/src/rlgp_core
+COPY ros_ws/src/rlgp_ros_common $RLGP_WS/src/rlgp/ros_ws/src/rlgp_ros_common
+COPY ros_ws/src/rlgp_description $RLGP_WS/src/rlgp/ros_ws/src/rlgp_description
 
 WORKDIR $RLGP_WS
 # Every other dependency (rclpy, message packages, pinocchio with coal, numpy, scipy, yaml, matplotlib) is a rosdep

@@ -3,7 +3,7 @@
 # a checked bringup file, or any other command (bash, ros2 topic list, ...):
 #   entrypoint.sh reachability_service|planner|executor|sim_hsr [--ros-args ...]
 #   entrypoint.sh COMMAND [ARGS...]
-# RLGP_BRINGUP: a file in rlgp_bringup_scripts/config/bringup (real_hsr, sim_hsr) or a path; default sim_hsr.
+# RLGP_BRINGUP: a file in ros_ws/src/rlgp_description/config/bringup (real_hsr, sim_hsr) or a path; default sim_hsr.
 # RLGP_NAMESPACE: optional ROS namespace of the nodes, e.g. /rlgp.
 # RLGP_ROS_SETUP / RLGP_WORKSPACE_SETUP: the setup files to source (defaults: the image's).
 set -eo pipefail   # no -u: the ROS setup files read unset variables

@@ -8,7 +8,7 @@
   <license>Apache-2.0</license>
 
   <exec_depend>rclpy</exec_depend>
-  <!-- paths.py finds the installed configs through the ament index -->
+  <!-- the recorder finds the message definitions through the ament index -->
   <exec_depend>ament_index_python</exec_depend>
   <exec_depend>rlgp_interfaces</exec_depend>
   <exec_depend>geometry_msgs</exec_depend>
@@ -16,7 +16,6 @@
   <exec_depend>trajectory_msgs</exec_depend>
   <exec_depend>nav_msgs</exec_depend>
   <exec_depend>visualization_msgs</exec_depend>
-  <exec_depend>std_msgs</exec_depend>
   <exec_depend>std_srvs</exec_depend>
   <exec_depend>rcl_interfaces</exec_depend>
   <exec_depend>builtin_interfaces</exec_depend>
@@ -25,8 +24,12 @@
   <exec_depend>python3-scipy</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
 
+  <exec_depend>rlgp_core</exec_depend>
+  <exec_depend>rlgp_ros_common</exec_depend>
   <exec_depend>rlgp_reachability_srv</exec_depend>
   <exec_depend>rlgp_planner</exec_depend>
+  <!-- the robot configs, worlds, task domain and bringup files (paths.py finds them through the ament index) -->
+  <exec_depend>rlgp_description</exec_depend>
   <exec_depend>python3-pybullet-pip</exec_depend>
   <!-- The simulator sizes each motor's force from the pinocchio model's subtree masses. -->
   <exec_depend>pinocchio</exec_depend>

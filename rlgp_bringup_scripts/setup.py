@@ -27,13 +27,13 @@ setup(
     data_files=[
         ("share/ament_index/resource_index/packages", ["resource/" + package_name]),
         ("share/" + package_name, ["package.xml"]),
-        *tree_data_files("config", "urdf", "launch"),
+        *tree_data_files("launch"),
     ],
     install_requires=["setuptools"],
     zip_safe=True,
     maintainer="R-LGP developers",
     maintainer_email="rlgp-dev@example.com",
-    description="R-LGP bring-up: pybullet stand-in HSR node, configs, URDFs, demo and benchmark entry points.",
+    description="R-LGP bring-up: pybullet stand-in HSR node, launch file, demo and benchmark entry points.",
     license="Apache-2.0",
     entry_points={
         "console_scripts": [

@@ -7,6 +7,7 @@
   <maintainer email="rlgp-dev@example.com">R-LGP developers</maintainer>
   <license>Apache-2.0</license>
 
+
   <exec_depend>rclpy</exec_depend>
   <exec_depend>action_msgs</exec_depend>
   <exec_depend>rlgp_interfaces</exec_depend>
@@ -18,11 +19,13 @@
   <exec_depend>std_msgs</exec_depend>
 
   <exec_depend>python3-numpy</exec_depend>
-  <exec_depend>python3-scipy</exec_depend>
-  <exec_depend>python3-yaml</exec_depend>
 
+  <exec_depend>rlgp_core</exec_depend>
+  <exec_depend>rlgp_ros_common</exec_depend>
   <exec_depend>rlgp_reachability_srv</exec_depend>
-  <!-- The symbolic kinematics for CasADi are built from the pinocchio model. -->
+  <!-- the packaged default robot config and task domain (found through the ament index) -->
+  <exec_depend>rlgp_description</exec_depend>
+  <!-- The symbolic kinematics for CasADi are built from the pinocchio model (pinocchio brings coal). -->
   <exec_depend>pinocchio</exec_depend>
   <exec_depend>casadi-pip</exec_depend>
 

@@ -7,27 +7,23 @@
   <maintainer email="rlgp-dev@example.com">R-LGP developers</maintainer>
   <license>Apache-2.0</license>
 
+
   <exec_depend>rclpy</exec_depend>
   <exec_depend>rcl_interfaces</exec_depend>
-  <exec_depend>ament_index_python</exec_depend>
   <exec_depend>rlgp_interfaces</exec_depend>
   <exec_depend>builtin_interfaces</exec_depend>
   <exec_depend>geometry_msgs</exec_depend>
-  <exec_depend>sensor_msgs</exec_depend>
   <exec_depend>trajectory_msgs</exec_depend>
-  <exec_depend>nav_msgs</exec_depend>
   <exec_depend>visualization_msgs</exec_depend>
   <exec_depend>std_msgs</exec_depend>
 
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-scipy</exec_depend>
-  <exec_depend>python3-yaml</exec_depend>
 
-  <!-- pinocchio brings coal (its collision library); casadi-pip installs CasADi with IPOPT. -->
-  <exec_depend>pinocchio</exec_depend>
-  <exec_depend>casadi-pip</exec_depend>
-  <!-- the world model's pybullet back end (world.py) -->
-  <exec_depend>python3-pybullet-pip</exec_depend>
+  <exec_depend>rlgp_core</exec_depend>
+  <exec_depend>rlgp_ros_common</exec_depend>
+  <!-- the packaged default robot config and world (found through the ament index) -->
+  <exec_depend>rlgp_description</exec_depend>
 
   <test_depend>python3-pytest</test_depend>
 

@@ -1,6 +1,6 @@
-# Read by colcon when it runs in ros_ws/. The three ament_python packages live at the repository
-# root ('..'), the interface package in src/. colcon skips hidden folders (.venv, .git) and folders
-# holding a COLCON_IGNORE marker (its own build/, install/ and log/).
+# Read by colcon when it runs in ros_ws/. Three ament_python packages live at the repository root ('..'), the
+# interfaces, the core, the ROS helpers and the description in src/. colcon skips hidden folders (.venv, .git) and
+# folders holding a COLCON_IGNORE marker (its own build/, install/ and log/).
 # Plain install, never symlink: switching between the two on one build/ folder fails.
 build:
   base-paths: ['..', 'src']

@@ -3,7 +3,7 @@
 import pytest
 from robot_helpers import HSRB_CONFIG
 
-from rlgp_reachability_srv.robot_model import load_robot
+from rlgp_core.robot_model import load_robot
 
 
 @pytest.fixture(scope="module")

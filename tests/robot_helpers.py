@@ -19,10 +19,10 @@ import numpy as np
 import pybullet as p
 from scipy.spatial.transform import Rotation
 
-from rlgp_reachability_srv.robot_model import RobotModel
+from rlgp_core.robot_model import RobotModel
 
 REPO = Path(__file__).resolve().parents[1]
-ROBOT_CONFIGS = REPO / "rlgp_bringup_scripts" / "config" / "robots"
+ROBOT_CONFIGS = REPO / "ros_ws" / "src" / "rlgp_description" / "config" / "robots"
 HSRB_CONFIG = ROBOT_CONFIGS / "hsrb.yaml"
 PR2_CONFIG = ROBOT_CONFIGS / "pr2.yaml"
 SOURCE_PATH = os.pathsep.join(str(REPO / p) for p in ("rlgp_reachability_srv", "rlgp_planner", "rlgp_bringup_scripts"))

@@ -7,7 +7,11 @@ import ast
 from pathlib import Path
 
 REPO = Path(__file__).resolve().parents[1]
-CORE_PACKAGES = ("rlgp_reachability_srv/rlgp_reachability_srv", "rlgp_planner/rlgp_planner")
+CORE_PACKAGES = (
+    "ros_ws/src/rlgp_core/rlgp_core",
+    "rlgp_reachability_srv/rlgp_reachability_srv",
+    "rlgp_planner/rlgp_planner",
+)
 
 
 def ros_imports(path: Path) -> list[str]:

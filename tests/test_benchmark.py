@@ -67,7 +67,7 @@ def test_runs_that_raise_or_time_out_are_recorded_as_failures(tmp_path):
     assert len(rows) == 2 and not any(r["success"] for r in rows)
     assert any(r["failure"].startswith("timeout") for r in rows)
     # a run that raises inside the worker: an unknown task kind
-    benchmark._worker_init(str(REPO / "rlgp_bringup_scripts/config/robots/hsrb.yaml"), str(tmp_path), 1.0)
+    benchmark._worker_init(str(REPO / "ros_ws/src/rlgp_description/config/robots/hsrb.yaml"), str(tmp_path), 1.0)
     row = benchmark.run_one("no_such_task", 0, "LGP")
     assert not row["success"] and "no_such_task" in row["failure"]
     json.dumps(row)  # rows stay serialisable
@@ -121,7 +121,7 @@ def test_minimal_action_counts_follow_the_goal():
     from rlgp_planner.lgp import problem_for_world
     from rlgp_planner.pddl_model import load_domain
 
-    domain = load_domain(REPO / "rlgp_bringup_scripts/config/tasks/domain.pddl")
+    domain = load_domain(REPO / "ros_ws/src/rlgp_description/config/tasks/domain.pddl")
     for n in (1, 2, 3):  # take_knob, open_drawer, a pick and a drop per object, take_knob, close_drawer
         world = bench_scaling.scaled_world("table_clearing", n, 4)
         assert bench_scaling.minimal_actions(problem_for_world(world, domain)) == 2 * n + 4

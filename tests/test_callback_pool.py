@@ -24,7 +24,7 @@ from sensor_msgs.msg import JointState  # noqa: E402
 from std_srvs.srv import Trigger  # noqa: E402
 
 from rlgp_interfaces.action import ExecutePlan  # noqa: E402
-from rlgp_reachability_srv.ros_node_runner import CallbackPool  # noqa: E402
+from rlgp_ros_common.ros_node_runner import CallbackPool  # noqa: E402
 
 pytestmark = pytest.mark.integration
 

@@ -12,14 +12,14 @@ import numpy as np
 import pytest
 from robot_helpers import HSRB_CONFIG, REPO
 
+from rlgp_core.errors import Cancelled
 from rlgp_planner.lgp import LgpPlanner, PlannerParams
 from rlgp_planner.nlp import NlpProgram
 from rlgp_planner.pddl_model import load_domain
-from rlgp_reachability_srv.errors import Cancelled
 from rlgp_reachability_srv.reachability_graph import GraphParams
 from rlgp_reachability_srv.reachability_service import ReachabilityService, ServiceSettings
 
-CONFIG = REPO / "rlgp_bringup_scripts/config"
+CONFIG = REPO / "ros_ws/src/rlgp_description/config"
 
 
 def _rosenbrock_chain(n: int = 60) -> tuple[NlpProgram, ca.SX, np.ndarray]:

@@ -12,6 +12,8 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
+from rlgp_core.errors import ConfigError, QueryError
+from rlgp_core.robot_model import RobotConfig, RobotModel, load_robot
 from rlgp_planner.casadi_kinematics import IkConstraint, IpoptPositionIk, SymbolicKinematics, solve_position_ik_ipopt
 from rlgp_planner.sphere_model import (
     SphereModel,
@@ -21,10 +23,8 @@ from rlgp_planner.sphere_model import (
     sd_point_box,
     sd_point_cylinder,
 )
-from rlgp_reachability_srv.errors import ConfigError, QueryError
-from rlgp_reachability_srv.robot_model import RobotConfig, RobotModel, load_robot
 
-ROBOTS = Path(__file__).resolve().parents[1] / "rlgp_bringup_scripts" / "config" / "robots"
+ROBOTS = Path(__file__).resolve().parents[1] / "ros_ws" / "src" / "rlgp_description" / "config" / "robots"
 
 
 @pytest.fixture(scope="module")

@@ -12,6 +12,8 @@ from robot_helpers import HSRB_CONFIG, REPO
 
 from rlgp_bringup_scripts.plan_check import check_plan, pybullet_clearance
 from rlgp_bringup_scripts.sim_execute import execute_in_sim, goal_report
+from rlgp_core.errors import ConfigError, QueryError
+from rlgp_core.world import load_world, world_from_dict
 from rlgp_planner.clearance import Margins, lever_arms
 from rlgp_planner.collision_model import FurnitureClearance, PhaseScene, planar_discs
 from rlgp_planner.grasp_geometry import support_region
@@ -19,12 +21,10 @@ from rlgp_planner.lgp import LgpPlanner, Plan, PlannerParams, problem_for_world
 from rlgp_planner.pddl_model import load_domain
 from rlgp_planner.switch_optimiser import KeyframeParams
 from rlgp_planner.trajectory import Trajectory
-from rlgp_reachability_srv.errors import ConfigError, QueryError
 from rlgp_reachability_srv.reachability_graph import GraphParams
 from rlgp_reachability_srv.reachability_service import ReachabilityService, ServiceSettings
-from rlgp_reachability_srv.world import load_world, world_from_dict
 
-DOMAIN = load_domain(REPO / "rlgp_bringup_scripts/config/tasks/domain.pddl")
+DOMAIN = load_domain(REPO / "ros_ws/src/rlgp_description/config/tasks/domain.pddl")
 
 
 @pytest.fixture(scope="module")
@@ -197,7 +197,7 @@ def test_the_old_grazing_trajectory_of_the_demo_fails_the_plan_check(robot):
     """tests/data/demo_grazing_contact.json: the phase of the demo's plan before margins whose base touched
     table1 in the simulator; pybullet finds 1.1 mm there, less than half the base margin."""
     saved = json.loads((REPO / "tests/data/demo_grazing_contact.json").read_text())
-    world = load_world(REPO / "rlgp_bringup_scripts/config/worlds/sorting.yaml")
+    world = load_world(REPO / "ros_ws/src/rlgp_description/config/worlds/sorting.yaml")
     trajectory = Trajectory(
         np.array(saved["times"]), np.array(saved["q"]), np.array(saved["gripper"]), np.array(saved["phase_index"])
     )
@@ -212,7 +212,7 @@ def test_the_demo_world_is_planned_with_its_margins_and_executes_without_furnitu
     keeps half of every margin under pybullet, and run on the simulator core as the executor streams it, it meets
     the goal with no furniture contact (before margins: 1 contact event, base against table1)."""
     service = ReachabilityService(ServiceSettings(HSRB_CONFIG, None, tmp_path, GraphParams()), log=lambda text: None)
-    service.load_world(REPO / "rlgp_bringup_scripts/config/worlds/sorting.yaml")
+    service.load_world(REPO / "ros_ws/src/rlgp_description/config/worlds/sorting.yaml")
     world = service.world
     plan = LgpPlanner(service.robot, DOMAIN, PlannerParams(time_budget=120.0), service).plan(world)
     assert plan.success, plan.message
@@ -227,7 +227,7 @@ def test_the_demo_world_is_planned_with_its_margins_and_executes_without_furnitu
 def test_goals_in_simulation_are_judged_from_object_positions_and_drawer_openings():
     """table_clearing.yaml: the can starts outside the drawer, which is closed; a can standing on the drawer's floor
     meets 'in', wherever the drawer is; a drawer left open misses 'closed'."""
-    world = load_world(REPO / "rlgp_bringup_scripts/config/worlds/table_clearing.yaml")
+    world = load_world(REPO / "ros_ws/src/rlgp_description/config/worlds/table_clearing.yaml")
     drawer = world.drawers["drawer"]
     start = {body.name: body.X_WB[:3, 3] for body in world.objects()}
     report = dict((what, met) for what, met, _ in goal_report(world, start, {"drawer": 0.0}))

@@ -8,17 +8,17 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from rlgp_core.errors import ConfigError, QueryError
+from rlgp_core.world import load_world, world_from_dict
 from rlgp_planner.heuristics import EuclideanHeuristic
 from rlgp_planner.lgp import GRASP_STANDOFF, EndEffectorTargets, problem_for_world
 from rlgp_planner.pddl_model import contents, ground_actions, load_domain, with_capacities
 from rlgp_planner.symbolic_search import SymbolicSearch
-from rlgp_reachability_srv.errors import ConfigError, QueryError
-from rlgp_reachability_srv.world import load_world, world_from_dict
 
 ROOT = Path(__file__).resolve().parents[1]
-DOMAIN = load_domain(ROOT / "rlgp_bringup_scripts/config/tasks/domain.pddl")
-SORTING = ROOT / "rlgp_bringup_scripts/config/worlds/sorting.yaml"
-CLEARING = ROOT / "rlgp_bringup_scripts/config/worlds/table_clearing.yaml"
+DOMAIN = load_domain(ROOT / "ros_ws/src/rlgp_description/config/tasks/domain.pddl")
+SORTING = ROOT / "ros_ws/src/rlgp_description/config/worlds/sorting.yaml"
+CLEARING = ROOT / "ros_ws/src/rlgp_description/config/worlds/table_clearing.yaml"
 
 
 @pytest.fixture(scope="module")

@@ -19,21 +19,20 @@ from pathlib import Path
 import pytest
 import yaml
 from catkin_pkg.package import parse_package
-from test_packaging import console_scripts
+from test_packaging import PACKAGE_DIRS, PYTHON_PACKAGES, console_scripts
 
 from rlgp_bringup_scripts import bringup_config
 from rlgp_bringup_scripts.bringup_config import HSR_MAX_VELOCITY, diff, is_valid_topic_name, load_bringup
-from rlgp_reachability_srv.errors import ConfigError
+from rlgp_bringup_scripts.paths import config_dir
+from rlgp_core.errors import ConfigError
 
 REPO = Path(__file__).resolve().parents[1]
 DOCKER = REPO / "docker"
 DOCKERFILE = DOCKER / "Dockerfile"
 ENTRYPOINT = DOCKER / "entrypoint.sh"
-CONFIG = REPO / "rlgp_bringup_scripts" / "config"
+CONFIG = REPO / "ros_ws" / "src" / "rlgp_description" / "config"
 BRINGUP = CONFIG / "bringup"
 BAD = Path(__file__).resolve().parent / "data" / "bad_bringup"
-PYTHON_PACKAGES = ("rlgp_reachability_srv", "rlgp_planner", "rlgp_bringup_scripts")
-SOURCE_PATH = os.pathsep.join(str(REPO / package) for package in PYTHON_PACKAGES)
 SETUP_HINT = "run `bash rlgp_bringup_scripts/scripts/setup_env.sh` (or the tests through run_tests.sh)"
 
 # ----- package.xml lists every import -------------------------------------------------------------------------
@@ -58,6 +57,13 @@ UNDECLARED_IMPORTS = {
     ("rlgp_bringup_scripts", "mcap"),
     # the benchmark's --backend ray, imported only then (requirements.txt pins it); a study tool, not a robot's
     ("rlgp_bringup_scripts", "ray"),
+}
+# exec_depends a package needs without importing them, each with its reason.
+RUNTIME_ONLY_DEPENDS = {
+    # data found through the ament index: the packaged default files
+    "rlgp_description",
+    # ros2 launch of launch/rlgp.launch.py on a full ROS 2 install (outside the Python package)
+    "launch_ros",
 }
 # What rosdistro's rosdep/python.yaml installs for the pip keys on Ubuntu.
 PIP_KEY_PACKAGES = {"casadi-pip": "casadi", "python3-pybullet-pip": "pybullet"}
@@ -94,10 +100,31 @@ def undeclared_imports(package_root: Path) -> list[str]:
     return problems
 
 
+def unused_dependencies(package_root: Path) -> list[str]:
+    """The exec_depends of package.xml that no module of the package imports (nor RUNTIME_ONLY_DEPENDS explains)."""
+    manifest = parse_package(str(package_root / "package.xml"))
+    imported = {
+        MODULE_KEYS.get(module, module)
+        for source in (package_root / manifest.name).rglob("*.py")
+        for module, _ in imported_modules(source)
+    }
+    return sorted(
+        dependency.name
+        for dependency in manifest.exec_depends
+        if dependency.name not in imported and dependency.name not in RUNTIME_ONLY_DEPENDS
+    )
+
+
 @pytest.mark.parametrize("package", PYTHON_PACKAGES)
 def test_package_xml_declares_every_module_the_code_imports(package: str) -> None:
-    problems = undeclared_imports(REPO / package)
+    problems = undeclared_imports(PACKAGE_DIRS[package])
     assert not problems, "\n".join(problems)
+
+
+@pytest.mark.parametrize("package", PYTHON_PACKAGES)
+def test_package_xml_declares_nothing_the_code_does_not_import(package: str) -> None:
+    unused = unused_dependencies(PACKAGE_DIRS[package])
+    assert not unused, f"{package}/package.xml declares {unused}, which none of its modules imports"
 
 
 def test_the_import_check_names_the_module_and_the_missing_key(tmp_path: Path) -> None:
@@ -120,6 +147,66 @@ def test_the_import_check_names_the_module_and_the_missing_key(tmp_path: Path) -
         f"rlgp_sample/sub/helper.py:1 imports coal: rosdep key 'pinocchio' {suffix}",
         f"rlgp_sample/sub/helper.py:2 imports rclpy: rosdep key 'rclpy' {suffix}",
     ]
+    # geometry_msgs is declared and imported, numpy too; a declared key nothing imports is reported
+    assert unused_dependencies(package) == []
+    manifest = package / "package.xml"
+    manifest.write_text(manifest.read_text().replace("</package>", "<exec_depend>nav_msgs</exec_depend></package>"))
+    assert unused_dependencies(package) == ["nav_msgs"]
+
+
+# Imports each package must make without pybullet: a service host installs none (the simulator alone needs it).
+# The core also without rclpy and message types.
+WITHOUT_PYBULLET = {
+    "rlgp_core": ("pybullet", "rclpy", "rlgp_interfaces", "*_msgs", "*_srvs"),
+    "rlgp_reachability_srv": ("pybullet",),
+}
+BLOCKING_IMPORTER = """
+import fnmatch, importlib, pkgutil, sys
+
+class Blocker:
+    def find_spec(self, name, path=None, target=None):
+        if any(fnmatch.fnmatch(name.split(".")[0], pattern) for pattern in PATTERNS):
+            raise ModuleNotFoundError(f"No module named {name!r} (blocked)", name=name)
+        return None
+
+PATTERNS, PACKAGE = sys.argv[1].split(","), sys.argv[2]
+sys.meta_path.insert(0, Blocker())
+package = importlib.import_module(PACKAGE)
+for module in pkgutil.iter_modules(package.__path__):
+    importlib.import_module(f"{PACKAGE}.{module.name}")
+    print(f"{PACKAGE}.{module.name}")
+"""
+
+
+def import_blocked(package: str, patterns: tuple[str, ...]) -> subprocess.CompletedProcess:
+    """Imports every module of a package's source in a fresh interpreter that cannot import `patterns`."""
+    source_path = os.pathsep.join(str(PACKAGE_DIRS[name]) for name in PYTHON_PACKAGES)
+    environment = {
+        **os.environ,
+        "PYTHONPATH": os.pathsep.join(filter(None, [source_path, os.environ.get("PYTHONPATH")])),
+    }
+    return subprocess.run(
+        [sys.executable, "-c", BLOCKING_IMPORTER, ",".join(patterns), package],
+        capture_output=True,
+        text=True,
+        timeout=300,
+        env=environment,
+    )
+
+
+@pytest.mark.parametrize("package", sorted(WITHOUT_PYBULLET))
+def test_the_package_imports_without_pybullet(package: str) -> None:
+    run = import_blocked(package, WITHOUT_PYBULLET[package])
+    assert run.returncode == 0, run.stderr
+    imported = set(run.stdout.split())
+    expected = {f"{package}.{path.stem}" for path in (PACKAGE_DIRS[package] / package).glob("*.py")}
+    assert imported == expected - {f"{package}.__init__"}
+    assert "rlgp_reachability_srv.service_node" in imported or package != "rlgp_reachability_srv"
+
+
+def test_the_blocking_importer_stops_a_module_that_needs_pybullet() -> None:
+    run = import_blocked("rlgp_bringup_scripts", ("pybullet",))
+    assert run.returncode != 0 and "No module named 'pybullet' (blocked)" in run.stderr, run.stderr
 
 
 # ----- the Dockerfile -----------------------------------------------------------------------------------------
@@ -194,7 +281,7 @@ def requirement_pins() -> dict[str, str]:
 def all_manifest_keys() -> set[str]:
     keys = set()
     for package in PYTHON_PACKAGES:
-        manifest = parse_package(str(REPO / package / "package.xml"))
+        manifest = parse_package(str(PACKAGE_DIRS[package] / "package.xml"))
         keys |= {
             dependency.name
             for dependency in manifest.exec_depends
@@ -287,7 +374,7 @@ def test_every_copy_source_exists_and_is_let_into_the_build_context() -> None:
     assert sorted(allowed) == sorted(copied), "the dockerignore lets in what the Dockerfile does not copy"
 
 
-def test_colcon_finds_the_four_packages_in_the_image_workspace(tmp_path: Path) -> None:
+def test_colcon_finds_the_seven_packages_in_the_image_workspace(tmp_path: Path) -> None:
     workspace = dockerfile_environment()["RLGP_WS"]
     ignore = shutil.ignore_patterns("__pycache__", "*.pyc", "*.egg-info", ".pytest_cache")
     for sources, destination in copy_instructions():
@@ -308,6 +395,9 @@ def test_colcon_finds_the_four_packages_in_the_image_workspace(tmp_path: Path) -
         "rlgp_planner": "src/rlgp/rlgp_planner",
         "rlgp_bringup_scripts": "src/rlgp/rlgp_bringup_scripts",
         "rlgp_interfaces": "src/rlgp/ros_ws/src/rlgp_interfaces",
+        "rlgp_core": "src/rlgp/ros_ws/src/rlgp_core",
+        "rlgp_ros_common": "src/rlgp/ros_ws/src/rlgp_ros_common",
+        "rlgp_description": "src/rlgp/ros_ws/src/rlgp_description",
     }
 
 
@@ -443,7 +533,7 @@ def test_bundled_bringup_files_validate_with_the_hsr_s_topics_and_limits(name: s
 
 
 def test_hardware_maxima_are_the_urdf_velocity_limits() -> None:
-    urdf = ET.parse(REPO / "rlgp_bringup_scripts" / "urdf" / "hsrb.urdf").getroot()
+    urdf = ET.parse(REPO / "ros_ws" / "src" / "rlgp_description" / "urdf" / "hsrb.urdf").getroot()
     urdf_limits = {
         joint.get("name"): float(joint.find("limit").get("velocity"))
         for joint in urdf.iter("joint")
@@ -566,7 +656,7 @@ def test_resolve_cli_writes_absolute_paths_under_a_namespace(tmp_path: Path, cap
         == document["/rlgp/planner"]["ros__parameters"]["robot_config"]
         == str(output.with_suffix(".robot.yaml"))
     )
-    assert Path(service["world_file"]) == (CONFIG / "worlds" / "pick_and_place.yaml").resolve()
+    assert Path(service["world_file"]) == (config_dir() / "worlds" / "pick_and_place.yaml").resolve()
     assert "velocity_limits" not in document["/rlgp/planner"]["ros__parameters"]  # folded into the robot config
     assert service["cache_dir"] == str(Path.home() / ".cache" / "rlgp" / "graph_cache")
     assert bringup_config.main(["check", str(BAD / "missing_key.yaml")]) == 1
@@ -576,7 +666,7 @@ def test_resolve_cli_writes_absolute_paths_under_a_namespace(tmp_path: Path, cap
 
 
 def test_the_limits_of_the_bringup_file_are_the_limits_the_robot_model_gets(tmp_path: Path) -> None:
-    from rlgp_reachability_srv.robot_model import load_robot
+    from rlgp_core.robot_model import load_robot
 
     document = yaml.safe_load((BRINGUP / "real_hsr.yaml").read_text())
     document["planner"]["ros__parameters"]["velocity_limits"]["arm_flex_joint"] = 0.5  # slower for a first trial
@@ -774,8 +864,7 @@ def test_the_packages_depend_on_each_other_without_a_cycle() -> None:
     """Over every package.xml (exec_depend) and every import of the code: a package that imports another or declares
     it depends on it, and no chain of dependencies comes back to where it started. planner_node once imported the
     bringup package for its default files while the bringup package depended on the planner."""
-    ours = {parse_package(str(REPO / p / "package.xml")).name: REPO / p for p in PYTHON_PACKAGES}
-    ours["rlgp_interfaces"] = REPO / "ros_ws/src/rlgp_interfaces"
+    ours = {parse_package(str(root / "package.xml")).name: root for root in PACKAGE_DIRS.values()}
     edges: dict[str, set[str]] = {name: set() for name in ours}
     for name, root in ours.items():
         manifest = parse_package(str(root / "package.xml"))
@@ -796,6 +885,9 @@ def test_the_packages_depend_on_each_other_without_a_cycle() -> None:
     cycles = [cycle for name in sorted(ours) if (cycle := cycle_from(name, [name]))]
     assert not cycles, f"dependency cycles: {cycles}"
     assert edges["rlgp_bringup_scripts"] >= {"rlgp_planner", "rlgp_reachability_srv"}  # the check sees edges
+    # the bottom of the graph: the core and the data packages depend on none of ours, the ROS helpers on the core
+    assert edges["rlgp_core"] == edges["rlgp_description"] == edges["rlgp_interfaces"] == set()
+    assert edges["rlgp_ros_common"] == {"rlgp_core", "rlgp_description"}
 
 
 LAUNCH_FILE = REPO / "rlgp_bringup_scripts" / "launch" / "rlgp.launch.py"

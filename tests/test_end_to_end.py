@@ -16,8 +16,8 @@ import pytest
 from mcap.reader import make_reader
 from robot_helpers import node_env
 
-from rlgp_reachability_srv.scenes import generate
-from rlgp_reachability_srv.world import save_world
+from rlgp_core.scenes import generate
+from rlgp_core.world import save_world
 
 # Real processes on a shared 2-core machine: a scheduling hiccup of a second can starve a real-time feedback
 # stream; a test that fails is run again (at most twice) before it counts, and every run asserts the same.
@@ -84,7 +84,7 @@ def test_sorting_is_planned_and_executed_and_every_object_ends_in_its_tray(tmp_p
 
 
 def test_pick_and_place_is_planned_and_executed_with_all_objects_on_the_tray(tmp_path):
-    world_file = REPO / "rlgp_bringup_scripts/config/worlds/pick_and_place.yaml"
+    world_file = REPO / "ros_ws/src/rlgp_description/config/worlds/pick_and_place.yaml"
     done = run_demo(world_file, tmp_path / "out")
     assert_demo_succeeded(done, tmp_path / "out", ["box1", "box2", "box3"])
 

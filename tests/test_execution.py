@@ -11,6 +11,7 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
+from rlgp_core.errors import ConfigError, QueryError
 from rlgp_planner.execution import (
     ARM_JOINTS,
     BASE_JOINTS,
@@ -30,7 +31,6 @@ from rlgp_planner.execution import (
     wrap_angle,
     yaw_from_quaternion,
 )
-from rlgp_reachability_srv.errors import ConfigError, QueryError
 
 GROUPS = JointGroups()
 NAMES = list(BASE_JOINTS + ARM_JOINTS + (GRIPPER_JOINT,))

@@ -47,8 +47,8 @@ from rlgp_planner.execution import ARM_JOINTS, BASE_JOINTS, GRIPPER_JOINT, wrap_
 pytestmark = pytest.mark.integration
 
 REPO = Path(__file__).resolve().parents[1]
-ROBOT = REPO / "rlgp_bringup_scripts/config/robots/hsrb.yaml"
-WORLD = REPO / "rlgp_bringup_scripts/config/worlds/pick_and_place.yaml"
+ROBOT = REPO / "ros_ws/src/rlgp_description/config/robots/hsrb.yaml"
+WORLD = REPO / "ros_ws/src/rlgp_description/config/worlds/pick_and_place.yaml"
 SIMULATOR = REPO / "rlgp_bringup_scripts/rlgp_bringup_scripts/sim_hsr_node.py"
 NAMES = list(BASE_JOINTS + ARM_JOINTS + (GRIPPER_JOINT,))
 TOPICS = {

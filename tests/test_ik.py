@@ -20,9 +20,9 @@ from robot_helpers import (
     pose,
 )
 
-from rlgp_reachability_srv.errors import ConfigError
+from rlgp_core.errors import ConfigError
+from rlgp_core.robot_model import RobotModel, load_robot
 from rlgp_reachability_srv.ik import IkParams, IkResult, WholeBodyIk
-from rlgp_reachability_srv.robot_model import RobotModel, load_robot
 
 TABLE_TOP = 0.7
 TABLE = box("table", (0.6, 1.2, TABLE_TOP), pose((1.0, 0.0, TABLE_TOP / 2)))  # near edge at x = 0.7

@@ -9,15 +9,15 @@ from pathlib import Path
 
 import pytest
 
+from rlgp_core.errors import ConfigError
+from rlgp_core.input_files import MAX_MESSAGE_CHARS, MAX_TEXT_BYTES, inside_directories, read_text
+from rlgp_core.robot_model import RobotConfig
+from rlgp_core.world import load_world
 from rlgp_planner.pddl_model import load_domain, load_problem
-from rlgp_reachability_srv.errors import ConfigError
-from rlgp_reachability_srv.input_files import MAX_MESSAGE_CHARS, MAX_TEXT_BYTES, inside_directories, read_text
-from rlgp_reachability_srv.robot_model import RobotConfig
-from rlgp_reachability_srv.world import load_world
 
 REPO = Path(__file__).resolve().parents[1]
-WORLD = REPO / "rlgp_bringup_scripts/config/worlds/pick_and_place.yaml"
-DOMAIN = REPO / "rlgp_bringup_scripts/config/tasks/domain.pddl"
+WORLD = REPO / "ros_ws/src/rlgp_description/config/worlds/pick_and_place.yaml"
+DOMAIN = REPO / "ros_ws/src/rlgp_description/config/tasks/domain.pddl"
 SECRET = "s3cr3t-token-4711"
 
 

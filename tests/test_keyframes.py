@@ -15,15 +15,15 @@ import pinocchio as pin
 import pytest
 from robot_helpers import rotation_angle
 
+from rlgp_core.errors import QueryError
+from rlgp_core.scenes import generate, generate_table_clearing
+from rlgp_core.world import world_from_dict
 from rlgp_planner.collision_model import clearances, clearances_along
 from rlgp_planner.grasp_geometry import finger_gap, pose_configuration
 from rlgp_planner.pddl_model import Switch
 from rlgp_planner.sphere_model import sd_point_box, sd_point_cylinder
 from rlgp_planner.switch_optimiser import KeyframeParams, SwitchOptimiser
-from rlgp_reachability_srv.errors import QueryError
 from rlgp_reachability_srv.ik import WholeBodyIk
-from rlgp_reachability_srv.scenes import generate, generate_table_clearing
-from rlgp_reachability_srv.world import world_from_dict
 
 TABLE_TOP = 0.7
 TRAY_XY, TRAY_WALL, TRAY_SIZE = (0.95, -0.3), 0.01, 0.27

@@ -1,5 +1,5 @@
 """The parameters every node declares: described, read-only, ranges that ROS itself enforces, and the bringup checker
-reading the same declarations (rlgp_reachability_srv.ros_node_runner.NodeParameter)."""
+reading the same declarations (rlgp_ros_common.ros_node_runner.NodeParameter)."""
 
 from __future__ import annotations
 
@@ -14,11 +14,11 @@ from robot_helpers import REPO
 
 from rlgp_bringup_scripts.bringup_config import NODE_KEYS, load_bringup
 from rlgp_bringup_scripts.sim_hsr_node import PARAMETERS as SIM_PARAMETERS
+from rlgp_core.errors import ConfigError
 from rlgp_planner.executor_node import PARAMETERS as EXECUTOR_PARAMETERS
 from rlgp_planner.planner_node import PARAMETERS as PLANNER_PARAMETERS
-from rlgp_reachability_srv.errors import ConfigError
-from rlgp_reachability_srv.ros_node_runner import declare_parameters
 from rlgp_reachability_srv.service_node import PARAMETERS as SERVICE_PARAMETERS
+from rlgp_ros_common.ros_node_runner import declare_parameters
 
 NODES = {
     "reachability_service": SERVICE_PARAMETERS,
@@ -97,7 +97,7 @@ def test_the_bringup_checker_types_and_ranges_are_the_nodes_declarations():
 
 
 def test_the_bringup_checker_refuses_a_value_the_node_would_refuse(tmp_path):
-    document = yaml.safe_load((REPO / "rlgp_bringup_scripts/config/bringup/real_hsr.yaml").read_text())
+    document = yaml.safe_load((REPO / "ros_ws/src/rlgp_description/config/bringup/real_hsr.yaml").read_text())
     document["planner"]["ros__parameters"]["base_margin"] = 0.8
     document["executor"]["ros__parameters"]["feedback_rate"] = -1.0
     path = tmp_path / "out_of_range.yaml"

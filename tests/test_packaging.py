@@ -1,4 +1,4 @@
-"""The repository is a colcon workspace of four ROS packages that builds and installs where ROS tools
+"""The repository is a colcon workspace of seven ROS packages that builds and installs where ROS tools
 look, declares dependencies this environment really provides, and sets itself up idempotently."""
 
 import ast
@@ -20,10 +20,13 @@ REPO = Path(__file__).resolve().parents[1]
 WORKSPACE = REPO / "ros_ws"
 INSTALL = WORKSPACE / "install"
 SCRIPTS = REPO / "rlgp_bringup_scripts" / "scripts"
-PYTHON_PACKAGES = ("rlgp_reachability_srv", "rlgp_planner", "rlgp_bringup_scripts")
+# The ament_python packages: the shared ones in ros_ws/src, the rest at the repository root.
+SHARED_PYTHON_PACKAGES = ("rlgp_core", "rlgp_ros_common")
+PYTHON_PACKAGES = (*SHARED_PYTHON_PACKAGES, "rlgp_reachability_srv", "rlgp_planner", "rlgp_bringup_scripts")
+DATA_PACKAGES = ("rlgp_interfaces", "rlgp_description")  # ament_cmake
 PACKAGE_DIRS = {
-    **{name: REPO / name for name in PYTHON_PACKAGES},
-    "rlgp_interfaces": WORKSPACE / "src" / "rlgp_interfaces",
+    **{name: WORKSPACE / "src" / name for name in (*SHARED_PYTHON_PACKAGES, *DATA_PACKAGES)},
+    **{name: REPO / name for name in PYTHON_PACKAGES if name not in SHARED_PYTHON_PACKAGES},
 }
 SETUP_HINT = "run `bash rlgp_bringup_scripts/scripts/setup_env.sh` (or the tests through run_tests.sh)"
 
@@ -47,7 +50,7 @@ FULL_INSTALL_KEYS = {"launch_ros"}
 
 def console_scripts(package: str) -> dict[str, str]:
     """name -> 'module:function' of setup.py's console_scripts, read from its source, not from a build."""
-    tree = ast.parse((REPO / package / "setup.py").read_text())
+    tree = ast.parse((PACKAGE_DIRS[package] / "setup.py").read_text())
     for node in ast.walk(tree):
         if isinstance(node, ast.Dict):
             for key, value in zip(node.keys, node.values):
@@ -65,7 +68,7 @@ def installed(*parts: str) -> Path:
 
 @pytest.mark.parametrize("package", PYTHON_PACKAGES)
 def test_python_package_has_ament_python_layout(package: str) -> None:
-    root = REPO / package
+    root = PACKAGE_DIRS[package]
     manifest = parse_package(str(root / "package.xml"))  # catkin_pkg validates names and maintainer emails
     assert manifest.package_format == 3
     assert manifest.name == package
@@ -93,7 +96,7 @@ def test_repository_root_is_not_a_package() -> None:
     assert not (REPO / "package.xml").exists()
 
 
-def test_colcon_finds_exactly_the_four_packages_from_ros_ws() -> None:
+def test_colcon_finds_exactly_the_seven_packages_from_ros_ws() -> None:
     colcon = Path(sys.executable).with_name("colcon")
     listing = subprocess.run(
         [str(colcon), "list"], cwd=WORKSPACE, capture_output=True, text=True, timeout=120, check=True
@@ -140,7 +143,7 @@ def test_console_scripts_are_installed_where_ros2_run_looks(package: str) -> Non
     assert scripts, f"{package} declares no executables"
     for executable, target in scripts.items():
         module = target.split(":")[0]
-        assert (REPO / package / (module.replace(".", "/") + ".py")).is_file(), (
+        assert (PACKAGE_DIRS[package] / (module.replace(".", "/") + ".py")).is_file(), (
             f"{package}: executable {executable} names module {module}, which does not exist"
         )
         path = installed(package, "lib", package, executable)
@@ -150,19 +153,19 @@ def test_console_scripts_are_installed_where_ros2_run_looks(package: str) -> Non
         assert Path(interpreter).is_file(), f"{path} runs {interpreter}, which does not exist; {SETUP_HINT}"
 
 
-@pytest.mark.parametrize("package", PYTHON_PACKAGES)
+@pytest.mark.parametrize("package", sorted(PACKAGE_DIRS))
 def test_manifest_and_index_marker_are_installed(package: str) -> None:
     assert filecmp.cmp(
-        installed(package, "share", package, "package.xml"), REPO / package / "package.xml", shallow=False
+        installed(package, "share", package, "package.xml"), PACKAGE_DIRS[package] / "package.xml", shallow=False
     ), f"installed package.xml differs from the source; {SETUP_HINT}"
     assert installed(package, "share", "ament_index", "resource_index", "packages", package).is_file()
 
 
-def test_bringup_installs_configs_and_urdfs_with_their_sub_folders() -> None:
-    source_root = REPO / "rlgp_bringup_scripts"
+def test_the_description_installs_configs_and_urdfs_with_their_sub_folders() -> None:
+    source_root = PACKAGE_DIRS["rlgp_description"]
     sources = [path for folder in ("config", "urdf") for path in (source_root / folder).rglob("*") if path.is_file()]
-    assert sources, "rlgp_bringup_scripts has no config or urdf files"
-    share = installed("rlgp_bringup_scripts", "share", "rlgp_bringup_scripts")
+    assert sources, "rlgp_description has no config or urdf files"
+    share = installed("rlgp_description", "share", "rlgp_description")
     for source in sources:
         target = share / source.relative_to(source_root)
         assert target.is_file() and filecmp.cmp(source, target, shallow=False), (

@@ -14,6 +14,9 @@ import coal
 import numpy as np
 import pytest
 
+from rlgp_core.errors import QueryError
+from rlgp_core.scenes import generate_table_clearing
+from rlgp_core.world import world_from_dict
 from rlgp_planner.clearance import Margins
 from rlgp_planner.collision_model import PhaseScene
 from rlgp_planner.floor_map import FloorMap
@@ -22,9 +25,6 @@ from rlgp_planner.path_optimisation import PathOptimiser, PathParams, verify_tra
 from rlgp_planner.pddl_model import Switch
 from rlgp_planner.switch_optimiser import KeyframeParams, SwitchOptimiser, phase_scenes
 from rlgp_planner.trajectory import Trajectory
-from rlgp_reachability_srv.errors import QueryError
-from rlgp_reachability_srv.scenes import generate_table_clearing
-from rlgp_reachability_srv.world import world_from_dict
 
 TABLE_HALF = (0.35, 0.8)  # the table in the middle of the room: 0.7 x 1.6 m footprint at the origin
 START_XY = (-1.0, 0.0)

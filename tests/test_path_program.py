@@ -11,6 +11,7 @@ import numpy as np
 import pytest
 from test_path_optimisation import drawer_pull_keyframes, pick_and_place_keyframes
 
+from rlgp_core.scenes import generate_table_clearing
 from rlgp_planner.collision_model import pair_row, pair_tables
 from rlgp_planner.nlp import NlpProgram
 from rlgp_planner.path_optimisation import PathOptimiser, PathParams
@@ -23,7 +24,6 @@ from rlgp_planner.sphere_model import (
     sd_points_primitives,
 )
 from rlgp_planner.switch_optimiser import SwitchOptimiser
-from rlgp_reachability_srv.scenes import generate_table_clearing
 
 
 def _rotation(rng) -> np.ndarray:

@@ -14,6 +14,9 @@ import pytest
 from robot_helpers import HSRB_CONFIG, REPO
 
 from rlgp_bringup_scripts.plan_check import check_plan
+from rlgp_core.errors import ConfigError
+from rlgp_core.scenes import generate
+from rlgp_core.world import World, load_world, save_world, world_from_dict
 from rlgp_planner.heuristics import CachedProvider
 from rlgp_planner.lgp import (
     EndEffectorTargets,
@@ -25,13 +28,10 @@ from rlgp_planner.lgp import (
 )
 from rlgp_planner.pddl_model import load_domain, load_problem
 from rlgp_planner.symbolic_search import SymbolicSearch
-from rlgp_reachability_srv.errors import ConfigError
 from rlgp_reachability_srv.reachability_graph import GraphParams
 from rlgp_reachability_srv.reachability_service import ReachabilityService, ServiceSettings
-from rlgp_reachability_srv.scenes import generate
-from rlgp_reachability_srv.world import World, load_world, save_world, world_from_dict
 
-CONFIG = REPO / "rlgp_bringup_scripts/config"
+CONFIG = REPO / "ros_ws/src/rlgp_description/config"
 DOMAIN = load_domain(CONFIG / "tasks/domain.pddl")
 
 
@@ -290,8 +290,8 @@ from pathlib import Path
 sys.path[:0] = sys.argv[2].split(":")
 from rlgp_reachability_srv.reachability_graph import GraphParams
 from rlgp_reachability_srv.reachability_service import ReachabilityService, ServiceSettings
-from rlgp_reachability_srv.scenes import generate
-from rlgp_reachability_srv.world import save_world
+from rlgp_core.scenes import generate
+from rlgp_core.world import save_world
 from rlgp_planner.lgp import EndEffectorTargets, LgpPlanner, PlannerParams, problem_for_world
 from rlgp_planner.pddl_model import load_domain
 from rlgp_planner.symbolic_search import SymbolicSearch

@@ -30,21 +30,21 @@ from robot_helpers import node_env  # noqa: E402
 from trajectory_msgs.msg import JointTrajectoryPoint  # noqa: E402
 from visualization_msgs.msg import Marker, MarkerArray  # noqa: E402
 
+from rlgp_core.errors import QueryError, ServiceUnavailable  # noqa: E402
+from rlgp_core.world import load_world  # noqa: E402
 from rlgp_interfaces.msg import Plan  # noqa: E402
 from rlgp_planner.lgp import problem_for_world  # noqa: E402
 from rlgp_planner.pddl_model import ground_actions, load_domain  # noqa: E402
 from rlgp_planner.ros_commander import PlannerCommander  # noqa: E402
 from rlgp_planner.ros_reachability_client import RosReachabilityClient  # noqa: E402
-from rlgp_reachability_srv.errors import QueryError, ServiceUnavailable  # noqa: E402
-from rlgp_reachability_srv.ros_node_runner import CallbackPool  # noqa: E402
-from rlgp_reachability_srv.world import load_world  # noqa: E402
+from rlgp_ros_common.ros_node_runner import CallbackPool  # noqa: E402
 
 # Real processes on a shared 2-core machine: a scheduling hiccup of a second can starve a real-time feedback
 # stream; a test that fails is run again (at most twice) before it counts, and every run asserts the same.
 pytestmark = pytest.mark.integration
 
 REPO = Path(__file__).resolve().parents[1]
-CONFIG = REPO / "rlgp_bringup_scripts/config"
+CONFIG = REPO / "ros_ws/src/rlgp_description/config"
 ROBOT = CONFIG / "robots/hsrb.yaml"
 DOMAIN = CONFIG / "tasks/domain.pddl"
 WORLD = CONFIG / "worlds/pick_and_place.yaml"

@@ -11,8 +11,8 @@ import pinocchio as pin
 import pytest
 from robot_helpers import PR2_CONFIG, geometry_links, random_configuration, write_robot_config
 
-from rlgp_reachability_srv.errors import ConfigError
-from rlgp_reachability_srv.robot_model import RobotModel, load_robot
+from rlgp_core.errors import ConfigError
+from rlgp_core.robot_model import RobotModel, load_robot
 
 
 @pytest.fixture(scope="module")
@@ -138,7 +138,7 @@ def test_srdf_must_be_a_path(tmp_path):
 
 
 # ----- reachability ------------------------------------------------------------------------------------------------
-WORLD = Path(__file__).resolve().parents[1] / "rlgp_bringup_scripts/config/worlds/pick_and_place.yaml"
+WORLD = Path(__file__).resolve().parents[1] / "ros_ws/src/rlgp_description/config/worlds/pick_and_place.yaml"
 
 
 def test_ik_descent_does_not_stall_on_a_joint_at_its_limit(pr2):
@@ -159,9 +159,9 @@ def test_ik_descent_does_not_stall_on_a_joint_at_its_limit(pr2):
 def pr2_graph(pr2):
     import time
 
+    from rlgp_core.world import load_world
     from rlgp_reachability_srv.reachability_graph import GraphParams, ReachabilityGraph
     from rlgp_reachability_srv.robot_geometry import RobotGraphGeometry
-    from rlgp_reachability_srv.world import load_world
 
     world = load_world(WORLD)
     started = time.perf_counter()
@@ -172,7 +172,7 @@ def pr2_graph(pr2):
 
 
 def test_pr2_graph_builds_and_reaches_grasp_points_on_the_table_in_front_of_it(pr2, pr2_graph):
-    from rlgp_reachability_srv.errors import QueryError
+    from rlgp_core.errors import QueryError
 
     world, graph = pr2_graph
     standoff = pr2.config.grasp_depth  # the palm above a top-grasped object's centre
@@ -205,7 +205,7 @@ def test_pr2_graph_builds_and_reaches_grasp_points_on_the_table_in_front_of_it(p
 
 # ----- the pybullet stand-in ---------------------------------------------------------------------------------------
 def test_mesh_paths_resolve_through_the_package_dirs_and_a_missing_mesh_is_named(pr2, tmp_path):
-    from rlgp_reachability_srv.robot_model import resolve_mesh_paths
+    from rlgp_core.robot_model import resolve_mesh_paths
 
     text = pr2.urdf_text_for_loading_elsewhere()
     meshes = [m.get("filename") for m in ET.fromstring(text).iter("mesh")]
@@ -226,7 +226,7 @@ def test_mesh_paths_resolve_through_the_package_dirs_and_a_missing_mesh_is_named
 
 def test_pr2_loads_in_the_simulator_and_follows_a_joint_trajectory(pr2):
     from rlgp_bringup_scripts.sim_hsr import SimHsr
-    from rlgp_reachability_srv.world import load_world
+    from rlgp_core.world import load_world
 
     world = load_world(WORLD)
     config = pr2.config

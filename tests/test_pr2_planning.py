@@ -18,7 +18,7 @@ from rlgp_planner.switch_optimiser import KeyframeParams
 from rlgp_reachability_srv.reachability_graph import GraphParams
 from rlgp_reachability_srv.reachability_service import ReachabilityService, ServiceSettings
 
-CONFIG = REPO / "rlgp_bringup_scripts/config"
+CONFIG = REPO / "ros_ws/src/rlgp_description/config"
 
 
 @pytest.fixture(scope="module")

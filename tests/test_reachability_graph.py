@@ -21,7 +21,7 @@ from toy_geometry import (
     toy_ik_cost,
 )
 
-from rlgp_reachability_srv.errors import ConfigError, QueryError
+from rlgp_core.errors import ConfigError, QueryError
 from rlgp_reachability_srv.reachability_graph import GraphNode, GraphParams, ReachabilityGraph
 
 PARAMS = GraphParams(n_nodes=150, k=8, interpolation_steps=50, seed=3)

@@ -7,14 +7,15 @@ import pytest
 from robot_helpers import CONTACT_TOLERANCE, HSRB_CONFIG, REPO, load_in_pybullet
 
 import rlgp_reachability_srv.reachability_graph as graph_module
-from rlgp_reachability_srv.errors import QueryError
+from rlgp_bringup_scripts.pybullet_scene import load_into_pybullet
+from rlgp_core.errors import QueryError
+from rlgp_core.robot_model import load_robot
+from rlgp_core.scenes import generate
+from rlgp_core.world import load_world
 from rlgp_reachability_srv.reachability_graph import GraphParams, ReachabilityGraph
 from rlgp_reachability_srv.robot_geometry import RobotGraphGeometry
-from rlgp_reachability_srv.robot_model import load_robot
-from rlgp_reachability_srv.scenes import generate
-from rlgp_reachability_srv.world import load_into_pybullet, load_world
 
-WORLD = REPO / "rlgp_bringup_scripts/config/worlds/sorting.yaml"
+WORLD = REPO / "ros_ws/src/rlgp_description/config/worlds/sorting.yaml"
 
 
 @pytest.fixture(scope="module")

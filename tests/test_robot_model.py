@@ -28,8 +28,8 @@ from robot_helpers import (
 )
 from scipy.spatial.transform import Rotation
 
-from rlgp_reachability_srv.errors import ConfigError
-from rlgp_reachability_srv.robot_model import RobotModel, load_robot
+from rlgp_core.errors import ConfigError
+from rlgp_core.robot_model import RobotModel, load_robot
 
 FK_TOLERANCE = 1e-6  # metres and radians
 HSR_FK_LINKS = (

@@ -17,8 +17,8 @@ from robot_helpers import SOURCE_PATH, node_env
 pytestmark = pytest.mark.integration
 
 REPO = Path(__file__).resolve().parents[1]
-ROBOT = REPO / "rlgp_bringup_scripts/config/robots/hsrb.yaml"
-WORLD = REPO / "rlgp_bringup_scripts/config/worlds/pick_and_place.yaml"
+ROBOT = REPO / "ros_ws/src/rlgp_description/config/robots/hsrb.yaml"
+WORLD = REPO / "ros_ws/src/rlgp_description/config/worlds/pick_and_place.yaml"
 
 CLIENT = textwrap.dedent(r"""
     import json, math, sys
@@ -116,7 +116,7 @@ def _run_clients(pairs: list, count: int) -> list[dict]:
 
 def _reachable_pairs() -> list:
     sys.path[:0] = SOURCE_PATH.split(os.pathsep)
-    from rlgp_reachability_srv.world import load_world
+    from rlgp_core.world import load_world
 
     world = load_world(WORLD)
     objects = [body.X_WB[:3, 3].tolist() for body in world.objects()]
@@ -128,7 +128,7 @@ def _reachable_pairs() -> list:
 
 def _point_inside_furniture() -> list:
     """A point straight below the first object, inside the furniture it stands on (by the world's own test)."""
-    from rlgp_reachability_srv.world import load_world
+    from rlgp_core.world import load_world
 
     world = load_world(WORLD)
     x, y, z = world.objects()[0].X_WB[:3, 3]

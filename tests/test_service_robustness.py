@@ -25,8 +25,8 @@ from rlgp_interfaces.srv import GraphStats, HeuristicCostBatch, LoadWorld  # noq
 pytestmark = pytest.mark.integration
 
 REPO = Path(__file__).resolve().parents[1]
-ROBOT = REPO / "rlgp_bringup_scripts/config/robots/hsrb.yaml"
-WORLD = REPO / "rlgp_bringup_scripts/config/worlds/pick_and_place.yaml"
+ROBOT = REPO / "ros_ws/src/rlgp_description/config/robots/hsrb.yaml"
+WORLD = REPO / "ros_ws/src/rlgp_description/config/worlds/pick_and_place.yaml"
 SERVICE = "rlgp_reachability_srv.service_node"
 START = 120.0  # s for a node to come up (it builds its graph first)
 HANG = 10.0  # s: an answer later than this is a hang

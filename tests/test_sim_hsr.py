@@ -17,16 +17,17 @@ import pytest
 from robot_helpers import node_env
 
 from rlgp_bringup_scripts.sim_hsr import Camera, SimHsr
-from rlgp_reachability_srv.errors import ConfigError, QueryError
-from rlgp_reachability_srv.world import load_world
+from rlgp_core.errors import ConfigError, QueryError
+from rlgp_core.world import load_world
+from rlgp_ros_common.messages import stamp_seconds
 
 # Real processes on a shared 2-core machine: a scheduling hiccup of a second can starve a real-time feedback
 # stream; a test that fails is run again (at most twice) before it counts, and every run asserts the same.
 pytestmark = pytest.mark.integration
 
 REPO = Path(__file__).resolve().parents[1]
-ROBOT_CONFIG = REPO / "rlgp_bringup_scripts/config/robots/hsrb.yaml"
-WORLDS = REPO / "rlgp_bringup_scripts/config/worlds"
+ROBOT_CONFIG = REPO / "ros_ws/src/rlgp_description/config/robots/hsrb.yaml"
+WORLDS = REPO / "ros_ws/src/rlgp_description/config/worlds"
 BASE = ("odom_x", "odom_y", "odom_t")
 ARM = ("arm_lift_joint", "arm_flex_joint", "arm_roll_joint", "wrist_flex_joint", "wrist_roll_joint")
 GRIPPER = "hand_motor_joint"
@@ -484,10 +485,6 @@ def odom_pose(message) -> tuple[float, float, float]:
         message.pose.pose.position.y,
         math.atan2(2 * (q.w * q.z + q.x * q.y), 1 - 2 * (q.y**2 + q.z**2)),
     )
-
-
-def stamp_seconds(stamp) -> float:
-    return stamp.sec + stamp.nanosec * 1e-9
 
 
 @pytest.fixture(scope="module")

@@ -7,7 +7,7 @@ import threading
 import numpy as np
 import pytest
 
-from rlgp_reachability_srv.errors import ConfigError, QueryError
+from rlgp_core.errors import ConfigError, QueryError
 from rlgp_reachability_srv.solution_library import PathResult, SolutionLibrary, quantise
 
 pytestmark = pytest.mark.timeout(60)

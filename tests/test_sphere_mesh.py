@@ -11,8 +11,8 @@ import numpy as np
 import pytest
 from robot_helpers import PR2_CONFIG
 
+from rlgp_core.robot_model import RobotModel, load_robot
 from rlgp_planner.sphere_model import _is_closed, cover_geometry, mesh_arrays, mesh_overshoot
-from rlgp_reachability_srv.robot_model import RobotModel, load_robot
 
 
 @pytest.fixture(scope="module")

@@ -10,6 +10,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from rlgp_core.errors import ConfigError, QueryError
 from rlgp_planner.heuristics import CachedProvider, EuclideanHeuristic, NoHeuristic
 from rlgp_planner.pddl_model import (
     SWITCH_OF_ACTION,
@@ -23,10 +24,9 @@ from rlgp_planner.pddl_model import (
     problem_from_world,
 )
 from rlgp_planner.symbolic_search import CandidatePlan, RemainingCostBound, SearchStatus, SymbolicSearch
-from rlgp_reachability_srv.errors import ConfigError, QueryError
 
 ROOT = Path(__file__).resolve().parents[1]
-DOMAIN_FILE = ROOT / "rlgp_bringup_scripts" / "config" / "tasks" / "domain.pddl"
+DOMAIN_FILE = ROOT / "ros_ws" / "src" / "rlgp_description" / "config" / "tasks" / "domain.pddl"
 BAD_PDDL = Path(__file__).resolve().parent / "data" / "bad_pddl"
 EE_START = np.array([0.0, 0.0, 0.8])
 KNOB_PULL = np.array([-0.3, 0.0, 0.0])

@@ -12,9 +12,9 @@ from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
 from rlgp_bringup_scripts.paths import config_dir
 from rlgp_bringup_scripts.video import PATH_COLOUR, message_trajectory, path_dots, record_video
+from rlgp_core.errors import QueryError
+from rlgp_core.world import load_world
 from rlgp_planner.trajectory import Trajectory
-from rlgp_reachability_srv.errors import QueryError
-from rlgp_reachability_srv.world import load_world
 
 
 def test_path_dots_are_evenly_spaced_along_the_polyline():

@@ -13,13 +13,13 @@ from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
 from rlgp_bringup_scripts.plotting import plot_world_top_down, save_top_down
-from rlgp_reachability_srv import scenes
-from rlgp_reachability_srv.errors import ConfigError, QueryError
-from rlgp_reachability_srv.world import (
+from rlgp_bringup_scripts.pybullet_scene import load_into_pybullet
+from rlgp_core import scenes
+from rlgp_core.errors import ConfigError, QueryError
+from rlgp_core.world import (
     PALETTE,
     World,
     X_from_xyz_rpy,
-    load_into_pybullet,
     load_world,
     rotation_from_rpy,
     rpy_from_rotation,
@@ -28,7 +28,7 @@ from rlgp_reachability_srv.world import (
 )
 
 ROOT = Path(__file__).resolve().parents[1]
-WORLDS = ROOT / "rlgp_bringup_scripts" / "config" / "worlds"
+WORLDS = ROOT / "ros_ws" / "src" / "rlgp_description" / "config" / "worlds"
 BAD = Path(__file__).resolve().parent / "data" / "bad_worlds"
 KINDS = ("pick_and_place", "sorting", "table_clearing")
 PROBE_RADIUS = 5e-4
@@ -69,8 +69,7 @@ def coal_signed_distance(geometry, x_W: np.ndarray) -> float:
 @pytest.mark.parametrize("kind", KINDS)
 def test_saved_scene_is_the_seed_0_generator_output(saved, kind):
     assert saved[kind] == scenes.generate(kind, 0), (
-        f"{kind}.yaml is stale: regenerate with python -m "
-        "rlgp_reachability_srv.scenes rlgp_bringup_scripts/config/worlds"
+        f"{kind}.yaml is stale: regenerate with python -m rlgp_core.scenes ros_ws/src/rlgp_description/config/worlds"
     )
 
 

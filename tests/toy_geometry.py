@@ -12,7 +12,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from rlgp_reachability_srv.errors import QueryError
+from rlgp_core.errors import QueryError
 from rlgp_reachability_srv.reachability_graph import IkSolution
 
 COST_CENTER = np.array([0.0, 0.0, 0.8])

@@ -50,7 +50,7 @@ except BaseException:
 EXECUTOR = r"""
 import sys
 from rclpy.executors import MultiThreadedExecutor
-import rlgp_reachability_srv.ros_node_runner as runner
+import rlgp_ros_common.ros_node_runner as runner
 from rlgp_planner.executor_node import ExecutorNode
 if sys.argv[1] == "rclpy":
     runner.CallbackPool = lambda threads: MultiThreadedExecutor(num_threads=threads)

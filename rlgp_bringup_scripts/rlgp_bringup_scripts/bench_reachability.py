@@ -20,10 +20,10 @@ from pathlib import Path
 
 import numpy as np
 
+from rlgp_core.robot_model import load_robot
+from rlgp_core.world import load_world
 from rlgp_reachability_srv.reachability_graph import GraphGeometry, GraphParams, ReachabilityGraph
 from rlgp_reachability_srv.robot_geometry import RobotGraphGeometry
-from rlgp_reachability_srv.robot_model import load_robot
-from rlgp_reachability_srv.world import load_world
 
 from .paths import config_dir
 
@@ -152,7 +152,7 @@ def bench_queries(graph: ReachabilityGraph, pairs: list[tuple]) -> tuple[list[fl
 def _answers_within(client, seconds: float) -> bool:
     """True once the service answers graph_stats and its liveliness is seen (a new node is discovered a moment
     after an old one was lost)."""
-    from rlgp_reachability_srv.errors import ServiceUnavailable
+    from rlgp_core.errors import ServiceUnavailable
 
     deadline = time.monotonic() + seconds
     while time.monotonic() < deadline:
@@ -172,9 +172,9 @@ def bench_service_loss(world_file: Path, robot_file: Path, trials: int) -> None:
 
     import rclpy
 
+    from rlgp_core.errors import ServiceUnavailable
     from rlgp_planner.ros_reachability_client import RosReachabilityClient
-    from rlgp_reachability_srv.errors import ServiceUnavailable
-    from rlgp_reachability_srv.ros_node_runner import CallbackPool
+    from rlgp_ros_common.ros_node_runner import CallbackPool
 
     env = dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
     command = [

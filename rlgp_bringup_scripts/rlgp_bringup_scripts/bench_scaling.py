@@ -39,7 +39,7 @@ BEFORE_EXPANSIONS = {2: 15, 3: 280, 4: 4587}
 
 def scaled_world(task: str, n_objects: int, seed: int):
     """The generated world of `task` with n_objects objects (sorting: ceil(n / 2) colours, 2 to 4)."""
-    from rlgp_reachability_srv.scenes import generate
+    from rlgp_core.scenes import generate
 
     if task == "sorting":
         return generate(task, seed, n_colours=min(4, max(2, math.ceil(n_objects / 2))), n_objects=n_objects)
@@ -82,8 +82,8 @@ class ScalingRow:
 # ----- full planner, in benchmark.py's workers ---------------------------------------------------------------
 def run_full(task: str, n_objects: int, seed: int, variant: str) -> dict:
     """One planning run in a benchmark worker; any exception becomes a failure row."""
+    from rlgp_core.world import save_world
     from rlgp_planner.lgp import problem_for_world
-    from rlgp_reachability_srv.world import save_world
 
     from .plan_check import check_plan
 
@@ -148,11 +148,11 @@ def full_sweep(args, emit) -> None:
 # ----- level 1 alone -----------------------------------------------------------------------------------------
 def symbolic_sweep(args, emit) -> None:
 
+    from rlgp_core.robot_model import load_robot
     from rlgp_planner.heuristics import CachedProvider, EuclideanHeuristic, NoHeuristic
     from rlgp_planner.lgp import EndEffectorTargets, PlannerParams, problem_for_world
     from rlgp_planner.pddl_model import load_domain
     from rlgp_planner.symbolic_search import SymbolicSearch
-    from rlgp_reachability_srv.robot_model import load_robot
 
     from .paths import config_dir
 
@@ -204,7 +204,7 @@ def symbolic_sweep(args, emit) -> None:
 
 
 def task_sizes(task: str, args) -> list[int]:
-    from rlgp_reachability_srv.scenes import MAX_DRAWER_OBJECTS
+    from rlgp_core.scenes import MAX_DRAWER_OBJECTS
 
     top = min(args.n_max, MAX_DRAWER_OBJECTS) if task == "table_clearing" else args.n_max
     return list(range(args.n_min, top + 1))

@@ -137,9 +137,9 @@ def _planner(variant: str):
 
 def run_one(task: str, seed: int, variant: str) -> dict:
     """One planning run in a worker; any exception becomes a failure row."""
+    from rlgp_core.scenes import generate
+    from rlgp_core.world import save_world
     from rlgp_planner.lgp import problem_for_world
-    from rlgp_reachability_srv.scenes import generate
-    from rlgp_reachability_srv.world import save_world
 
     from .plan_check import check_plan
     from .sim_execute import execute_in_sim

@@ -3,7 +3,7 @@ all down on Ctrl-C, on SIGTERM, or as soon as one of them dies (no orphans).
 
     python -m rlgp_bringup_scripts.bringup                                   # sim_hsr.yaml: all four nodes
     python -m rlgp_bringup_scripts.bringup --config real_hsr --nodes reachability_service planner executor
-    python -m rlgp_bringup_scripts.bringup --world rlgp_bringup_scripts/config/worlds/sorting.yaml
+    python -m rlgp_bringup_scripts.bringup --world ros_ws/src/rlgp_description/config/worlds/sorting.yaml
     python -m rlgp_bringup_scripts.bringup --record run.mcap        # every topic into an MCAP file (recorder.py)
 """
 
@@ -20,7 +20,7 @@ import time
 from pathlib import Path
 from typing import Callable, Sequence
 
-from rlgp_reachability_srv.errors import ConfigError
+from rlgp_core.errors import ConfigError
 
 from .bringup_config import bundled_file, load_bringup, write_resolved
 

@@ -35,15 +35,15 @@ from typing import Any, Callable
 
 import yaml
 
+from rlgp_core.errors import ConfigError
+from rlgp_core.input_files import read_yaml
+from rlgp_core.robot_model import RobotConfig
 from rlgp_planner.executor_node import PARAMETERS as EXECUTOR_PARAMETERS
 from rlgp_planner.lgp import PlannerParams
 from rlgp_planner.planner_node import PARAMETERS as PLANNER_PARAMETERS
-from rlgp_reachability_srv.errors import ConfigError
-from rlgp_reachability_srv.input_files import read_yaml
 from rlgp_reachability_srv.reachability_graph import GraphParams
-from rlgp_reachability_srv.robot_model import RobotConfig
-from rlgp_reachability_srv.ros_node_runner import NodeParameter
 from rlgp_reachability_srv.service_node import PARAMETERS as SERVICE_PARAMETERS
+from rlgp_ros_common.ros_node_runner import NodeParameter
 
 from .paths import config_dir
 from .sim_hsr_node import PARAMETERS as SIM_PARAMETERS

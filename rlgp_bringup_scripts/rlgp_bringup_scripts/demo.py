@@ -17,8 +17,8 @@ from typing import Any
 
 import numpy as np
 
-from rlgp_reachability_srv.errors import RlgpError
-from rlgp_reachability_srv.world import load_world
+from rlgp_core.errors import RlgpError
+from rlgp_core.world import load_world
 
 from .bringup import Bringup
 from .paths import config_dir, default_output_dir
@@ -165,7 +165,7 @@ def save_picture(world, trajectory_xy: np.ndarray, markers, path: Path) -> None:
 def write_videos(world, trajectory_message, gif: Path | None, mp4: Path | None) -> None:
     """The plan replayed on the simulator core, as a GIF and an MP4 (video.py), once the nodes are down; a failure
     here costs the videos, not the demo."""
-    from rlgp_reachability_srv.robot_model import load_robot
+    from rlgp_core.robot_model import load_robot
 
     from .paths import config_dir
     from .video import message_trajectory, record_video

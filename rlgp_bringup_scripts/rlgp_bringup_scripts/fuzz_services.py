@@ -36,9 +36,9 @@ import rclpy
 from geometry_msgs.msg import Point
 from rclpy.executors import SingleThreadedExecutor
 
+from rlgp_core.world import World, load_world
 from rlgp_interfaces.srv import GetWaypoints, GraphStats, HeuristicCost, HeuristicCostBatch, LoadWorld
 from rlgp_planner.ros_commander import PlannerCommander
-from rlgp_reachability_srv.world import World, load_world
 
 from .paths import config_dir
 

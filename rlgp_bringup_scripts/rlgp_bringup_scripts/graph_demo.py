@@ -14,7 +14,7 @@ from pathlib import Path
 
 import numpy as np
 
-from rlgp_reachability_srv.errors import RlgpError
+from rlgp_core.errors import RlgpError
 from rlgp_reachability_srv.reachability_graph import GraphParams
 from rlgp_reachability_srv.reachability_service import ReachabilityService, ServiceSettings
 

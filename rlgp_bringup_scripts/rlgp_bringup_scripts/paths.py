@@ -1,24 +1,22 @@
-"""Where the configs (robots, worlds, tasks) live: the source tree, or the installed share folder."""
+"""Where the configs (robots, worlds, tasks, bringup files) live: rlgp_description's installed share folder."""
 
 from __future__ import annotations
 
 import os
 from pathlib import Path
 
-_SOURCE_PACKAGE = Path(__file__).resolve().parent.parent
+from rlgp_core.errors import ConfigError
+from rlgp_ros_common.ros_node_runner import DESCRIPTION_PACKAGE, packaged_config
 
 
 def config_dir() -> Path:
-    source = _SOURCE_PACKAGE / "config"
-    if source.is_dir():
-        return source
-    from ament_index_python.packages import get_package_share_directory
-
-    return Path(get_package_share_directory("rlgp_bringup_scripts")) / "config"
-
-
-def urdf_dir() -> Path:
-    return config_dir().parent / "urdf"
+    path = packaged_config()
+    if path is None:
+        raise ConfigError(
+            f"{DESCRIPTION_PACKAGE} is not installed: build the workspace "
+            "(bash rlgp_bringup_scripts/scripts/setup_env.sh) and source rlgp_bringup_scripts/scripts/env.sh"
+        )
+    return path
 
 
 def default_output_dir() -> Path:

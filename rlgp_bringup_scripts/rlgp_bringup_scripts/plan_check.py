@@ -13,10 +13,12 @@ from pathlib import Path
 import numpy as np
 import pybullet as p
 
+from rlgp_core.robot_model import RobotModel
+from rlgp_core.world import World
 from rlgp_planner.clearance import Margins, lever_arms, sweep_checks
 from rlgp_planner.collision_model import planar_discs
-from rlgp_reachability_srv.robot_model import RobotModel
-from rlgp_reachability_srv.world import World, load_into_pybullet
+
+from .pybullet_scene import load_into_pybullet
 
 KNOB_SWITCHES = ("grasp_knob", "open_drawer", "close_drawer")
 

@@ -12,7 +12,7 @@ from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 from matplotlib.patches import Circle, Polygon, Rectangle
 
-from rlgp_reachability_srv.world import Primitive, World
+from rlgp_core.world import Primitive, World
 
 HSR_BASE_RADIUS = 0.22  # drawn robot footprint, m
 _CIRCLE_POINTS = 32

@@ -44,7 +44,7 @@ from rclpy.signals import SignalHandlerOptions
 from rclpy.subscription import Subscription
 from rclpy.type_description_service import START_TYPE_DESCRIPTION_SERVICE_PARAM
 
-from rlgp_reachability_srv.errors import ConfigError
+from rlgp_core.errors import ConfigError
 
 DISCOVERY_PERIOD = 0.2  # s between looks for new topics
 # s the loop lets messages pile up after the first: a wake-up per message took twice the CPU time (300 messages/s

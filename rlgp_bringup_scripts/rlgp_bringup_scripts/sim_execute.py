@@ -12,11 +12,11 @@ from typing import Callable
 import numpy as np
 import pybullet as p
 
+from rlgp_core.errors import ConfigError
+from rlgp_core.robot_model import RobotModel
+from rlgp_core.world import World
 from rlgp_planner.execution import RobotState, StartSpeeds, Tolerances, build_execution_plan, split_plan
 from rlgp_planner.grasp_geometry import support_region
-from rlgp_reachability_srv.errors import ConfigError
-from rlgp_reachability_srv.robot_model import RobotModel
-from rlgp_reachability_srv.world import World
 
 from .sim_hsr import SimHsr
 

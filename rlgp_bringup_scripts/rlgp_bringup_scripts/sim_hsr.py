@@ -40,9 +40,11 @@ from matplotlib.image import imsave
 from numpy.typing import ArrayLike
 from scipy.spatial.transform import Rotation
 
-from rlgp_reachability_srv.errors import ConfigError, QueryError
-from rlgp_reachability_srv.robot_model import RobotModel
-from rlgp_reachability_srv.world import World, load_into_pybullet
+from rlgp_core.errors import ConfigError, QueryError
+from rlgp_core.robot_model import RobotModel
+from rlgp_core.world import World
+
+from .pybullet_scene import load_into_pybullet
 
 GRAVITY = 9.81
 BASE_FORCE = 5000.0  # N (N m for the yaw): far above what 30 kg at the velocity limits needs

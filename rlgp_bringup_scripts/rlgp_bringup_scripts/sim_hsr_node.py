@@ -39,11 +39,12 @@ from sensor_msgs.msg import JointState
 from std_srvs.srv import Trigger
 from trajectory_msgs.msg import JointTrajectory
 
+from rlgp_core.errors import RlgpError
+from rlgp_core.robot_model import load_robot
+from rlgp_core.world import load_world
 from rlgp_interfaces.msg import SimState as SimStateMsg
-from rlgp_reachability_srv.errors import RlgpError
-from rlgp_reachability_srv.robot_model import load_robot
-from rlgp_reachability_srv.ros_node_runner import NodeParameter, declare_parameters, run_node
-from rlgp_reachability_srv.world import load_world
+from rlgp_ros_common.messages import stamp_seconds
+from rlgp_ros_common.ros_node_runner import NodeParameter, declare_parameters, run_node
 
 from .paths import config_dir
 from .sim_hsr import Camera, SimHsr, SimState
@@ -199,7 +200,7 @@ class SimHsrNode(Node):
 
     # ----- callbacks ---------------------------------------------------------------------------------------
     def on_trajectory(self, group: str, message: JointTrajectory) -> None:
-        times = [point.time_from_start.sec + point.time_from_start.nanosec * 1e-9 for point in message.points]
+        times = [stamp_seconds(point.time_from_start) for point in message.points]
         positions = [list(point.positions) for point in message.points]
         try:
             with self._lock:

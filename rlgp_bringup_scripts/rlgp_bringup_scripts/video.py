@@ -16,10 +16,11 @@ import pybullet as p
 from numpy.typing import ArrayLike
 from PIL import Image
 
+from rlgp_core.errors import QueryError
+from rlgp_core.robot_model import RobotModel
+from rlgp_core.world import World
 from rlgp_planner.trajectory import Trajectory
-from rlgp_reachability_srv.errors import QueryError
-from rlgp_reachability_srv.robot_model import RobotModel
-from rlgp_reachability_srv.world import World
+from rlgp_ros_common.messages import stamp_seconds
 
 from .sim_execute import SimExecution, execute_in_sim
 from .sim_hsr import Camera, SimHsr
@@ -37,7 +38,7 @@ def message_trajectory(robot: RobotModel, message) -> Trajectory:
     missing = [name for name in (*robot.joint_names, robot.config.gripper_joint) if name not in names]
     if missing:
         raise QueryError(f"the plan's trajectory has no joints {missing}; it names {names}")
-    times = np.array([point.time_from_start.sec + point.time_from_start.nanosec * 1e-9 for point in message.points])
+    times = np.array([stamp_seconds(point.time_from_start) for point in message.points])
     q = rows[:, [names.index(name) for name in robot.joint_names]]
     gripper = rows[:, names.index(robot.config.gripper_joint)]
     return Trajectory(times, q, gripper, np.zeros(len(times), dtype=int))

@@ -20,8 +20,8 @@ from typing import Any, Callable, Sequence, TypeVar
 import casadi as ca
 import numpy as np
 
-from rlgp_reachability_srv.errors import ConfigError, QueryError
-from rlgp_reachability_srv.robot_model import RobotModel
+from rlgp_core.errors import ConfigError, QueryError
+from rlgp_core.robot_model import RobotModel
 
 Expression = ca.SX | ca.MX
 # One of the two kinds, the same throughout a signature: casadi's stubs type each operation per kind, not for the union

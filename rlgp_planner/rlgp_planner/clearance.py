@@ -33,8 +33,8 @@ import coal
 import numpy as np
 import pinocchio as pin
 
-from rlgp_reachability_srv.errors import QueryError
-from rlgp_reachability_srv.robot_model import RobotModel
+from rlgp_core.errors import QueryError
+from rlgp_core.robot_model import RobotModel
 
 
 @dataclass(frozen=True)

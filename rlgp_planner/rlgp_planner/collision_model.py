@@ -23,9 +23,9 @@ import coal
 import numpy as np
 import pinocchio as pin
 
-from rlgp_reachability_srv.errors import ConfigError, QueryError
-from rlgp_reachability_srv.robot_model import CollisionChecker, RobotModel
-from rlgp_reachability_srv.world import World, WorldGeometry
+from rlgp_core.errors import ConfigError, QueryError
+from rlgp_core.robot_model import CollisionChecker, RobotModel
+from rlgp_core.world import World, WorldGeometry
 
 from .casadi_kinematics import SymbolicKinematics
 from .clearance import Margins, bounding_radius, lever_arms, sweep_checks

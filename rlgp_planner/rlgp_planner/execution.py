@@ -19,7 +19,7 @@ from typing import Sequence, overload
 import numpy as np
 from numpy.typing import ArrayLike
 
-from rlgp_reachability_srv.errors import ConfigError, QueryError
+from rlgp_core.errors import ConfigError, QueryError
 
 BASE_JOINTS = ("odom_x", "odom_y", "odom_t")
 ARM_JOINTS = ("arm_lift_joint", "arm_flex_joint", "arm_roll_joint", "wrist_flex_joint", "wrist_roll_joint")

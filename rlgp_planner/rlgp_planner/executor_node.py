@@ -27,9 +27,10 @@ from rclpy.time import Time
 from sensor_msgs.msg import JointState
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
+from rlgp_core.errors import QueryError
 from rlgp_interfaces.action import ExecutePlan
-from rlgp_reachability_srv.errors import QueryError
-from rlgp_reachability_srv.ros_node_runner import NodeParameter, declare_parameters, run_node
+from rlgp_ros_common.messages import stamp_seconds
+from rlgp_ros_common.ros_node_runner import NodeParameter, declare_parameters, run_node
 
 from .execution import (
     ExecutionMonitor,
@@ -51,10 +52,6 @@ from .execution import (
 HOLD_TIME_FROM_START = 0.1  # s: the hold point is where the robot already is, so it is reached at once
 FEEDBACK_WAIT_STEP = 0.02  # s between looks for the first fresh feedback of a goal
 SHUTDOWN_WAIT = 3.0  # s for a running goal to publish its holds when the node stops
-
-
-def stamp_seconds(stamp) -> float:
-    return stamp.sec + stamp.nanosec * 1e-9
 
 
 def plan_from_message(trajectory: JointTrajectory, groups: JointGroups) -> ExecutionPlan:

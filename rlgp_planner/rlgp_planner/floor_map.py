@@ -13,7 +13,7 @@ from typing import Sequence
 
 import numpy as np
 
-from rlgp_reachability_srv.world import World
+from rlgp_core.world import World
 
 from .collision_model import E_Z, CollisionModel, footprint, half_extent
 

@@ -17,9 +17,9 @@ import coal
 import numpy as np
 import pinocchio as pin
 
-from rlgp_reachability_srv.errors import QueryError
-from rlgp_reachability_srv.robot_model import MimicRule, RobotModel
-from rlgp_reachability_srv.world import Drawer, World
+from rlgp_core.errors import QueryError
+from rlgp_core.robot_model import MimicRule, RobotModel
+from rlgp_core.world import Drawer, World
 
 from .clearance import is_prismatic
 from .collision_model import E_Z, Held

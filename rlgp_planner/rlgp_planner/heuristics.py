@@ -11,7 +11,7 @@ from typing import Protocol, Sequence
 
 import numpy as np
 
-from rlgp_reachability_srv.errors import QueryError
+from rlgp_core.errors import QueryError
 
 PointPair = tuple[np.ndarray, np.ndarray]
 

@@ -21,9 +21,9 @@ from typing import Callable, Protocol, Sequence
 
 import numpy as np
 
-from rlgp_reachability_srv.errors import Cancelled, ConfigError, QueryError, RlgpError, ServiceUnavailable
-from rlgp_reachability_srv.robot_model import RobotModel
-from rlgp_reachability_srv.world import World
+from rlgp_core.errors import Cancelled, ConfigError, QueryError, RlgpError, ServiceUnavailable
+from rlgp_core.robot_model import RobotModel
+from rlgp_core.world import World
 
 from .heuristics import CachedProvider, EuclideanHeuristic, HeuristicProvider, NoHeuristic
 from .path_optimisation import INITIALISATIONS, PathInit, PathOptimiser, PathParams

@@ -15,7 +15,7 @@ from typing import Generic, TypeVar
 import casadi as ca
 import numpy as np
 
-from rlgp_reachability_srv.errors import Cancelled
+from rlgp_core.errors import Cancelled
 
 StopCondition = Callable[[], bool]
 # The program's symbol kind: its rows are of the kind of x, and casadi's stubs type each operation per kind

@@ -44,9 +44,9 @@ from typing import NamedTuple, Sequence
 import numpy as np
 from pinocchio import log3 as pin_log3
 
-from rlgp_reachability_srv.errors import QueryError
-from rlgp_reachability_srv.robot_model import CollisionChecker, RobotModel
-from rlgp_reachability_srv.world import World
+from rlgp_core.errors import QueryError
+from rlgp_core.robot_model import CollisionChecker, RobotModel
+from rlgp_core.world import World
 
 from .clearance import Margins, is_prismatic
 from .collision_model import (

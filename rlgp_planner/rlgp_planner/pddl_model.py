@@ -18,8 +18,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Iterable, Literal, Mapping, Sequence
 
-from rlgp_reachability_srv.errors import ConfigError, QueryError
-from rlgp_reachability_srv.input_files import read_text
+from rlgp_core.errors import ConfigError, QueryError
+from rlgp_core.input_files import read_text
 
 Atom = tuple[str, ...]
 State = frozenset[Atom]

@@ -38,17 +38,17 @@ from rclpy.callback_groups import ReentrantCallbackGroup
 from rclpy.duration import Duration
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
-from std_msgs.msg import ColorRGBA
 from trajectory_msgs.msg import JointTrajectoryPoint
 from visualization_msgs.msg import Marker, MarkerArray
 
+from rlgp_core.errors import ConfigError, QueryError, RlgpError
+from rlgp_core.robot_model import RobotConfig, RobotModel
+from rlgp_core.world import World, load_world
 from rlgp_interfaces.action import PlanTask
 from rlgp_interfaces.msg import Plan as PlanMessage
 from rlgp_interfaces.msg import PlanMetrics as PlanMetricsMessage
-from rlgp_reachability_srv.errors import ConfigError, QueryError, RlgpError
-from rlgp_reachability_srv.robot_model import RobotConfig, RobotModel
-from rlgp_reachability_srv.ros_node_runner import NodeParameter, declare_parameters, default_file, run_node
-from rlgp_reachability_srv.world import World, load_world
+from rlgp_ros_common.messages import array_to_point, marker
+from rlgp_ros_common.ros_node_runner import NodeParameter, declare_parameters, default_file, run_node
 
 from .clearance import Margins
 from .lgp import Heuristic, LgpPlanner, Plan, PlannerParams
@@ -76,7 +76,7 @@ def checked_goal(goal: PlanTask.Goal, defaults: PlannerParams) -> PlanGoal:
     if not goal.world_file:
         raise ConfigError(
             "goal: world_file is empty; give the path of a world YAML file "
-            "(e.g. rlgp_bringup_scripts/config/worlds/pick_and_place.yaml)"
+            "(e.g. ros_ws/src/rlgp_description/config/worlds/pick_and_place.yaml)"
         )
     # PlannerParams checks the heuristic's name and the budget's value, and says what is valid
     params = replace(
@@ -127,23 +127,17 @@ def keyframe_indices(phase_index: np.ndarray) -> list[int]:
 
 
 def plan_markers(plan: Plan, robot: RobotModel, frame_id: str, stamp) -> MarkerArray:
-    def marker(namespace: str, kind: int, scale: float, rgba: tuple[float, float, float, float]) -> Marker:
-        m = Marker(ns=namespace, id=0, type=kind, action=Marker.ADD)
-        m.header.frame_id, m.header.stamp = frame_id, stamp
-        m.pose.orientation.w = 1.0
-        m.scale.x = m.scale.y = m.scale.z = scale
-        m.color = ColorRGBA(r=rgba[0], g=rgba[1], b=rgba[2], a=rgba[3])
-        return m
-
     trajectory = plan.trajectory
     if trajectory is None:  # markers are drawn for a found plan only
         raise ValueError(f"plan_markers: the plan for '{plan.task}' has no trajectory")
-    base = marker("planner_base_path", Marker.LINE_STRIP, 0.02, (1.0, 0.6, 0.0, 1.0))
+    base = marker("planner_base_path", 0, Marker.LINE_STRIP, 0.02, (1.0, 0.6, 0.0, 1.0), frame_id, stamp)
     base.points = [Point(x=float(q[0]), y=float(q[1]), z=BASE_PATH_HEIGHT) for q in trajectory.q]
-    keyframes = marker("planner_keyframes", Marker.SPHERE_LIST, KEYFRAME_DIAMETER, (0.1, 0.9, 0.3, 0.9))
+    keyframes = marker(
+        "planner_keyframes", 0, Marker.SPHERE_LIST, KEYFRAME_DIAMETER, (0.1, 0.9, 0.3, 0.9), frame_id, stamp
+    )
     for index in keyframe_indices(trajectory.phase_index):
         x = robot.ee_position(trajectory.q[index])
-        keyframes.points.append(Point(x=float(x[0]), y=float(x[1]), z=float(x[2])))
+        keyframes.points.append(array_to_point(x))
     clear = Marker(action=Marker.DELETEALL)  # an earlier plan's markers go
     return MarkerArray(markers=[clear, base, keyframes])
 

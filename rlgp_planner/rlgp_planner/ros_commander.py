@@ -27,9 +27,10 @@ from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.task import Future
 
+from rlgp_core.errors import QueryError
 from rlgp_interfaces.action import ExecutePlan, PlanTask
 from rlgp_interfaces.msg import Plan
-from rlgp_reachability_srv.errors import QueryError
+from rlgp_ros_common.messages import stamp_seconds
 
 NODE_DEFAULT_BUDGET = 60.0  # s: the planner node's default time_budget, assumed when a goal leaves it to the node
 RESULT_MARGIN = 120.0  # s on top of the budget or plan duration: world loading, a last candidate, start-up
@@ -97,7 +98,7 @@ class PlannerCommander(Node):
         if timeout is None:
             points = plan.trajectory.points
             last = points[-1].time_from_start if points else None
-            timeout = (last.sec + last.nanosec * 1e-9 if last else 0.0) + RESULT_MARGIN
+            timeout = (stamp_seconds(last) if last else 0.0) + RESULT_MARGIN
         return self._run(ExecutePlan, ExecutePlan.Goal(plan=plan), wait, timeout)
 
     def is_task_complete(self) -> bool:

@@ -27,10 +27,10 @@ from rclpy.event_handler import SubscriptionEventCallbacks
 from rclpy.node import Node
 from std_msgs.msg import Empty
 
+from rlgp_core.errors import Cancelled, QueryError, ServiceUnavailable
 from rlgp_interfaces.srv import GetWaypoints, GraphStats, HeuristicCostBatch, LoadWorld
-from rlgp_reachability_srv.errors import Cancelled, QueryError, ServiceUnavailable
 from rlgp_reachability_srv.reachability_service import PairAnswer
-from rlgp_reachability_srv.ros_node_runner import ALIVE_TOPIC, LIVELINESS_LEASE, liveliness_qos
+from rlgp_ros_common.ros_node_runner import ALIVE_TOPIC, LIVELINESS_LEASE, liveliness_qos
 
 POLL_PERIOD = 0.05  # s between looks at `interrupted` while waiting for an answer
 REVIVAL_WAIT = 5.0  # s a call waits for a lost service's liveliness to return: a restarted node is matched a

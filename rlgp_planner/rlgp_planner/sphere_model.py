@@ -37,8 +37,8 @@ import casadi as ca
 import coal
 import numpy as np
 
-from rlgp_reachability_srv.errors import ConfigError, QueryError
-from rlgp_reachability_srv.robot_model import RobotModel
+from rlgp_core.errors import ConfigError, QueryError
+from rlgp_core.robot_model import RobotModel
 
 from .casadi_kinematics import SymbolicKinematics, SymbolicT
 

@@ -39,10 +39,10 @@ import casadi as ca
 import coal
 import numpy as np
 
-from rlgp_reachability_srv.errors import QueryError
+from rlgp_core.errors import QueryError
+from rlgp_core.robot_model import RobotModel
+from rlgp_core.world import Body, Drawer, World
 from rlgp_reachability_srv.ik import IkParams, WholeBodyIk
-from rlgp_reachability_srv.robot_model import RobotModel
-from rlgp_reachability_srv.world import Body, Drawer, World
 
 from .assembled_nlp import AssembledNlp, RowFunctions
 from .clearance import Margins

@@ -35,7 +35,7 @@ from typing import Callable, Final, Literal, Sequence
 
 import numpy as np
 
-from rlgp_reachability_srv.errors import Cancelled, ConfigError, QueryError
+from rlgp_core.errors import Cancelled, ConfigError, QueryError
 
 from .heuristics import HeuristicProvider
 from .pddl_model import Atom, GroundAction, Problem, State, Switch, SwitchKind, ground_actions

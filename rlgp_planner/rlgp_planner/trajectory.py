@@ -10,8 +10,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from rlgp_reachability_srv.errors import QueryError
-from rlgp_reachability_srv.robot_model import RobotModel
+from rlgp_core.errors import QueryError
+from rlgp_core.robot_model import RobotModel
 
 
 @dataclass(frozen=True, eq=False)

@@ -20,7 +20,8 @@ from typing import Any, Callable
 
 import numpy as np
 
-from .errors import RlgpError
+from rlgp_core.errors import RlgpError
+
 from .reachability_graph import BuildReport, GraphGeometry, GraphParams, GraphState, ReachabilityGraph, params_as_dict
 from .solution_library import PathResult, SolutionKey
 

@@ -20,8 +20,8 @@ from typing import Callable
 
 import numpy as np
 
-from .errors import ConfigError
-from .robot_model import CollisionChecker, RobotModel
+from rlgp_core.errors import ConfigError
+from rlgp_core.robot_model import CollisionChecker, RobotModel
 
 
 @dataclass(frozen=True)

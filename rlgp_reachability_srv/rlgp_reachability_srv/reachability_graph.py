@@ -29,7 +29,8 @@ import numpy as np
 from scipy.spatial import cKDTree
 from scipy.spatial.distance import cdist
 
-from .errors import ConfigError, QueryError, RlgpError
+from rlgp_core.errors import ConfigError, QueryError, RlgpError
+
 from .solution_library import PathResult, PointKey, SolutionKey, SolutionLibrary, as_point
 
 EdgeKey = tuple[int, int]

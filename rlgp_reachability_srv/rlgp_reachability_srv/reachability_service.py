@@ -20,15 +20,16 @@ from typing import Callable, Sequence
 import numpy as np
 from numpy.typing import ArrayLike
 
-from .errors import ConfigError, QueryError, RlgpError
+from rlgp_core.errors import ConfigError, QueryError, RlgpError
+from rlgp_core.input_files import inside_directories, shown_path
+from rlgp_core.robot_model import RobotConfig, RobotModel
+from rlgp_core.world import World, load_world
+
 from .graph_store import load_or_build, remove_orphan_temporaries
 from .ik import IkParams
-from .input_files import inside_directories, shown_path
 from .reachability_graph import GraphParams, GraphStats, ReachabilityGraph
 from .robot_geometry import RobotGraphGeometry
-from .robot_model import RobotConfig, RobotModel
 from .solution_library import PathResult
-from .world import World, load_world
 
 GRAPH_FORMAT_TAG = "rlgp-graph-v1"
 

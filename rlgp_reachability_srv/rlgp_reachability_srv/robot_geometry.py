@@ -11,11 +11,12 @@ from typing import Callable
 
 import numpy as np
 
-from .errors import QueryError
+from rlgp_core.errors import QueryError
+from rlgp_core.robot_model import RobotModel
+from rlgp_core.world import World
+
 from .ik import IkParams, IkResult, WholeBodyIk
 from .reachability_graph import IkSolution
-from .robot_model import RobotModel
-from .world import World
 
 
 class RobotGraphGeometry:

@@ -19,25 +19,20 @@ import math
 import sys
 import threading
 
-import numpy as np
-from builtin_interfaces.msg import Duration
-from geometry_msgs.msg import Point
 from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.callback_groups import ReentrantCallbackGroup
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
-from std_msgs.msg import ColorRGBA, Empty
+from std_msgs.msg import Empty
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 from visualization_msgs.msg import Marker, MarkerArray
 
+from rlgp_core.errors import RlgpError
+from rlgp_core.input_files import bounded
 from rlgp_interfaces.srv import GetWaypoints, GraphStats, HeuristicCost, HeuristicCostBatch, LoadWorld
-
-from .errors import RlgpError
-from .input_files import bounded
-from .reachability_graph import GRAPH_PARAMETER_BOUNDS, GraphParams
-from .reachability_service import ReachabilityService, settings_from_parameters
-from .ros_node_runner import (
+from rlgp_ros_common.messages import array_to_point, marker, point_to_array, seconds_to_duration
+from rlgp_ros_common.ros_node_runner import (
     ALIVE_TOPIC,
     NodeParameter,
     declare_parameters,
@@ -46,6 +41,9 @@ from .ros_node_runner import (
     packaged_config,
     run_node,
 )
+
+from .reachability_graph import GRAPH_PARAMETER_BOUNDS, GraphParams
+from .reachability_service import ReachabilityService, settings_from_parameters
 
 MAX_WAYPOINT_PERIOD = 3600.0  # s; bounds the trajectory's times (a Duration's seconds are an int32)
 
@@ -90,19 +88,6 @@ PARAMETERS = {
 }
 DEFAULT_ROBOT = ("robots", "hsrb.yaml")
 DEFAULT_WORLD = ("worlds", "pick_and_place.yaml")
-
-
-def point_to_array(point: Point) -> np.ndarray:
-    return np.array([point.x, point.y, point.z], float)
-
-
-def array_to_point(x: np.ndarray) -> Point:
-    return Point(x=float(x[0]), y=float(x[1]), z=float(x[2]))
-
-
-def seconds_to_duration(seconds: float) -> Duration:
-    whole = int(math.floor(seconds))
-    return Duration(sec=whole, nanosec=int(round((seconds - whole) * 1e9)) % 1_000_000_000)
 
 
 class ReachabilityServiceNode(Node):
@@ -254,22 +239,17 @@ class ReachabilityServiceNode(Node):
             alive = [k for k in range(len(points)) if state.alive[k]]
             stamp = self.get_clock().now().to_msg()
 
-            def marker(identifier: int, kind: int, scale: float, rgba: tuple[float, float, float, float]) -> Marker:
-                m = Marker(id=identifier, type=kind, action=Marker.ADD, ns="reachability_graph")
-                m.header.frame_id, m.header.stamp = self.frame_id, stamp
-                m.pose.orientation.w = 1.0
-                m.scale.x = m.scale.y = m.scale.z = scale
-                m.color = ColorRGBA(r=rgba[0], g=rgba[1], b=rgba[2], a=rgba[3])
-                return m
+            def graph_marker(identifier: int, kind: int, scale: float, rgba: tuple[float, float, float, float]):
+                return marker("reachability_graph", identifier, kind, scale, rgba, self.frame_id, stamp)
 
-            nodes = marker(0, Marker.SPHERE_LIST, 0.03, (0.2, 0.4, 1.0, 0.9))
+            nodes = graph_marker(0, Marker.SPHERE_LIST, 0.03, (0.2, 0.4, 1.0, 0.9))
             nodes.points = [array_to_point(points[k]) for k in alive if k < built]
-            added = marker(1, Marker.SPHERE_LIST, 0.03, (0.1, 0.8, 0.2, 0.9))
+            added = graph_marker(1, Marker.SPHERE_LIST, 0.03, (0.1, 0.8, 0.2, 0.9))
             added.points = [array_to_point(points[k]) for k in alive if k >= built]
-            lines = marker(2, Marker.LINE_LIST, 0.004, (0.6, 0.6, 0.6, 0.5))
+            lines = graph_marker(2, Marker.LINE_LIST, 0.004, (0.6, 0.6, 0.6, 0.5))
             for i, j in state.edge_pairs:
                 lines.points.extend([array_to_point(points[i]), array_to_point(points[j])])
-            path = marker(3, Marker.LINE_STRIP, 0.015, (1.0, 0.1, 0.1, 1.0))
+            path = graph_marker(3, Marker.LINE_STRIP, 0.015, (1.0, 0.1, 0.1, 1.0))
             if self.service.last_path is not None:
                 path.points = [array_to_point(x) for x in self.service.last_path.points]
             self.marker_publisher.publish(MarkerArray(markers=[nodes, added, lines, path]))

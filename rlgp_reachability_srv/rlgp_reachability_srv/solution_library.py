@@ -15,7 +15,7 @@ from typing import Callable
 
 import numpy as np
 
-from .errors import ConfigError, QueryError
+from rlgp_core.errors import ConfigError, QueryError
 
 PointKey = tuple[int, int, int]
 SolutionKey = tuple[PointKey, PointKey]

@@ -1,4 +1,4 @@
-# R-LGP world 'table_clearing' (schema: rlgp_reachability_srv/world.py)
+# R-LGP world 'table_clearing' (schema: rlgp_core/world.py)
 name: table_clearing
 workspace:
   min: [-1.3, -1.6, 0.0]

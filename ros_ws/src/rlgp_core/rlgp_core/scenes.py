@@ -7,7 +7,7 @@ robot can drive around; an object is reachable from a table side when its centre
 EDGE_MARGIN and REACH_FROM_EDGE inside that edge (less on the cabinet's steps, least on its low ones).
 
 Regenerate the shipped files with
-    python -m rlgp_reachability_srv.scenes rlgp_bringup_scripts/config/worlds
+    python -m rlgp_core.scenes ros_ws/src/rlgp_description/config/worlds
 """
 
 from __future__ import annotations

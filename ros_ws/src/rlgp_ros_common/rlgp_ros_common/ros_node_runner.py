@@ -39,8 +39,8 @@ from rclpy.node import Node
 from rclpy.qos import QoSLivelinessPolicy, QoSProfile
 from rclpy.signals import SignalHandlerOptions
 
-from .errors import ConfigError, RlgpError
-from .input_files import bounded
+from rlgp_core.errors import ConfigError, RlgpError
+from rlgp_core.input_files import bounded
 
 EXECUTOR_SHUTDOWN_WAIT = 15.0  # s for callbacks still running when the node stops
 HANDOVER_WAIT = 0.01  # s the spinning thread waits for a pool thread to take up (or finish) a callback
@@ -154,11 +154,14 @@ def declare_parameters(node: Node, parameters: Mapping[str, NodeParameter]) -> d
     return {name: node.get_parameter(name).value for name in parameters}
 
 
+DESCRIPTION_PACKAGE = "rlgp_description"
+
+
 def packaged_config(*parts: str) -> Path | None:
-    """A path in rlgp_bringup_scripts' installed config folder (found through the ament index, so no node package
-    imports the bringup package, which depends on them); None when that package is not installed."""
+    """A path in rlgp_description's installed config folder (found through the ament index); None when that package
+    is not installed."""
     try:
-        return Path(get_package_share_directory("rlgp_bringup_scripts"), "config", *parts)
+        return Path(get_package_share_directory(DESCRIPTION_PACKAGE), "config", *parts)
     except PackageNotFoundError:
         return None
 
@@ -169,7 +172,7 @@ def default_file(parameter: str, parts: tuple[str, ...]) -> str:
     if path is None or not path.is_file():
         raise ConfigError(
             f"parameter '{parameter}' is not set and its packaged default {'/'.join(parts)} was not "
-            "found (rlgp_bringup_scripts is not installed): give it, e.g. -p "
+            "found (rlgp_description is not installed): give it, e.g. -p "
             f"{parameter}:=/path/to/{parts[-1]}"
         )
     return str(path)

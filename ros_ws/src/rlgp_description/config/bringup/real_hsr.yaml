@@ -1,5 +1,5 @@
 # ROS 2 parameters of the R-LGP nodes on the real Toyota HSR (ROS 2 Jazzy: controller topics without ROS 1's /hsrb).
-# Paths: robot_config and world_file are relative to rlgp_bringup_scripts/config; directories are absolute or ~/...
+# Paths: robot_config and world_file are relative to ros_ws/src/rlgp_description/config; directories are absolute or ~/...
 # The nodes read paths as given, so check and resolve the file first (docs/ON_A_ROBOT.md):
 #   params=$(python3 -m rlgp_bringup_scripts.bringup_config resolve real_hsr)
 #   ros2 run rlgp_planner executor_node --ros-args --params-file "$params"

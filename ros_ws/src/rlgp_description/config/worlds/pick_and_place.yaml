@@ -1,4 +1,4 @@
-# R-LGP world 'pick_and_place' (schema: rlgp_reachability_srv/world.py)
+# R-LGP world 'pick_and_place' (schema: rlgp_core/world.py)
 name: pick_and_place
 workspace:
   min: [-1.4, -1.7, 0.0]

@@ -1,4 +1,4 @@
-# R-LGP world 'sorting' (schema: rlgp_reachability_srv/world.py)
+# R-LGP world 'sorting' (schema: rlgp_core/world.py)
 name: sorting
 workspace:
   min: [-1.3, -3.5, 0.0]
