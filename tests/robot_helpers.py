@@ -25,7 +25,16 @@ REPO = Path(__file__).resolve().parents[1]
 ROBOT_CONFIGS = REPO / "ros_ws" / "src" / "rlgp_description" / "config" / "robots"
 HSRB_CONFIG = ROBOT_CONFIGS / "hsrb.yaml"
 PR2_CONFIG = ROBOT_CONFIGS / "pr2.yaml"
-SOURCE_PATH = os.pathsep.join(str(REPO / p) for p in ("rlgp_reachability_srv", "rlgp_planner", "rlgp_bringup_scripts"))
+SOURCE_PATH = os.pathsep.join(
+    str(REPO / p)
+    for p in (
+        "ros_ws/src/rlgp_core",
+        "ros_ws/src/rlgp_ros_common",
+        "rlgp_reachability_srv",
+        "rlgp_planner",
+        "rlgp_bringup_scripts",
+    )
+)
 
 
 def write_robot_config(source: Path, directory: Path, **changes) -> Path:
