@@ -7,7 +7,6 @@
   <maintainer email="rlgp-dev@example.com">R-LGP developers</maintainer>
   <license>Apache-2.0</license>
 
-
   <exec_depend>rclpy</exec_depend>
   <exec_depend>action_msgs</exec_depend>
   <exec_depend>rlgp_interfaces</exec_depend>
