@@ -208,7 +208,7 @@ def test_without_the_packaged_defaults_a_bare_start_names_the_missing_parameter(
     """Exit 2 and one line, not a traceback (old: IsADirectoryError: '.' for the empty robot_config; defect 14)."""
     env = node_env()
     env["AMENT_PREFIX_PATH"] = os.pathsep.join(
-        p for p in env["AMENT_PREFIX_PATH"].split(os.pathsep) if not p.rstrip("/").endswith("rlgp_bringup_scripts")
+        p for p in env["AMENT_PREFIX_PATH"].split(os.pathsep) if not p.rstrip("/").endswith("rlgp_description")
     )
     done = run_to_exit(["-r", "__ns:=/nodefaults"], env=env)
     assert done.returncode == 2, done.stderr
