@@ -18,11 +18,13 @@
   <exec_depend>std_msgs</exec_depend>
 
   <exec_depend>python3-numpy</exec_depend>
-  <exec_depend>python3-scipy</exec_depend>
-  <exec_depend>python3-yaml</exec_depend>
 
+  <exec_depend>rlgp_core</exec_depend>
+  <exec_depend>rlgp_ros_common</exec_depend>
   <exec_depend>rlgp_reachability_srv</exec_depend>
-  <!-- The symbolic kinematics for CasADi are built from the pinocchio model. -->
+  <!-- the packaged default robot config and task domain (found through the ament index) -->
+  <exec_depend>rlgp_description</exec_depend>
+  <!-- The symbolic kinematics for CasADi are built from the pinocchio model (pinocchio brings coal). -->
   <exec_depend>pinocchio</exec_depend>
   <exec_depend>casadi-pip</exec_depend>
 

@@ -11,7 +11,7 @@ from pathlib import Path
 import pytest
 
 from rlgp_bringup_scripts import bench_scaling, benchmark
-from rlgp_reachability_srv import scenes
+from rlgp_core import scenes
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -74,7 +74,7 @@ def test_runs_that_raise_or_time_out_are_recorded_as_failures(tmp_path):
     assert any(r["failure"].startswith("timeout") for r in rows)
     assert all(benchmark.failure_category(r) == "budget" for r in rows if r["failure"].startswith("timeout"))
     # a run that raises inside the worker: an unknown task kind
-    benchmark._worker_init(str(REPO / "rlgp_bringup_scripts/config/robots/hsrb.yaml"), str(tmp_path), 1.0)
+    benchmark._worker_init(str(REPO / "ros_ws/src/rlgp_description/config/robots/hsrb.yaml"), str(tmp_path), 1.0)
     row = benchmark.run_one("no_such_task", 0, "LGP")
     assert not row["success"] and "no_such_task" in row["failure"]
     assert benchmark.failure_category(row) == "crash"
@@ -175,7 +175,7 @@ def test_minimal_action_counts_follow_the_goal():
     from rlgp_planner.lgp import problem_for_world
     from rlgp_planner.pddl_model import load_domain
 
-    domain = load_domain(REPO / "rlgp_bringup_scripts/config/tasks/domain.pddl")
+    domain = load_domain(REPO / "ros_ws/src/rlgp_description/config/tasks/domain.pddl")
     for n in (1, 2, 3):  # take_knob, open_drawer, a pick and a drop per object, take_knob, close_drawer
         world = bench_scaling.scaled_world("table_clearing", n, 4)
         assert bench_scaling.minimal_actions(problem_for_world(world, domain)) == 2 * n + 4

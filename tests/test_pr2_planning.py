@@ -12,16 +12,16 @@ import yaml
 from robot_helpers import PR2_CONFIG, REPO
 
 from rlgp_bringup_scripts.plan_check import check_plan
+from rlgp_core.scenes import generate
+from rlgp_core.world import save_world
 from rlgp_planner.grasp_geometry import displaced_configuration, finger_gap
 from rlgp_planner.lgp import LgpPlanner, PlannerParams, problem_for_world
 from rlgp_planner.pddl_model import Switch, load_domain
 from rlgp_planner.switch_optimiser import KeyframeParams
 from rlgp_reachability_srv.reachability_graph import GraphParams
 from rlgp_reachability_srv.reachability_service import ReachabilityService, ServiceSettings
-from rlgp_reachability_srv.scenes import generate
-from rlgp_reachability_srv.world import save_world
 
-CONFIG = REPO / "rlgp_bringup_scripts/config"
+CONFIG = REPO / "ros_ws/src/rlgp_description/config"
 
 
 @pytest.fixture(scope="module")

@@ -25,8 +25,8 @@ from rlgp_interfaces.srv import GraphStats, HeuristicCostBatch, LoadWorld  # noq
 pytestmark = pytest.mark.integration
 
 REPO = Path(__file__).resolve().parents[1]
-ROBOT = REPO / "rlgp_bringup_scripts/config/robots/hsrb.yaml"
-WORLD = REPO / "rlgp_bringup_scripts/config/worlds/pick_and_place.yaml"
+ROBOT = REPO / "ros_ws/src/rlgp_description/config/robots/hsrb.yaml"
+WORLD = REPO / "ros_ws/src/rlgp_description/config/worlds/pick_and_place.yaml"
 SERVICE = "rlgp_reachability_srv.service_node"
 START = 120.0  # s for a node to come up (it builds its graph first)
 HANG = 10.0  # s: an answer later than this is a hang
@@ -208,7 +208,7 @@ def test_without_the_packaged_defaults_a_bare_start_names_the_missing_parameter(
     """Exit 2 and one line, not a traceback (old: IsADirectoryError: '.' for the empty robot_config; defect 14)."""
     env = node_env()
     env["AMENT_PREFIX_PATH"] = os.pathsep.join(
-        p for p in env["AMENT_PREFIX_PATH"].split(os.pathsep) if not p.rstrip("/").endswith("rlgp_bringup_scripts")
+        p for p in env["AMENT_PREFIX_PATH"].split(os.pathsep) if not p.rstrip("/").endswith("rlgp_description")
     )
     done = run_to_exit(["-r", "__ns:=/nodefaults"], env=env)
     assert done.returncode == 2, done.stderr
