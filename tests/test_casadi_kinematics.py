@@ -53,8 +53,9 @@ def random_configurations(robot: RobotModel, count: int, rng: np.random.Generato
 
 
 def pinocchio_pose(robot: RobotModel, q: np.ndarray, frame: str, gripper: float | None = None) -> np.ndarray:
-    pin.framesForwardKinematics(robot.model, robot.data, robot.full_configuration(q, gripper))
-    return robot.data.oMf[robot.frame_id(frame)].homogeneous
+    data = robot.new_data()
+    pin.framesForwardKinematics(robot.model, data, robot.full_configuration(q, gripper))
+    return data.oMf[robot.frame_id(frame)].homogeneous
 
 
 def angular_jacobian(kin: SymbolicKinematics, frame: str) -> ca.Function:

@@ -143,7 +143,9 @@ def test_the_sweep_bound_holds_for_every_geometry_point_of_the_robot(robot):
     high = np.where(np.isfinite(robot.upper), robot.upper, np.pi)
 
     def points(q):
-        pin.updateGeometryPlacements(robot.model, robot.data, robot.geometry_model, data, robot.full_configuration(q))
+        pin.updateGeometryPlacements(
+            robot.model, robot.new_data(), robot.geometry_model, data, robot.full_configuration(q)
+        )
         result = []
         for k, item in enumerate(robot.geometry_model.geometryObjects):
             X = data.oMg[k]

@@ -317,7 +317,7 @@ def test_the_base_keeps_its_exact_distance_to_a_table_and_its_shoulder_passes_ab
     q[:3] = (table_front - 0.25, 0.0, 0.0)
     q[3] = 0.69
     data = pin.GeometryData(robot.geometry_model)
-    pin.updateGeometryPlacements(robot.model, robot.data, robot.geometry_model, data, robot.full_configuration(q))
+    pin.updateGeometryPlacements(robot.model, robot.new_data(), robot.geometry_model, data, robot.full_configuration(q))
     index = next(k for k, o in enumerate(robot.geometry_model.geometryObjects) if o.name.startswith("arm_lift_link"))
     shoulder = robot.geometry_model.geometryObjects[index].geometry
     bottom = data.oMg[index].translation[2] - float(shoulder.halfSide[2])

@@ -92,6 +92,52 @@ def test_fk_matches_pybullet_at_200_random_configurations(hsr, hsr_bullet):
     assert worst_angle < FK_TOLERANCE
 
 
+def test_threads_share_one_robot_model_each_with_its_own_pinocchio_data(hsr):
+    """Pinocchio's one Data per user: threads calling one RobotModel's kinematics at once, each with its own
+    collision checker, get what a separate pinocchio model computes alone (with one shared Data, a thread read the
+    frame placements another thread had just written)."""
+    import sys
+    import threading
+
+    rng = np.random.default_rng(7)
+    qs = [random_configuration(hsr, rng, base_extent=0.5) for _ in range(40)]
+    # the independent computation: another pinocchio model of the same URDF, its own Data, one thread
+    model = pin.buildModelFromXML(hsr.urdf_text)
+    data = model.createData()
+    palm = model.getFrameId("hand_palm_link")
+    expected_pose = []
+    for q in qs:
+        pin.framesForwardKinematics(model, data, hsr.full_configuration(q))
+        expected_pose.append(data.oMf[palm].homogeneous.copy())
+    table = [box("table", (0.6, 1.2, 0.7), pose((0.75, 0.1, 0.35), (0, 0, 0.3)))]
+    expected_collision = [hsr.collision_checker(table).in_collision(q) for q in qs]
+    assert 0 < sum(expected_collision) < len(qs)  # both answers occur
+    wrong: list[str] = []
+
+    def work(order: np.ndarray) -> None:
+        checker = hsr.collision_checker(table)  # a checker is one user: one per thread
+        for _ in range(25):
+            for k in order:
+                if not np.allclose(hsr.frame_pose(qs[k], "hand_palm_link"), expected_pose[k], atol=1e-9):
+                    wrong.append(f"frame_pose {k}")
+                if not np.allclose(hsr.ee_position_and_jacobian(qs[k])[0], hsr.ee_position(qs[k]), atol=1e-9):
+                    wrong.append(f"ee_position_and_jacobian {k}")
+                if checker.in_collision(qs[k]) != expected_collision[k]:
+                    wrong.append(f"in_collision {k}")
+
+    interval = sys.getswitchinterval()
+    sys.setswitchinterval(1e-6)  # switch threads as often as the interpreter can
+    try:
+        threads = [threading.Thread(target=work, args=(rng.permutation(len(qs)),)) for _ in range(4)]
+        for thread in threads:
+            thread.start()
+        for thread in threads:
+            thread.join()
+    finally:
+        sys.setswitchinterval(interval)
+    assert not wrong, wrong[:5]
+
+
 def test_finger_mimics_follow_the_gripper_command_like_pybullet(hsr, hsr_bullet):
     rng = np.random.default_rng(5)
     data = hsr.model.createData()

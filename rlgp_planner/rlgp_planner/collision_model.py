@@ -230,7 +230,7 @@ def planar_discs(robot: RobotModel, max_overshoot: float) -> tuple[tuple[PlanarD
     the base frame over the arm's whole range (tested at the joint limits and between them; they may move up and
     down), and those geometries' names."""
     geometry_model = robot.geometry_model
-    data = pin.GeometryData(geometry_model)
+    data, kinematics = pin.GeometryData(geometry_model), robot.new_data()
     low = np.where(np.isfinite(robot.lower), robot.lower, -np.pi)
     high = np.where(np.isfinite(robot.upper), robot.upper, np.pi)
     samples = [low + f * (high - low) for f in (0.0, 0.3, 0.7, 1.0)] + [robot.home.copy()]
@@ -238,7 +238,7 @@ def planar_discs(robot: RobotModel, max_overshoot: float) -> tuple[tuple[PlanarD
         q[:3] = 0.0  # the base at the origin
     placements = []
     for q in samples:
-        pin.updateGeometryPlacements(robot.model, robot.data, geometry_model, data, robot.full_configuration(q))
+        pin.updateGeometryPlacements(robot.model, kinematics, geometry_model, data, robot.full_configuration(q))
         placements.append([data.oMg[k].homogeneous.copy() for k in range(len(geometry_model.geometryObjects))])
     discs, names = [], set()
     for k, item in enumerate(geometry_model.geometryObjects):

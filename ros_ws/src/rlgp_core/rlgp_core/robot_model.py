@@ -10,6 +10,7 @@ only the base and arm joints; every other URDF joint is held at a fixed value or
 from __future__ import annotations
 
 import math
+import threading
 import xml.etree.ElementTree as ET
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -316,8 +317,10 @@ def _is_mesh(geometry: object) -> bool:
 class RobotModel:
     """Immutable robot description (pinocchio Model + collision GeometryModel) and planning-state conversions.
 
-    Scratch data (pinocchio Data) lives in the instance: a RobotModel is not shared between threads; make one per
-    thread with `RobotModel(config)` (cheap) or guard it with a lock.
+    Pinocchio's pattern, one Data per user: the kinematics here (frame_pose, ee_position, frame_jacobian) write into
+    a Data of the calling thread, made on its first call, so one RobotModel serves every thread; each
+    CollisionChecker owns its Data and GeometryData (a checker is one user: do not share one between threads);
+    other code that runs pinocchio's algorithms makes its own with new_data().
     """
 
     def __init__(self, config: RobotConfig):
@@ -328,7 +331,7 @@ class RobotModel:
         self.urdf_text = urdf_text
         self.structure = UrdfStructure.parse(urdf_text)
         self.model = pin.buildModelFromXML(urdf_text)
-        self.data = self.model.createData()
+        self._per_thread = threading.local()  # .data: that thread's pinocchio Data (see _data)
         package_dirs = [str(p) for p in config.package_dirs]
         self.geometry_model = pin.buildGeomFromUrdfString(
             self.model, urdf_text, pin.GeometryType.COLLISION, package_dirs=package_dirs
@@ -399,7 +402,6 @@ class RobotModel:
                     pin.FrameType.OP_FRAME,
                 )
             )
-            self.data = model.createData()
         self.gripper_index_q = None
         if config.gripper_joint:
             if not model.existJointName(config.gripper_joint):
@@ -499,21 +501,34 @@ class RobotModel:
         return values
 
     # ----- kinematics --------------------------------------------------------------------------------------
+    def new_data(self) -> pin.Data:
+        """A pinocchio Data of this model for one user: the scratch memory every algorithm writes."""
+        return self.model.createData()
+
+    @property
+    def _data(self) -> pin.Data:
+        data = getattr(self._per_thread, "data", None)
+        if data is None:
+            data = self._per_thread.data = self.new_data()
+        return data
+
     def frame_pose(self, q: np.ndarray, frame: str | int | None = None) -> np.ndarray:
         """X_WF (4x4) of a frame (default: the end effector)."""
         frame_id = self.ee_frame_id if frame is None else (frame if isinstance(frame, int) else self.frame_id(frame))
-        pin.framesForwardKinematics(self.model, self.data, self.full_configuration(q))
-        return self.data.oMf[frame_id].homogeneous.copy()
+        data = self._data
+        pin.framesForwardKinematics(self.model, data, self.full_configuration(q))
+        return data.oMf[frame_id].homogeneous.copy()
 
     def ee_position(self, q: np.ndarray) -> np.ndarray:
-        pin.forwardKinematics(self.model, self.data, self.full_configuration(q))
-        return pin.updateFramePlacement(self.model, self.data, self.ee_frame_id).translation.copy()
+        data = self._data
+        pin.forwardKinematics(self.model, data, self.full_configuration(q))
+        return pin.updateFramePlacement(self.model, data, self.ee_frame_id).translation.copy()
 
     def frame_jacobian(self, q: np.ndarray, frame: str | int | None = None) -> np.ndarray:
         """6 x nq Jacobian (linear; angular) of a frame in the world-aligned frame, w.r.t. the planning joints."""
         frame_id = self.ee_frame_id if frame is None else (frame if isinstance(frame, int) else self.frame_id(frame))
         q_full = self.full_configuration(q)
-        jacobian_full = pin.computeFrameJacobian(self.model, self.data, q_full, frame_id, pin.LOCAL_WORLD_ALIGNED)
+        jacobian_full = pin.computeFrameJacobian(self.model, self._data, q_full, frame_id, pin.LOCAL_WORLD_ALIGNED)
         jacobian = jacobian_full[:, self._idx_v].copy()
         for _, target_v, source_plan, _, multiplier, _ in self._mimic_rows:
             if source_plan >= 0:
@@ -521,8 +536,8 @@ class RobotModel:
         return jacobian
 
     def ee_position_and_jacobian(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        jacobian = self.frame_jacobian(q)
-        return self.data.oMf[self.ee_frame_id].translation.copy(), jacobian[:3]
+        jacobian = self.frame_jacobian(q)  # leaves the frame placements of q in this thread's Data
+        return self._data.oMf[self.ee_frame_id].translation.copy(), jacobian[:3]
 
     # ----- configuration space -----------------------------------------------------------------------------
     def difference(self, q1: np.ndarray, q2: np.ndarray) -> np.ndarray:
@@ -641,6 +656,7 @@ class CollisionChecker:
         for a, b in pairs:
             geometry_model.addCollisionPair(pin.CollisionPair(a, b))
         self.geometry_model = geometry_model
+        self.data = robot.new_data()  # this checker's own: checkers of one robot run in several threads
         self.geometry_data = pin.GeometryData(geometry_model)
         self._mesh_pair = [
             _is_mesh(geometry_model.geometryObjects[p.first].geometry)
@@ -687,7 +703,7 @@ class CollisionChecker:
     def _update(self, q: np.ndarray, gripper: float | None) -> None:
         pin.updateGeometryPlacements(
             self.robot.model,
-            self.robot.data,
+            self.data,
             self.geometry_model,
             self.geometry_data,
             self.robot.full_configuration(q, gripper),
