@@ -66,19 +66,17 @@ def cpu_seconds(pid: int) -> float:
 
 
 def stand_still_plan(duration: float):
-    from builtin_interfaces.msg import Duration
     from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
     from rlgp_interfaces.msg import Plan
     from rlgp_planner.execution import ARM_JOINTS, BASE_JOINTS, GRIPPER_JOINT
+    from rlgp_ros_common.messages import seconds_to_duration
 
     names = list(BASE_JOINTS + ARM_JOINTS + (GRIPPER_JOINT,))
     trajectory = JointTrajectory(joint_names=names)
     for t in (0.0, duration):
         trajectory.points.append(
-            JointTrajectoryPoint(
-                positions=[0.0] * len(names), time_from_start=Duration(sec=int(t), nanosec=int((t % 1) * 1e9))
-            )
+            JointTrajectoryPoint(positions=[0.0] * len(names), time_from_start=seconds_to_duration(t))
         )
     return Plan(task="bench", actions=["stand"], trajectory=trajectory)
 
