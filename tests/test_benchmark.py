@@ -4,8 +4,10 @@ is deterministic. Budgets are tiny here: this checks the suite, not the planner.
 from __future__ import annotations
 
 import json
+import math
 import subprocess
 import sys
+from dataclasses import asdict
 from pathlib import Path
 
 import pytest
@@ -205,6 +207,24 @@ def test_resume_keeps_the_finished_rows_and_runs_only_the_missing_ones(tmp_path)
     # without --resume the file starts over
     done = run_benchmark(out, *options)
     assert [r["failure"] for r in benchmark.load_results(out)].count("kept from the first run") == 0
+
+
+def test_resume_keeps_rows_an_earlier_version_wrote_and_counts_what_it_leaves_out(tmp_path):
+    """Rows written before the clearance and execution fields existed are kept, with those fields at their defaults
+    (the 2026-12-12 study's rows were dropped by the first --resume); a line of another kind and a cut-off line are
+    left out and counted."""
+    old_fields = benchmark.RESULT_FIELDS[: benchmark.RESULT_FIELDS.index("plan_min_clearance")]
+    old_row = asdict(benchmark.RunResult("sorting", 7, "LGP"))
+    old_row = {field: old_row[field] for field in old_fields} | {"success": True, "planning_time": 4.5}
+    foreign = dict(old_row, sweep="symbolic")
+    results = tmp_path / "results.jsonl"
+    results.write_text("\n".join([json.dumps(old_row), json.dumps(foreign), "", json.dumps(old_row)[:30]]) + "\n")
+    rows, left_out = benchmark.resumed_rows(results)
+    assert left_out == 2
+    assert len(rows) == 1 and set(rows[0]) == set(benchmark.RESULT_FIELDS)
+    assert rows[0]["success"] and rows[0]["planning_time"] == 4.5 and rows[0]["seed"] == 7
+    assert not rows[0]["executed"] and rows[0]["contact_events"] == 0 and math.isnan(rows[0]["plan_min_clearance"])
+    assert benchmark.resumed_rows(tmp_path / "absent.jsonl") == ([], 0)
 
 
 TIMINGS = ("planning_time", "symbolic_time", "switch_time", "path_time", "wall_time", "graph_build_time")

@@ -204,13 +204,18 @@ def run_suite(args) -> list[dict]:
         for variant in args.variants
     ]
     results_file = out / "results.jsonl"
-    done = resumed_rows(results_file) if args.resume else []
+    done, left_out = resumed_rows(results_file) if args.resume else ([], 0)
+    if args.execute:  # a plan verified without the simulator is not a finished row of an --execute study
+        done = [row for row in done if row["executed"] or not row["success"]]
     # the rows kept, without a line a stopped run left half written
     results_file.write_text("".join(json.dumps(row) + "\n" for row in done))
     finished = {(row["task"], row["seed"], row["variant"]) for row in done}
     jobs = [job for job in jobs if job not in finished]
-    if done:
-        print(f"resuming: {len(done)} rows already in {results_file}, {len(jobs)} runs to go", flush=True)
+    if args.resume:
+        print(
+            f"resuming: {len(done)} rows already in {results_file}, {left_out} lines left out, {len(jobs)} runs to go",
+            flush=True,
+        )
     hard_limit = args.hard_limit or args.budget * 2 + 120  # a run past this is recorded as a timeout
     init_args = (args.robot, str(cache), args.budget, args.execute)
     rows: list[dict] = list(done)
@@ -284,20 +289,28 @@ def _ray_rows(jobs: list[Job], init_args: tuple, args, hard_limit: float):
         ray.shutdown()
 
 
-def resumed_rows(results_file: Path) -> list[dict]:
-    """The complete rows of an earlier run's results.jsonl (none when there is no file); a last line cut off by a
-    stopped run is left out, so that run is made again."""
+def resumed_rows(results_file: Path) -> tuple[list[dict], int]:
+    """The complete rows of an earlier run's results.jsonl (none when there is no file), and how many lines were
+    left out: a last line cut off by a stopped run, so that run is made again, or a line that is not a row of this
+    benchmark. A row written before a field existed gets that field's default (not executed, no clearance
+    measured), so a study made by an earlier version goes on instead of starting over."""
     if not results_file.exists():
-        return []
-    rows = []
+        return [], 0
+    defaults = asdict(RunResult("", 0, ""))
+    rows, left_out = [], 0
     for line in results_file.read_text().splitlines():
+        if not line.strip():
+            continue
         try:
             row = json.loads(line)
         except json.JSONDecodeError:
+            left_out += 1
             continue
-        if isinstance(row, dict) and set(row) == set(RESULT_FIELDS):
-            rows.append(row)
-    return rows
+        if isinstance(row, dict) and {"task", "seed", "variant"} <= set(row) <= set(RESULT_FIELDS):
+            rows.append({**defaults, **row})
+        else:
+            left_out += 1
+    return rows, left_out
 
 
 def load_results(directory: Path) -> list[dict]:

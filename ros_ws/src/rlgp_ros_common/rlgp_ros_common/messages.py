@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 from builtin_interfaces.msg import Duration
 from geometry_msgs.msg import Point
@@ -20,8 +18,9 @@ def array_to_point(x: np.ndarray) -> Point:
 
 
 def seconds_to_duration(seconds: float) -> Duration:
-    whole = int(math.floor(seconds))
-    return Duration(sec=whole, nanosec=int(round((seconds - whole) * 1e9)) % 1_000_000_000)
+    # rounding to whole nanoseconds first carries into the second (0.9999999999 s is 1 s, not 0 s)
+    whole, nanosec = divmod(round(seconds * 1e9), 1_000_000_000)
+    return Duration(sec=whole, nanosec=nanosec)
 
 
 def stamp_seconds(stamp) -> float:
