@@ -26,7 +26,7 @@ from rlgp_core.robot_model import RobotModel
 from rlgp_core.world import World
 
 from .heuristics import CachedProvider, EuclideanHeuristic, HeuristicProvider, NoHeuristic
-from .path_optimisation import INITIALISATIONS, PathInit, PathOptimiser, PathParams
+from .path_optimisation import PathInit, PathOptimiser, PathParams
 from .pddl_model import Domain, GroundAction, Problem, State, parse_problem, problem_from_world, with_capacities
 from .switch_optimiser import KeyframeParams, SwitchOptimiser, SwitchResult
 from .symbolic_search import SymbolicSearch
@@ -41,7 +41,6 @@ class Heuristic(StrEnum):
     NONE = "none"  # nothing: uniform-cost search over action counts
 
 
-HEURISTICS = tuple(Heuristic)
 KNOB_STANDOFF = 0.1  # m the palm stays in front of the knob along the drawer axis (the knob itself is an obstacle)
 ABOVE_SUPPORT = 0.15  # m above a tray floor / table top / drawer floor where a placing hand is, for the heuristic
 # m above an object's centre where a grasping hand is by default (a top grasp's palm; the HSR's grasp.depth): the
@@ -120,17 +119,19 @@ class PlannerParams:
     path: PathParams = field(default_factory=PathParams)
 
     def __post_init__(self) -> None:
-        if self.heuristic not in HEURISTICS:
+        # frozen: the values become the enums they name; a value no member has is the error
+        try:
+            object.__setattr__(self, "heuristic", Heuristic(self.heuristic))
+        except ValueError:
             raise ConfigError(
-                f"planner: heuristic must be one of {[str(h) for h in HEURISTICS]}, got {self.heuristic!r}"
-            )
-        if self.init is not None and self.init not in INITIALISATIONS:
+                f"planner: heuristic must be one of {[str(h) for h in Heuristic]}, got {self.heuristic!r}"
+            ) from None
+        try:
+            object.__setattr__(self, "init", None if self.init is None else PathInit(self.init))
+        except ValueError:
             raise ConfigError(
-                f"planner: init must be one of {[str(i) for i in INITIALISATIONS]} or None, got {self.init!r}"
-            )
-        # frozen: the validated values become the enums they name
-        object.__setattr__(self, "heuristic", Heuristic(self.heuristic))
-        object.__setattr__(self, "init", None if self.init is None else PathInit(self.init))
+                f"planner: init must be one of {[str(i) for i in PathInit]} or None, got {self.init!r}"
+            ) from None
         if not (math.isfinite(self.time_budget) and self.time_budget > 0):
             raise ConfigError(f"planner: time_budget must be a positive number of seconds, got {self.time_budget}")
         if self.max_candidates < 1 or self.node_budget < 1:

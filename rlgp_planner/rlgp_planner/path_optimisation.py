@@ -76,9 +76,6 @@ class PathInit(StrEnum):
     LINEAR = "linear"  # a straight line in joint space
 
 
-INITIALISATIONS = tuple(PathInit)
-
-
 @dataclass(frozen=True)
 class PathParams:
     steps: int = 12  # fewest steps T per phase
@@ -340,10 +337,12 @@ class PathOptimiser:
         at every IPOPT iteration and raises Cancelled once true (caching nothing)."""
         start_time = time.perf_counter()
         robot = self.robot
-        if init not in INITIALISATIONS:
+        try:
+            init = PathInit(init)
+        except ValueError:
             raise QueryError(
-                f"path optimisation: init must be one of {[str(i) for i in INITIALISATIONS]}, got {init!r}"
-            )
+                f"path optimisation: init must be one of {[str(i) for i in PathInit]}, got {init!r}"
+            ) from None
         q_start = np.asarray(q_start, float)
         if q_start.shape != (robot.nq,) or not np.all(np.isfinite(q_start)):
             raise QueryError(f"path optimisation: q_start must be {robot.nq} finite numbers, got {q_start.tolist()}")

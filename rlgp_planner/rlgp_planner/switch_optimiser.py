@@ -271,6 +271,27 @@ class _SwitchProblem:
     approach_of: Callable[[Any], Any] = lambda R_WE: R_WE[:, 2]  # (SX or numpy) -> (SX, DM or numpy)
 
 
+@dataclass(frozen=True, eq=False)
+class _StartRounds:
+    """What every start of one problem's obstacle batch shares: the NLP's variable and rows, the objective about the
+    first start, the bounds, and what a solved keyframe is checked against."""
+
+    problem: _SwitchProblem
+    spheres: SphereSet
+    obstacles: list[Obstacle]
+    margins: np.ndarray
+    q: ca.MX
+    pose_expression: ca.MX
+    pose_lower: np.ndarray
+    pose_upper: np.ndarray
+    objective: ca.MX
+    objective_hessian: np.ndarray
+    q_previous: np.ndarray
+    rng: np.random.Generator
+    should_stop: StopCondition | None
+    check_approach: bool
+
+
 class SwitchOptimiser:
     """Build once per robot (sphere model, symbolic kinematics), then `solve` switch sequences in any world."""
 
@@ -902,7 +923,6 @@ class SwitchOptimiser:
         pose_expression = pose_function(q)
         objective_hessian = np.diag(2 * self._weights)
         objective_hessian[self._arm, self._arm] += 2 * params.posture_weight * np.eye(robot.nq - 3)
-        lbx, ubx = robot.lower.copy(), robot.upper.copy()
         failures: list[str] = []
         tried: list[np.ndarray] = []
         reference, objective, ik_reason = None, None, ""
@@ -923,62 +943,73 @@ class SwitchOptimiser:
                 problem.world, np.array([g[:2] for g in tried + starts]), params.reach_radius, problem.exclude
             )
             margins = pair_margins(spheres, obstacles, problem.world, params.margins, params.margin_slack)
+            rounds = _StartRounds(
+                problem,
+                spheres,
+                obstacles,
+                margins,
+                q,
+                pose_expression,
+                pose_lower,
+                pose_upper,
+                objective,
+                objective_hessian,
+                q_previous,
+                rng,
+                should_stop,
+                check_approach,
+            )
             for guess in starts:
-                guess = unwrapped_near(robot, guess, reference)
-                pairs = active_pairs(spheres, obstacles, [guess], params.activation_distance, problem.rules)
-                x0 = guess
-                for _ in range(params.max_rounds):
-                    nlp = AssembledNlp(self.functions, q, q, lambda column: 0)
-                    nlp.general(pose_expression, pose_lower, pose_upper)
-                    nlp.pairs(spheres, obstacles, margins, [((0, 1.0),)], [pairs])
-                    program, round_objective, derivatives = nlp.finish(objective, objective_hessian)
-                    solution = program.solve(
-                        round_objective,
-                        x0,
-                        lbx,
-                        ubx,
-                        max_cpu_time=params.max_cpu_time,
-                        hessian=params.hessian,
-                        tolerance=params.constraint_tolerance,
-                        max_iter=params.max_iterations,
-                        should_stop=should_stop,
-                        derivatives=derivatives,
-                    )
-                    if not solution.success:
-                        failures.append(f"IPOPT {solution.status} (constraint violation {solution.violation:.2g})")
-                        break
-                    q_found = solution.x.copy()
-                    q_found[robot.continuous] = (q_found[robot.continuous] + np.pi) % (2 * np.pi) - np.pi
-                    colliding = problem.check(q_found)
-                    if not colliding:
-                        if not check_approach:
-                            return q_found
-                        approached = self._approached(
-                            problem,
-                            spheres,
-                            obstacles,
-                            margins,
-                            q_found,
-                            q_previous,
-                            rng,
-                            should_stop,
-                        )
-                        if isinstance(approached, str):
-                            failures.append(approached)
-                            break
-                        return approached
-                    more_pairs = active_pairs(spheres, obstacles, [q_found], params.activation_distance, problem.rules)
-                    if more_pairs <= pairs:
-                        failures.append(f"coal finds collisions {colliding[:3]} that the sphere model does not see")
-                        break
-                    pairs |= more_pairs
-                    x0 = q_found
-                else:
-                    failures.append(f"still colliding after {params.max_rounds} active-set rounds")
+                outcome = self._solve_start(rounds, unwrapped_near(robot, guess, reference))
+                if not isinstance(outcome, str):
+                    return outcome
+                failures.append(outcome)
             tried += starts
         if reference is None:
             return f"no seed given and the whole-body IK found none ({ik_reason})"
         return "; ".join(failures)
+
+    def _solve_start(self, rounds: _StartRounds, guess: np.ndarray) -> np.ndarray | str:
+        """The keyframe from one start, or why it has none: IPOPT with the pairs active at the start, then again
+        with the pairs coal's check brings near, up to max_rounds."""
+        params, robot, problem = self.params, self.robot, rounds.problem
+        spheres, obstacles, margins = rounds.spheres, rounds.obstacles, rounds.margins
+        pairs = active_pairs(spheres, obstacles, [guess], params.activation_distance, problem.rules)
+        x0 = guess
+        for _ in range(params.max_rounds):
+            nlp = AssembledNlp(self.functions, rounds.q, rounds.q, lambda column: 0)
+            nlp.general(rounds.pose_expression, rounds.pose_lower, rounds.pose_upper)
+            nlp.pairs(spheres, obstacles, margins, [((0, 1.0),)], [pairs])
+            program, round_objective, derivatives = nlp.finish(rounds.objective, rounds.objective_hessian)
+            solution = program.solve(
+                round_objective,
+                x0,
+                robot.lower,
+                robot.upper,
+                max_cpu_time=params.max_cpu_time,
+                hessian=params.hessian,
+                tolerance=params.constraint_tolerance,
+                max_iter=params.max_iterations,
+                should_stop=rounds.should_stop,
+                derivatives=derivatives,
+            )
+            if not solution.success:
+                return f"IPOPT {solution.status} (constraint violation {solution.violation:.2g})"
+            q_found = solution.x.copy()
+            q_found[robot.continuous] = (q_found[robot.continuous] + np.pi) % (2 * np.pi) - np.pi
+            colliding = problem.check(q_found)
+            if not colliding:
+                if not rounds.check_approach:
+                    return q_found
+                return self._approached(
+                    problem, spheres, obstacles, margins, q_found, rounds.q_previous, rounds.rng, rounds.should_stop
+                )
+            more_pairs = active_pairs(spheres, obstacles, [q_found], params.activation_distance, problem.rules)
+            if more_pairs <= pairs:
+                return f"coal finds collisions {colliding[:3]} that the sphere model does not see"
+            pairs |= more_pairs
+            x0 = q_found
+        return f"still colliding after {params.max_rounds} active-set rounds"
 
     def _along_approach(self, problem: _SwitchProblem, q: np.ndarray, sign: float) -> tuple[np.ndarray, bool]:
         """(a configuration near q with the palm pre_distance along the approach (sign +1) or back along it (-1),
