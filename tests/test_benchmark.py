@@ -53,6 +53,16 @@ def test_a_small_run_writes_every_output_with_consistent_counts_and_rerenders_id
     assert (out / "summary.md").read_text() == summary
 
 
+def test_a_report_without_failures_says_so_once(tmp_path):
+    rows = [
+        asdict(benchmark.RunResult(task, 0, "R-LGP", success=True, planning_time=1.0, num_steps=4))
+        for task in ("sorting", "pick_and_place")
+    ]
+    (tmp_path / "results.jsonl").write_text("".join(json.dumps(row) + "\n" for row in rows))
+    summary = benchmark.render(tmp_path)
+    assert summary.count("No failed runs.") == 1 and "| category |" not in summary
+
+
 def test_runs_that_raise_or_time_out_are_recorded_as_failures(tmp_path):
     out = tmp_path / "bench"
     done = run_benchmark(

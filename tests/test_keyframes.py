@@ -515,15 +515,16 @@ def test_a_grasp_whose_approach_runs_into_the_next_box_is_infeasible_at_level_2(
     side = blocked.reason.split("side grasp: ", 1)[1]
     assert "box_red5" in side
     assert "the approach line is blocked" in side or "is inside obstacle 'box_red5'" in side
-    free = opt.solve(
-        world,
-        sorting_switches(world, ["box_red4", "box_red2", "box_blue1", "box_red5"], "box_green3"),
-        q_start,
-        np.random.default_rng(0),
-    )
+    # the same boxes moved away first (where they stand on the trays' table does not matter here; where a
+    # sequence of placements leaves them moves the robot's starts for this grasp), the robot after a placement
+    world_then = crowded_sorting_world("box_red4", "box_red2", "box_blue1", "box_red5")
+    q_after = robot.home.copy()
+    q_after[:3] = AFTER_A_PLACEMENT
+    free = opt.solve(world_then, [Switch("grasp", "box_green3", None)], q_after, np.random.default_rng(0))
     assert free.success, free.reason
+    still_there = crowded_sorting_world("box_red4", "box_red2", "box_blue1")  # box_red5 beside box_green3
+    assert not opt.solve(still_there, [Switch("grasp", "box_green3", None)], q_after, np.random.default_rng(0)).success
     keyframe = free.keyframes[-1]
-    world_then = free.keyframes[-2].world_after
     # independent check (coal, open fingers): 0.1 m back along the approach the robot touches nothing
     q_pre = pose_configuration(robot, keyframe.q, _shifted(robot.frame_pose(keyframe.q), -0.1 * keyframe.approach_W))
     assert np.linalg.norm(robot.ee_position(q_pre) - robot.ee_position(keyframe.q) + 0.1 * keyframe.approach_W) < 1e-3
@@ -558,3 +559,35 @@ def test_ik_starts_are_computed_only_when_the_given_starts_fail(robot, collision
     assert robot.distance(q, seed) < 0.05  # the seed is the objective's reference (the posture term pulls a little)
     checker = robot.collision_checker(pick_world.collision_geometries())
     assert not checker.in_collision(q, robot.config.gripper_open)
+
+
+def test_a_later_object_goes_beside_one_on_the_tray_along_a_tray_axis_not_diagonally():
+    """With one box near the tray centre, the next release spot is `spacing` beside it along a tray axis, so a
+    third box still finds a spot with room for the open fingers (6-object sorting seed 4 replanned 4 times when the
+    second box went in diagonally); an empty tray still gets its first object at the centre."""
+    from rlgp_planner.collision_model import Held
+    from rlgp_planner.grasp_geometry import release_poses, support_region
+
+    tray_top = make_world([table("table", (1.0, 0.0)), tray()]).surface_height("tray")
+    first = (TRAY_XY[0] + 0.02, TRAY_XY[1] + 0.01, tray_top + BOX_SIZE[2] / 2)  # off centre, as level 2 leaves it
+    X_EO = np.eye(4)
+    X_EO[2, 3] = PALM_TO_CENTRE
+    footprint = np.array([[sx * BOX_SIZE[0] / 2, sy * BOX_SIZE[1] / 2, 0.0] for sx in (-1, 1) for sy in (-1, 1)])
+    held = Held("box2", "object", "top", X_EO, 0.3, (), ("box2",), half_height=BOX_SIZE[2] / 2, footprint_O=footprint)
+    carried = np.eye(4)
+    carried[:3, :3] = pin.rpy.rpyToMatrix(0.0, 0.0, 1.1)  # turned neither like the tray nor like the first box
+    spacing, reach = 0.08, 0.077
+    for bodies, expect_first in (([], True), ([box("box1", first, yaw=0.4)], False)):
+        world = make_world([table("table", (1.0, 0.0)), tray(), *bodies])
+        X_WS, half = support_region(world, "tray")
+        half_inner = half - 0.005 - held.footprint_radius
+        best = release_poses(world, held, X_WS, half, half_inner, carried, BOX_SIZE[2] / 2, reach, spacing)[0]
+        spot = (np.linalg.inv(X_WS) @ best @ X_EO)[:2, 3]
+        if expect_first:
+            assert np.linalg.norm(spot) < 1e-9
+            continue
+        offset = spot - (np.linalg.inv(X_WS) @ np.array([*first, 1.0]))[:2]
+        assert np.linalg.norm(offset) >= spacing
+        # on the row or column through the first box, to within half a step of the spot grid (9 spots over
+        # +-0.105 m: 0.026 m); the centre-first rule put it diagonally, 0.052 m off both
+        assert min(abs(offset[0]), abs(offset[1])) <= 0.014, offset

@@ -467,11 +467,16 @@ def render(directory: Path) -> str:
     figure.tight_layout()
     figure.savefig(directory / "benchmark.png", dpi=120)
     plt.close(figure)
+    failures = (
+        f"{failure_category_table(rows)}\n\n{failure_table(rows)}"
+        if any(not row["success"] for row in rows)
+        else "No failed runs."
+    )
     text = (
         f"# Benchmark results\n\n{len(rows)} runs; success = verified plan (goal replayed, limits, pybullet "
         f"clearance of at least half the margin) and, for executed runs, every goal met in the simulation with no "
         f"furniture contact.\n\n{summary_table(rows)}\n\n![bar plots](benchmark.png)\n\n## Failed runs\n\n"
-        f"{failure_category_table(rows)}\n\n{failure_table(rows)}\n"
+        f"{failures}\n"
     )
     (directory / "summary.md").write_text(text)
     return text

@@ -141,8 +141,9 @@ def release_poses(
     region's central part, turned about the vertical by 0, 1, 2 or 3 quarter turns from how it is carried. A spot
     should keep `spacing` from the objects already there and leave room inside the region for the open fingertips
     (finger_reach either side of the object along the palm y axis), so that a tray fills up in a row beside its
-    first object instead of the next object being aimed at it; among those, the nearest to the centre with the least
-    turning wins."""
+    first object instead of the next object being aimed at it; among those, the first object goes nearest to the
+    centre and each later one nearest to `spacing` beside one already there along a region axis, with the least
+    turning."""
     X_SW = np.linalg.inv(X_WS)
     reach = max((float(np.linalg.norm(corner[:2])) for corner in held.footprint_O), default=held.footprint_radius)
     room = np.minimum(np.maximum(half_inner - reach + held.footprint_radius, 0.0), central)
@@ -159,6 +160,15 @@ def release_poses(
         if len(others)
         else np.full(len(spots), 1.0)
     )
+    if len(others):
+        # `spacing` beside an object along one of the region's axes: a diagonal neighbour of the first object (at
+        # the centre) left no spot with room for the fingers to a third one (6-object sorting, 3 boxes a tray)
+        beside = (others[:, None, :] + spacing * np.array([[1.0, 0.0], [-1.0, 0.0], [0.0, 1.0], [0.0, -1.0]])).reshape(
+            -1, 2
+        )
+        off_the_row = np.min(np.linalg.norm(spots[:, None] - beside[None], axis=2), axis=1)
+    else:
+        off_the_row = np.linalg.norm(spots, axis=1)  # the first object at the centre
     X_EO_inverse = np.linalg.inv(held.X_EO)
     options = []
     for turns in range(4):
@@ -181,7 +191,7 @@ def release_poses(
         score = (
             np.where(fingers_inside & fingers_apart & (gap >= spacing), 0.0, -1.0)
             + np.minimum(gap, spacing)
-            - 0.1 * np.linalg.norm(spots, axis=1)
+            - 0.1 * off_the_row
             - 0.01 * min(turns, 4 - turns)
         )
         for k in np.argsort(-score)[:1]:
