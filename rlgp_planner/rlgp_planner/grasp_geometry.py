@@ -155,12 +155,8 @@ def release_poses(
     others = np.array(other_points).reshape(-1, 2)
     u, v = np.meshgrid(np.linspace(-room[0], room[0], grid), np.linspace(-room[1], room[1], grid), indexing="ij")
     spots = np.column_stack([u.ravel(), v.ravel()])
-    gap = (
-        np.min(np.linalg.norm(spots[:, None] - others[None], axis=2), axis=1)
-        if len(others)
-        else np.full(len(spots), 1.0)
-    )
     if len(others):
+        gap = np.min(np.linalg.norm(spots[:, None] - others[None], axis=2), axis=1)
         # `spacing` beside an object along one of the region's axes: a diagonal neighbour of the first object (at
         # the centre) left no spot with room for the fingers to a third one (6-object sorting, 3 boxes a tray)
         beside = (others[:, None, :] + spacing * np.array([[1.0, 0.0], [-1.0, 0.0], [0.0, 1.0], [0.0, -1.0]])).reshape(
@@ -168,6 +164,7 @@ def release_poses(
         )
         off_the_row = np.min(np.linalg.norm(spots[:, None] - beside[None], axis=2), axis=1)
     else:
+        gap = np.full(len(spots), 1.0)
         off_the_row = np.linalg.norm(spots, axis=1)  # the first object at the centre
     X_EO_inverse = np.linalg.inv(held.X_EO)
     options = []

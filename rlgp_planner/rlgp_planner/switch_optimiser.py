@@ -273,8 +273,8 @@ class _SwitchProblem:
 
 @dataclass(frozen=True, eq=False)
 class _StartRounds:
-    """What every start of one problem's obstacle batch shares: the NLP's variable and rows, the objective about the
-    first start, the bounds, and what a solved keyframe is checked against."""
+    """What every start of one problem's obstacle batch shares: the NLP's variable, obstacles and pose rows, the
+    objective about the first start, and what the approach check of a solved keyframe needs."""
 
     problem: _SwitchProblem
     spheres: SphereSet

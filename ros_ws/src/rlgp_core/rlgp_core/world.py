@@ -529,16 +529,22 @@ def _table_primitives(spec: dict, rgba) -> tuple[Primitive, ...]:
     return (_box("top", (sx, sy, top), (0.0, 0.0, height - top / 2), rgba), base)
 
 
-def _tray_primitives(spec: dict, rgba) -> tuple[Primitive, ...]:
-    (sx, sy, sz), t = spec["size"], spec["wall_thickness"]
-    rim_z = t + (sz - t) / 2
+def _open_box(sx: float, sy: float, sz: float, t: float, wall_names: tuple[str, str, str, str], rgba):
+    """A floor and four walls of thickness t (walls at +x, -x, +y, -y, named in that order), the floor first."""
+    wall_z = t + (sz - t) / 2
+    px, nx, py, ny = wall_names
     return (
         _box("floor", (sx, sy, t), (0.0, 0.0, t / 2), rgba),
-        _box("rim_px", (t, sy, sz - t), ((sx - t) / 2, 0.0, rim_z), rgba),
-        _box("rim_nx", (t, sy, sz - t), (-(sx - t) / 2, 0.0, rim_z), rgba),
-        _box("rim_py", (sx - 2 * t, t, sz - t), (0.0, (sy - t) / 2, rim_z), rgba),
-        _box("rim_ny", (sx - 2 * t, t, sz - t), (0.0, -(sy - t) / 2, rim_z), rgba),
+        _box(px, (t, sy, sz - t), ((sx - t) / 2, 0.0, wall_z), rgba),
+        _box(nx, (t, sy, sz - t), (-(sx - t) / 2, 0.0, wall_z), rgba),
+        _box(py, (sx - 2 * t, t, sz - t), (0.0, (sy - t) / 2, wall_z), rgba),
+        _box(ny, (sx - 2 * t, t, sz - t), (0.0, -(sy - t) / 2, wall_z), rgba),
     )
+
+
+def _tray_primitives(spec: dict, rgba) -> tuple[Primitive, ...]:
+    (sx, sy, sz), t = spec["size"], spec["wall_thickness"]
+    return _open_box(sx, sy, sz, t, ("rim_px", "rim_nx", "rim_py", "rim_ny"), rgba)
 
 
 def _X_CD0(drawer: dict) -> np.ndarray:
@@ -549,15 +555,9 @@ def _X_CD0(drawer: dict) -> np.ndarray:
 
 def _drawer_primitives(drawer: dict, rgba) -> tuple[Primitive, ...]:
     (width, depth, height), t = drawer["size"], drawer["wall_thickness"]
-    wall_z = t + (height - t) / 2
     knob = drawer["knob"]
     knob_X = X_from_xyz_rpy((depth / 2 + knob["length"] / 2, 0.0, height / 2), (0.0, math.pi / 2, 0.0))
-    return (
-        _box("floor", (depth, width, t), (0.0, 0.0, t / 2), rgba),
-        _box("front", (t, width, height - t), ((depth - t) / 2, 0.0, wall_z), rgba),
-        _box("back", (t, width, height - t), (-(depth - t) / 2, 0.0, wall_z), rgba),
-        _box("left", (depth - 2 * t, t, height - t), (0.0, (width - t) / 2, wall_z), rgba),
-        _box("right", (depth - 2 * t, t, height - t), (0.0, -(width - t) / 2, wall_z), rgba),
+    return _open_box(depth, width, height, t, ("front", "back", "left", "right"), rgba) + (
         Primitive(knob["name"], "cylinder", (knob["radius"], knob["length"]), _frozen(knob_X), PALETTE[KNOB_COLOUR]),
     )
 
