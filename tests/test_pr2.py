@@ -137,6 +137,78 @@ def test_srdf_must_be_a_path(tmp_path):
         load_robot(write_pr2_config(tmp_path, srdf=["pr2.srdf"]))
 
 
+# ----- the gripper ---------------------------------------------------------------------------------------------------
+@pytest.mark.parametrize("width", [0.02, 0.05, 0.08])
+def test_pr2_fingertips_close_on_an_object_of_the_width_asked(pr2, width):
+    """The PR2's fingers turn (r_gripper_l_finger_joint, radians), so the gap comes from its fingertip meshes. Checked
+    independently against a slab of that width across the hand frame's y: at gripper_for_gap(width) each fingertip
+    touches it, 5 mm wider each is 2.5 mm off it. Before, the joint value was taken for the gap (0.548 rad open read
+    as 0.548 m, a 5 cm box held at 0.05 rad, the fingertips 2 cm inside it)."""
+    import coal
+
+    from rlgp_planner.grasp_geometry import finger_gap, gripper_for_gap
+
+    assert 0.08 < finger_gap(pr2, pr2.config.gripper_open) < 0.1
+    geometry_model = pr2.geometry_model
+    tips = [k for k, o in enumerate(geometry_model.geometryObjects) if "finger_tip" in o.name and o.name[0] == "r"]
+    assert len(tips) == 2
+    X_WE = pr2.frame_pose(pr2.home)
+    data, geometry_data = pr2.new_data(), pin.GeometryData(geometry_model)
+
+    def tip_distances(gripper: float, slab_width: float) -> list[float]:
+        pin.updateGeometryPlacements(
+            pr2.model, data, geometry_model, geometry_data, pr2.full_configuration(pr2.home, gripper)
+        )
+        slab = coal.Box(0.5, slab_width, 0.5)
+        return [
+            coal.distance(
+                geometry_model.geometryObjects[k].geometry,
+                coal.Transform3s(geometry_data.oMg[k].rotation, geometry_data.oMg[k].translation),
+                slab,
+                coal.Transform3s(X_WE[:3, :3], X_WE[:3, 3]),
+                coal.DistanceRequest(),
+                coal.DistanceResult(),
+            )
+            for k in tips
+        ]
+
+    gripper = gripper_for_gap(pr2, width)
+    assert pr2.config.gripper_closed < gripper < pr2.config.gripper_open
+    assert finger_gap(pr2, gripper) == pytest.approx(width, abs=1e-6)
+    assert np.allclose(tip_distances(gripper, width - 2e-4), 1e-4, atol=6e-4)
+    assert np.allclose(tip_distances(gripper_for_gap(pr2, width + 0.005), width), 0.0025, atol=6e-4)
+
+
+@pytest.mark.parametrize(
+    "value, named",
+    [
+        ({"hand_overshoot": 0.0}, "in (0, 0.5)"),
+        ({"arm_overshoot": "coarse"}, "needs numbers"),
+        ({"arm": 0.1}, "must be a mapping of hand_overshoot"),
+        ([0.1], "must be a mapping"),
+    ],
+)
+def test_bad_collision_spheres_raise_config_error_naming_the_field(tmp_path, value, named):
+    with pytest.raises(ConfigError, match="collision_spheres") as error:
+        load_robot(write_pr2_config(tmp_path, collision_spheres=value))
+    assert named in str(error.value)
+
+
+def test_the_pr2_collision_model_takes_its_overshoots_from_its_config(pr2):
+    """pr2.yaml's collision_spheres: no sphere reaches farther beyond its geometry than the hand's or the arm's
+    overshoot says (the HSR's defaults gave the PR2 185 spheres and 90 discs)."""
+    from rlgp_planner.collision_model import CollisionModel, hand_links
+
+    hand, arm, planar = pr2.config.sphere_overshoot
+    assert (hand, arm, planar) == (0.03, 0.10, 0.08)
+    model = CollisionModel(pr2)
+    in_hand = {s.geometry for s in model.spheres.spheres if s.link in hand_links(pr2)}
+    assert in_hand and len(in_hand) < len(model.spheres.overshoot)
+    for geometry, overshoot in model.spheres.overshoot.items():
+        assert overshoot <= (hand if geometry in in_hand else arm) + 1e-9, geometry
+    assert len(model.spheres.spheres) < 100 and len(model.planar) < 40
+
+
 # ----- reachability ------------------------------------------------------------------------------------------------
 WORLD = Path(__file__).resolve().parents[1] / "ros_ws/src/rlgp_description/config/worlds/pick_and_place.yaml"
 

@@ -272,14 +272,9 @@ class CollisionModel:
     sets of held objects are cached too, so NLPs of the same scene share their CasADi functions and derivatives.
     """
 
-    def __init__(
-        self,
-        robot: RobotModel,
-        hand_overshoot: float = 0.02,
-        arm_overshoot: float = 0.05,
-        planar_overshoot: float = 0.03,
-    ):
+    def __init__(self, robot: RobotModel):
         self.robot = robot
+        hand_overshoot, arm_overshoot, planar_overshoot = robot.config.sphere_overshoot
         self.planar, planar_geometries = planar_discs(robot, planar_overshoot)
         self.planar_geometries = planar_geometries
         hand = hand_links(robot)

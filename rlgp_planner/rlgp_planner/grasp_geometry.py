@@ -10,6 +10,7 @@ configurations for its initial guesses, and the simulator's execution and plan c
 from __future__ import annotations
 
 import math
+import weakref
 from typing import Sequence
 
 import casadi as ca
@@ -37,23 +38,100 @@ def _finger_rules(robot: RobotModel) -> list[MimicRule]:
     ]
 
 
+_GAP_SAMPLES = 65  # gripper values at which a geometric gap is tabulated (piecewise linear between them)
+_gap_tables: weakref.WeakKeyDictionary[RobotModel, tuple[np.ndarray, np.ndarray]] = weakref.WeakKeyDictionary()
+
+
+def _fingertip_geometries(robot: RobotModel) -> list[int]:
+    """Collision geometries of the fingertips: on links the gripper joint moves (itself or through a joint mimicking
+    it) with no further such link below them that has geometry."""
+    model, objects = robot.model, robot.geometry_model.geometryObjects
+    movers = {model.getJointId(robot.config.gripper_joint)} | {
+        model.getJointId(rule.joint)
+        for rule in robot.structure.mimics
+        if rule.source == robot.config.gripper_joint and model.existJointName(rule.joint)
+    }
+
+    def chain(joint: int) -> list[int]:
+        joints = []
+        while joint > 0:
+            joints.append(joint)
+            joint = model.parents[joint]
+        return joints
+
+    moved = {o.parentJoint for o in objects if movers & set(chain(o.parentJoint))}
+    tips = {j for j in moved if not any(j in chain(model.parents[other]) for other in moved if other != j)}
+    return [k for k, o in enumerate(objects) if o.parentJoint in tips]
+
+
+def _gap_table(robot: RobotModel) -> tuple[np.ndarray, np.ndarray] | None:
+    """(gripper values, gaps): the least coal distance between the fingertip geometries on either side of the hand
+    frame's y axis, from closed to open at the home posture; None without fingertips on both sides."""
+    if robot in _gap_tables:
+        return _gap_tables[robot]
+    tips = _fingertip_geometries(robot)
+    if not tips:
+        return None
+    geometry_model = robot.geometry_model
+    data, geometry_data = robot.new_data(), pin.GeometryData(geometry_model)
+    values = np.linspace(robot.config.gripper_closed, robot.config.gripper_open, _GAP_SAMPLES)
+    X_EW = np.linalg.inv(robot.frame_pose(robot.home))
+    gaps = []
+    for value in values:
+        pin.updateGeometryPlacements(
+            robot.model, data, geometry_model, geometry_data, robot.full_configuration(robot.home, value)
+        )
+        placements = {k: geometry_data.oMg[k].homogeneous for k in tips}
+        side = {k: (X_EW @ placements[k])[1, 3] for k in tips}
+        pairs = [(a, b) for a in tips for b in tips if side[a] > 0 > side[b]]
+        if not pairs:
+            return None
+        gaps.append(
+            min(
+                coal.distance(
+                    geometry_model.geometryObjects[a].geometry,
+                    coal.Transform3s(placements[a][:3, :3], placements[a][:3, 3]),
+                    geometry_model.geometryObjects[b].geometry,
+                    coal.Transform3s(placements[b][:3, :3], placements[b][:3, 3]),
+                    coal.DistanceRequest(),
+                    coal.DistanceResult(),
+                )
+                for a, b in pairs
+            )
+        )
+    order = np.argsort(gaps)
+    table = (values[order], np.maximum(np.asarray(gaps)[order], 0.0))
+    _gap_tables[robot] = table
+    return table
+
+
 def finger_gap(robot: RobotModel, gripper: float) -> float:
     """Distance between the finger inner faces at a gripper joint value: the sum of the prismatic finger joints that
-    mimic the gripper joint (HSR: 2 x (0.0022 + 0.05435 hand_motor)); without such joints the gripper joint is the
-    gap itself (PR2's r_gripper_joint)."""
+    mimic the gripper joint (HSR: 2 x (0.0022 + 0.05435 hand_motor)); for turning fingers, the distance between
+    the fingertips' collision geometries (PR2: 0.092 m open at 0.548 rad); without either the gripper joint is the
+    gap itself."""
     rules = _finger_rules(robot)
-    if not rules:
+    if rules:
+        return float(sum(rule.multiplier * gripper + rule.offset for rule in rules))
+    table = _gap_table(robot)
+    if table is None:
         return float(gripper)
-    return float(sum(rule.multiplier * gripper + rule.offset for rule in rules))
+    values, gaps = table
+    by_value = np.argsort(values)
+    return float(np.interp(gripper, values[by_value], gaps[by_value]))
 
 
 def gripper_for_gap(robot: RobotModel, gap: float) -> float:
     """Inverse of finger_gap: the gripper value whose fingers touch an object of width `gap`."""
     rules = _finger_rules(robot)
-    if not rules:
+    if rules:
+        slope = sum(rule.multiplier for rule in rules)
+        return float((gap - sum(rule.offset for rule in rules)) / slope)
+    table = _gap_table(robot)
+    if table is None:
         return float(gap)
-    slope = sum(rule.multiplier for rule in rules)
-    return float((gap - sum(rule.offset for rule in rules)) / slope)
+    values, gaps = table
+    return float(np.interp(gap, gaps, values))
 
 
 # ----------------------------------------------------------------------------------------------- support regions

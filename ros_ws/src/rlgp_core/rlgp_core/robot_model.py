@@ -52,6 +52,10 @@ class RobotConfig:
     hand_rpy: tuple[float, float, float] | None = None
     grasp_depth: float = 0.08
     fingertip_length: float = 0.094
+    # how far the spheres levels 2 and 3 see the robot as may reach beyond its collision geometry (config
+    # 'collision_spheres:'): the hand, the rest of the arm, the discs of what only the base moves; coarser is fewer
+    # spheres and lighter NLPs, finer lets the robot come closer to furniture
+    sphere_overshoot: tuple[float, float, float] = (0.02, 0.05, 0.03)
 
     @classmethod
     def from_yaml(cls, path: str | Path) -> "RobotConfig":
@@ -105,6 +109,20 @@ class RobotConfig:
                 f"robot config {path}: field 'grasp': hand_rpy needs 3 angles, depth and "
                 f"fingertip_length metres in (0, 1), got {grasp!r}"
             )
+        spheres = data.get("collision_spheres") or {}
+        keys = ("hand_overshoot", "arm_overshoot", "planar_overshoot")
+        if not isinstance(spheres, dict) or set(spheres) - set(keys):
+            raise ConfigError(
+                f"robot config {path}: field 'collision_spheres' must be a mapping of {', '.join(keys)}, got {spheres!r}"
+            )
+        try:
+            overshoot = tuple(float(spheres.get(key, default)) for key, default in zip(keys, (0.02, 0.05, 0.03)))
+        except (TypeError, ValueError):
+            raise ConfigError(f"robot config {path}: field 'collision_spheres' needs numbers, got {spheres!r}") from None
+        if not all(0 < value < 0.5 for value in overshoot):
+            raise ConfigError(
+                f"robot config {path}: field 'collision_spheres': overshoots are metres in (0, 0.5), got {spheres!r}"
+            )
         return cls(
             name=need("name", str),
             urdf_path=_resolve(path, _expand_package_dir(need("urdf", str))),
@@ -132,6 +150,7 @@ class RobotConfig:
             hand_rpy=hand_rpy,
             grasp_depth=depth,
             fingertip_length=fingertip,
+            sphere_overshoot=(overshoot[0], overshoot[1], overshoot[2]),
         )
 
 

@@ -32,5 +32,9 @@ ik_seed_postures:
      r_forearm_roll_joint: 3.14, r_wrist_flex_joint: -1.0}
   - {torso_lift_joint: 0.2, r_shoulder_lift_joint: 0.0, r_elbow_flex_joint: -1.0, r_wrist_flex_joint: -0.6}
 # the pairs MoveIt's PR2 setup never checks (adjacent, always or never in contact); ignore_collision_pairs adds to them
+# the PR2's meshes at the HSR's overshoots (2 cm hand, 5 cm arm, 3 cm discs) take 185 spheres and 90 discs (the
+# HSR: 22 and 21) and 3-object pick-and-place spent minutes in level 2; with these, 75 and 26, and about half the
+# planning time (docs/BENCHMARKS.md). The fingertips keep 3 cm: a top grasp puts them 3-4 cm above the table
+collision_spheres: {hand_overshoot: 0.03, arm_overshoot: 0.10, planar_overshoot: 0.08}
 srdf: "{example_robot_data}/example-robot-data/robots/pr2_description/srdf/pr2.srdf"
 ignore_collision_pairs: []
