@@ -200,10 +200,9 @@ class SimHsr:
             self.body = p.loadURDF(
                 str(urdf_file), useFixedBase=True, flags=p.URDF_USE_IMPLICIT_CYLINDER, physicsClientId=client
             )
-        self.joint_index, self.link_index, self._joint_child = {}, {}, {}
+        self.joint_index, self.link_index = {}, {}
         for index in range(p.getNumJoints(self.body, physicsClientId=client)):
             info = p.getJointInfo(self.body, index, physicsClientId=client)
-            self._joint_child[info[1].decode()] = info[12].decode()
             if info[2] != p.JOINT_FIXED:
                 self.joint_index[info[1].decode()] = index
             self.link_index[info[12].decode()] = index
@@ -243,12 +242,12 @@ class SimHsr:
             float(model.upperPositionLimit[gripper_joint.idx_q]),
         )
         self._mimics = {rule.joint: rule for rule in robot.structure.mimics if rule.joint in self.joint_index}
-        self.finger_joints = self._finger_pad_joints()
+        self.finger_joints = robot.fingertip_joints()
         if len(self.finger_joints) != 2:
             raise ConfigError(
-                f"robot config {config.source}: the simulator needs exactly 2 finger joints mimicking "
-                f"'{config.gripper_joint}' whose links carry collision geometry and no other such "
-                f"finger below them, the URDF has {list(self.finger_joints)}"
+                f"robot config {config.source}: the simulator needs exactly 2 fingertip joints "
+                f"('{config.gripper_joint}' or joints mimicking it, whose links carry collision geometry with no other "
+                f"such link below them), the URDF has {list(self.finger_joints)}"
             )
         controlled = set(robot.joint_names) | {config.gripper_joint} | set(self._mimics)
         # other joints (the head) hold their configured value
@@ -273,31 +272,6 @@ class SimHsr:
         self.palm_link = self.link_index[config.end_effector_frame]
         # pybullet: a joint's index is its child link's index
         self.finger_links = tuple(self.joint_index[name] for name in self.finger_joints)
-
-    def _finger_pad_joints(self) -> tuple[str, ...]:
-        """The joints mimicking the gripper joint that move the finger pads: their link carries collision geometry
-        and no other such joint hangs below it (HSR: the two prismatic fingers; PR2: the two finger tips, not the
-        proximal fingers or the geometry-less parallel links)."""
-        robot, gripper = self.robot, self.robot.config.gripper_joint
-        driven = [name for name, rule in self._mimics.items() if rule.source == gripper]
-        with_geometry = {robot.model.frames[o.parentFrame].name for o in robot.geometry_model.geometryObjects}
-        parent = robot.structure.link_parent
-
-        def hangs_below(link: str, ancestor: str) -> bool:
-            while link in parent:
-                link = parent[link]
-                if link == ancestor:
-                    return True
-            return False
-
-        return tuple(
-            name
-            for name in driven
-            if self._joint_child[name] in with_geometry
-            and not any(
-                hangs_below(self._joint_child[other], self._joint_child[name]) for other in driven if other != name
-            )
-        )
 
     def _index_graspables(self) -> None:
         self._graspables = [_Graspable(body.name, self.scene.body_ids[body.name], -1) for body in self.world.objects()]

@@ -42,34 +42,13 @@ _GAP_SAMPLES = 65  # gripper values at which a geometric gap is tabulated (piece
 _gap_tables: weakref.WeakKeyDictionary[RobotModel, tuple[np.ndarray, np.ndarray]] = weakref.WeakKeyDictionary()
 
 
-def _fingertip_geometries(robot: RobotModel) -> list[int]:
-    """Collision geometries of the fingertips: on links the gripper joint moves (itself or through a joint mimicking
-    it) with no further such link below them that has geometry."""
-    model, objects = robot.model, robot.geometry_model.geometryObjects
-    movers = {model.getJointId(robot.config.gripper_joint)} | {
-        model.getJointId(rule.joint)
-        for rule in robot.structure.mimics
-        if rule.source == robot.config.gripper_joint and model.existJointName(rule.joint)
-    }
-
-    def chain(joint: int) -> list[int]:
-        joints = []
-        while joint > 0:
-            joints.append(joint)
-            joint = model.parents[joint]
-        return joints
-
-    moved = {o.parentJoint for o in objects if movers & set(chain(o.parentJoint))}
-    tips = {j for j in moved if not any(j in chain(model.parents[other]) for other in moved if other != j)}
-    return [k for k, o in enumerate(objects) if o.parentJoint in tips]
-
-
 def _gap_table(robot: RobotModel) -> tuple[np.ndarray, np.ndarray] | None:
     """(gripper values, gaps): the least coal distance between the fingertip geometries on either side of the hand
     frame's y axis, from closed to open at the home posture; None without fingertips on both sides."""
     if robot in _gap_tables:
         return _gap_tables[robot]
-    tips = _fingertip_geometries(robot)
+    tip_joints = {robot.model.getJointId(name) for name in robot.fingertip_joints()}
+    tips = [k for k, o in enumerate(robot.geometry_model.geometryObjects) if o.parentJoint in tip_joints]
     if not tips:
         return None
     geometry_model = robot.geometry_model

@@ -113,12 +113,15 @@ class RobotConfig:
         keys = ("hand_overshoot", "arm_overshoot", "planar_overshoot")
         if not isinstance(spheres, dict) or set(spheres) - set(keys):
             raise ConfigError(
-                f"robot config {path}: field 'collision_spheres' must be a mapping of {', '.join(keys)}, got {spheres!r}"
+                f"robot config {path}: field 'collision_spheres' must be a mapping of {', '.join(keys)}, "
+                f"got {spheres!r}"
             )
         try:
             overshoot = tuple(float(spheres.get(key, default)) for key, default in zip(keys, (0.02, 0.05, 0.03)))
         except (TypeError, ValueError):
-            raise ConfigError(f"robot config {path}: field 'collision_spheres' needs numbers, got {spheres!r}") from None
+            raise ConfigError(
+                f"robot config {path}: field 'collision_spheres' needs numbers, got {spheres!r}"
+            ) from None
         if not all(0 < value < 0.5 for value in overshoot):
             raise ConfigError(
                 f"robot config {path}: field 'collision_spheres': overshoots are metres in (0, 0.5), got {spheres!r}"
@@ -490,6 +493,30 @@ class RobotModel:
         if not self.model.existFrame(name):
             raise ConfigError(f"robot {self.config.name}: unknown frame '{name}'")
         return self.model.getFrameId(name)
+
+    def fingertip_joints(self) -> tuple[str, ...]:
+        """The joints that move the fingertips: the gripper joint or a joint mimicking it, whose link carries
+        collision geometry with no other such link below it (HSR: the two prismatic fingers; PR2: the two finger
+        tips, not the proximal fingers or the geometry-less parallel links)."""
+        model, gripper = self.model, self.config.gripper_joint
+        if not gripper:
+            return ()
+        driven = {gripper} | {rule.joint for rule in self.structure.mimics if rule.source == gripper}
+        candidates = {model.getJointId(name) for name in driven if model.existJointName(name)}
+        with_geometry = {o.parentJoint for o in self.geometry_model.geometryObjects} & candidates
+
+        def below(joint: int, ancestor: int) -> bool:
+            while joint > 0:
+                joint = model.parents[joint]
+                if joint == ancestor:
+                    return True
+            return False
+
+        return tuple(
+            model.names[j]
+            for j in sorted(with_geometry)
+            if not any(below(other, j) for other in with_geometry if other != j)
+        )
 
     def full_configuration(self, q: np.ndarray, gripper: float | None = None) -> np.ndarray:
         """Planning q -> pinocchio configuration (continuous joints as cos/sin, mimics applied)."""
