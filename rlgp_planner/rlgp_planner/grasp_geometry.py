@@ -23,7 +23,7 @@ from rlgp_core.robot_model import MimicRule, RobotModel
 from rlgp_core.world import Drawer, World
 
 from .clearance import is_prismatic
-from .collision_model import E_Z, Held
+from .collision_model import E_Z, Held, half_extent, hand_links
 
 # ----------------------------------------------------------------------------------------------- gripper geometry
 
@@ -82,6 +82,23 @@ def _gap_table(robot: RobotModel) -> tuple[np.ndarray, np.ndarray] | None:
     table = (values[order], np.maximum(np.asarray(gaps)[order], 0.0))
     _gap_tables[robot] = table
     return table
+
+
+def palm_face(robot: RobotModel) -> float:
+    """How far the hand reaches along the hand frame's z (the approach), its fingers left out, at the home posture:
+    the face an object must stay off (HSR 0, its hand frame is on the palm; PR2 0.125 m, its frame at the wrist)."""
+    geometry_model = robot.geometry_model
+    data, geometry_data = robot.new_data(), pin.GeometryData(geometry_model)
+    q_full = robot.full_configuration(robot.home, robot.config.gripper_open)
+    pin.updateGeometryPlacements(robot.model, data, geometry_model, geometry_data, q_full)
+    X_EW = np.linalg.inv(robot.frame_pose(robot.home))
+    hand = hand_links(robot)
+    reach = 0.0
+    for k, item in enumerate(geometry_model.geometryObjects):
+        if robot.model.frames[item.parentFrame].name in hand and not robot.moved_by_gripper(item.parentJoint):
+            X_EG = X_EW @ geometry_data.oMg[k].homogeneous
+            reach = max(reach, X_EG[2, 3] + half_extent(item.geometry, X_EG[:3, :3], E_Z))
+    return float(reach)
 
 
 def finger_gap(robot: RobotModel, gripper: float) -> float:

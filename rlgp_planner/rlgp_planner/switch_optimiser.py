@@ -66,6 +66,7 @@ from .grasp_geometry import (
     finger_gap,
     gripper_for_gap,
     knob_geometry,
+    palm_face,
     palm_poses_nearest_first,
     palm_to_object,
     pose_configuration,
@@ -308,6 +309,7 @@ class SwitchOptimiser:
         self.clearance = FurnitureClearance(robot, params.margins, self.model.planar_geometries)
         self.ik_params = ik_params
         self._gap_open = finger_gap(robot, robot.config.gripper_open)
+        self._palm_face = palm_face(robot)
         self._grasp_depth = robot.config.grasp_depth if params.grasp_depth is None else params.grasp_depth
         self._fingertip_length = (
             robot.config.fingertip_length if params.fingertip_length is None else params.fingertip_length
@@ -489,7 +491,7 @@ class SwitchOptimiser:
             horizontal_axes = [R_WO[:, k] for k in range(3) if k != up_index]
             direction, extent = u, max(half_extent(geometry, R_WO, axis) for axis in horizontal_axes)
             grasp_point = c_WO + E_Z * max(0.0, half_height - params.side_grasp_from_top)
-        depth = max(self._grasp_depth, extent + params.palm_clearance)
+        depth = max(self._grasp_depth, self._palm_face + extent + params.palm_clearance)
         cos_tol, sin_tol = math.cos(params.approach_tolerance), math.sin(params.approach_tolerance)
 
         def palm_poses(q_seed):
@@ -657,7 +659,7 @@ class SwitchOptimiser:
         axis = np.asarray(drawer.axis_W, float)
         depth = max(
             self._grasp_depth,
-            length / 2 + params.palm_clearance,
+            self._palm_face + length / 2 + params.palm_clearance,
             self._fingertip_length + params.knob_standoff - length / 2,
         )
         cos_tol = math.cos(params.knob_alignment)

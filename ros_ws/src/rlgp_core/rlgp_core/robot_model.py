@@ -494,16 +494,24 @@ class RobotModel:
             raise ConfigError(f"robot {self.config.name}: unknown frame '{name}'")
         return self.model.getFrameId(name)
 
-    def fingertip_joints(self) -> tuple[str, ...]:
-        """The joints that move the fingertips: the gripper joint or a joint mimicking it, whose link carries
-        collision geometry with no other such link below it (HSR: the two prismatic fingers; PR2: the two finger
-        tips, not the proximal fingers or the geometry-less parallel links)."""
-        model, gripper = self.model, self.config.gripper_joint
+    def moved_by_gripper(self, joint: int) -> bool:
+        """Whether the gripper joint, or a joint mimicking it, is this pinocchio joint or one it hangs below."""
+        gripper = self.config.gripper_joint
         if not gripper:
-            return ()
+            return False
         driven = {gripper} | {rule.joint for rule in self.structure.mimics if rule.source == gripper}
-        candidates = {model.getJointId(name) for name in driven if model.existJointName(name)}
-        with_geometry = {o.parentJoint for o in self.geometry_model.geometryObjects} & candidates
+        while joint > 0:
+            if self.model.names[joint] in driven:
+                return True
+            joint = self.model.parents[joint]
+        return False
+
+    def fingertip_joints(self) -> tuple[str, ...]:
+        """The joints that move the fingertips: moved by the gripper, their link carries collision geometry with no
+        other such link below it (HSR: the two prismatic fingers; PR2: the two finger tips, not the proximal
+        fingers or the geometry-less parallel links)."""
+        model = self.model
+        fingers = {o.parentJoint for o in self.geometry_model.geometryObjects if self.moved_by_gripper(o.parentJoint)}
 
         def below(joint: int, ancestor: int) -> bool:
             while joint > 0:
@@ -513,9 +521,7 @@ class RobotModel:
             return False
 
         return tuple(
-            model.names[j]
-            for j in sorted(with_geometry)
-            if not any(below(other, j) for other in with_geometry if other != j)
+            model.names[j] for j in sorted(fingers) if not any(below(other, j) for other in fingers if other != j)
         )
 
     def full_configuration(self, q: np.ndarray, gripper: float | None = None) -> np.ndarray:
