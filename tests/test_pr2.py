@@ -179,6 +179,36 @@ def test_pr2_fingertips_close_on_an_object_of_the_width_asked(pr2, width):
     assert np.allclose(tip_distances(gripper_for_gap(pr2, width + 0.005), width), 0.0025, atol=6e-4)
 
 
+def test_palm_face_is_where_a_slab_across_the_approach_first_touches_the_palm(pr2):
+    """Checked by coal: a wide slab across the hand frame's z, its face at palm_face + 1 cm, is 1 cm from the
+    palm (the PR2's hand frame is at the wrist: 0.125 m). The fingers, open, reach past it and are left out."""
+    import coal
+
+    from rlgp_planner.grasp_geometry import palm_face
+
+    face = palm_face(pr2)
+    assert 0.1 < face < 0.15
+    geometry_model = pr2.geometry_model
+    data, geometry_data = pr2.new_data(), pin.GeometryData(geometry_model)
+    pin.updateGeometryPlacements(
+        pr2.model, data, geometry_model, geometry_data, pr2.full_configuration(pr2.home, pr2.config.gripper_open)
+    )
+    X_WE = pr2.frame_pose(pr2.home)
+    X_ES = np.eye(4)
+    X_ES[2, 3] = face + 0.01 + 0.05  # the slab's centre: its near face 1 cm beyond the palm face
+    X_WS = X_WE @ X_ES
+    palm = next(k for k, o in enumerate(geometry_model.geometryObjects) if o.name.startswith("r_gripper_palm_link"))
+    distance = coal.distance(
+        geometry_model.geometryObjects[palm].geometry,
+        coal.Transform3s(geometry_data.oMg[palm].rotation, geometry_data.oMg[palm].translation),
+        coal.Box(0.5, 0.5, 0.1),
+        coal.Transform3s(X_WS[:3, :3], X_WS[:3, 3]),
+        coal.DistanceRequest(),
+        coal.DistanceResult(),
+    )
+    assert distance == pytest.approx(0.01, abs=5e-4)
+
+
 @pytest.mark.parametrize(
     "value, named",
     [

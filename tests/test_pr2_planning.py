@@ -14,7 +14,7 @@ from robot_helpers import PR2_CONFIG, REPO
 from rlgp_bringup_scripts.plan_check import check_plan
 from rlgp_core.scenes import generate
 from rlgp_core.world import save_world
-from rlgp_planner.grasp_geometry import displaced_configuration, finger_gap
+from rlgp_planner.grasp_geometry import displaced_configuration, finger_gap, palm_face
 from rlgp_planner.lgp import LgpPlanner, PlannerParams, problem_for_world
 from rlgp_planner.pddl_model import Switch, load_domain
 from rlgp_planner.switch_optimiser import KeyframeParams
@@ -53,12 +53,16 @@ def test_pr2_top_grasp_and_place_keyframes_put_the_fingertips_around_the_box(set
     grasp, place = result.keyframes
     X_WE = robot.frame_pose(grasp.q)  # the hand frame: z along the approach
     centre = world.bodies["box3"].X_WB[:3, 3]
-    if grasp.grasp == "top":
-        assert X_WE[:3, 2] @ np.array([0.0, 0.0, -1.0]) > math.cos(KeyframeParams().approach_tolerance) - 1e-6
-    # the box centre between the fingertips: grasp.depth (0.18 m, the PR2's tool frame) along z, inside the gap
+    # a top grasp: before the palm face was known, coal found the palm on the box at every top keyframe and the
+    # planner fell back to a side grasp
+    assert grasp.grasp == "top"
+    assert X_WE[:3, 2] @ np.array([0.0, 0.0, -1.0]) > math.cos(KeyframeParams().approach_tolerance) - 1e-6
+    # the box centre between the fingertips: grasp.depth (0.18 m, the PR2's tool frame) along z, the palm face
+    # (0.125 m) and palm_clearance above the box top, inside the gap
     centre_E = X_WE[:3, :3].T @ (centre - X_WE[:3, 3])
     assert centre_E[2] == pytest.approx(robot.config.grasp_depth, abs=0.01)
-    assert abs(centre_E[1]) < finger_gap(robot, robot.config.gripper_open) / 2
+    assert centre_E[2] - 0.05 >= palm_face(robot) + KeyframeParams().palm_clearance - 1e-3
+    assert abs(centre_E[1]) < finger_gap(robot, robot.config.gripper_open) / 2 - 0.025
     tool = robot.frame_pose(grasp.q, "r_gripper_tool_frame")[:3, 3]
     assert np.linalg.norm(tool - centre) < 0.015
     # placed on the tray, upright
