@@ -51,11 +51,11 @@ services:
     command: [executor]
 
   # workstation profile: sim_hsr.yaml, the pybullet stand-in HSR
-  sim_hsr:
+  sim_robot:
     <<: *node
     profiles: [workstation]
     environment: *workstation-environment
-    command: [sim_hsr]
+    command: [sim_robot]
   sim_reachability_service:
     <<: *node
     profiles: [workstation]

@@ -1,7 +1,7 @@
 #!/bin/bash
 # Entry point of the R-LGP image: loads ROS 2 Jazzy and the workspace, then either runs one node of the suite with
 # a checked bringup file, or any other command (bash, ros2 topic list, ...):
-#   entrypoint.sh reachability_service|planner|executor|sim_hsr [--ros-args ...]
+#   entrypoint.sh reachability_service|planner|executor|sim_robot [--ros-args ...]
 #   entrypoint.sh COMMAND [ARGS...]
 # RLGP_BRINGUP: a file in ros_ws/src/rlgp_description/config/bringup (real_hsr, sim_hsr) or a path; default sim_hsr.
 # RLGP_NAMESPACE: optional ROS namespace of the nodes, e.g. /rlgp.
@@ -17,7 +17,7 @@ declare -A executables=(
     [reachability_service]="rlgp_reachability_srv reachability_service"
     [planner]="rlgp_planner planner_node"
     [executor]="rlgp_planner executor_node"
-    [sim_hsr]="rlgp_bringup_scripts sim_hsr"
+    [sim_robot]="rlgp_bringup_scripts sim_robot"
 )
 
 if [[ $# -gt 0 && -n ${executables[$1]:-} ]]; then

@@ -40,7 +40,8 @@ setup(
             "demo = rlgp_bringup_scripts.demo:main",
             "bench_reachability = rlgp_bringup_scripts.bench_reachability:main",
             "bench_executor = rlgp_bringup_scripts.bench_executor:main",
-            "sim_hsr = rlgp_bringup_scripts.sim_hsr_node:main",
+            "sim_robot = rlgp_bringup_scripts.sim_robot_node:main",
+            "sim_hsr = rlgp_bringup_scripts.sim_robot_node:main",  # the old name of sim_robot, kept as an alias
             "recorder = rlgp_bringup_scripts.recorder:main",
         ],
     },

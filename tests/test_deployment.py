@@ -445,7 +445,7 @@ def test_entrypoint_runs_the_documented_executables() -> None:
         "reachability_service": ("rlgp_reachability_srv", "reachability_service"),
         "planner": ("rlgp_planner", "planner_node"),
         "executor": ("rlgp_planner", "executor_node"),
-        "sim_hsr": ("rlgp_bringup_scripts", "sim_hsr"),
+        "sim_robot": ("rlgp_bringup_scripts", "sim_robot"),
     }
     for package, executable in executables.values():
         assert executable in console_scripts(package), f"{package}/setup.py declares no executable {executable}"
@@ -472,7 +472,7 @@ def test_compose_runs_the_robot_and_workstation_suites() -> None:
         assert (REPO / service["build"]["dockerfile"]) == DOCKERFILE
     assert profiles == {
         "robot": dict.fromkeys(("reachability_service", "planner", "executor"), "real_hsr"),
-        "workstation": dict.fromkeys(("reachability_service", "planner", "executor", "sim_hsr"), "sim_hsr"),
+        "workstation": dict.fromkeys(("reachability_service", "planner", "executor", "sim_robot"), "sim_hsr"),
     }
     robot_services = [s for s in compose["services"].values() if s["profiles"] == ["robot"]]
     assert all(s["environment"]["ROS_AUTOMATIC_DISCOVERY_RANGE"] == "SUBNET" for s in robot_services)
@@ -515,7 +515,7 @@ TOYOTA_ACCELERATION = {
     "wrist_roll_joint": 1.0,
 }
 # The simulator's file may differ from the robot's only here: its own node (the robot has none).
-SIM_ONLY_NODES = ("sim_hsr",)
+SIM_ONLY_NODES = ("sim_robot",)
 
 
 @pytest.mark.parametrize("name", ["real_hsr", "sim_hsr"])
@@ -547,7 +547,7 @@ def test_sim_file_differs_from_the_real_one_only_by_the_simulator() -> None:
     differences = diff(real, sim)
     unexpected = {key: values for key, values in differences.items() if key.split(".")[0] not in SIM_ONLY_NODES}
     assert not unexpected, f"sim_hsr.yaml and real_hsr.yaml differ outside {SIM_ONLY_NODES}: {unexpected}"
-    assert {key for key in differences} == {f"sim_hsr.{key}" for key in sim.parameters("sim_hsr")}
+    assert {key for key in differences} == {f"sim_robot.{key}" for key in sim.parameters("sim_robot")}
 
 
 def test_diff_reports_a_changed_and_a_missing_parameter(tmp_path: Path) -> None:
@@ -578,7 +578,7 @@ BAD_FILES = {
     "unknown_node": (["node 'executer': unknown node", "node 'executor': missing node section"], 2),
     "wrong_joints": (["node 'executor', key 'arm_joints'", "joints of robot 'hsrb'"], 1),
     "different_robots": (["key 'robot_config'", "different files", "robots/pr2.yaml"], 1),
-    "different_worlds": (["key 'world_file'", "different files", "'sim_hsr': 'worlds/sorting.yaml'"], 1),
+    "different_worlds": (["key 'world_file'", "different files", "'sim_robot': 'worlds/sorting.yaml'"], 1),
     "sim_topic_mismatch": (["node 'executor', key 'arm_topic'", "not the simulator's"], 1),
     "not_parameters_format": (["node 'executor'", "ros__parameters"], 1),
     "unknown_heuristic": (["node 'planner'", "heuristic must be one of", "astar"], 1),
@@ -601,6 +601,18 @@ def test_a_broken_bringup_file_names_file_node_and_key(name: str) -> None:
         assert fragment in message, f"{fragment!r} not in:\n{message}"
     reported = 1 if count == 1 and "problems in" not in message else int(message.split(" problems")[0])
     assert reported == count, message
+
+
+def test_a_section_under_the_simulator_s_old_name_says_to_rename_it(tmp_path: Path) -> None:
+    document = yaml.safe_load((BRINGUP / "sim_hsr.yaml").read_text())
+    document["sim_hsr"] = document.pop("sim_robot")  # a user's file from before the rename
+    old = tmp_path / "old_sim_section.yaml"
+    old.write_text(yaml.safe_dump(document))
+    with pytest.raises(ConfigError) as caught:
+        load_bringup(old)
+    message = str(caught.value)
+    assert f"{old}: node 'sim_hsr': unknown node; the node was renamed: rename the section to 'sim_robot'" in message
+    assert "problems in" not in message, message  # the only problem
 
 
 def test_every_bad_fixture_is_tested() -> None:

@@ -61,7 +61,7 @@ def assert_demo_succeeded(done: subprocess.CompletedProcess, out: Path, objects:
         assert re.search(rf"ok\s+{name} on tray", text), text[-3000:]
     assert "contact events during the run: 0" in text
     codes = ast.literal_eval(re.search(r"nodes stopped: (\{.*\})", text).group(1))
-    assert codes == dict.fromkeys(("recorder", "reachability_service", "planner", "executor", "sim_hsr"), 0), codes
+    assert codes == dict.fromkeys(("recorder", "reachability_service", "planner", "executor", "sim_robot"), 0), codes
     assert list(out.glob("*_plan_top_down.png")) and list((out / "frames").glob("*.png"))
     assert re.search(r"saved .*\.gif, .*\.mp4 \(\d+ frames\)", text), text[-2000:]
     assert list(out.glob("*.gif")) and list(out.glob("*.mp4"))
@@ -100,7 +100,7 @@ def test_the_executor_aborts_with_a_message_when_the_simulator_stops_publishing(
     from rlgp_planner.ros_commander import PlannerCommander
 
     lines: list[str] = []
-    with Bringup("sim_hsr", nodes=("executor", "sim_hsr"), log=lines.append, env=node_env()) as bringup:
+    with Bringup("sim_hsr", nodes=("executor", "sim_robot"), log=lines.append, env=node_env()) as bringup:
         rclpy.init()
         commander = PlannerCommander("abort_test")
         try:
@@ -126,7 +126,7 @@ def test_the_executor_aborts_with_a_message_when_the_simulator_stops_publishing(
             time.sleep(5.0)  # both nodes up; execute() itself waits for the executor's action server
             commander.execute(Plan(task="abort test", actions=["move"], trajectory=trajectory), wait=False)
             time.sleep(2.0)
-            os.killpg(bringup.processes["sim_hsr"].pid, signal.SIGSTOP)
+            os.killpg(bringup.processes["sim_robot"].pid, signal.SIGSTOP)
             deadline = time.monotonic() + 20.0
             while not commander.is_task_complete() and time.monotonic() < deadline:
                 pass
@@ -134,8 +134,8 @@ def test_the_executor_aborts_with_a_message_when_the_simulator_stops_publishing(
             assert result is not None and not result.success
             assert "joint" in result.message.lower() or "feedback" in result.message.lower(), result.message
         finally:
-            os.killpg(bringup.processes["sim_hsr"].pid, signal.SIGCONT)
+            os.killpg(bringup.processes["sim_robot"].pid, signal.SIGCONT)
             commander.destroy()
             if rclpy.ok():
                 rclpy.shutdown()
-    assert bringup.exit_codes == {"executor": 0, "sim_hsr": 0}, (bringup.exit_codes, lines[-30:])
+    assert bringup.exit_codes == {"executor": 0, "sim_robot": 0}, (bringup.exit_codes, lines[-30:])

@@ -2,7 +2,7 @@
 tracks odometry and joint states, and ends every goal with a result; on abort, cancel or Ctrl-C it holds the robot.
 
 The controllers are, in turn, a test-only echo controller process (below the layer under test: it follows commands
-exactly and can freeze a joint) and the pybullet stand-in HSR node (rlgp_bringup_scripts/sim_hsr_node.py).
+exactly and can freeze a joint) and the pybullet stand-in HSR node (rlgp_bringup_scripts/sim_robot_node.py).
 """
 
 from __future__ import annotations
@@ -49,7 +49,7 @@ pytestmark = pytest.mark.integration
 REPO = Path(__file__).resolve().parents[1]
 ROBOT = REPO / "ros_ws/src/rlgp_description/config/robots/hsrb.yaml"
 WORLD = REPO / "ros_ws/src/rlgp_description/config/worlds/pick_and_place.yaml"
-SIMULATOR = REPO / "rlgp_bringup_scripts/rlgp_bringup_scripts/sim_hsr_node.py"
+SIMULATOR = REPO / "rlgp_bringup_scripts/rlgp_bringup_scripts/sim_robot_node.py"
 NAMES = list(BASE_JOINTS + ARM_JOINTS + (GRIPPER_JOINT,))
 TOPICS = {
     "base": "/omni_base_controller/joint_trajectory",
@@ -353,7 +353,7 @@ class Processes:
             command = [
                 sys.executable,
                 "-m",
-                "rlgp_bringup_scripts.sim_hsr_node",
+                "rlgp_bringup_scripts.sim_robot_node",
                 "--ros-args",
                 "-p",
                 f"robot_config:={ROBOT}",

@@ -13,7 +13,7 @@ from rclpy.parameter import Parameter
 from robot_helpers import REPO
 
 from rlgp_bringup_scripts.bringup_config import NODE_KEYS, load_bringup
-from rlgp_bringup_scripts.sim_hsr_node import PARAMETERS as SIM_PARAMETERS
+from rlgp_bringup_scripts.sim_robot_node import PARAMETERS as SIM_PARAMETERS
 from rlgp_core.errors import ConfigError
 from rlgp_planner.executor_node import PARAMETERS as EXECUTOR_PARAMETERS
 from rlgp_planner.planner_node import PARAMETERS as PLANNER_PARAMETERS
@@ -24,7 +24,7 @@ NODES = {
     "reachability_service": SERVICE_PARAMETERS,
     "planner": PLANNER_PARAMETERS,
     "executor": EXECUTOR_PARAMETERS,
-    "sim_hsr": SIM_PARAMETERS,
+    "sim_robot": SIM_PARAMETERS,
 }
 
 

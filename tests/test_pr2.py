@@ -327,12 +327,12 @@ def test_mesh_paths_resolve_through_the_package_dirs_and_a_missing_mesh_is_named
 
 
 def test_pr2_loads_in_the_simulator_and_follows_a_joint_trajectory(pr2):
-    from rlgp_bringup_scripts.sim_hsr import SimHsr
+    from rlgp_bringup_scripts.sim_robot import SimRobot
     from rlgp_core.world import load_world
 
     world = load_world(WORLD)
     config = pr2.config
-    with SimHsr(pr2, world) as sim:
+    with SimRobot(pr2, world) as sim:
         assert sim.finger_joints == ("r_gripper_l_finger_tip_joint", "r_gripper_r_finger_tip_joint")
         state = sim.state()
         np.testing.assert_allclose(

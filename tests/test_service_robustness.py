@@ -1,4 +1,4 @@
-"""The reachability service node (and sim_hsr) in processes of their own, over DDS, against the inputs of issue 13:
+"""The reachability service node (and sim_robot) in processes of their own, over DDS, against the inputs of issue 13:
 bad world files, bad parameters, a bare start, cache trouble, a build that cannot finish, and the short fuzzer."""
 
 from __future__ import annotations
@@ -225,14 +225,14 @@ def test_a_bare_service_serves_the_packaged_hsr_and_world(tmp_path, caller):
     stop_cleanly(process)
 
 
-def test_a_bare_sim_hsr_simulates_the_packaged_hsr(tmp_path, caller):
-    """Old: sim_hsr refused to start: "parameter 'robot_config' is required" (defect 14)."""
+def test_a_bare_sim_robot_simulates_the_packaged_hsr(tmp_path, caller):
+    """Old: sim_robot refused to start: "parameter 'robot_config' is required" (defect 14)."""
     from sensor_msgs.msg import JointState
 
     received = []
     subscription = caller.node.create_subscription(JointState, "/bare_sim/joint_states", received.append, 10)
     process = node(
-        "rlgp_bringup_scripts.sim_hsr_node",
+        "rlgp_bringup_scripts.sim_robot_node",
         {"joint_states_topic": "/bare_sim/joint_states"},
         tmp_path / "sim.log",
         "/bare_sim",
@@ -241,7 +241,7 @@ def test_a_bare_sim_hsr_simulates_the_packaged_hsr(tmp_path, caller):
         deadline = time.monotonic() + START
         while not received and process.alive() and time.monotonic() < deadline:
             caller.executor.spin_once(timeout_sec=0.2)
-        assert received, f"no joint states from a bare sim_hsr:\n{process.output()}"
+        assert received, f"no joint states from a bare sim_robot:\n{process.output()}"
         assert "arm_lift_joint" in received[-1].name
     finally:
         caller.node.destroy_subscription(subscription)

@@ -22,9 +22,9 @@ EXECUTABLES = {
     "reachability_service": ("rlgp_reachability_srv", "reachability_service"),
     "planner": ("rlgp_planner", "planner_node"),
     "executor": ("rlgp_planner", "executor_node"),
-    "sim_hsr": ("rlgp_bringup_scripts", "sim_hsr"),
+    "sim_robot": ("rlgp_bringup_scripts", "sim_robot"),
 }
-WORLD_NODES = ("reachability_service", "sim_hsr")
+WORLD_NODES = ("reachability_service", "sim_robot")
 
 
 def _nodes(context):

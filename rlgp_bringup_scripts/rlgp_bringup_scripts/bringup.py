@@ -28,9 +28,9 @@ NODE_MODULES = {
     "reachability_service": "rlgp_reachability_srv.service_node",
     "planner": "rlgp_planner.planner_node",
     "executor": "rlgp_planner.executor_node",
-    "sim_hsr": "rlgp_bringup_scripts.sim_hsr_node",
+    "sim_robot": "rlgp_bringup_scripts.sim_robot_node",
 }
-WORLD_NODES = ("reachability_service", "sim_hsr")
+WORLD_NODES = ("reachability_service", "sim_robot")
 RECORDER_MODULE = "rlgp_bringup_scripts.recorder"
 
 

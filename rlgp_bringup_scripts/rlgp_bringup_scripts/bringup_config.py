@@ -1,7 +1,7 @@
 """Deployment parameter files of the R-LGP nodes (config/bringup/*.yaml): load, validate, resolve.
 
 A bringup file is a ROS 2 parameters file (`node: {ros__parameters: {...}}`, what `--params-file` reads) with one
-section per node: reachability_service, planner, executor and, in the simulator's file, sim_hsr. Validation catches
+section per node: reachability_service, planner, executor and, in the simulator's file, sim_robot. Validation catches
 what ROS itself lets through or only reports once the robot is running: a missing or misspelt key (rclpy ignores
 overrides nobody declares), an integer where a node declares a double (rclpy then refuses to start the node), a limit
 above the HSR's hardware maximum, an invalid topic name, a robot or world file that does not exist, and nodes that
@@ -46,11 +46,12 @@ from rlgp_reachability_srv.service_node import PARAMETERS as SERVICE_PARAMETERS
 from rlgp_ros_common.ros_node_runner import NodeParameter
 
 from .paths import config_dir
-from .sim_hsr_node import PARAMETERS as SIM_PARAMETERS
+from .sim_robot_node import PARAMETERS as SIM_PARAMETERS
 
 PARAMETERS = "ros__parameters"
 REQUIRED_NODES = ("reachability_service", "planner", "executor")
-OPTIONAL_NODES = ("sim_hsr",)
+OPTIONAL_NODES = ("sim_robot",)
+RENAMED_NODES = {"sim_hsr": "sim_robot"}  # old section name -> new, for the hint on an unknown node
 FILE_KEYS = ("robot_config", "world_file", "domain_file")  # relative to the config folder
 DIRECTORY_KEYS = ("cache_dir", "snapshot_dir")  # absolute or ~/...
 
@@ -245,7 +246,7 @@ NODE_KEYS: dict[str, dict[str, Key]] = {
         },
         _COMMON,
     ),
-    "sim_hsr": _node_keys(
+    "sim_robot": _node_keys(
         SIM_PARAMETERS,
         {
             "robot_config": Check(_existing_file),
@@ -452,8 +453,8 @@ def _check_agreement(config: BringupConfig, problems: _Problems) -> None:
                 key,
                 f"must be {value!r}, the joints of robot '{robot.name}' ({robot.source}); got {executor[key]!r}",
             )
-    if "sim_hsr" in config.sections:
-        sim = config.parameters("sim_hsr")
+    if "sim_robot" in config.sections:
+        sim = config.parameters("sim_robot")
         for key in ("base_topic", "arm_topic", "gripper_topic", "joint_states_topic"):
             if sim[key] != executor[key]:
                 problems.add("executor", key, f"{executor[key]!r} is not the simulator's {sim[key]!r}")
@@ -475,7 +476,9 @@ def _read_sections(path: Path) -> dict[str, dict[str, Any]]:
     sections = {}
     for node, section in document.items():
         if node not in valid_nodes:
-            problems.add(str(node), None, f"unknown node; valid nodes: {valid_nodes}")
+            renamed = RENAMED_NODES.get(node)
+            hint = f"the node was renamed: rename the section to '{renamed}'; " if renamed else ""
+            problems.add(str(node), None, f"unknown node; {hint}valid nodes: {valid_nodes}")
         elif not (isinstance(section, dict) and set(section) == {PARAMETERS} and isinstance(section[PARAMETERS], dict)):
             problems.add(node, None, f"must hold exactly one mapping '{PARAMETERS}' (the ROS 2 parameters-file format)")
         else:

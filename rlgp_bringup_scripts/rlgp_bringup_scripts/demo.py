@@ -206,7 +206,7 @@ def main(argv: list[str] | None = None) -> int:
     # the simulator shares this machine's cores with the other nodes (and, in the tests, with other jobs): a
     # feedback gap of half a second means a busy machine here, not a lost robot, so the executor waits longer
     overrides: dict[str, dict] = {
-        "sim_hsr": {"snapshot_dir": str(frames_dir)},
+        "sim_robot": {"snapshot_dir": str(frames_dir)},
         "executor": {"joint_state_timeout": 5.0},
     }
     record = None if args.record == "none" else Path(args.record) if args.record else out / f"{world.name}.mcap"

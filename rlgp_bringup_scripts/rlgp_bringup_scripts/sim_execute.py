@@ -1,4 +1,4 @@
-"""A planned trajectory run on the pybullet simulator core (SimHsr) as the executor node streams it, without ROS:
+"""A planned trajectory run on the pybullet simulator core (SimRobot) as the executor node streams it, without ROS:
 the same checked plan (execution.build_execution_plan), started from the measured state after the executor's
 start delay, split into the base, arm and gripper streams on one stamp. Records whether the goal holds in the
 simulation (objects where the goal says), the robot-furniture contact events and the least clearance seen."""
@@ -18,7 +18,7 @@ from rlgp_core.world import World
 from rlgp_planner.execution import RobotState, StartSpeeds, Tolerances, build_execution_plan, split_plan
 from rlgp_planner.grasp_geometry import support_region
 
-from .sim_hsr import SimHsr
+from .sim_robot import SimRobot
 
 START_DELAY = 0.5  # s, the executor node's default start_delay
 SETTLE_TIME = 1.0  # s simulated after the last point (objects come to rest)
@@ -32,7 +32,7 @@ CLOSED_OPENING = 0.01  # m, a drawer counts as closed up to this opening
 class SimExecution:
     goal_met: bool
     goals: tuple[tuple[str, bool, str], ...]  # (what, met, where the object is)
-    contact_events: int  # robot-furniture contact episodes (SimHsr's count)
+    contact_events: int  # robot-furniture contact episodes (SimRobot's count)
     min_clearance: float  # m, least robot-furniture distance measured (inf: none within reach)
     min_clearance_time: float  # s after the plan's start
     min_clearance_link: str
@@ -78,23 +78,23 @@ def goal_report(
     return report
 
 
-def _measured(sim: SimHsr, gripper_joint: str) -> RobotState:
+def _measured(sim: SimRobot, gripper_joint: str) -> RobotState:
     q = sim.planning_configuration()
     gripper = sim.state().joint_positions[gripper_joint]
     return RobotState(q[:3], q[3:], gripper)
 
 
 def execute_in_sim(
-    robot: RobotModel, world: World, trajectory, on_sample: Callable[[SimHsr, float], None] | None = None
+    robot: RobotModel, world: World, trajectory, on_sample: Callable[[SimRobot, float], None] | None = None
 ) -> SimExecution:
     """`on_sample(sim, t)` is called every SAMPLE_PERIOD of simulated time, t from the plan's start (a video's
     frames)."""
     gripper_joint = robot.config.gripper_joint
-    if gripper_joint is None:  # as SimHsr refuses it
+    if gripper_joint is None:  # as SimRobot refuses it
         raise ConfigError(f"robot config {robot.config.source}: the simulator needs a gripper joint (field 'gripper')")
     names = list(robot.joint_names) + [gripper_joint]
     plan = build_execution_plan(names, trajectory.times, np.column_stack([trajectory.q, trajectory.gripper]))
-    with SimHsr(robot, world) as sim:
+    with SimRobot(robot, world) as sim:
         # the executor node's default start check and start speeds
         plan = plan.starting_from(_measured(sim, gripper_joint), Tolerances(), StartSpeeds())
         start = sim.time + START_DELAY

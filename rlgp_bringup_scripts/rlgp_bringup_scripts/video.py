@@ -23,7 +23,7 @@ from rlgp_planner.trajectory import Trajectory
 from rlgp_ros_common.messages import stamp_seconds
 
 from .sim_execute import SimExecution, execute_in_sim
-from .sim_hsr import Camera, SimHsr
+from .sim_robot import Camera, SimRobot
 
 PATH_COLOUR = (0.95, 0.75, 0.1, 1.0)
 PATH_DOT_SPACING = 0.1  # m between the dots of the base path
@@ -54,7 +54,7 @@ def path_dots(base_xy: np.ndarray, spacing: float = PATH_DOT_SPACING) -> np.ndar
     return np.column_stack([np.interp(samples, arc, base_xy[:, k]) for k in range(2)])
 
 
-def _draw_path(sim: SimHsr, base_xy: np.ndarray) -> None:
+def _draw_path(sim: SimRobot, base_xy: np.ndarray) -> None:
     shape = p.createVisualShape(
         p.GEOM_CYLINDER, radius=PATH_DOT_RADIUS, length=0.004, rgbaColor=PATH_COLOUR, physicsClientId=sim.client
     )
@@ -87,7 +87,7 @@ def record_video(
     frames: list[np.ndarray] = []
     drawn: list[bool] = []
 
-    def on_sample(sim: SimHsr, t: float) -> None:
+    def on_sample(sim: SimRobot, t: float) -> None:
         if not drawn:
             _draw_path(sim, trajectory.q[:, :2])
             drawn.append(True)

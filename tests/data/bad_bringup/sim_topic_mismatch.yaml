@@ -65,7 +65,7 @@ executor:
     feedback_rate: 10.0        # Hz of action feedback and tracking checks
     check_gripper: false       # a gripper closed on an object cannot reach its command
 
-sim_hsr:
+sim_robot:
   ros__parameters:
     robot_config: robots/hsrb.yaml
     world_file: worlds/pick_and_place.yaml

@@ -1,4 +1,4 @@
-# ROS 2 parameters of the R-LGP nodes with the pybullet stand-in HSR (sim_hsr) on a workstation.
+# ROS 2 parameters of the R-LGP nodes with the pybullet stand-in HSR (sim_robot) on a workstation.
 # It is real_hsr.yaml plus the simulator's section; tests/test_deployment.py fails when the two files differ
 # anywhere else, so a change made for the robot is a change made for the simulation too.
 # Resolve before use:  params=$(python3 -m rlgp_bringup_scripts.bringup_config resolve sim_hsr)
@@ -71,7 +71,7 @@ executor:
     feedback_rate: 10.0        # Hz of action feedback and tracking checks
     check_gripper: false       # a gripper closed on an object cannot reach its command
 
-sim_hsr:
+sim_robot:
   ros__parameters:
     robot_config: robots/hsrb.yaml
     world_file: worlds/pick_and_place.yaml

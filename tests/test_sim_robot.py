@@ -1,5 +1,5 @@
 """The pybullet stand-in HSR: trajectory following, velocity limits, the holonomic base, grasping with the fingers,
-furniture contacts, and the sim_hsr node over DDS (topics, ground truth, snapshots, bad messages, Ctrl-C)."""
+furniture contacts, and the sim_robot node over DDS (topics, ground truth, snapshots, bad messages, Ctrl-C)."""
 
 from __future__ import annotations
 
@@ -16,7 +16,7 @@ import pybullet as p
 import pytest
 from robot_helpers import node_env
 
-from rlgp_bringup_scripts.sim_hsr import Camera, SimHsr
+from rlgp_bringup_scripts.sim_robot import Camera, SimRobot
 from rlgp_core.errors import ConfigError, QueryError
 from rlgp_core.world import load_world
 from rlgp_ros_common.messages import stamp_seconds
@@ -60,11 +60,11 @@ def pick_world():
 
 @pytest.fixture
 def sim(robot, pick_world):
-    with SimHsr(robot, pick_world) as simulation:
+    with SimRobot(robot, pick_world) as simulation:
         yield simulation
 
 
-def record(sim: SimHsr, duration: float) -> tuple[np.ndarray, np.ndarray]:
+def record(sim: SimRobot, duration: float) -> tuple[np.ndarray, np.ndarray]:
     """Sim times and measured planning configurations after each physics step."""
     times, qs = [], []
     for _ in range(int(round(duration / sim.dt))):
@@ -85,7 +85,7 @@ def arm_row(arm: dict[str, float]) -> list[float]:
     return [arm[name] for name in ARM]
 
 
-def pybullet_link_pose(sim: SimHsr, link: str) -> np.ndarray:
+def pybullet_link_pose(sim: SimRobot, link: str) -> np.ndarray:
     state = p.getLinkState(sim.body, sim.link_index[link], computeForwardKinematics=True, physicsClientId=sim.client)
     X = np.eye(4)
     X[:3, :3] = np.reshape(p.getMatrixFromQuaternion(state[5]), (3, 3))
@@ -180,7 +180,7 @@ def test_malformed_commands_are_rejected_and_change_nothing(sim):
         "duplicate joint": ("arm", ("arm_lift_joint", "arm_lift_joint"), [1.0], [[0.1, 0.1]]),
     }
     for label, (group, names, times, points) in bad.items():
-        with pytest.raises(QueryError, match="sim_hsr") as raised:
+        with pytest.raises(QueryError, match="sim_robot") as raised:
             sim.command(group, names, times, points)
         assert str(raised.value), label
     sim.run(2.5)
@@ -191,7 +191,7 @@ def test_malformed_commands_are_rejected_and_change_nothing(sim):
 
 def test_bad_set_up_values_raise_config_errors(robot, pick_world):
     with pytest.raises(ConfigError, match="physics_rate"):
-        SimHsr(robot, pick_world, physics_rate=50.0)
+        SimRobot(robot, pick_world, physics_rate=50.0)
     with pytest.raises(ConfigError, match="eye"):
         Camera(eye=(0.0, math.nan, 1.0), target=(0.0, 0.0, 0.0))
 
@@ -199,7 +199,7 @@ def test_bad_set_up_values_raise_config_errors(robot, pick_world):
 # ----------------------------------------------------------------------------- grasping
 
 
-def move_hand_around(sim: SimHsr, robot, target_W: np.ndarray, palm_height: float, approach: float = 0.15) -> None:
+def move_hand_around(sim: SimRobot, robot, target_W: np.ndarray, palm_height: float, approach: float = 0.15) -> None:
     """Palm down above target with the open fingers straddling it: reach out at the grasp height beside it, then
     drive the base the last `approach` metres along x so the fingers slide either side of the object."""
     X_BP = palm_pose_in_base(robot, {**PALM_DOWN, "arm_lift_joint": 0.0})
@@ -211,12 +211,12 @@ def move_hand_around(sim: SimHsr, robot, target_W: np.ndarray, palm_height: floa
     sim.run(4.0)
 
 
-def set_gripper(sim: SimHsr, value: float, duration: float = 2.0) -> None:
+def set_gripper(sim: SimRobot, value: float, duration: float = 2.0) -> None:
     sim.command("gripper", (GRIPPER,), [1.5], [[value]])
     sim.run(duration)
 
 
-def lift_arm(sim: SimHsr, delta: float) -> None:
+def lift_arm(sim: SimRobot, delta: float) -> None:
     q = sim.planning_configuration()
     sim.command("arm", ("arm_lift_joint",), [1.0], [[q[3] + delta]])
     sim.run(1.5)
@@ -278,7 +278,7 @@ def test_a_knob_grasp_pulls_the_drawer_open_without_furniture_contacts(robot):
     drawer = world.drawers["drawer"]
     knob_W = world.knob_position("drawer")
     assert drawer.axis_W == pytest.approx([-1.0, 0.0, 0.0], abs=1e-6)  # the knob faces the robot at the origin
-    with SimHsr(robot, world) as sim:
+    with SimRobot(robot, world) as sim:
         # arm stretched forward, palm facing the knob 8 cm in front of its centre (fingertips short of the front)
         arm = {"arm_flex_joint": -math.pi / 2, "arm_roll_joint": 0.0, "wrist_flex_joint": 0.0, "wrist_roll_joint": 0.0}
         X_BP = palm_pose_in_base(robot, {**arm, "arm_lift_joint": 0.0})
@@ -345,14 +345,14 @@ def test_render_shows_the_robot(sim):
 
 
 class NodeProcess:
-    """The sim_hsr process and its output lines, read as they come."""
+    """The sim_robot process and its output lines, read as they come."""
 
     def __init__(self, world: Path, snapshot_dir: Path):
         self.process = subprocess.Popen(
             [
                 sys.executable,
                 "-m",
-                "rlgp_bringup_scripts.sim_hsr_node",
+                "rlgp_bringup_scripts.sim_robot_node",
                 "--ros-args",
                 "-p",
                 f"robot_config:={ROBOT_CONFIG}",
@@ -393,7 +393,7 @@ class Probe:
         self.rclpy = rclpy
         self.context = rclpy.Context()
         rclpy.init(context=self.context)
-        self.node = rclpy.create_node("sim_hsr_test_probe", context=self.context)
+        self.node = rclpy.create_node("sim_robot_test_probe", context=self.context)
         self.executor = SingleThreadedExecutor(context=self.context)
         self.executor.add_node(self.node)
         self.messages: dict[str, list] = {
@@ -511,7 +511,7 @@ def node(tmp_path_factory):
             process.process.kill()
             process.process.wait()
         process.reader.join(timeout=5.0)
-    assert process.process.returncode == 0, f"sim_hsr exited with {process.process.returncode}:\n{process.output()}"
+    assert process.process.returncode == 0, f"sim_robot exited with {process.process.returncode}:\n{process.output()}"
     assert "Traceback" not in process.output(), process.output()
 
 
@@ -602,7 +602,7 @@ def test_node_with_a_missing_world_file_exits_with_a_message(tmp_path):
         [
             sys.executable,
             "-m",
-            "rlgp_bringup_scripts.sim_hsr_node",
+            "rlgp_bringup_scripts.sim_robot_node",
             "--ros-args",
             "-p",
             f"robot_config:={ROBOT_CONFIG}",

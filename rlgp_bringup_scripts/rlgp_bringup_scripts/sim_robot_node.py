@@ -1,6 +1,7 @@
-"""ROS 2 node `sim_hsr`: the pybullet stand-in HSR behind the real robot's controller and sensor topics.
+"""ROS 2 node `sim_robot`: the pybullet stand-in robot (the HSR by default) behind the real robot's controller
+and sensor topics.
 
-Subscribes (trajectory_msgs/JointTrajectory, joint_trajectory_controller topic semantics; see sim_hsr.py):
+Subscribes (trajectory_msgs/JointTrajectory, joint_trajectory_controller topic semantics; see sim_robot.py):
   base_topic (odom_x, odom_y, odom_t), arm_topic (the 5 arm joints), gripper_topic (hand_motor_joint).
 Publishes: joint_states_topic (sensor_msgs/JointState: arm, gripper and head joints, no odom joints, like the
 robot), wheel_odom_topic and odom_topic (nav_msgs/Odometry odom -> base_footprint, twist in base_footprint from
@@ -47,7 +48,7 @@ from rlgp_ros_common.messages import stamp_seconds
 from rlgp_ros_common.ros_node_runner import NodeParameter, declare_parameters, run_node
 
 from .paths import config_dir
-from .sim_hsr import Camera, SimHsr, SimState
+from .sim_robot import Camera, SimRobot, SimState
 
 MAX_LAG = 2.0  # s the simulation may fall behind the wall clock (and catch up) before it skips ahead
 
@@ -82,14 +83,14 @@ PARAMETERS = {
     "odom_frame": NodeParameter("odom", "frame of the odometry it publishes"),
     "base_frame": NodeParameter("base_footprint", "child frame of that odometry (the base)"),
     "snapshot_dir": NodeParameter(
-        str(Path(tempfile.gettempdir()) / "sim_hsr_snapshots"), "folder of the ~/snapshot service's pictures"
+        str(Path(tempfile.gettempdir()) / "sim_robot_snapshots"), "folder of the ~/snapshot service's pictures"
     ),
 }
 
 
-class SimHsrNode(Node):
+class SimRobotNode(Node):
     def __init__(self):
-        super().__init__("sim_hsr")
+        super().__init__("sim_robot")
         get = declare_parameters(self, PARAMETERS).__getitem__
         # started bare (as `ros2 run` does): the packaged HSR in the packaged world, as the reachability service
         robot_config = get("robot_config") or str(config_dir() / "robots" / "hsrb.yaml")
@@ -106,7 +107,7 @@ class SimHsrNode(Node):
         # Camera checks that each is 3 finite numbers
         eye, target = (tuple(self.get_parameter(name).value) for name in ("camera_eye", "camera_target"))
         camera = Camera(eye, target)
-        self.sim = SimHsr(robot, world, physics_rate=float(get("physics_rate")), camera=camera)
+        self.sim = SimRobot(robot, world, physics_rate=float(get("physics_rate")), camera=camera)
         self.real_time_factor = rates["real_time_factor"]
         self.publish_period = 1.0 / rates["publish_rate"]
         self.snapshot_dir = Path(get("snapshot_dir"))
@@ -139,10 +140,10 @@ class SimHsrNode(Node):
 
         self._set_clock_origin()
         self._stop = threading.Event()
-        self._stepper = threading.Thread(target=self._step_in_real_time, name="sim_hsr_physics", daemon=True)
+        self._stepper = threading.Thread(target=self._step_in_real_time, name="sim_robot_physics", daemon=True)
         self._stepper.start()
         self.get_logger().info(
-            f"sim_hsr ready: robot {robot.config.name}, world {world.name}, physics {1.0 / self.sim.dt:g} Hz"
+            f"sim_robot ready: robot {robot.config.name}, world {world.name}, physics {1.0 / self.sim.dt:g} Hz"
         )
 
     # ----- physics thread ----------------------------------------------------------------------------------
@@ -274,7 +275,7 @@ def _render_snapshots(connection, robot_config: str, world_file: str, camera: Ca
     """The renderer process: its own pybullet copy of the scene, posed from each state it is sent."""
     os.nice(10)  # a picture may wait; the simulation's joint states and odometry may not
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # a Ctrl-C to the group is the node's to handle: it closes us
-    sim = SimHsr(load_robot(robot_config), load_world(world_file), camera=camera)
+    sim = SimRobot(load_robot(robot_config), load_world(world_file), camera=camera)
     try:
         while True:
             job = connection.recv()
@@ -320,7 +321,7 @@ class SnapshotRenderer:
 def main(args: list[str] | None = None) -> int:
     # two threads: the snapshot service waits in one while the other takes commands; every pybullet call of the
     # simulation itself happens under the node's lock
-    return run_node(SimHsrNode, "sim_hsr", args, threads=2)
+    return run_node(SimRobotNode, "sim_robot", args, threads=2)
 
 
 if __name__ == "__main__":

@@ -1,7 +1,8 @@
-"""Pybullet stand-in for the Toyota HSR: follows joint trajectories like ros2_control's joint_trajectory_controller,
-grasps with its fingers, and reports joint states, the base pose and ground truth (object poses, contacts).
+"""Pybullet stand-in for a robot (the Toyota HSR by default, or any robot config): follows joint trajectories like
+ros2_control's joint_trajectory_controller, grasps with its fingers, and reports joint states, the base pose and
+ground truth (object poses, contacts).
 
-No ROS here: sim_hsr_node.py turns messages into `SimHsr.command(...)` calls and `SimHsr.state()` into messages.
+No ROS here: sim_robot_node.py turns messages into `SimRobot.command(...)` calls and `SimRobot.state()` into messages.
 
 Model: the robot is a fixed-base multibody whose planar base is the URDF's odom_x / odom_y / odom_t joints (a
 holonomic base). Every joint is position-controlled by a pybullet motor each physics step: base and arm with forces
@@ -162,12 +163,12 @@ def _pose_matrix(position: Sequence[float], quaternion: Sequence[float]) -> np.n
     return X
 
 
-class SimHsr:
+class SimRobot:
     """The simulated robot in its world, in its own headless pybullet client. Not thread-safe: one caller at a time."""
 
     def __init__(self, robot: RobotModel, world: World, *, physics_rate: float = 240.0, camera: Camera | None = None):
         if not (math.isfinite(physics_rate) and physics_rate >= 100.0):
-            raise ConfigError(f"sim_hsr: physics_rate must be a finite rate >= 100 Hz, got {physics_rate!r}")
+            raise ConfigError(f"sim_robot: physics_rate must be a finite rate >= 100 Hz, got {physics_rate!r}")
         config = robot.config
         if config.gripper_joint is None:
             raise ConfigError(f"robot config {config.source}: the simulator needs a gripper joint (field 'gripper')")
@@ -193,7 +194,7 @@ class SimHsr:
         client, robot, config = self.client, self.robot, self.robot.config
         p.setGravity(0.0, 0.0, -GRAVITY, physicsClientId=client)
         p.setTimeStep(self.dt, physicsClientId=client)
-        with tempfile.TemporaryDirectory(prefix="sim_hsr_") as directory:
+        with tempfile.TemporaryDirectory(prefix="sim_robot_") as directory:
             urdf_file = Path(directory) / f"{config.name}.urdf"
             urdf_file.write_text(robot.urdf_text_for_loading_elsewhere())
             # implicit cylinders: Bullet otherwise replaces URDF cylinders by tessellated hulls
@@ -320,13 +321,13 @@ class SimHsr:
         """Replace the trajectory of `joint_names` (all of controller `group`, or some) with points
         `positions[k]` at `start_time + times_from_start[k]` (sim seconds; None: now). No points: stop there."""
         if group not in self.groups:
-            raise QueryError(f"sim_hsr: unknown controller group {group!r}; valid: {list(self.groups)}")
+            raise QueryError(f"sim_robot: unknown controller group {group!r}; valid: {list(self.groups)}")
         names = list(joint_names)
         allowed = self.groups[group]
         unknown = [n for n in names if n not in allowed]
         if unknown or not names or len(set(names)) != len(names):
             raise QueryError(
-                f"sim_hsr: {group} trajectory: joint names {names} must be distinct names of "
+                f"sim_robot: {group} trajectory: joint names {names} must be distinct names of "
                 f"{list(allowed)} (unknown: {unknown})"
             )
         times = np.asarray(times_from_start, dtype=float).reshape(-1)
@@ -338,19 +339,19 @@ class SimHsr:
             return
         if len(rows) != times.size or any(len(row) != len(names) for row in rows):
             raise QueryError(
-                f"sim_hsr: {group} trajectory: every point needs {len(names)} positions (one per joint "
+                f"sim_robot: {group} trajectory: every point needs {len(names)} positions (one per joint "
                 f"{names}) and a time; got {[len(row) for row in rows]} positions for {times.size} times"
             )
         values = np.array(rows, dtype=float).reshape(times.size, len(names))
         if not (np.all(np.isfinite(times)) and np.all(np.isfinite(values))):
-            raise QueryError(f"sim_hsr: {group} trajectory: times and positions must be finite (no NaN or inf)")
+            raise QueryError(f"sim_robot: {group} trajectory: times and positions must be finite (no NaN or inf)")
         if times[0] < 0.0 or np.any(np.diff(times) <= 0.0):
             raise QueryError(
-                f"sim_hsr: {group} trajectory: times_from_start must be >= 0 and strictly increasing, "
+                f"sim_robot: {group} trajectory: times_from_start must be >= 0 and strictly increasing, "
                 f"got {times.tolist()}"
             )
         if start_time is not None and not math.isfinite(start_time):
-            raise QueryError(f"sim_hsr: {group} trajectory: start time must be finite, got {start_time!r}")
+            raise QueryError(f"sim_robot: {group} trajectory: start time must be finite, got {start_time!r}")
         start = self.time if start_time is None else float(start_time)
         new_commands = {}
         for column, name in enumerate(names):
@@ -361,7 +362,7 @@ class SimHsr:
             beyond = (series < current.lower - LIMIT_TOLERANCE) | (series > current.upper + LIMIT_TOLERANCE)
             if np.any(beyond):
                 raise QueryError(
-                    f"sim_hsr: {group} trajectory: {name} = {series[beyond][0]!r} is outside its limits "
+                    f"sim_robot: {group} trajectory: {name} = {series[beyond][0]!r} is outside its limits "
                     f"[{current.lower:g}, {current.upper:g}]"
                 )
             series = np.clip(series, current.lower, current.upper)
@@ -616,7 +617,7 @@ class SimHsr:
             p.disconnect(self.client)
         self.client = None
 
-    def __enter__(self) -> "SimHsr":
+    def __enter__(self) -> "SimRobot":
         return self
 
     def __exit__(self, *exc) -> None:
