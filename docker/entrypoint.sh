@@ -18,6 +18,7 @@ declare -A executables=(
     [planner]="rlgp_planner planner_node"
     [executor]="rlgp_planner executor_node"
     [sim_robot]="rlgp_bringup_scripts sim_robot"
+    [sim_hsr]="rlgp_bringup_scripts sim_robot" # the old name, kept as an alias
 )
 
 if [[ $# -gt 0 && -n ${executables[$1]:-} ]]; then

@@ -446,6 +446,7 @@ def test_entrypoint_runs_the_documented_executables() -> None:
         "planner": ("rlgp_planner", "planner_node"),
         "executor": ("rlgp_planner", "executor_node"),
         "sim_robot": ("rlgp_bringup_scripts", "sim_robot"),
+        "sim_hsr": ("rlgp_bringup_scripts", "sim_robot"),  # the old name, an alias
     }
     for package, executable in executables.values():
         assert executable in console_scripts(package), f"{package}/setup.py declares no executable {executable}"
