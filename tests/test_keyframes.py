@@ -65,11 +65,11 @@ def wall(name, xy, size):
     }
 
 
-def tray():
+def tray(yaw=0.0):
     return {
         "name": "tray",
         "kind": "tray",
-        "pose": {"xyz": [TRAY_XY[0], TRAY_XY[1], TABLE_TOP], "rpy": [0, 0, 0]},
+        "pose": {"xyz": [TRAY_XY[0], TRAY_XY[1], TABLE_TOP], "rpy": [0, 0, yaw]},
         "size": [TRAY_SIZE, TRAY_SIZE, 0.04],
         "wall_thickness": TRAY_WALL,
         "colour": "blue",
@@ -591,3 +591,31 @@ def test_a_later_object_goes_beside_one_on_the_tray_along_a_tray_axis_not_diagon
         # on the row or column through the first box, to within half a step of the spot grid (9 spots over
         # +-0.105 m: 0.026 m); the centre-first rule put it diagonally, 0.052 m off both
         assert min(abs(offset[0]), abs(offset[1])) <= 0.014, offset
+
+
+def test_a_box_is_set_down_square_to_the_tray_whatever_its_carried_yaw():
+    """Every release pose puts the box's edges along the tray's axes, turned from how it is carried by the least
+    turn that squares it (at most 45 degrees) plus quarter turns; the best turns least. Before, the box kept its
+    carried yaw (a box at 45 degrees takes 1.4x the room): PR2 3-object seed 0 replanned twice on its third box."""
+    from rlgp_planner.collision_model import Held
+    from rlgp_planner.grasp_geometry import release_poses, support_region
+
+    X_EO = np.eye(4)
+    X_EO[2, 3] = PALM_TO_CENTRE
+    footprint = np.array([[sx * BOX_SIZE[0] / 2, sy * BOX_SIZE[1] / 2, 0.0] for sx in (-1, 1) for sy in (-1, 1)])
+    held = Held("box2", "object", "top", X_EO, 0.3, (), ("box2",), half_height=BOX_SIZE[2] / 2, footprint_O=footprint)
+    world = make_world([table("table", (1.0, 0.0)), tray(yaw=0.3)])
+    X_WS, half = support_region(world, "tray")
+    half_inner = half - 0.005 - held.footprint_radius
+    for carried_yaw in (0.0, 0.2, 0.3 + math.pi / 4 - 0.01, 1.1, -2.9):
+        carried = np.eye(4)
+        carried[:3, :3] = pin.rpy.rpyToMatrix(0.0, 0.0, carried_yaw)
+        poses = release_poses(world, held, X_WS, half, half_inner, carried, BOX_SIZE[2] / 2, 0.077, 0.08)
+        turns = []
+        for X_WE in poses:
+            R_SO = X_WS[:3, :3].T @ (X_WE @ X_EO)[:3, :3]
+            yaw_S = math.atan2(R_SO[1, 0], R_SO[0, 0])
+            assert abs(math.remainder(yaw_S, math.pi / 2)) < 1e-9, (carried_yaw, yaw_S)
+            R_turn = (X_WE @ X_EO)[:3, :3] @ carried[:3, :3].T
+            turns.append(abs(math.atan2(R_turn[1, 0], R_turn[0, 0])))
+        assert turns[0] == pytest.approx(min(turns)) and turns[0] <= math.pi / 4 + 1e-9

@@ -212,12 +212,12 @@ def release_poses(
     central: float = 0.15,
 ) -> list[np.ndarray]:
     """Palm poses for releasing `held` on a support, best first: the object upright at a spot of a grid over the
-    region's central part, turned about the vertical by 0, 1, 2 or 3 quarter turns from how it is carried. A spot
-    should keep `spacing` from the objects already there and leave room inside the region for the open fingertips
-    (finger_reach either side of the object along the palm y axis), so that a tray fills up in a row beside its
-    first object instead of the next object being aimed at it; among those, the first object goes nearest to the
-    centre and each later one nearest to `spacing` beside one already there along a region axis, with the least
-    turning."""
+    region's central part, a box square to the region's axes (turned about the vertical from how it is carried by
+    the least turn that squares it, and by quarter turns from there). A spot should keep `spacing` from the
+    objects already there and leave room inside the region for the open fingertips (finger_reach either side of
+    the object along the palm y axis), so that a tray fills up in a row beside its first object instead of the
+    next object being aimed at it; among those, the first object goes nearest to the centre and each later one
+    nearest to `spacing` beside one already there along a region axis, with the least turning."""
     X_SW = np.linalg.inv(X_WS)
     reach = max((float(np.linalg.norm(corner[:2])) for corner in held.footprint_O), default=held.footprint_radius)
     room = np.minimum(np.maximum(half_inner - reach + held.footprint_radius, 0.0), central)
@@ -241,9 +241,16 @@ def release_poses(
         gap = np.full(len(spots), 1.0)
         off_the_row = np.linalg.norm(spots, axis=1)  # the first object at the centre
     X_EO_inverse = np.linalg.inv(held.X_EO)
+    # a box is set down square to the region (a box at 45 degrees takes 1.4x the room): the turn that aligns its
+    # footprint's edge with the region's axes, then quarter turns from there
+    square = 0.0
+    if len(held.footprint_O) == 4:
+        edge_S = X_SW[:3, :3] @ X_WO_carried[:3, :3] @ (held.footprint_O[2] - held.footprint_O[0])
+        square = -((math.atan2(edge_S[1], edge_S[0]) + math.pi / 4) % (math.pi / 2) - math.pi / 4)
     options = []
     for turns in range(4):
-        angle = turns * math.pi / 2
+        angle = square + turns * math.pi / 2
+        turning = abs((angle + math.pi) % (2 * math.pi) - math.pi) / (math.pi / 2)  # in quarter turns
         R_turn = np.array(
             [[math.cos(angle), -math.sin(angle), 0.0], [math.sin(angle), math.cos(angle), 0.0], [0.0, 0.0, 1.0]]
         )
@@ -263,7 +270,7 @@ def release_poses(
             np.where(fingers_inside & fingers_apart & (gap >= spacing), 0.0, -1.0)
             + np.minimum(gap, spacing)
             - 0.1 * off_the_row
-            - 0.01 * min(turns, 4 - turns)
+            - 0.01 * turning
         )
         for k in np.argsort(-score)[:1]:
             X = X_WO.copy()
