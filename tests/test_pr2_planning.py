@@ -12,6 +12,7 @@ import yaml
 from robot_helpers import PR2_CONFIG, REPO
 
 from rlgp_bringup_scripts.plan_check import check_plan
+from rlgp_bringup_scripts.sim_execute import execute_in_sim
 from rlgp_core.scenes import generate
 from rlgp_core.world import save_world
 from rlgp_planner.grasp_geometry import displaced_configuration, finger_gap, palm_face
@@ -88,6 +89,12 @@ def test_pr2_pick_and_place_plans_and_verifies_in_process(setup):
     assert plan.success, plan.message
     result = check_plan(service.robot, world, problem_for_world(world, planner.domain), plan)
     assert result.ok, result.problems
+    # and in pybullet, as the executor streams it: the box on the tray, no furniture touched. Before, the PR2's
+    # turning fingers closed at arm torque through the box and its mesh fingertips were read as unit boxes, so it
+    # was never held
+    run = execute_in_sim(service.robot, world, plan.trajectory)
+    assert run.goal_met, run.goals
+    assert run.contact_events == 0 and run.min_clearance > 0.0, (run.min_clearance_link, run.min_clearance_body)
 
 
 # ----- the generated 3-object PR2 task (scenes.generate_pr2_pick_and_place, the benchmark's PR2 pick_and_place) -----

@@ -15,7 +15,14 @@ import pybullet as p
 from rlgp_core.errors import ConfigError
 from rlgp_core.robot_model import RobotModel
 from rlgp_core.world import World
-from rlgp_planner.execution import RobotState, StartSpeeds, Tolerances, build_execution_plan, split_plan
+from rlgp_planner.execution import (
+    JointGroups,
+    RobotState,
+    StartSpeeds,
+    Tolerances,
+    build_execution_plan,
+    split_plan,
+)
 from rlgp_planner.grasp_geometry import support_region
 
 from .sim_robot import SimRobot
@@ -93,7 +100,9 @@ def execute_in_sim(
     if gripper_joint is None:  # as SimRobot refuses it
         raise ConfigError(f"robot config {robot.config.source}: the simulator needs a gripper joint (field 'gripper')")
     names = list(robot.joint_names) + [gripper_joint]
-    plan = build_execution_plan(names, trajectory.times, np.column_stack([trajectory.q, trajectory.gripper]))
+    # the controllers of this robot, as an executor node configured for it streams them (the HSR's by default)
+    groups = JointGroups(robot.config.base_joints, robot.config.arm_joints, gripper_joint)
+    plan = build_execution_plan(names, trajectory.times, np.column_stack([trajectory.q, trajectory.gripper]), groups)
     with SimRobot(robot, world) as sim:
         # the executor node's default start check and start speeds
         plan = plan.starting_from(_measured(sim, gripper_joint), Tolerances(), StartSpeeds())

@@ -256,7 +256,7 @@ class SimRobot:
             name: config.fixed_joint_values.get(name, 0.0) for name in self.joint_index if name not in controlled
         }
         self.reported_joints = (*robot.joint_names, config.gripper_joint, *self._fixed_joints)
-        base, fingers = set(config.base_joints), set(self.finger_joints)
+        base, fingers = set(config.base_joints), self._finger_levers()
         self._motor_names = list(self.joint_index)
         self._motor_ids = [self.joint_index[n] for n in self._motor_names]
         # a heavy robot's joints carry more: the PR2's torso lifts 123 kg, which 500 N let sink to its stop
@@ -267,12 +267,44 @@ class SimRobot:
             for n in self._motor_names
         }
         self._motor_forces = [
-            FINGER_FORCE if n in fingers else max(BASE_FORCE if n in base else ARM_FORCE, carried[n])
+            FINGER_FORCE * fingers[n] if n in fingers else max(BASE_FORCE if n in base else ARM_FORCE, carried[n])
             for n in self._motor_names
         ]
         self.palm_link = self.link_index[config.end_effector_frame]
         # pybullet: a joint's index is its child link's index
         self.finger_links = tuple(self.joint_index[name] for name in self.finger_joints)
+
+    def _finger_levers(self) -> dict[str, float]:
+        """Per joint that moves a fingertip (the gripper's or one mimicking it): how far the fingertip geometry moves
+        per unit of the joint (1 for a prismatic finger, the lever arm of a turning one), so that each squeezes with
+        FINGER_FORCE at the fingertip. At arm torque the PR2's turning fingers closed through a held box."""
+        robot = self.robot
+        model, geometry_model = robot.model, robot.geometry_model
+        tip_joints = {model.getJointId(name) for name in self.finger_joints}
+        tips = [k for k, o in enumerate(geometry_model.geometryObjects) if o.parentJoint in tip_joints]
+        data, geometry_data = model.createData(), pin.GeometryData(geometry_model)
+        q_home = robot.full_configuration(robot.home, robot.config.gripper_open)
+
+        centres = []  # of each fingertip geometry's bounding box, in its frame: where the fingertip pushes
+        for k in tips:
+            geometry = geometry_model.geometryObjects[k].geometry
+            geometry.computeLocalAABB()
+            centres.append(np.asarray(geometry.aabb_center, float))
+
+        def tip_positions(q_full: np.ndarray) -> np.ndarray:
+            pin.updateGeometryPlacements(model, data, geometry_model, geometry_data, q_full)
+            return np.array([geometry_data.oMg[k].act(centre) for k, centre in zip(tips, centres)])
+
+        at_home, step, levers = tip_positions(q_home), 1e-4, {}
+        for name in self.joint_index:
+            if not model.existJointName(name) or not robot.moved_by_gripper(model.getJointId(name)):
+                continue
+            q_moved = q_home.copy()
+            q_moved[model.joints[model.getJointId(name)].idx_q] += step
+            lever = float(np.max(np.linalg.norm(tip_positions(q_moved) - at_home, axis=1))) / step
+            if lever > 1e-6:  # a joint that moves fingertips only through mimics (the HSR's hand motor) keeps arm force
+                levers[name] = lever
+        return levers
 
     def _index_graspables(self) -> None:
         self._graspables = [_Graspable(body.name, self.scene.body_ids[body.name], -1) for body in self.world.objects()]
@@ -453,10 +485,16 @@ class SimRobot:
         X_PW = np.linalg.inv(self._link_frame_pose(self.body, self.palm_link))
         boxes = []
         for link in self.finger_links:
-            ((_, _, _, size, _, position, quaternion),) = p.getCollisionShapeData(
+            ((_, _, shape, size, _, position, quaternion),) = p.getCollisionShapeData(
                 self.body, link, physicsClientId=self.client
             )
-            X_PF = X_PW @ self._link_com_pose(self.body, link) @ _pose_matrix(position, quaternion)
+            X_PC = X_PW @ self._link_com_pose(self.body, link)
+            if shape == p.GEOM_MESH:  # a mesh's size is its scale: its vertices (the shape's frame applied) bound it
+                _, vertices = p.getMeshData(self.body, link, physicsClientId=self.client)
+                points = np.asarray(vertices) @ X_PC[:3, :3].T + X_PC[:3, 3]
+                boxes.append((points.min(axis=0), points.max(axis=0)))
+                continue
+            X_PF = X_PC @ _pose_matrix(position, quaternion)
             half = np.abs(X_PF[:3, :3]) @ (np.asarray(size) / 2)
             boxes.append((X_PF[:3, 3] - half, X_PF[:3, 3] + half))
         (lo_a, hi_a), (lo_b, hi_b) = boxes
