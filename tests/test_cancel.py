@@ -115,3 +115,24 @@ def test_a_cancel_during_a_level_ends_the_plan_inside_that_level(service, level)
         # ended inside the level's work (IPOPT's callback or the check before a solve), not after the candidate:
         # how fast is bench_cancel's figure, not a test's
         assert f"in the {level} level" in plan.message and "stopped" in plan.message, plan.message
+
+
+def test_the_time_budget_ends_level_2_inside_its_work(service, monkeypatch):
+    """Level 2 stops at the budget as the other levels do; it used to stop only for a cancel (PR2 runs with a 60 s
+    budget took up to 97 s). A clock that jumps past the deadline as level 2 starts ends the plan there, with the
+    budget's message (the benchmark's "budget" category)."""
+    from rlgp_planner import lgp
+
+    planner = LgpPlanner(
+        service.robot, load_domain(CONFIG / "tasks/domain.pddl"), PlannerParams(time_budget=300.0), service
+    )
+    real_clock, offset = time.monotonic, [0.0]
+    monkeypatch.setattr(lgp.time, "monotonic", lambda: real_clock() + offset[0])
+
+    def progress(reported, *rest) -> None:
+        if reported == "switch":
+            offset[0] = 1000.0
+
+    plan = planner.plan(service.world, progress=progress)
+    assert not plan.success
+    assert plan.message.startswith("time budget of 300.0 s used up in the switch level"), plan.message

@@ -422,6 +422,13 @@ class LgpPlanner:
             should_stop=should_cancel,
         )
         rng = np.random.default_rng(params.seed)
+
+        def out_of_time() -> bool:
+            return time.monotonic() > deadline
+
+        def stop_switches() -> bool:  # level 2 has no deadline of its own: its IPOPT solves stop at the budget too
+            return (should_cancel is not None and should_cancel()) or out_of_time()
+
         # candidates share prefixes: a switch or phase solved (or failed) for one is not solved again for the next
         keyframe_cache: dict = {}
         phase_cache: dict = {}
@@ -447,7 +454,7 @@ class LgpPlanner:
             for _ in range(params.max_candidates):
                 if should_cancel is not None and should_cancel():
                     return Plan(False, "cancelled", world.name, metrics=metrics())
-                if time.monotonic() > deadline:
+                if out_of_time():
                     return Plan(
                         False,
                         f"time budget of {params.time_budget:.1f} s used up after {replans} replans; "
@@ -492,7 +499,7 @@ class LgpPlanner:
                 # level 2 seeds itself by IK at each grasp/placement pose; the graph's node reaches the bare EE point
                 # (palm at the object centre), a poorer start for the pose-constrained NLP
                 switch_result = self.switches.solve(
-                    world, candidate.switches, q_start, rng, cache=keyframe_cache, should_stop=should_cancel
+                    world, candidate.switches, q_start, rng, cache=keyframe_cache, should_stop=stop_switches
                 )
                 times["switch"] += time.perf_counter() - t0
                 if not switch_result.success:
@@ -535,7 +542,7 @@ class LgpPlanner:
                 if not path_result.success:
                     replans += 1
                     last_failure = f"full-path optimisation: {path_result.reason}"
-                    if path_result.failed_phase is not None and time.monotonic() <= deadline:
+                    if path_result.failed_phase is not None and not out_of_time():
                         # the same prefix gives the same keyframes, guidance and so the same failing phase
                         search.reject(candidate.actions[: path_result.failed_phase + 1])
                     say(f"candidate {[str(a) for a in candidate.actions]} replanned: {last_failure}")
@@ -557,6 +564,14 @@ class LgpPlanner:
                     ),
                 )
         except Cancelled as stopped:  # a cancel seen inside a level's work (IPOPT, search, a service call)
+            if level == "switch" and out_of_time() and not (should_cancel is not None and should_cancel()):
+                return Plan(
+                    False,
+                    f"time budget of {params.time_budget:.1f} s used up in the switch level after {replans} "
+                    f"replans ({stopped}); last failure: {last_failure}",
+                    world.name,
+                    metrics=metrics(),
+                )
             return Plan(False, f"cancelled in the {level} level ({stopped})", world.name, metrics=metrics())
         return Plan(
             False,
