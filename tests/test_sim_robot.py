@@ -14,7 +14,7 @@ from pathlib import Path
 import numpy as np
 import pybullet as p
 import pytest
-from robot_helpers import node_env
+from robot_helpers import HSR_PLANNER_VELOCITY, node_env
 
 from rlgp_bringup_scripts.sim_robot import Camera, SimRobot
 from rlgp_core.errors import ConfigError, QueryError
@@ -31,17 +31,6 @@ WORLDS = REPO / "ros_ws/src/rlgp_description/config/worlds"
 BASE = ("odom_x", "odom_y", "odom_t")
 ARM = ("arm_lift_joint", "arm_flex_joint", "arm_roll_joint", "wrist_flex_joint", "wrist_roll_joint")
 GRIPPER = "hand_motor_joint"
-# HSR_FACTS.md: Toyota's planner limits, which hsrb.yaml gives the robot model
-VELOCITY_LIMITS = {
-    "odom_x": 0.2,
-    "odom_y": 0.2,
-    "odom_t": 1.0,
-    "arm_lift_joint": 0.15,
-    "arm_flex_joint": 1.0,
-    "arm_roll_joint": 1.0,
-    "wrist_flex_joint": 1.0,
-    "wrist_roll_joint": 1.0,
-}
 # hsrb.urdf: each finger's inner face sits 0.0022 + 0.05435 * hand_motor from the palm centre line
 FINGER_OFFSET, FINGER_PER_RAD = 0.0022, 0.05435
 # arm stretched forward, palm facing down (arm_flex + wrist_flex = -pi), fingers closing along the world y axis
@@ -120,7 +109,7 @@ def test_commands_are_rate_limited_to_the_joint_velocity_limits(sim):
     sim.command("arm", ARM, [0.05], [arm_goal])
     t, qs = record(sim, 5.0)
     speeds = np.abs(np.diff(qs, axis=0)).max(axis=0) / sim.dt
-    limits = np.array([VELOCITY_LIMITS[name] for name in BASE + ARM])
+    limits = np.array([HSR_PLANNER_VELOCITY[name] for name in BASE + ARM])  # hsrb.yaml gives them the robot
     assert np.all(speeds <= limits * 1.02), dict(zip(BASE + ARM, speeds.round(4)))
     assert np.all(speeds >= limits * 0.98), "joints should move at their limits towards a far goal"
     start = np.r_[0.0, 0.0, 0.0, sim.robot.home[3:]]
