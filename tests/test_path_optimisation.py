@@ -120,7 +120,9 @@ def test_waypoint_initialisation_goes_around_the_table_where_the_straight_line_f
     # an independent check at half the optimiser's resolution
     assert verify_trajectory(robot, scenes, guided.trajectory).ok
     base = guided.trajectory.q[:, :2]
-    assert np.min(base[:, 1]) < -(TABLE_HALF[1] + 0.2)  # it went round the corner, not under the table
+    # it went round an end of the table, not under it (round either: the guidance goes round the -y end, the
+    # grid route as short round the +y end may replace it)
+    assert np.max(np.abs(base[:, 1])) > TABLE_HALF[1] + 0.2
     print(f"base path {guided.trajectory.base_path_length():.2f} m, duration {guided.trajectory.duration:.1f} s")
 
 
@@ -359,6 +361,36 @@ def test_guidance_that_detours_to_the_graphs_far_end_is_cut_short(robot, collisi
     assert kept
     rows = [start] + kept + [far]
     assert all(floor.free(a, b) for a, b in zip(rows[:-1], rows[1:]))
+
+
+def test_guidance_round_the_far_end_of_a_table_gives_way_to_the_shorter_grid_route(
+    robot, collision_model, around_table
+):
+    """From the -x side to the +x side near the table's +y end, guidance round the -y end is free but 2.5x the
+    drive round the +y end; the guess follows the grid route instead (sorting seed 13 drove 3.59 m where the
+    straight-line start drove 2.63 m)."""
+    world = around_table[0]
+    floor = FloorMap(collision_model, world)
+    optimiser = PathOptimiser(robot, collision_model=collision_model)
+    scene = PhaseScene(world, None)
+    start, goal = base_at(robot, -0.8, 0.6, 0.0), base_at(robot, 0.8, 0.6, np.pi)
+    far_way = [base_at(robot, -0.8, -1.3, -0.8), base_at(robot, 0.8, -1.3, 0.8)]
+    rows = [start, *far_way, goal]
+    assert all(floor.free(a, b) for a, b in zip(rows[:-1], rows[1:]))
+
+    def base_length(path):
+        return sum(float(np.linalg.norm(b[:2] - a[:2])) for a, b in zip(path[:-1], path[1:]))
+
+    via, note = optimiser._repaired(scene, start, far_way, goal)
+    assert note == ""
+    taken = [start, *via, goal]
+    assert all(floor.free(a, b) for a, b in zip(taken[:-1], taken[1:]))
+    assert base_length(taken) < 0.6 * base_length(rows)
+    assert min(q[1] for q in via) > TABLE_HALF[1]  # round the +y end
+    # guidance round the near end: whichever is kept is no longer than it
+    near_way = [base_at(robot, -0.8, 1.25, 0.0), base_at(robot, 0.8, 1.25, np.pi)]
+    via, _ = optimiser._repaired(scene, start, near_way, goal)
+    assert base_length([start, *via, goal]) <= base_length([start, *near_way, goal]) + 1e-9
 
 
 def test_a_shared_phase_cache_returns_the_solved_phases(robot, collision_model, pick_and_place, monkeypatch):

@@ -68,6 +68,12 @@ from .path_program import DrawerMotion, Line, PathRows, Phase, axis_of, perpendi
 from .switch_optimiser import Keyframe, phase_scenes
 from .trajectory import Trajectory
 
+DETOUR = 0.1  # m of base travel that tells a way round from the straight drive
+
+
+def _base_length(rows: Sequence[np.ndarray]) -> float:
+    return float(np.sum(np.linalg.norm(np.diff(np.asarray(rows)[:, :2], axis=0), axis=1)))
+
 
 class PathInit(StrEnum):
     """How level 3 starts a phase."""
@@ -607,6 +613,13 @@ class PathOptimiser:
         via = floor.shortcut(q_from, via, q_to)
         rows = [q_from] + via + [q_to]
         if all(floor.free(a, b) for a, b in zip(rows[:-1], rows[1:])):
+            # the graph's way round may be the long way (sorting seed 13: 3.59 m where 2.63 m did): when it is more
+            # than a step longer than the straight drive, a grid route shorter by more than a step is taken
+            if _base_length(rows) < _base_length([q_from, q_to]) + DETOUR:
+                return via, ""
+            route = floor.route(q_from, q_to)
+            if route is not None and _base_length([q_from, *route, q_to]) < _base_length(rows) - DETOUR:
+                return route, ""
             return via, ""
         route = floor.route(q_from, q_to)
         if route is not None:
