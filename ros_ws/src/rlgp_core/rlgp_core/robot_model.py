@@ -23,6 +23,8 @@ import pinocchio as pin
 from .errors import ConfigError
 from .input_files import MAX_URDF_BYTES, bounded, read_text, read_yaml, shown_path
 
+DEFAULT_SPHERE_OVERSHOOT = (0.02, 0.05, 0.03)  # m: hand, arm, planar discs (the HSR's)
+
 
 @dataclass(frozen=True)
 class RobotConfig:
@@ -55,7 +57,7 @@ class RobotConfig:
     # how far the spheres levels 2 and 3 see the robot as may reach beyond its collision geometry (config
     # 'collision_spheres:'): the hand, the rest of the arm, the discs of what only the base moves; coarser is fewer
     # spheres and lighter NLPs, finer lets the robot come closer to furniture
-    sphere_overshoot: tuple[float, float, float] = (0.02, 0.05, 0.03)
+    sphere_overshoot: tuple[float, float, float] = DEFAULT_SPHERE_OVERSHOOT
 
     @classmethod
     def from_yaml(cls, path: str | Path) -> "RobotConfig":
@@ -117,7 +119,7 @@ class RobotConfig:
                 f"got {spheres!r}"
             )
         try:
-            overshoot = tuple(float(spheres.get(key, default)) for key, default in zip(keys, (0.02, 0.05, 0.03)))
+            overshoot = tuple(float(spheres.get(key, default)) for key, default in zip(keys, DEFAULT_SPHERE_OVERSHOOT))
         except (TypeError, ValueError):
             raise ConfigError(
                 f"robot config {path}: field 'collision_spheres' needs numbers, got {spheres!r}"
