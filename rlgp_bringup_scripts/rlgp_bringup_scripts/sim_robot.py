@@ -50,7 +50,7 @@ from .pybullet_scene import load_into_pybullet
 GRAVITY = 9.81
 BASE_FORCE = 5000.0  # N (N m for the yaw): far above what 30 kg at the velocity limits needs
 ARM_FORCE = 500.0  # N / N m: far above the arm's gravity and inertia loads
-FINGER_FORCE = 20.0  # N per finger, about what a parallel gripper of the HSR's size squeezes with
+FINGER_FORCE = 20.0  # N per finger at its tip, about what a parallel gripper of the HSR's size squeezes with
 # a motor's force (N, or N m over a lever up to 1 m) is at least this many times the weight of the links it carries
 LOAD_FACTOR = 4.0
 HOLD_FORCE = 500.0  # N the grasp constraint may apply: a held object follows the hand, a pulled drawer slides
