@@ -333,23 +333,21 @@ def test_render_shows_the_robot(sim):
 # ----------------------------------------------------------------------------- the node over DDS
 
 
+def node_command(world: Path, **parameters) -> list[str]:
+    """The sim_robot node on the packaged HSR in `world`, with more ROS parameters."""
+    arguments = {"robot_config": ROBOT_CONFIG, "world_file": world, **parameters}
+    command = [sys.executable, "-m", "rlgp_bringup_scripts.sim_robot_node", "--ros-args"]
+    for name, value in arguments.items():
+        command += ["-p", f"{name}:={value}"]
+    return command
+
+
 class NodeProcess:
     """The sim_robot process and its output lines, read as they come."""
 
     def __init__(self, world: Path, snapshot_dir: Path):
         self.process = subprocess.Popen(
-            [
-                sys.executable,
-                "-m",
-                "rlgp_bringup_scripts.sim_robot_node",
-                "--ros-args",
-                "-p",
-                f"robot_config:={ROBOT_CONFIG}",
-                "-p",
-                f"world_file:={world}",
-                "-p",
-                f"snapshot_dir:={snapshot_dir}",
-            ],
+            node_command(world, snapshot_dir=snapshot_dir),
             env=node_env(),
             stdout=subprocess.PIPE,
             stderr=subprocess.STDOUT,
@@ -588,16 +586,7 @@ def test_node_with_a_missing_world_file_exits_with_a_message(tmp_path):
     )
     missing = tmp_path / "no_such_world.yaml"
     run = subprocess.run(
-        [
-            sys.executable,
-            "-m",
-            "rlgp_bringup_scripts.sim_robot_node",
-            "--ros-args",
-            "-p",
-            f"robot_config:={ROBOT_CONFIG}",
-            "-p",
-            f"world_file:={missing}",
-        ],
+        node_command(missing),
         env=node_env(),
         capture_output=True,
         text=True,

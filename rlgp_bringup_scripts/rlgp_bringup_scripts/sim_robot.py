@@ -280,8 +280,7 @@ class SimRobot:
         FINGER_FORCE at the fingertip. At arm torque the PR2's turning fingers closed through a held box."""
         robot = self.robot
         model, geometry_model = robot.model, robot.geometry_model
-        tip_joints = {model.getJointId(name) for name in self.finger_joints}
-        tips = [k for k, o in enumerate(geometry_model.geometryObjects) if o.parentJoint in tip_joints]
+        tips = robot.fingertip_geometries()
         data, geometry_data = model.createData(), pin.GeometryData(geometry_model)
         q_home = robot.full_configuration(robot.home, robot.config.gripper_open)
 

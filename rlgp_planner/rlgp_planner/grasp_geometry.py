@@ -47,8 +47,7 @@ def _gap_table(robot: RobotModel) -> tuple[np.ndarray, np.ndarray] | None:
     frame's y axis, from closed to open at the home posture; None without fingertips on both sides."""
     if robot in _gap_tables:
         return _gap_tables[robot]
-    tip_joints = {robot.model.getJointId(name) for name in robot.fingertip_joints()}
-    tips = [k for k, o in enumerate(robot.geometry_model.geometryObjects) if o.parentJoint in tip_joints]
+    tips = robot.fingertip_geometries()
     if not tips:
         return None
     geometry_model = robot.geometry_model

@@ -526,6 +526,11 @@ class RobotModel:
             model.names[j] for j in sorted(fingers) if not any(below(other, j) for other in fingers if other != j)
         )
 
+    def fingertip_geometries(self) -> list[int]:
+        """Indices in the geometry model of the collision geometries on the fingertip joints."""
+        tips = {self.model.getJointId(name) for name in self.fingertip_joints()}
+        return [k for k, o in enumerate(self.geometry_model.geometryObjects) if o.parentJoint in tips]
+
     def full_configuration(self, q: np.ndarray, gripper: float | None = None) -> np.ndarray:
         """Planning q -> pinocchio configuration (continuous joints as cos/sin, mimics applied)."""
         q_full = self._q_default_full.copy()
